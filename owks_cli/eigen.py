@@ -1,0 +1,129 @@
+"""Generalized eigenpairs ``L phi = lambda M phi``: solver registry, conventions and residual checks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from .errors import NumericalError, ParameterError
+
+#: The reference call's shift: just below 0 so that L - sigma M is positive definite.
+REFERENCE_SIGMA = -1e-8
+
+
+@dataclass(frozen=True)
+class EigenResult:
+    """Eigenpairs and their quality.
+
+    evals : (k,) float array, ascending
+    evecs : (n, k) float array, M-orthonormal, each column's largest-magnitude entry positive
+    residual : max_i ||L phi_i - lambda_i M phi_i|| / (max(|lambda_i|, 1) ||M phi_i||)
+    orthogonality : max |Phi^T M Phi - I|
+    """
+
+    evals: np.ndarray
+    evecs: np.ndarray
+    residual: float
+    orthogonality: float
+    solver: str
+
+
+def reference_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """SPEC's reference: scipy's ARPACK ``eigsh`` in shift-invert mode around a small negative shift.
+
+    Parameters
+    ----------
+    L : (n, n) sparse PSD matrix
+    mass : (n,) float array, diagonal of M
+    k : int, number of pairs
+    seed : int, seeds ARPACK's start vector
+
+    Returns
+    -------
+    evals : (k,) float array (any order)
+    evecs : (n, k) float array
+    """
+    n = L.shape[0]
+    v0 = np.random.default_rng(seed).standard_normal(n)
+    M = sp.diags(mass).tocsc()
+    return sla.eigsh(L.tocsc(), k=k, M=M, sigma=REFERENCE_SIGMA, which="LM", v0=v0)
+
+
+SOLVERS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {"reference": reference_solver}
+
+
+def canonicalize(evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sort pairs ascending and flip each eigenvector so its largest-magnitude entry is positive."""
+    order = np.argsort(evals, kind="stable")
+    evals = np.asarray(evals, dtype=float)[order]
+    evecs = np.array(evecs[:, order], dtype=float, order="C")
+    idx = np.argmax(np.abs(evecs), axis=0)
+    signs = np.sign(evecs[idx, np.arange(evecs.shape[1])])
+    signs[signs == 0] = 1.0
+    evecs *= signs
+    return evals, evecs
+
+
+def quality(L: sp.spmatrix, mass: np.ndarray, evals: np.ndarray, evecs: np.ndarray) -> tuple[float, float]:
+    """Max relative residual and max deviation of Phi^T M Phi from the identity.
+
+    The residual of pair i is ``||L phi - lambda M phi|| / (max(|lambda|, 1) ||M phi||)``; the floor of 1
+    keeps lambda_0 ~ 0 from dividing by zero while staying relative for every other pair of a unit-area
+    mesh (lambda_1 > 1 there).
+    """
+    Mphi = evecs * mass[:, None]
+    R = L @ evecs - Mphi * evals[None, :]
+    denom = np.maximum(np.abs(evals), 1.0) * np.linalg.norm(Mphi, axis=0)
+    residual = float(np.max(np.linalg.norm(R, axis=0) / denom))
+    G = evecs.T @ Mphi
+    G[np.diag_indices_from(G)] -= 1.0
+    return residual, float(np.abs(G).max())
+
+
+def eigenpairs(
+    L: sp.spmatrix,
+    mass: np.ndarray,
+    k: int = 300,
+    solver: str = "reference",
+    seed: int = 0,
+    tol: float = 1e-8,
+) -> EigenResult:
+    """The k smallest generalized eigenpairs of ``L phi = lambda M phi``, M-orthonormal and ascending.
+
+    Parameters
+    ----------
+    L : (n, n) sparse PSD matrix (cotangent stiffness)
+    mass : (n,) float array, diagonal of M
+    k : int
+        Number of pairs; clamped to n - 1 on tiny meshes.
+    solver : str
+        A key of :data:`SOLVERS`.
+    seed : int
+        Seed of the solver's random start.
+    tol : float
+        Both the residual and the orthogonality must stay below it.
+
+    Raises
+    ------
+    NumericalError
+        When the pairs fail the tolerance.
+    """
+    n = L.shape[0]
+    if k < 1:
+        raise ParameterError(f"k: expected >= 1, got {k}")
+    if n < 3:
+        raise ParameterError(f"L: expected at least 3 vertices, got {n}")
+    if solver not in SOLVERS:
+        raise ParameterError(f"solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
+    k = min(k, n - 1)
+    evals, evecs = canonicalize(*SOLVERS[solver](L, mass, k, seed=seed))
+    residual, ortho = quality(L, mass, evals, evecs)
+    if not (residual <= tol and ortho <= tol):
+        raise NumericalError(
+            f"eigenpairs ({solver}): residual {residual:.2e} / orthogonality {ortho:.2e} exceed tolerance {tol:.0e}"
+        )
+    return EigenResult(evals, evecs, residual, ortho, solver)
