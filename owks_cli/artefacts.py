@@ -1,0 +1,220 @@
+"""HDF5 artefacts: content keys, atomic writes with provenance, verified reads.
+
+An artefact is reused only when its ``key`` attribute equals the key the current inputs give:
+``sha256(canonical JSON of {stage, schema version, parameters, parent keys, input hashes})``. Writes go to a
+temporary file in the target folder and are renamed over the target, so a reader never sees a half-written
+file and an interrupted run leaves at worst a stray ``.tmp`` file that the next write replaces.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import time
+import uuid
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Iterable
+
+import h5py
+import numpy as np
+import scipy.sparse as sp
+
+from . import __version__
+from .errors import ArtefactError
+
+#: Bump a stage's number when the meaning or layout of its artefact changes.
+SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 1, "optimize": 1, "retrieve": 1}
+
+_DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
+
+
+def canonical_json(obj: Any) -> str:
+    """JSON with sorted keys, no spaces and floats in repr form: equal content gives equal text."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_jsonable)
+
+
+def _jsonable(obj: Any):
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return obj.as_posix()
+    if isinstance(obj, (tuple, set, frozenset)):
+        return sorted(obj) if isinstance(obj, (set, frozenset)) else list(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def file_hash(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    """sha256 of a file's bytes, as hex."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def make_key(stage: str, params: dict, parents: Iterable[str] = (), inputs: Iterable[str] = ()) -> str:
+    """Content key of a stage's artefact from its parameters, parent keys and input hashes."""
+    payload = {
+        "stage": stage,
+        "schema": SCHEMA_VERSIONS[stage],
+        "params": params,
+        "parents": list(parents),
+        "inputs": list(inputs),
+    }
+    return hashlib.sha256(canonical_json(payload).encode()).hexdigest()
+
+
+def versions() -> dict[str, str]:
+    """owks, Python and dependency versions, for provenance."""
+    out = {"owks": __version__, "python": platform.python_version()}
+    for dist in _DEPENDENCIES:
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "absent"
+    return out
+
+
+def write_artefact(
+    path: str | os.PathLike,
+    stage: str,
+    key: str,
+    datasets: dict[str, Any],
+    params: dict | None = None,
+    info: dict | None = None,
+) -> Path:
+    """Write an HDF5 artefact atomically with its provenance.
+
+    Parameters
+    ----------
+    path : target file; its folder is created
+    stage : key of :data:`SCHEMA_VERSIONS`
+    key : content key (see :func:`make_key`)
+    datasets : name -> numpy array, scipy sparse matrix, or str (stored as a scalar string dataset)
+    params : the stage's parameters (stored as canonical JSON)
+    info : timings, residuals, repairs and other provenance (stored as JSON)
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
+    try:
+        with h5py.File(tmp, "w") as h5:
+            h5.attrs["stage"] = stage
+            h5.attrs["schema_version"] = SCHEMA_VERSIONS[stage]
+            h5.attrs["key"] = key
+            h5.attrs["owks_version"] = __version__
+            h5.attrs["versions"] = canonical_json(versions())
+            h5.attrs["params"] = canonical_json(params or {})
+            h5.attrs["info"] = canonical_json(info or {})
+            h5.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+            h5.attrs["host"] = platform.node()
+            for name, value in datasets.items():
+                _put(h5, name, value)
+            h5.flush()
+            os.fsync(h5.id.get_vfd_handle())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise ArtefactError(f"{path}: cannot write artefact ({exc.strerror or exc})") from exc
+        raise
+    return path
+
+
+def _put(h5: h5py.File, name: str, value: Any) -> None:
+    if sp.issparse(value):
+        m = sp.csc_matrix(value)
+        g = h5.create_group(name)
+        g.attrs["sparse"] = "csc"
+        g.attrs["shape"] = m.shape
+        for part in ("data", "indices", "indptr"):
+            g.create_dataset(part, data=getattr(m, part))
+    elif isinstance(value, str):
+        h5.create_dataset(name, data=value, dtype=h5py.string_dtype())
+    else:
+        arr = np.asarray(value)
+        if arr.dtype.kind == "U":
+            h5.create_dataset(name, data=arr.astype(object), dtype=h5py.string_dtype())
+        else:
+            h5.create_dataset(name, data=arr)
+
+
+def artefact_key(path: str | os.PathLike, stage: str) -> str | None:
+    """The key stored in a readable artefact of the right stage and schema, else None."""
+    try:
+        with h5py.File(path, "r") as h5:
+            if h5.attrs.get("stage") != stage or int(h5.attrs.get("schema_version", -1)) != SCHEMA_VERSIONS[stage]:
+                return None
+            return str(h5.attrs["key"])
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+class Artefact(dict):
+    """A loaded artefact: its datasets as a dict, plus ``attrs`` (key, params, info, versions)."""
+
+    attrs: dict[str, Any]
+
+
+def read_artefact(
+    path: str | os.PathLike, stage: str, key: str | None = None, require: Iterable[str] = ()
+) -> Artefact:
+    """Load and verify an artefact: stage, schema version, key, required datasets, finite floats.
+
+    Raises
+    ------
+    ArtefactError
+        Missing, truncated or corrupt file, wrong stage or schema, key mismatch, missing dataset or
+        non-finite values; the message names the file and the defect.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ArtefactError(f"{path}: artefact missing")
+    try:
+        with h5py.File(path, "r") as h5:
+            got_stage = h5.attrs.get("stage")
+            if got_stage != stage:
+                raise ArtefactError(f"{path}: expected a {stage} artefact, got {got_stage!r}")
+            schema = int(h5.attrs.get("schema_version", -1))
+            if schema != SCHEMA_VERSIONS[stage]:
+                raise ArtefactError(f"{path}: schema version {schema}, expected {SCHEMA_VERSIONS[stage]}")
+            if key is not None and h5.attrs.get("key") != key:
+                raise ArtefactError(f"{path}: stale (key does not match the current inputs)")
+            missing = [name for name in require if name not in h5]
+            if missing:
+                raise ArtefactError(f"{path}: missing datasets {', '.join(missing)}")
+            out = Artefact({name: _get(h5[name]) for name in h5})
+            out.attrs = {
+                "key": str(h5.attrs["key"]),
+                "params": json.loads(h5.attrs["params"]),
+                "info": json.loads(h5.attrs["info"]),
+                "versions": json.loads(h5.attrs["versions"]),
+            }
+    except ArtefactError:
+        raise
+    except (OSError, KeyError, ValueError) as exc:
+        raise ArtefactError(f"{path}: unreadable or corrupt artefact ({exc})") from None
+    for name, value in out.items():
+        if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
+            raise ArtefactError(f"{path}: dataset {name} has NaN or inf values")
+    return out
+
+
+def _get(node):
+    if isinstance(node, h5py.Group):
+        if node.attrs.get("sparse") == "csc":
+            return sp.csc_matrix((node["data"][()], node["indices"][()], node["indptr"][()]), shape=tuple(node.attrs["shape"]))
+        return {name: _get(node[name]) for name in node}
+    value = node[()]
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.ndarray) and value.dtype.kind == "O":
+        return np.array([v.decode() if isinstance(v, bytes) else v for v in value.ravel()]).reshape(value.shape)
+    return value

@@ -1,0 +1,260 @@
+"""Modified particle swarm optimisation (MPSO, paper section 2.3; SPEC section 5): minimises a fitness.
+
+The inertia weight falls linearly from ``w_max`` to ``w_min``; personal bests follow equation (10)
+(a position replaces the personal best when its fitness is ``<=``), the global best equation (11)
+(argmin over the personal bests, ties to the lowest particle index). One ``numpy.random.Generator``
+drives every draw, so a seed fixes the result bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from numbers import Integral, Real
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .errors import NumericalError, ParameterError
+
+#: A best position within this fraction of the range from a bound counts as "on the bound".
+ON_BOUND_RTOL = 1e-6
+
+
+def _check_int(name: str, value, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < minimum:
+        raise ParameterError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+
+
+def _check_real(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+        raise ParameterError(f"{name}: expected a finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MPSOParams:
+    """Swarm settings; ``bounds = (lo, hi)`` applies to every dimension.
+
+    swarm_size : int >= 1, particles S
+    iterations : int >= 1, velocity/position updates T
+    w_max, w_min : float, inertia at the first and (limit of the) last update
+    c1, c2 : float >= 0, cognitive and social acceleration
+    bounds : (lo, hi) finite floats, lo < hi
+    velocity_clamp : float > 0, |v| <= velocity_clamp * (hi - lo) per dimension
+    """
+
+    swarm_size: int = 10
+    iterations: int = 50
+    w_max: float = 0.9
+    w_min: float = 0.4
+    c1: float = 2.0
+    c2: float = 2.0
+    bounds: tuple[float, float] = (1.0, 30.0)
+    velocity_clamp: float = 0.2
+
+    def __post_init__(self):
+        _check_int("swarm_size", self.swarm_size, 1)
+        _check_int("iterations", self.iterations, 1)
+        for name in ("w_max", "w_min", "c1", "c2", "velocity_clamp"):
+            _check_real(name, getattr(self, name))
+        for name in ("c1", "c2"):
+            if getattr(self, name) < 0:
+                raise ParameterError(f"{name}: expected >= 0, got {getattr(self, name)!r}")
+        if self.velocity_clamp <= 0:
+            raise ParameterError(f"velocity_clamp: expected > 0, got {self.velocity_clamp!r}")
+        try:
+            lo, hi = self.bounds
+        except (TypeError, ValueError):
+            raise ParameterError(f"bounds: expected a pair (lo, hi), got {self.bounds!r}") from None
+        _check_real("bounds[0]", lo)
+        _check_real("bounds[1]", hi)
+        if not lo < hi:
+            raise ParameterError(f"bounds: expected lo < hi, got {self.bounds!r}")
+
+    @property
+    def vmax(self) -> float:
+        """Largest speed per dimension: ``velocity_clamp * (hi - lo)``."""
+        return self.velocity_clamp * (self.bounds[1] - self.bounds[0])
+
+
+@dataclass(frozen=True)
+class MPSOResult:
+    """One MPSO run; index 0 of every history is the state after initialisation.
+
+    best_position : (d,) float array, the global best at the end (see ``all_equal``)
+    best_fitness : float, its fitness
+    gbest_history : (T+1, d) float array, global best after each step
+    best_fitness_history : (T+1,) float array, its fitness (non-increasing)
+    positions : (T+1, S, d) float array, every particle's position
+    fitness : (T+1, S) float array, fitness at those positions
+    n_evaluations : int, S * (T + 1)
+    on_bound : bool, ``best_position`` lies within ``ON_BOUND_RTOL * (hi - lo)`` of a bound in some dimension
+    all_equal : bool, every evaluated fitness was identical; ``best_position`` is then the first global
+        best (``gbest_history[0]``), since the ``<=`` rule would otherwise let it wander
+    """
+
+    best_position: np.ndarray
+    best_fitness: float
+    gbest_history: np.ndarray
+    best_fitness_history: np.ndarray
+    positions: np.ndarray
+    fitness: np.ndarray
+    n_evaluations: int
+    on_bound: bool
+    all_equal: bool
+
+
+def inertia_schedule(params: MPSOParams) -> np.ndarray:
+    """Inertia of each update, ``w_t = w_max - (w_max - w_min) * t / T`` for t = 0..T-1; (T,) float array."""
+    T = params.iterations
+    return params.w_max - (params.w_max - params.w_min) * np.arange(T) / T
+
+
+def _evaluate(fitness: Callable, X: np.ndarray, vectorized: bool) -> np.ndarray:
+    """Fitness of each row of ``X`` (S, d) as an (S,) float array; non-finite values raise."""
+    if vectorized:
+        f = np.asarray(fitness(X.copy()), dtype=float)
+        if f.shape != (X.shape[0],):
+            raise ParameterError(f"fitness: expected shape ({X.shape[0]},) from a vectorized call, got {f.shape}")
+    else:
+        values = []
+        for x in X:
+            val = fitness(x.copy())
+            if np.ndim(val) != 0:
+                raise ParameterError(f"fitness: expected a scalar, got shape {np.shape(val)}")
+            values.append(float(val))
+        f = np.array(values, dtype=float)
+    bad = ~np.isfinite(f)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise NumericalError(f"fitness: got {f[i]} at position {X[i].tolist()}")
+    return f
+
+
+def mpso(
+    fitness: Callable,
+    params: MPSOParams = MPSOParams(),
+    dim: int = 1,
+    seed: int | np.random.Generator = 0,
+    vectorized: bool = False,
+) -> MPSOResult:
+    """Minimise ``fitness`` over the box ``bounds ** dim`` with the modified PSO.
+
+    Each update: ``v = w_t v + c1 r1 (p - x) + c2 r2 (g - x)`` with r1, r2 ~ U(0, 1) per particle and
+    dimension, v clamped to [-vmax, vmax], ``x += v``, x clipped to the bounds (a clipped component's
+    velocity is set to 0).
+
+    Parameters
+    ----------
+    fitness : callable
+        ``fitness(x)`` with x a (d,) float array returns a float; with ``vectorized=True`` it takes an
+        (S, d) array and returns an (S,) array. It receives copies, so it may modify them.
+    params : MPSOParams
+    dim : int >= 1, dimension d of the search space
+    seed : int or numpy.random.Generator
+        Draw order: initial positions (S, d), initial velocities (S, d), then r1, r2 per update.
+    vectorized : bool
+
+    Returns
+    -------
+    MPSOResult
+
+    Raises
+    ------
+    NumericalError
+        When the fitness is NaN or infinite somewhere (the message names the position).
+    """
+    if not isinstance(params, MPSOParams):
+        raise ParameterError(f"params: expected MPSOParams, got {type(params).__name__}")
+    _check_int("dim", dim, 1)
+    rng = np.random.default_rng(seed)
+    S, T, d = params.swarm_size, params.iterations, int(dim)
+    lo, hi = float(params.bounds[0]), float(params.bounds[1])
+    vmax = params.vmax
+
+    positions = np.empty((T + 1, S, d))
+    fit = np.empty((T + 1, S))
+    gbest_hist = np.empty((T + 1, d))
+    gbest_fit = np.empty(T + 1)
+
+    x = lo + (hi - lo) * rng.random((S, d))
+    v = rng.uniform(-vmax, vmax, (S, d))
+    f = _evaluate(fitness, x, vectorized)
+    pbest, pbest_f = x.copy(), f.copy()
+    g = int(np.argmin(pbest_f))
+    positions[0], fit[0], gbest_hist[0], gbest_fit[0] = x, f, pbest[g], pbest_f[g]
+
+    for t, w in enumerate(inertia_schedule(params), start=1):
+        r1 = rng.random((S, d))
+        r2 = rng.random((S, d))
+        v = w * v + params.c1 * r1 * (pbest - x) + params.c2 * r2 * (pbest[g] - x)
+        np.clip(v, -vmax, vmax, out=v)
+        x = x + v
+        hit = (x < lo) | (x > hi)
+        np.clip(x, lo, hi, out=x)
+        # A particle pinned at a bound would otherwise keep pushing outwards with its old momentum.
+        v[hit] = 0.0
+        f = _evaluate(fitness, x, vectorized)
+        better = f <= pbest_f
+        pbest[better], pbest_f[better] = x[better], f[better]
+        g = int(np.argmin(pbest_f))
+        positions[t], fit[t], gbest_hist[t], gbest_fit[t] = x, f, pbest[g], pbest_f[g]
+
+    all_equal = bool(np.all(fit == fit[0, 0]))
+    k = 0 if all_equal else T
+    best = gbest_hist[k].copy()
+    tol = ON_BOUND_RTOL * (hi - lo)
+    on_bound = bool(np.any((best - lo <= tol) | (hi - best <= tol)))
+    return MPSOResult(
+        best_position=best,
+        best_fitness=float(gbest_fit[k]),
+        gbest_history=gbest_hist,
+        best_fitness_history=gbest_fit,
+        positions=positions,
+        fitness=fit,
+        n_evaluations=S * (T + 1),
+        on_bound=on_bound,
+        all_equal=all_equal,
+    )
+
+
+def mpso_runs(
+    fitness: Callable,
+    params: MPSOParams = MPSOParams(),
+    seeds: Iterable[int] = range(10),
+    dim: int = 1,
+    vectorized: bool = False,
+) -> list[MPSOResult]:
+    """One :func:`mpso` run per seed (R runs, in the order of ``seeds``)."""
+    seeds = list(seeds)
+    if not seeds:
+        raise ParameterError("seeds: expected at least one seed, got none")
+    return [mpso(fitness, params, dim=dim, seed=s, vectorized=vectorized) for s in seeds]
+
+
+def summarize_runs(results: list[MPSOResult]) -> dict:
+    """Mean and population standard deviation (ddof = 0) over R runs of the best position and fitness.
+
+    Returns
+    -------
+    dict with keys
+        ``n_runs`` int; ``mean_position``, ``std_position`` (d,) float arrays (the paper's "mean alpha"
+        is ``mean_position[0]``); ``mean_fitness``, ``std_fitness`` floats; ``best_positions`` (R, d)
+        and ``best_fitness`` (R,) float arrays, per run; ``on_bound``, ``all_equal`` (R,) bool arrays.
+    """
+    results = list(results)
+    if not results:
+        raise ParameterError("results: expected at least one MPSOResult, got none")
+    P = np.stack([r.best_position for r in results])
+    F = np.array([r.best_fitness for r in results], dtype=float)
+    return {
+        "n_runs": len(results),
+        "mean_position": P.mean(axis=0),
+        "std_position": P.std(axis=0),
+        "mean_fitness": float(F.mean()),
+        "std_fitness": float(F.std()),
+        "best_positions": P,
+        "best_fitness": F,
+        "on_bound": np.array([r.on_bound for r in results], dtype=bool),
+        "all_equal": np.array([r.all_equal for r in results], dtype=bool),
+    }

@@ -1,0 +1,171 @@
+"""Dissimilarity matrices between global descriptors, ranked lists and class scatter (SPEC 4, 9)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.distance import pdist, squareform
+
+from .errors import ParameterError, check_array
+
+#: Metrics accepted by :func:`pairwise_distances`.
+METRICS = ("l1", "l2", "chi2")
+
+
+def _check_descriptors(X) -> np.ndarray:
+    X = check_array("X", X, ndim=2)
+    if X.shape[0] < 1 or X.shape[1] < 1:
+        raise ParameterError(f"X: expected at least one descriptor of at least one value, got shape {X.shape}")
+    return np.asarray(X, dtype=float)
+
+
+def _chi2_condensed(X: np.ndarray) -> np.ndarray:
+    """Condensed (pdist order) chi2 distances, one row against the rows after it at a time."""
+    n = X.shape[0]
+    out = np.empty(n * (n - 1) // 2)
+    pos = 0
+    for i in range(n - 1):
+        rest = X[i + 1:]
+        s = X[i] + rest
+        d = X[i] - rest
+        t = np.divide(d * d, s, out=np.zeros_like(s), where=s > 0)  # 0/0 := 0 (a bin empty in both)
+        out[pos:pos + n - 1 - i] = 0.5 * t.sum(axis=1)
+        pos += n - 1 - i
+    return out
+
+
+def pairwise_distances(X, metric: str = "l1") -> np.ndarray:
+    """Pairwise dissimilarities between the rows of ``X``: exactly symmetric, zero diagonal.
+
+    Parameters
+    ----------
+    X : (N, b) float array, one global descriptor (e.g. a histogram) per row
+    metric : {"l1", "l2", "chi2"}
+        ``l1``: ``sum_i |a_i - b_i|`` (SPEC 4's default); ``l2``: ``sqrt(sum_i (a_i - b_i)^2)``;
+        ``chi2``: ``0.5 sum_i (a_i - b_i)^2 / (a_i + b_i)`` with ``0/0 := 0``, defined for
+        non-negative ``X`` only (histograms).
+
+    Returns
+    -------
+    D : (N, N) float array, ``D[i, j] = D[j, i]`` bit for bit, ``D[i, i] = 0``
+
+    Notes
+    -----
+    Each pair is computed once (condensed form) and mirrored, so symmetry is exact. ``l1`` and ``l2`` use
+    scipy's compiled ``pdist`` (no temporary beyond the output); ``chi2`` goes row by row, with temporaries no
+    larger than ``X`` itself, so N = 1200, b = 1000 never builds an (N, N, b) array.
+    """
+    X = _check_descriptors(X)
+    if metric == "l1":
+        condensed = pdist(X, "cityblock")
+    elif metric == "l2":
+        condensed = pdist(X, "euclidean")
+    elif metric == "chi2":
+        if np.any(X < 0):
+            raise ParameterError(f"X: chi2 needs non-negative values, got a minimum of {X.min()}")
+        condensed = _chi2_condensed(X)
+    else:
+        raise ParameterError(f"metric: expected one of {METRICS}, got {metric!r}")
+    return squareform(condensed, checks=False)
+
+
+def l1_distances(X) -> np.ndarray:
+    """Pairwise l1 distances ``D[i, j] = sum_k |X[i, k] - X[j, k]|``, (N, N), exactly symmetric, zero diagonal.
+
+    See :func:`pairwise_distances` (``metric="l1"``).
+    """
+    return pairwise_distances(X, "l1")
+
+
+def check_distance_matrix(D, labels=None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Validate a dissimilarity matrix (square, finite, N >= 2) and optional labels of length N.
+
+    Returns ``(D as float array, labels as array or None)``. Symmetry is not required.
+    """
+    D = check_array("D", D, ndim=2)
+    if D.shape[0] != D.shape[1]:
+        raise ParameterError(f"D: expected a square matrix, got shape {D.shape}")
+    if D.shape[0] < 2:
+        raise ParameterError(f"D: expected at least 2 shapes, got {D.shape[0]}")
+    D = np.asarray(D, dtype=float)
+    if labels is not None:
+        labels = np.asarray(labels)
+        if labels.ndim != 1 or labels.shape[0] != D.shape[0]:
+            raise ParameterError(f"labels: expected shape ({D.shape[0]},) to match D, got {labels.shape}")
+    return D, labels
+
+
+def _others_by_distance(rows: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """(q, N-1) indices of the shapes other than each query, ascending by distance, ties by lower index."""
+    order = np.argsort(rows, axis=1, kind="stable")
+    keep = order != queries[:, None]
+    return order[keep].reshape(len(queries), rows.shape[1] - 1)
+
+
+def rank_order(D) -> np.ndarray:
+    """Every query's ranked list at once: row q holds the other shapes by ascending ``D[q]``, ties by lower index.
+
+    Parameters
+    ----------
+    D : (N, N) float array, dissimilarities (row = query)
+
+    Returns
+    -------
+    order : (N, N-1) int array; the query itself is excluded by index, even when another shape is at
+        distance 0 from it
+    """
+    D, _ = check_distance_matrix(D)
+    return _others_by_distance(D, np.arange(D.shape[0]))
+
+
+def ranked_list(D, query: int, top: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Shapes other than ``query`` by ascending distance to it, ties broken by lower index (stable argsort).
+
+    Parameters
+    ----------
+    D : (N, N) float array, dissimilarities (row = query)
+    query : int, 0 <= query < N
+    top : int or None, keep only the first ``top`` results (all N-1 when None)
+
+    Returns
+    -------
+    indices : (min(top, N-1),) int array
+    distances : (min(top, N-1),) float array, ``D[query, indices]``, non-decreasing
+    """
+    D, _ = check_distance_matrix(D)
+    n = D.shape[0]
+    if isinstance(query, bool) or not isinstance(query, (int, np.integer)) or not 0 <= query < n:
+        raise ParameterError(f"query: expected an integer in [0, {n}), got {query!r}")
+    if top is not None and (isinstance(top, bool) or not isinstance(top, (int, np.integer)) or top < 1):
+        raise ParameterError(f"top: expected a positive integer or None, got {top!r}")
+    idx = _others_by_distance(D[query:query + 1], np.array([query]))[0][:top]
+    return idx, D[query, idx]
+
+
+def scatter(D, labels, cls) -> tuple[float, float]:
+    """Extra- and intra-class scatter of class ``cls`` (paper's Table 4): large extra, small intra is good.
+
+    Parameters
+    ----------
+    D : (N, N) float array, dissimilarities
+    labels : (N,) array of class labels
+    cls : a label value present in ``labels``
+
+    Returns
+    -------
+    extra : float, mean of ``D[i, j]`` over members ``i`` of ``cls`` and non-members ``j``
+    intra : float, mean of ``D[i, j]`` over ordered pairs of distinct members ``i != j`` of ``cls``
+
+    Both means use ``D[i, j]`` with the member as row; for a symmetric ``D`` the choice does not matter.
+    A class needs at least two members (intra) and must not be the whole collection (extra).
+    """
+    D, labels = check_distance_matrix(D, labels)
+    member = labels == cls
+    m = int(member.sum())
+    if m < 2:
+        raise ParameterError(f"cls: expected a class with at least 2 members, got {m} for {cls!r}")
+    if m == len(labels):
+        raise ParameterError(f"cls: expected a class that is not the whole collection, got all {m} shapes")
+    block = D[np.ix_(member, member)]
+    intra = (block.sum() - np.trace(block)) / (m * (m - 1))
+    extra = D[np.ix_(member, ~member)].mean()
+    return float(extra), float(intra)

@@ -1,0 +1,85 @@
+"""What every per-mesh stage shares: where artefacts live, outcomes, the reuse-or-build step."""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from ..artefacts import artefact_key, write_artefact
+from ..errors import OwksError
+
+
+@dataclass
+class Outcome:
+    """What one stage did for one mesh: status is "built", "reused" or "failed"."""
+
+    mesh_id: str
+    stage: str
+    status: str
+    seconds: float = 0.0
+    message: str = ""
+    notes: list[str] = field(default_factory=list)
+    detail: str = ""  # traceback of an unexpected error, shown with --debug
+
+
+def mesh_dir(workdir: str | Path, mesh_id: str) -> Path:
+    """``W/meshes/<id>``: the folder of one mesh's artefacts."""
+    return Path(workdir) / "meshes" / mesh_id
+
+
+def ensure(
+    path: Path,
+    stage: str,
+    key: str,
+    build: Callable[[], tuple[dict[str, Any], dict[str, Any]]],
+    params: dict,
+    outcomes: list[Outcome],
+    mesh_id: str,
+) -> bool:
+    """Reuse the artefact at ``path`` when its key matches, else build and write it.
+
+    ``build`` returns (datasets, info). Appends an Outcome; returns True when the artefact was built.
+    """
+    found = artefact_key(path, stage)
+    unreadable = found is None and path.exists()
+    if found == key:
+        outcomes.append(Outcome(mesh_id, stage, "reused"))
+        return False
+    t0 = time.perf_counter()
+    try:
+        datasets, info = build()
+    except Exception as exc:
+        exc.owks_stage = stage  # so that the batch summary names the stage that failed
+        raise
+    info = dict(info, seconds=round(time.perf_counter() - t0, 6))
+    write_artefact(path, stage, key, datasets, params=params, info=info)
+    out = Outcome(mesh_id, stage, "built", seconds=info["seconds"])
+    if unreadable:
+        out.notes.append("replaced an unreadable artefact")
+    out.notes.extend(info.get("repairs", []) + info.get("warnings", []))
+    outcomes.append(out)
+    return True
+
+
+def guarded(stage: str, mesh_id: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:
+    """Run ``work`` for one mesh; turn any error into a failed Outcome so that a batch goes on.
+
+    Expected errors (OwksError) keep their one-line message; anything else is reported as an internal
+    error with its traceback kept for ``--debug``.
+    """
+    outcomes: list[Outcome] = []
+    t0 = time.perf_counter()
+    try:
+        work(outcomes)
+    except OwksError as exc:
+        outcomes.append(Outcome(mesh_id, getattr(exc, "owks_stage", stage), "failed", time.perf_counter() - t0,
+                                str(exc)))
+    except Exception as exc:  # noqa: BLE001 - reported, never swallowed: the batch summary lists it
+        outcomes.append(
+            Outcome(mesh_id, getattr(exc, "owks_stage", stage), "failed", time.perf_counter() - t0,
+                    f"internal error {type(exc).__name__}: {exc}", detail=traceback.format_exc())
+        )
+    return outcomes

@@ -1,0 +1,100 @@
+"""The laplacian and eigen stages of one mesh: ``W/meshes/<id>/laplacian.h5`` and ``eigen.h5``."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..artefacts import file_hash, make_key, read_artefact
+from ..eigen import eigenpairs
+from ..laplacian import cotangent_laplacian, normalize_unit_area
+from ..mesh_io import read_mesh
+from ..validate import clean_mesh
+from .common import Outcome, ensure, guarded, mesh_dir
+
+LAPLACIAN_DATA = ("V", "F", "stiffness", "mass")
+EIGEN_DATA = ("evals", "evecs")
+
+
+def laplacian_params(cfg: dict) -> dict:
+    return {"mass": cfg["laplacian"]["mass"], "max_vertices": cfg["mesh"]["max_vertices"]}
+
+
+def eigen_params(cfg: dict) -> dict:
+    return dict(cfg["eigen"])
+
+
+def laplacian_key(digest: str, cfg: dict) -> str:
+    """Key of a laplacian artefact from the sha256 of the mesh file's bytes."""
+    return make_key("laplacian", laplacian_params(cfg), inputs=[digest])
+
+
+def eigen_key(lap_key: str, cfg: dict) -> str:
+    return make_key("eigen", eigen_params(cfg), parents=[lap_key])
+
+
+def build_laplacian(mesh_path: Path, digest: str, cfg: dict) -> tuple[dict, dict]:
+    """Read, validate, normalise to unit area and assemble the operator of one mesh file."""
+    params = laplacian_params(cfg)
+    t0 = time.perf_counter()
+    V, polygons = read_mesh(mesh_path)
+    mesh = clean_mesh(mesh_path, V, polygons, max_vertices=params["max_vertices"])
+    t1 = time.perf_counter()
+    Vn, centroid, scale = normalize_unit_area(mesh.V, mesh.F)
+    L, mass = cotangent_laplacian(Vn, mesh.F, mass=params["mass"])
+    info = {
+        "source": str(mesh_path),
+        "source_sha256": digest,
+        "repairs": mesh.repairs,
+        "warnings": mesh.warnings,
+        "stats": mesh.stats,
+        "centroid": centroid.tolist(),
+        "scale": scale,
+        "read_seconds": round(t1 - t0, 6),
+        "assemble_seconds": round(time.perf_counter() - t1, 6),
+    }
+    return {"V": Vn, "F": mesh.F, "stiffness": L, "mass": mass}, info
+
+
+def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, outcomes: list[Outcome],
+                    upto: str = "eigen") -> None:
+    """Bring laplacian.h5 (and, with ``upto="eigen"``, eigen.h5) of one mesh up to date."""
+    folder = mesh_dir(workdir, mesh_id)
+    lap_path = folder / "laplacian.h5"
+    digest = file_hash(mesh_path)
+    lap_key = laplacian_key(digest, cfg)
+    ensure(lap_path, "laplacian", lap_key, lambda: build_laplacian(mesh_path, digest, cfg), laplacian_params(cfg),
+           outcomes, mesh_id)
+    if upto == "laplacian":
+        return
+    key = eigen_key(lap_key, cfg)
+
+    def build() -> tuple[dict, dict]:
+        lap = read_artefact(lap_path, "laplacian", key=lap_key, require=LAPLACIAN_DATA)
+        p = eigen_params(cfg)
+        n = lap["mass"].shape[0]
+        res = eigenpairs(lap["stiffness"], lap["mass"], k=p["k"], solver=p["solver"], seed=p["seed"], tol=p["tol"])
+        info = {"solver": res.solver, "residual": res.residual, "orthogonality": res.orthogonality,
+                "k_requested": p["k"], "k": int(res.evals.size), "n_vertices": int(n)}
+        if res.evals.size < p["k"]:
+            info["warnings"] = [f"k clamped to {res.evals.size} (mesh has {n} vertices)"]
+        return {"evals": res.evals, "evecs": res.evecs}, info
+
+    ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id)
+
+
+def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: str = "eigen") -> list[Outcome]:
+    """Picklable per-mesh entry point for the batch runner."""
+    return guarded(upto, mesh_id,
+                   lambda out: ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out, upto))
+
+
+def load_eigen(workdir: Path, mesh_id: str) -> dict:
+    """Verified eigen artefact of a mesh, with the laplacian's mass and faces attached."""
+    folder = mesh_dir(workdir, mesh_id)
+    eig = read_artefact(folder / "eigen.h5", "eigen", require=EIGEN_DATA)
+    lap = read_artefact(folder / "laplacian.h5", "laplacian", require=LAPLACIAN_DATA)
+    return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
+            "F": lap["F"], "eigen_key": eig.attrs["key"]}

@@ -1,0 +1,133 @@
+"""Mesh checks and repairs: reject what cannot be fixed, repair what can and say so.
+
+Rejected (``MeshError``): no vertices or faces, NaN/inf coordinates, face indices out of range, zero total
+area. Repaired and recorded: polygons fan-triangulated, degenerate (repeated-index or zero-area) faces and
+duplicate faces dropped, unreferenced vertices dropped. Warned about, kept: boundary edges, non-manifold
+edges, several connected components.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+
+from .errors import MeshError
+from .laplacian import face_areas
+
+#: Faces with less than this fraction of the mean face area count as zero-area.
+ZERO_AREA_RTOL = 1e-12
+
+
+@dataclass
+class CleanMesh:
+    """A validated triangle mesh and what was done to it.
+
+    V : (n, 3) float array
+    F : (m, 3) int64 array, 0-based, every vertex referenced
+    repairs : human-readable repairs applied (empty when none)
+    warnings : defects kept (open boundary, non-manifold edges, components)
+    stats : counts (boundary_edges, nonmanifold_edges, components, ...)
+    """
+
+    V: np.ndarray
+    F: np.ndarray
+    repairs: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    stats: dict[str, int] = field(default_factory=dict)
+
+
+def triangulate(polygons: list[np.ndarray]) -> tuple[np.ndarray, int]:
+    """Fan-triangulate polygon groups; returns (F (m, 3) int64, number of polygons split)."""
+    tris, split = [], 0
+    for P in polygons:
+        P = np.asarray(P, dtype=np.int64)
+        if P.size == 0:
+            continue
+        d = P.shape[1]
+        if d > 3:
+            split += len(P)
+        for j in range(1, d - 1):
+            tris.append(P[:, [0, j, j + 1]])
+    return (np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)), split
+
+
+def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], max_vertices: int | None = None) -> CleanMesh:
+    """Validate and repair a mesh read from ``path`` (used only in messages).
+
+    Parameters
+    ----------
+    path : str or Path, the source file, named in every error
+    V : (n, 3) float array
+    polygons : list of (m_j, d_j) int arrays, faces grouped by size
+    max_vertices : refuse meshes with more vertices than this (None: no limit)
+
+    Raises
+    ------
+    MeshError
+    """
+    V = np.asarray(V, dtype=float)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
+        raise MeshError(path, "no vertices")
+    if max_vertices is not None and len(V) > max_vertices:
+        raise MeshError(path, f"{len(V)} vertices exceed the configured limit of {max_vertices}")
+    F, split = triangulate(polygons)
+    if len(F) == 0:
+        raise MeshError(path, "no faces")
+    bad_v = ~np.isfinite(V).all(axis=1)
+    if bad_v.any():
+        raise MeshError(path, f"NaN or inf coordinates at {int(bad_v.sum())} vertices (first: {int(np.argmax(bad_v))})")
+    out = (F < 0) | (F >= len(V))
+    if out.any():
+        r = int(np.argmax(out.any(axis=1)))
+        raise MeshError(path, f"face {r} references vertex {int(F[r][out[r]][0])}, valid range is 0..{len(V) - 1}")
+    mesh = CleanMesh(V, F)
+    if split:
+        mesh.repairs.append(f"triangulated {split} polygons with more than 3 vertices")
+
+    A = face_areas(V, F)
+    total = float(A.sum())
+    if not total > 0:
+        raise MeshError(path, "zero total surface area (all faces degenerate)")
+    repeated = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+    degenerate = repeated | (A <= ZERO_AREA_RTOL * total / len(F))
+    if degenerate.any():
+        mesh.repairs.append(f"dropped {int(degenerate.sum())} zero-area faces")
+        F = F[~degenerate]
+    _, first = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+    if len(first) < len(F):
+        mesh.repairs.append(f"dropped {len(F) - len(first)} duplicate faces")
+        F = F[np.sort(first)]
+    used = np.zeros(len(V), bool)
+    used[F.ravel()] = True
+    if not used.all():
+        mesh.repairs.append(f"dropped {int((~used).sum())} unreferenced vertices")
+        remap = np.cumsum(used) - 1
+        V, F = V[used], remap[F]
+    mesh.V, mesh.F = np.ascontiguousarray(V), np.ascontiguousarray(F, dtype=np.int64)
+    _topology(mesh)
+    return mesh
+
+
+def _topology(mesh: CleanMesh) -> None:
+    F, n = mesh.F, len(mesh.V)
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(E, axis=0, return_counts=True)
+    boundary, nonmanifold = int((counts == 1).sum()), int((counts > 2).sum())
+    A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
+    ncomp = int(csgraph.connected_components(A, directed=False)[0])
+    mesh.stats = {
+        "n_vertices": n,
+        "n_faces": len(F),
+        "boundary_edges": boundary,
+        "nonmanifold_edges": nonmanifold,
+        "components": ncomp,
+    }
+    if boundary:
+        mesh.warnings.append(f"open surface: {boundary} boundary edges")
+    if nonmanifold:
+        mesh.warnings.append(f"{nonmanifold} non-manifold edges")
+    if ncomp > 1:
+        mesh.warnings.append(f"{ncomp} connected components (expect {ncomp} near-zero eigenvalues)")

@@ -1,0 +1,68 @@
+import h5py
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from owks_cli.artefacts import artefact_key, canonical_json, make_key, read_artefact, write_artefact
+from owks_cli.errors import ArtefactError
+
+
+def test_canonical_json_is_order_independent():
+    assert canonical_json({"b": 1, "a": [1.5, 2]}) == canonical_json({"a": (1.5, 2), "b": 1}) == '{"a":[1.5,2],"b":1}'
+
+
+def test_key_depends_on_every_ingredient():
+    base = make_key("eigen", {"k": 300}, parents=["p"], inputs=["h"])
+    assert base == make_key("eigen", {"k": 300}, parents=["p"], inputs=["h"])
+    assert len({base, make_key("eigen", {"k": 299}, ["p"], ["h"]), make_key("eigen", {"k": 300}, ["q"], ["h"]),
+                make_key("eigen", {"k": 300}, ["p"], ["i"]), make_key("laplacian", {"k": 300}, ["p"], ["h"])}) == 5
+
+
+def test_roundtrip_with_provenance(tmp_path):
+    L = sp.random(20, 20, density=0.2, random_state=0, format="csc")
+    path = write_artefact(tmp_path / "m" / "eigen.h5", "eigen", "k1",
+                          {"evals": np.arange(3.0), "L": L, "name": "x", "ids": np.array(["a", "b"])},
+                          params={"k": 3}, info={"residual": 1e-12})
+    art = read_artefact(path, "eigen", key="k1", require=["evals"])
+    np.testing.assert_array_equal(art["evals"], np.arange(3.0))
+    assert (art["L"] != L).nnz == 0 and art["name"] == "x" and list(art["ids"]) == ["a", "b"]
+    assert art.attrs["params"] == {"k": 3} and art.attrs["info"]["residual"] == 1e-12
+    assert set(art.attrs["versions"]) >= {"owks", "numpy", "scipy", "libigl", "h5py", "python"}
+    assert artefact_key(path, "eigen") == "k1" and artefact_key(path, "laplacian") is None
+    assert [p.name for p in path.parent.iterdir()] == ["eigen.h5"]  # no temporary left behind
+
+
+def test_verified_read_rejects_every_defect(tmp_path):
+    path = write_artefact(tmp_path / "a.h5", "eigen", "k1", {"evals": np.array([1.0, np.nan])})
+    with pytest.raises(ArtefactError, match="NaN or inf"):
+        read_artefact(path, "eigen")
+    with pytest.raises(ArtefactError, match="stale"):
+        read_artefact(path, "eigen", key="other")
+    with pytest.raises(ArtefactError, match="expected a laplacian artefact"):
+        read_artefact(path, "laplacian")
+    with pytest.raises(ArtefactError, match="missing datasets evecs"):
+        read_artefact(path, "eigen", require=["evecs"])
+    with pytest.raises(ArtefactError, match="artefact missing"):
+        read_artefact(tmp_path / "none.h5", "eigen")
+    with h5py.File(path, "a") as h5:
+        h5.attrs["schema_version"] = 99
+    with pytest.raises(ArtefactError, match="schema version 99"):
+        read_artefact(path, "eigen")
+    assert artefact_key(path, "eigen") is None
+
+
+def test_truncated_file_is_detected(tmp_path):
+    path = write_artefact(tmp_path / "a.h5", "eigen", "k1", {"evals": np.arange(1000.0)})
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    assert artefact_key(path, "eigen") is None
+    with pytest.raises(ArtefactError, match="unreadable or corrupt"):
+        read_artefact(path, "eigen")
+
+
+def test_failed_write_leaves_previous_artefact(tmp_path):
+    path = write_artefact(tmp_path / "a.h5", "eigen", "old", {"evals": np.arange(3.0)})
+    with pytest.raises(TypeError):
+        write_artefact(path, "eigen", "new", {"evals": object()})
+    assert artefact_key(path, "eigen") == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["a.h5"]

@@ -1,0 +1,97 @@
+"""The laplacian and eigen commands, through a real subprocess (exit codes, stderr) and the artefacts."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import icosphere, needs_tosca, tosca_files, write_off
+
+
+def owks(*args, cwd=None):
+    return subprocess.run([sys.executable, "-c", "from owks_cli.cli import main; main()", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    V, F = icosphere(2)
+    write_off(tmp_path / "data" / "ball0.off", V, F)
+    write_off(tmp_path / "data" / "poses" / "egg1.off", V * [1.0, 1.0, 1.5], F)
+    (tmp_path / "data" / "broken.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 5\n")
+    return tmp_path / "data"
+
+
+def test_eigen_builds_parents_reports_bad_mesh_and_resumes(dataset, tmp_path):
+    w = tmp_path / "w"
+    r = owks("eigen", dataset, "--workdir", w, "--k", 20)
+    assert r.returncode == 1
+    assert "broken: " in r.stderr and "face 0 references vertex 5" in r.stderr
+    assert "Traceback" not in r.stderr
+    for mid in ["ball0", "poses/egg1"]:
+        with h5py.File(w / "meshes" / mid / "eigen.h5") as h5:
+            assert h5["evals"].shape == (20,) and h5["evecs"].shape[1] == 20
+            assert h5.attrs["stage"] == "eigen" and len(h5.attrs["key"]) == 64
+        with h5py.File(w / "meshes" / mid / "laplacian.h5") as h5:
+            m = h5["mass"][()]
+            assert m.sum() == pytest.approx(1.0) and h5["V"].shape[1] == 3 and "stiffness" in h5
+    assert not (w / "meshes" / "broken" / "laplacian.h5").exists()
+    again = owks("eigen", dataset, "--workdir", w, "--k", 20)
+    assert again.returncode == 1
+    assert "laplacian: 0 built, 2 reused, 1 failed" in again.stderr
+    assert "eigen: 0 built, 2 reused, 0 failed" in again.stderr
+
+
+def test_changed_parameter_rebuilds_only_downstream(dataset, tmp_path):
+    w = tmp_path / "w"
+    assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
+    lap_mtime = (w / "meshes/ball0/laplacian.h5").stat().st_mtime_ns
+    r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 12)
+    assert "laplacian: 0 built, 1 reused" in r.stderr and "eigen: 1 built, 0 reused" in r.stderr
+    assert (w / "meshes/ball0/laplacian.h5").stat().st_mtime_ns == lap_mtime
+    # Editing the mesh file rebuilds both.
+    V, F = icosphere(2)
+    write_off(dataset / "ball0.off", V * 1.1, F)
+    r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 12)
+    assert "laplacian: 1 built" in r.stderr and "eigen: 1 built" in r.stderr
+
+
+def test_corrupt_artefact_is_replaced(dataset, tmp_path):
+    w = tmp_path / "w"
+    assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
+    (w / "meshes/ball0/eigen.h5").write_bytes(b"not hdf5")
+    r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
+    assert r.returncode == 0 and "replaced an unreadable artefact" in r.stderr
+
+
+def test_usage_errors_are_one_line(tmp_path):
+    r = owks("eigen", tmp_path / "missing", "-w", tmp_path)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "no such file or folder" in r.stderr
+    r = owks("eigen", tmp_path, "-w", tmp_path, "--set", "eigen.k=many")
+    assert r.returncode == 2 and "eigen.k expected int" in r.stderr
+
+
+def test_two_jobs_match_one(dataset, tmp_path):
+    good = [dataset / "ball0.off", dataset / "poses"]
+    assert owks("eigen", *good, "-w", tmp_path / "a", "--k", 15, "-j", 1).returncode == 0
+    assert owks("eigen", *good, "-w", tmp_path / "b", "--k", 15, "-j", 2).returncode == 0
+    for mid in ["ball0", "egg1"]:
+        with h5py.File(tmp_path / "a/meshes" / mid / "eigen.h5") as a, h5py.File(tmp_path / "b/meshes" / mid / "eigen.h5") as b:
+            np.testing.assert_allclose(a["evals"][()], b["evals"][()], rtol=1e-12)
+
+
+@needs_tosca
+def test_tosca_meshes_load_and_solve(tmp_path):
+    files = [f for f in tosca_files() if f.name in ("cat0.off", "victoria10.off", "8_gorilla_01.off")]
+    r = owks("eigen", *files, "-w", tmp_path, "--k", 40, "-j", 2)
+    assert r.returncode == 0, r.stderr
+    assert "open surface: 20 boundary edges" in r.stderr  # victoria10's known holes
+    with h5py.File(tmp_path / "meshes/cat0/eigen.h5") as h5:
+        ev = h5["evals"][()]
+        import json
+
+        info = json.loads(h5.attrs["info"])
+    assert abs(ev[0]) < 1e-8 and ev[1] > 1 and info["residual"] < 1e-8 and info["orthogonality"] < 1e-8

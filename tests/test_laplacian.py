@@ -1,0 +1,41 @@
+import numpy as np
+import pytest
+
+from conftest import random_rotation
+from owks_cli.errors import ParameterError
+from owks_cli.laplacian import cotangent_laplacian, face_areas, normalize_unit_area
+
+
+def test_unit_area_and_centroid(sphere3):
+    V, F = sphere3
+    rng = np.random.default_rng(1)
+    W = 3.7 * V @ random_rotation(rng).T + np.array([5.0, -2.0, 1.0])
+    Vn, centroid, scale = normalize_unit_area(W, F)
+    A = face_areas(Vn, F)
+    assert A.sum() == pytest.approx(1.0, rel=1e-12)
+    np.testing.assert_allclose((A[:, None] * Vn[F].mean(1)).sum(0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(centroid, [5.0, -2.0, 1.0], atol=1e-2)  # sphere: centroid = centre
+    assert scale == pytest.approx(1 / np.sqrt(face_areas(W, F).sum()))
+
+
+def test_stiffness_symmetric_psd_zero_rows_and_mass(sphere3):
+    V, F = sphere3
+    Vn, _, _ = normalize_unit_area(V, F)
+    L, m = cotangent_laplacian(Vn, F)
+    assert abs(L - L.T).max() < 1e-12
+    np.testing.assert_allclose(np.asarray(L.sum(axis=1)).ravel(), 0.0, atol=1e-10)
+    assert np.all(L.diagonal() > 0)
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((len(Vn), 5))
+    assert np.all(np.einsum("ij,ij->j", X, L @ X) >= -1e-10)
+    assert np.all(m > 0) and m.sum() == pytest.approx(1.0, rel=1e-12)
+
+
+def test_rejects_bad_arguments(sphere3):
+    V, F = sphere3
+    with pytest.raises(ParameterError, match="V"):
+        normalize_unit_area(V[:, :2], F)
+    with pytest.raises(ParameterError, match="mass"):
+        cotangent_laplacian(V, F, mass="full")
+    with pytest.raises(ParameterError, match="total area"):
+        normalize_unit_area(np.zeros_like(V), F)
