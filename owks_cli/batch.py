@@ -17,10 +17,19 @@ class Summary:
     """Outcomes of a batch, grouped by stage."""
 
     def __init__(self) -> None:
-        self.outcomes: list[Outcome] = []
+        self._by_key: dict[tuple[str, str], Outcome] = {}
+
+    @property
+    def outcomes(self) -> list[Outcome]:
+        return list(self._by_key.values())
 
     def add(self, outcomes: Iterable[Outcome]) -> None:
-        self.outcomes.extend(outcomes)
+        """Record outcomes; a later stage re-checking a parent counts once, the most telling status kept."""
+        rank = {"reused": 0, "built": 1, "failed": 2}
+        for o in outcomes:
+            key = (o.mesh_id, o.stage)
+            if key not in self._by_key or rank[o.status] > rank[self._by_key[key].status]:
+                self._by_key[key] = o
 
     def failed_ids(self) -> set[str]:
         return {o.mesh_id for o in self.outcomes if o.status == "failed"}

@@ -13,7 +13,11 @@ from .config import load_config
 from .errors import OwksError
 from .mesh_io import discover
 from .parallel import run_tasks
+from .stages.describe import describe_task
 from .stages.spectral import spectral_task
+from .exports import export_keypoints, print_query
+from . import pipeline
+from tqdm import tqdm
 
 app = typer.Typer(
     add_completion=False,
@@ -83,6 +87,165 @@ def eigen(
     """Compute the k smallest generalized eigenpairs L phi = lambda M phi (M-orthonormal, ascending)."""
     cfg = _config(config, sets, workdir=workdir, jobs=jobs, **{"eigen.k": k, "eigen.solver": solver})
     _spectral(paths, cfg, "eigen")
+
+
+def _dataset(paths: List[Path] | None, cfg: dict):
+    return pipeline.dataset_from(cfg, [str(p) for p in paths] if paths else None)
+
+
+@app.command()
+def describe(
+    paths: List[Path] = PathsArg,
+    workdir: Optional[Path] = WorkdirOpt,
+    jobs: Optional[int] = JobsOpt,
+    alpha: Optional[float] = typer.Option(None, help="WKS variance factor for OWKS (sigma = alpha * delta)."),
+    alpha_from: Optional[Path] = typer.Option(None, help="Take alpha_opt from an optimize result "
+                                              "(W/optimize/<class>.json)."),
+    config: Optional[Path] = ConfigOpt,
+    sets: List[str] = SetOpt,
+) -> None:
+    """Write OWKS(s, e_1), its keypoints and the baseline signatures (WKS, HKS, SI-HKS, GPS) per mesh.
+
+    Also writes W/keypoints/<id>.ply (keypoints in red) and <id>.png (OWKS as colour, keypoints marked).
+    """
+    import json
+
+    from .errors import ConfigError
+
+    cfg = _config(config, sets, workdir=workdir, jobs=jobs)
+    if alpha is not None and alpha_from is not None:
+        raise ConfigError("--alpha and --alpha-from: give one of them")
+    if alpha_from is not None:
+        try:
+            alpha = float(json.loads(Path(alpha_from).read_text())["alpha_opt"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise ConfigError(f"{alpha_from}: not an optimize result with alpha_opt ({exc})") from None
+    alpha = cfg["wks"]["alpha"] if alpha is None else alpha
+    if not alpha > 0:
+        raise ConfigError(f"--alpha: expected > 0, got {alpha}")
+    meshes = discover(paths)
+    summary = Summary()
+    ids = [mid for mid, _ in meshes]
+    args = [(mid, str(p), str(cfg["workdir"]), cfg, alpha) for mid, p in meshes]
+    for outcomes in run_tasks(describe_task, args, jobs=cfg["jobs"], backend=cfg["backend"],
+                              scheduler=cfg["scheduler"], desc="describe"):
+        summary.add(outcomes)
+    failed = summary.failed_ids()
+    for mid in tqdm([m for m in ids if m not in failed], desc="keypoint files", unit="mesh"):
+        export_keypoints(Path(cfg["workdir"]), mid)
+    summary.print(_state["debug"])
+    typer.echo(f"alpha = {alpha:g}; keypoints in {Path(cfg['workdir']) / 'keypoints'}", err=True)
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command()
+def optimize(
+    dataset: Optional[List[Path]] = typer.Argument(None, help="Dataset folder (default: the config's dataset)."),
+    cls: Optional[List[str]] = typer.Option(None, "--class", help="Class to tune (repeatable)."),
+    all_classes: bool = typer.Option(False, "--all-classes", help="Tune every class."),
+    global_: bool = typer.Option(False, "--global", help="Tune one alpha for all classes jointly (mean class "
+                                 "fitness and the discriminative within/between ratio)."),
+    train_split: bool = typer.Option(False, "--train-split", help="Use only the training half of each class."),
+    workdir: Optional[Path] = WorkdirOpt,
+    jobs: Optional[int] = JobsOpt,
+    runs: Optional[int] = typer.Option(None, help="Repeated MPSO runs with seeds seed..seed+runs-1 (default 10)."),
+    config: Optional[Path] = ConfigOpt,
+    sets: List[str] = SetOpt,
+) -> None:
+    """Tune the WKS variance alpha with the modified particle swarm (paper section 3, SPEC 5)."""
+    from .errors import ConfigError
+    from .stages.optimize import GLOBAL
+
+    cfg = _config(config, sets, workdir=workdir, jobs=jobs, **{"mpso.runs": runs})
+    ds = _dataset(dataset, cfg)
+    targets = list(cls or []) + (ds.classes if all_classes else []) + (list(GLOBAL) if global_ else [])
+    if not targets:
+        raise ConfigError("optimize: name a --class, or give --all-classes or --global")
+    typer.echo(f"{len(ds.ids)} meshes, classes from {ds.rule}: {', '.join(ds.classes)}", err=True)
+    summary = Summary()
+    ds = pipeline.spectral(ds, cfg, summary)
+    pipeline.optimize(ds, cfg, summary, targets, "train" if train_split else "all")
+    summary.print(_state["debug"])
+    typer.echo(f"results in {Path(cfg['workdir']) / 'optimize'}", err=True)
+    if summary.failed_ids():
+        raise typer.Exit(1)
+
+
+@app.command()
+def retrieve(
+    dataset: Optional[List[Path]] = typer.Argument(None, help="Dataset folder (default: the config's dataset)."),
+    query: Optional[str] = typer.Option(None, help="Mesh id (or file) whose ranked list to print."),
+    top: Optional[int] = typer.Option(None, help="Length of the printed ranked list (default 6)."),
+    workdir: Optional[Path] = WorkdirOpt,
+    jobs: Optional[int] = JobsOpt,
+    config: Optional[Path] = ConfigOpt,
+    sets: List[str] = SetOpt,
+) -> None:
+    """Histogram every descriptor over shared bins and write the l1 dissimilarity matrices.
+
+    Uses the optimize results found in WORKDIR/optimize for the OWKS protocols (paper, global, multi-alpha).
+    """
+    from .stages.optimize import load_alphas
+    from .stages.retrieve import build_retrieval
+
+    cfg = _config(config, sets, workdir=workdir, jobs=jobs, **{"retrieval.top": top})
+    ds = _dataset(dataset, cfg)
+    summary = Summary()
+    ds = pipeline.spectral(ds, cfg, summary)
+    alphas = load_alphas(Path(cfg["workdir"]))
+    ds = pipeline.describe(ds, cfg, summary, alphas.get("global", cfg["wks"]["alpha"]))
+    path = build_retrieval(ds, Path(cfg["workdir"]), cfg, alphas)
+    summary.print(_state["debug"])
+    typer.echo(f"distances: {path}", err=True)
+    if query:
+        print_query(path, query, cfg["retrieval"]["top"])
+    if summary.failed_ids():
+        raise typer.Exit(1)
+
+
+@app.command()
+def evaluate(
+    workdir: Optional[Path] = WorkdirOpt,
+    config: Optional[Path] = ConfigOpt,
+    sets: List[str] = SetOpt,
+) -> None:
+    """SHREC metrics (NN, FT, ST, E, DCG), PR curves, embeddings and the report, from cached artefacts."""
+    from .stages.evaluate import evaluate as run_evaluate
+
+    cfg = _config(config, sets, workdir=workdir)
+    report = run_evaluate(Path(cfg["workdir"]))
+    typer.echo(report.read_text().split("## Retrieval (all shapes)")[0])
+    typer.echo(f"report: {report}", err=True)
+
+
+@app.command()
+def run(
+    config: Path = typer.Argument(..., help="YAML config, e.g. configs/demo.yaml."),
+    sets: List[str] = SetOpt,
+    jobs: Optional[int] = JobsOpt,
+) -> None:
+    """The whole SHREC-style run: laplacian, eigen, optimize, describe, retrieve, evaluate.
+
+    Every fresh artefact is reused; only what a changed parameter or input makes stale is rebuilt.
+    """
+    cfg = load_config(config, list(sets) + ([f"jobs={jobs}"] if jobs else []))
+    report = pipeline.run(cfg)
+    typer.echo(report.read_text().split("## Retrieval (all shapes)")[0])
+
+
+@app.command("demo-data")
+def demo_data(
+    out: Path = typer.Argument(..., help="Folder to write the meshes and demo.cla into."),
+    poses: int = typer.Option(4, help="Poses per class."),
+    resolution: int = typer.Option(64, help="Marching-cubes grid size (vertex count grows as its square)."),
+    seed: int = typer.Option(0, help="Seed of the poses."),
+) -> None:
+    """Generate the demo dataset: articulated watertight shapes of several classes in several poses."""
+    from .demo_data import generate_dataset
+
+    files = generate_dataset(out, poses=poses, resolution=resolution, seed=seed)
+    typer.echo(f"{len(files)} meshes in {out}", err=True)
 
 
 def main() -> None:

@@ -1,0 +1,48 @@
+"""A dataset: its meshes, their class labels (and the rule that gave them), and the train/test split."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError
+from .labels import infer_labels, read_cla, train_test_split
+from .mesh_io import discover
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Meshes in id order with labels; ``train``/``test`` are index arrays of the seeded per-class split."""
+
+    ids: list[str]
+    paths: list[Path]
+    labels: list[str]
+    rule: str
+    train: np.ndarray
+    test: np.ndarray
+
+    @property
+    def classes(self) -> list[str]:
+        return sorted(set(self.labels))
+
+    def members(self, cls: str, subset: str = "all") -> list[int]:
+        """Indices of the shapes of class ``cls`` in ``subset`` ("all", "train" or "test"), ascending."""
+        pool = {"all": range(len(self.ids)), "train": self.train, "test": self.test}[subset]
+        return [int(i) for i in pool if self.labels[i] == cls]
+
+
+def load_dataset(paths: list[str | Path], cla: str | Path | None, train_fraction: float, seed: int) -> Dataset:
+    """Discover meshes and label them: ``cla`` file if given, else a single ``*.cla`` in the (first) dataset
+    folder, else sub-folder names, else leading letters of the file names."""
+    meshes = discover(paths)
+    if cla is None and len(paths) == 1 and Path(paths[0]).is_dir():
+        found = sorted(Path(paths[0]).glob("*.cla"))
+        if len(found) > 1:
+            raise ConfigError(f"{paths[0]}: several .cla files ({', '.join(f.name for f in found)}); choose one with labels.cla")
+        cla = found[0] if found else None
+    ids = [mid for mid, _ in meshes]
+    labels, rule = infer_labels(ids, read_cla(cla) if cla is not None else None)
+    train, test = train_test_split(labels, train_fraction, seed)
+    return Dataset(ids, [p for _, p in meshes], list(labels), rule if cla is None else f"cla ({cla})", train, test)

@@ -1,0 +1,58 @@
+"""Files for people: keypoint PLY/PNG of a mesh and a query's ranked lists (table and TSV)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from .artefacts import read_artefact
+from .errors import ParameterError
+from .mesh_io import write_ply
+from .retrieval import ranked_list
+from .stages.common import mesh_dir
+
+
+def export_keypoints(workdir: Path, mesh_id: str) -> tuple[Path, Path]:
+    """``W/keypoints/<id>.ply`` (grey mesh, keypoints red) and ``<id>.png`` (OWKS colours, keypoints)."""
+    from . import figures
+
+    lap = read_artefact(mesh_dir(workdir, mesh_id) / "laplacian.h5", "laplacian")
+    art = read_artefact(mesh_dir(workdir, mesh_id) / "describe.h5", "describe")
+    kp = np.asarray(art["keypoints"], dtype=int)
+    colours = np.full((len(lap["V"]), 3), 190, dtype=np.uint8)
+    colours[kp] = (220, 20, 20)
+    base = Path(workdir) / "keypoints" / mesh_id
+    base.parent.mkdir(parents=True, exist_ok=True)
+    ply = base.with_suffix(".ply")
+    write_ply(ply, lap["V"], lap["F"], colours)
+    png = figures.keypoint_picture(lap["V"], lap["F"], art["owks"], kp, base.with_suffix(".png"),
+                                   f"{mesh_id}: OWKS(s, e1), alpha {art.attrs['info']['alpha']:.3g}, {len(kp)} keypoints")
+    return ply, png
+
+
+def print_query(distances: Path, query: str, top: int) -> Path:
+    """Print the ranked list of ``query`` for every descriptor (like the paper's Table 5) and write a TSV."""
+    art = read_artefact(distances, "retrieve", require=("ids", "labels", "D"))
+    ids, labels = list(art["ids"]), list(art["labels"])
+    q = query if query in ids else Path(query).with_suffix("").name
+    if q not in ids:
+        raise ParameterError(f"--query: {query!r} is not a mesh id of this dataset (e.g. {ids[0]!r})")
+    i = ids.index(q)
+    lines = ["descriptor\trank\tid\tlabel\tdistance\trelevant"]
+    typer.echo(f"query {q} (class {labels[i]}); * = same class")
+    width = max(len(n) for n in art["D"])
+    for name in sorted(art["D"], key=lambda n: (not n.startswith("owks"), n)):
+        idx, dist = ranked_list(art["D"][name], i, top)
+        cells = [f"{ids[j]}{'*' if labels[j] == labels[i] else ''}" for j in idx]
+        typer.echo(f"{name:<{width}}  " + "  ".join(f"{c:<12}" for c in cells))
+        lines += [f"{name}\t{r + 1}\t{ids[j]}\t{labels[j]}\t{d:.6g}\t{int(labels[j] == labels[i])}"
+                  for r, (j, d) in enumerate(zip(idx, dist))]
+    out = distances.parent / f"query_{q.replace('/', '_')}.tsv"
+    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, out)
+    typer.echo(f"ranked lists: {out}", err=True)
+    return out

@@ -1,0 +1,127 @@
+"""Objectives for tuning the WKS variance alpha: the paper's class fitness and a discriminative one.
+
+Both evaluate WKS at the first energy only, from cached squared eigenvectors, for a whole swarm at once:
+one (n, K) @ (K, S) product per shape and iteration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+from .histogram import shared_range, weighted_histogram
+from .wks import energy_grid, spectral_basis, wks_at_energy_batch
+
+
+@dataclass(frozen=True)
+class ShapeBasis:
+    """What the fitness needs of one shape.
+
+    phi2 : (n, K) float array, squared M-orthonormal eigenvectors without the null space
+    log_E : (K,) float array, log of the kept eigenvalues
+    energies : (M,) float array, the shape's energy grid (energies[0] = e_1)
+    delta : float, energy step, so sigma = alpha * delta
+    mass : (n,) float array, vertex areas (histogram weights)
+    """
+
+    phi2: np.ndarray
+    log_E: np.ndarray
+    energies: np.ndarray
+    delta: float
+    mass: np.ndarray
+
+    @property
+    def e1(self) -> float:
+        return float(self.energies[0])
+
+    @classmethod
+    def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray, n_energies: int = 100) -> "ShapeBasis":
+        log_E, phi2 = spectral_basis(evals, evecs)
+        energies, delta = energy_grid(log_E, n_energies)
+        return cls(phi2, log_E, energies, float(delta), np.asarray(mass, dtype=float))
+
+    def owks(self, alphas: np.ndarray) -> np.ndarray:
+        """WKS(., e_1) for each alpha: (n, S) for alphas of shape (S,)."""
+        return wks_at_energy_batch(self.phi2, self.log_E, self.e1, np.asarray(alphas, float) * self.delta)
+
+
+def mse(h1: np.ndarray, h2: np.ndarray) -> float:
+    """The paper's eq. (12): (1/b) sum_i (H_1(i) - H_2(i))^2."""
+    return float(np.mean((np.asarray(h1) - np.asarray(h2)) ** 2))
+
+
+def _pair_mse(v1, w1, v2, w2, bins: int, quantile: float, weighted: bool) -> float:
+    rng = shared_range([v1, v2], quantile)
+    return mse(weighted_histogram(v1, w1 if weighted else None, bins, rng),
+               weighted_histogram(v2, w2 if weighted else None, bins, rng))
+
+
+class ClassFitness:
+    """The paper's per-class fitness: mean MSE between the reference's histogram and each other member's.
+
+    Each pair's histograms share the bin range of the two shapes compared (SPEC 4). Callable on a swarm:
+    ``(S, 1)`` alphas in, ``(S,)`` fitness out.
+    """
+
+    def __init__(self, shapes: list[ShapeBasis], reference: int = 0, bins: int = 10, quantile: float = 0.99,
+                 weighted: bool = True):
+        if len(shapes) < 2:
+            raise ParameterError(f"shapes: the class fitness needs at least 2 shapes, got {len(shapes)}")
+        if not 0 <= reference < len(shapes):
+            raise ParameterError(f"reference: expected an index in 0..{len(shapes) - 1}, got {reference}")
+        self.shapes, self.reference = shapes, reference
+        self.bins, self.quantile, self.weighted = bins, quantile, weighted
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        alphas = np.asarray(X, float).reshape(len(X), -1)[:, 0]
+        values = [s.owks(alphas) for s in self.shapes]
+        ref = self.shapes[self.reference]
+        out = np.zeros(len(alphas))
+        others = [i for i in range(len(self.shapes)) if i != self.reference]
+        for j in range(len(alphas)):
+            out[j] = np.mean([
+                _pair_mse(values[self.reference][:, j], ref.mass, values[i][:, j], self.shapes[i].mass,
+                          self.bins, self.quantile, self.weighted)
+                for i in others])
+        return out
+
+
+class DiscriminativeFitness:
+    """Mean within-class MSE divided by mean between-class MSE over all pairs of the given shapes.
+
+    Histograms share the bin range of all shapes (SPEC 5). Lower is better; it cannot be won by flattening
+    every signature to a constant, unlike :class:`ClassFitness`.
+    """
+
+    def __init__(self, shapes: list[ShapeBasis], labels, bins: int = 10, quantile: float = 0.99,
+                 weighted: bool = True):
+        labels = np.asarray(labels)
+        if len(labels) != len(shapes):
+            raise ParameterError(f"labels: expected {len(shapes)} entries, got {len(labels)}")
+        same = labels[:, None] == labels[None, :]
+        iu = np.triu_indices(len(shapes), 1)
+        self.within, self.between = same[iu], ~same[iu]
+        if not self.within.any() or not self.between.any():
+            raise ParameterError("labels: the discriminative fitness needs two classes, one with >= 2 shapes")
+        self.shapes, self.iu = shapes, iu
+        self.bins, self.quantile, self.weighted = bins, quantile, weighted
+
+    def histograms(self, alphas: np.ndarray) -> np.ndarray:
+        """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes."""
+        values = [s.owks(alphas) for s in self.shapes]
+        H = np.zeros((len(alphas), len(self.shapes), self.bins))
+        for j in range(len(alphas)):
+            rng = shared_range([v[:, j] for v in values], self.quantile)
+            for i, (v, s) in enumerate(zip(values, self.shapes)):
+                H[j, i] = weighted_histogram(v[:, j], s.mass if self.weighted else None, self.bins, rng)
+        return H
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        alphas = np.asarray(X, float).reshape(len(X), -1)[:, 0]
+        H = self.histograms(alphas)
+        D = np.mean((H[:, :, None, :] - H[:, None, :, :]) ** 2, axis=-1)[:, self.iu[0], self.iu[1]]
+        between = D[:, self.between].mean(axis=1)
+        # All histograms identical gives 0/0: no discrimination at all, the ratio of a random descriptor.
+        return np.where(between > 0, D[:, self.within].mean(axis=1) / np.where(between > 0, between, 1), 1.0)

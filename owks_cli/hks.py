@@ -1,0 +1,141 @@
+"""Heat kernel signature (Sun et al. 2009) and its scale-invariant version (Bronstein and Kokkinos 2010).
+
+The heat kernel diagonal ``h(s, t) = sum_k exp(-lambda_k t) phi_k(s)^2`` runs over every eigenpair passed,
+lambda_0 included (as in both papers: the constant mode is what the heat tends to, and with it the
+tau-derivative of ``log h`` decays to 0 at large t, which SI-HKS's shift invariance needs). Only the time
+grid uses the nonzero eigenvalues E_1 <= ... <= E_K (SPEC 8).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import NumericalError, ParameterError, check_array
+from .wks import nonzero_spectrum
+
+LN10 = float(np.log(10.0))
+
+
+def _check_pairs(evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    nonzero_spectrum(evals)  # ascending, lambda_0 ~ 0 present
+    evals = np.asarray(evals, dtype=float)
+    evecs = check_array("evecs", evecs, ndim=2)
+    if evecs.shape[1] != evals.size:
+        raise ParameterError(f"evecs: expected {evals.size} columns (one per eigenvalue), got {evecs.shape[1]}")
+    return evals, evecs
+
+
+def _check_times(times: np.ndarray) -> np.ndarray:
+    times = check_array("times", times, ndim=1).astype(float, copy=False)
+    if times.size == 0 or np.any(times <= 0):
+        raise ParameterError("times: expected a non-empty array of values > 0")
+    return times
+
+
+def hks_times(evals: np.ndarray, n_times: int = 100) -> np.ndarray:
+    """Sun et al.'s times: ``n_times`` log-spaced values in ``[4 ln 10 / E_K, 4 ln 10 / E_1]``.
+
+    Parameters
+    ----------
+    evals : (k,) float array, ascending, lambda_0 included
+    n_times : int, >= 1
+
+    Returns
+    -------
+    (T,) float array, ascending, > 0
+    """
+    if isinstance(n_times, bool) or not isinstance(n_times, (int, np.integer)) or n_times < 1:
+        raise ParameterError(f"n_times: expected an integer >= 1, got {n_times!r}")
+    keep = nonzero_spectrum(evals)
+    E = np.asarray(evals, dtype=float)[keep]
+    return np.geomspace(4 * LN10 / E[-1], 4 * LN10 / E[0], n_times)
+
+
+def hks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray, scaled: bool = True) -> np.ndarray:
+    """HKS ``h(s, t) = sum_k exp(-lambda_k t) phi_k(s)^2``, divided by the heat trace ``sum_k exp(-lambda_k t)``.
+
+    Parameters
+    ----------
+    evals : (k,) float array, ascending, lambda_0 included
+    evecs : (n, k) float array, M-orthonormal
+    times : (T,) float array, > 0
+    scaled : bool
+        True (default): Sun et al.'s scaling by the heat trace, so the area-weighted mean over a
+        unit-area surface is 1. False: the raw diagonal h, whose area-weighted sum is the heat trace.
+
+    Returns
+    -------
+    (n, T) float array, > 0
+    """
+    evals, evecs = _check_pairs(evals, evecs)
+    times = _check_times(times)
+    W = np.exp(-np.outer(evals, times))
+    H = (evecs**2) @ W
+    return H / W.sum(axis=0) if scaled else H
+
+
+def sihks(
+    evals: np.ndarray,
+    evecs: np.ndarray,
+    base: float = 2.0,
+    tau_range: tuple[float, float] = (-24.0, 8.0),
+    tau_step: float = 1.0 / 16.0,
+    n_freqs: int = 6,
+) -> np.ndarray:
+    """Scale-invariant HKS: ``|FFT|`` of ``d/dtau log h(s, base**tau)``, its first ``n_freqs`` frequencies.
+
+    Scaling the surface by c multiplies h by 1/c^2 and shifts it by ``2 log_base(c)`` in tau; the log
+    and the derivative remove the factor, the FFT magnitude the shift (Bronstein and Kokkinos 2010).
+    The shift is exact only while the signal stays inside the window, so the defaults differ from
+    the paper's (base 2, tau in [1, 25] by 1/16, 6 frequencies), which suit its un-normalised meshes:
+    here base 2, tau in [-24, 8] by 1/16 (513 times, t from 6e-8 to 256). On a unit-area mesh with
+    k = 300 (E_K ~ 4e3 by Weyl's law, E_1 ~ 1 to 30) the derivative is negligible at both ends, with
+    about 5 octaves (scale factors up to ~5) to spare either side.
+
+    Parameters
+    ----------
+    evals : (k,) float array, ascending, lambda_0 included
+    evecs : (n, k) float array, M-orthonormal
+    base : float, > 1
+    tau_range : (float, float), tau_min < tau_max
+    tau_step : float, > 0
+    n_freqs : int
+        Number of frequencies kept, the zero frequency first.
+
+    Returns
+    -------
+    (n, n_freqs) float array, >= 0
+        ``|sum_j d_j exp(-2 pi i f j / N)| * tau_step`` for f = 0 .. n_freqs - 1, with the N forward
+        differences ``d_j = (log h_{j+1} - log h_j) / tau_step``: the step factors make it approximate
+        the continuous transform, whatever the sampling.
+
+    Raises
+    ------
+    NumericalError
+        When h is 0 at some vertex (every eigenvector vanishes there).
+    """
+    evals, evecs = _check_pairs(evals, evecs)
+    base, tau_step = float(base), float(tau_step)
+    if not (np.isfinite(base) and base > 1):
+        raise ParameterError(f"base: expected a finite value > 1, got {base}")
+    if not (np.isfinite(tau_step) and tau_step > 0):
+        raise ParameterError(f"tau_step: expected a finite value > 0, got {tau_step}")
+    try:
+        lo, hi = (float(x) for x in tau_range)
+    except (TypeError, ValueError):
+        raise ParameterError(f"tau_range: expected a pair (tau_min, tau_max), got {tau_range!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ParameterError(f"tau_range: expected finite (tau_min, tau_max) with tau_min < tau_max, got {tau_range}")
+    taus = np.arange(lo, hi + 0.5 * tau_step, tau_step)
+    if taus.size < 3:
+        raise ParameterError(f"tau_step: expected at most (tau_max - tau_min) / 2 = {(hi - lo) / 2}, got {tau_step}")
+    n_avail = (taus.size - 1) // 2 + 1
+    if isinstance(n_freqs, bool) or not isinstance(n_freqs, (int, np.integer)) or not 1 <= n_freqs <= n_avail:
+        raise ParameterError(f"n_freqs: expected an integer in [1, {n_avail}], got {n_freqs!r}")
+    # With lambda_0 ~ 0 present h >= phi_0(s)^2 at every t, so only a vertex where all modes vanish gives 0.
+    H = hks(evals, evecs, base**taus, scaled=False)
+    if not np.all(H > 0):
+        bad = int(np.sum(~np.all(H > 0, axis=1)))
+        raise NumericalError(f"sihks: the heat kernel diagonal is 0 at {bad} vertices (every eigenvector vanishes there)")
+    d = np.diff(np.log(H), axis=1) / tau_step
+    return np.abs(np.fft.rfft(d, axis=1)[:, :n_freqs]) * tau_step

@@ -1,0 +1,114 @@
+"""The stage graph behind the commands and ``owks run``: dataset-level steps over per-mesh tasks.
+
+Meshes that fail a stage are reported and left out of the later stages; the rest completes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from .batch import Summary
+from .dataset import Dataset, load_dataset
+from .errors import ConfigError, OwksError
+from .parallel import run_tasks
+from .stages.common import Outcome
+from .stages.describe import STANDARD_ALPHA, describe_task
+from .stages.evaluate import evaluate
+from .stages.optimize import GLOBAL, optimize_target
+from .stages.retrieve import build_retrieval
+from .stages.spectral import spectral_task
+
+
+def dataset_from(cfg: dict, paths: list | None = None) -> Dataset:
+    paths = paths or ([cfg["dataset"]] if cfg["dataset"] else None)
+    if not paths:
+        raise ConfigError("dataset: no dataset given (set dataset in the config or pass a folder)")
+    return load_dataset(paths, cfg["labels"]["cla"], cfg["split"]["train_fraction"], cfg["split"]["seed"])
+
+
+def without(ds: Dataset, failed: set[str]) -> Dataset:
+    """The dataset less the shapes that failed, split indices remapped."""
+    if not failed:
+        return ds
+    keep = [i for i, m in enumerate(ds.ids) if m not in failed]
+    remap = {old: new for new, old in enumerate(keep)}
+    return dataclasses.replace(
+        ds, ids=[ds.ids[i] for i in keep], paths=[ds.paths[i] for i in keep], labels=[ds.labels[i] for i in keep],
+        train=np.array([remap[i] for i in ds.train if i in remap], dtype=int),
+        test=np.array([remap[i] for i in ds.test if i in remap], dtype=int))
+
+
+def _per_mesh(ds: Dataset, cfg: dict, summary: Summary, func, extra: tuple, desc: str) -> Dataset:
+    args = [(mid, str(p), cfg["workdir"], cfg, *extra) for mid, p in zip(ds.ids, ds.paths)]
+    before = summary.failed_ids()
+    for outcomes in run_tasks(func, args, jobs=cfg["jobs"], backend=cfg["backend"], scheduler=cfg["scheduler"],
+                              desc=desc):
+        summary.add(outcomes)
+    return without(ds, summary.failed_ids() - before)
+
+
+def spectral(ds: Dataset, cfg: dict, summary: Summary) -> Dataset:
+    return _per_mesh(ds, cfg, summary, spectral_task, ("eigen",), "eigen")
+
+
+def describe(ds: Dataset, cfg: dict, summary: Summary, alpha: float) -> Dataset:
+    return _per_mesh(ds, cfg, summary, describe_task, (float(alpha),), "describe")
+
+
+def optimize(ds: Dataset, cfg: dict, summary: Summary, targets: list[str], subset: str) -> dict[str, dict]:
+    """Run MPSO for each target (class names, ``global``, ``global-discriminative``), reporting failures."""
+    results = {}
+    for target in targets:
+        t0 = time.perf_counter()
+        try:
+            res = optimize_target(ds, Path(cfg["workdir"]), cfg, target, subset)
+        except OwksError as exc:
+            summary.add([Outcome(target, "optimize", "failed", time.perf_counter() - t0, str(exc))])
+            continue
+        results[target] = res
+        out = Outcome(target, "optimize", "reused" if res["reused"] else "built", time.perf_counter() - t0)
+        if any(res["on_bound"]):
+            out.notes.append(f"alpha_opt on a bound of {res['bounds']} in {sum(res['on_bound'])} of "
+                             f"{len(res['on_bound'])} runs: the fitness prefers the edge of the search range")
+        if any(res["flat_fitness"]):
+            out.notes.append("fitness constant over every evaluated alpha (identical shapes?): first best returned")
+        typer.echo(f"  {target}: alpha_opt {res['alpha_opt']:.3f} +- {res['alpha_std']:.3f}, fitness "
+                   f"{res['fitness']:.4g} (at alpha 7: {res['fitness_at_default_alpha']:.4g})", err=True)
+        summary.add([out])
+    return results
+
+
+def run(cfg: dict) -> Path:
+    """laplacian -> eigen -> optimize -> describe -> retrieve -> evaluate; returns the report's path."""
+    summary = Summary()
+    times: dict[str, float] = {}
+    t = time.perf_counter()
+    ds = dataset_from(cfg)
+    typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}); "
+               f"train {len(ds.train)} / test {len(ds.test)}", err=True)
+    ds = spectral(ds, cfg, summary)
+    times["laplacian+eigen"] = time.perf_counter() - t
+    t = time.perf_counter()
+    results = optimize(ds, cfg, summary, ds.classes + list(GLOBAL), "train")
+    times["optimize"] = time.perf_counter() - t
+    t = time.perf_counter()
+    alpha = results.get("global", {}).get("alpha_opt", STANDARD_ALPHA)
+    ds = describe(ds, cfg, summary, alpha)
+    times["describe"] = time.perf_counter() - t
+    t = time.perf_counter()
+    build_retrieval(ds, Path(cfg["workdir"]), cfg, {k: v["alpha_opt"] for k, v in results.items()})
+    times["retrieve"] = time.perf_counter() - t
+    t = time.perf_counter()
+    report = evaluate(Path(cfg["workdir"]))
+    times["evaluate"] = time.perf_counter() - t
+    summary.print()
+    typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()), err=True)
+    typer.echo(f"report: {report}", err=True)
+    if summary.failed_ids():
+        raise typer.Exit(1)
+    return report

@@ -1,0 +1,70 @@
+"""The describe stage of one mesh: ``W/meshes/<id>/describe.h5``.
+
+Holds the per-vertex signatures every retrieval descriptor is built from: OWKS at the alpha used, WKS at
+alpha = 7 (first energy and all M energies), HKS, SI-HKS, the GPS pair distances, and the OWKS keypoints.
+Histograms need a bin range shared by the collection, so they are made by the retrieve stage.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..artefacts import make_key
+from ..fitness import ShapeBasis
+from ..gps import gps_embedding, gps_pair_distances
+from ..hks import hks, hks_times, sihks
+from ..keypoints import local_maxima
+from ..wks import wks
+from .common import Outcome, ensure, guarded, mesh_dir
+from .spectral import ensure_spectral, load_eigen
+
+STANDARD_ALPHA = 7.0
+DESCRIBE_DATA = ("owks", "keypoints", "wks7", "wks_multiscale", "hks", "sihks", "gps_distances", "mass")
+
+
+def describe_params(cfg: dict, alpha: float) -> dict:
+    b = cfg["baselines"]
+    return {"alpha": float(alpha), "n_energies": cfg["wks"]["n_energies"], "hks_times": b["hks_times"],
+            "sihks_frequencies": b["sihks_frequencies"], "gps_components": b["gps_components"],
+            "gps_pairs": b["gps_pairs"], "seed": b["seed"]}
+
+
+def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
+    """Every per-vertex signature of one shape from its eigenpairs (see the module docstring)."""
+    evals, evecs, mass = eig["evals"], eig["evecs"], eig["mass"]
+    basis = ShapeBasis.from_eigen(evals, evecs, mass, p["n_energies"])
+    first = basis.owks(np.array([p["alpha"], STANDARD_ALPHA]))
+    energies = basis.energies
+    owks = first[:, 0]
+    data = {
+        "owks": owks,
+        "keypoints": local_maxima(owks, eig["F"]),
+        "wks7": first[:, 1],
+        "wks_multiscale": wks(basis.phi2, basis.log_E, energies, STANDARD_ALPHA * basis.delta).astype(np.float32),
+        "hks": hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32),
+        "sihks": sihks(evals, evecs, n_freqs=p["sihks_frequencies"]).astype(np.float32),
+        "gps_distances": gps_pair_distances(gps_embedding(evals, evecs, p["gps_components"]), mass,
+                                            p["gps_pairs"], seed=p["seed"]).astype(np.float32),
+        "mass": mass,
+    }
+    info = {"alpha": p["alpha"], "sigma": p["alpha"] * basis.delta, "delta": basis.delta, "e1": basis.e1,
+            "energies": [float(energies[0]), float(energies[-1])], "n_keypoints": int(data["keypoints"].size)}
+    return data, info
+
+
+def ensure_describe(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, alpha: float,
+                    outcomes: list[Outcome]) -> None:
+    ensure_spectral(mesh_id, mesh_path, workdir, cfg, outcomes)
+    eig = load_eigen(workdir, mesh_id)
+    p = describe_params(cfg, alpha)
+    key = make_key("describe", p, parents=[eig["eigen_key"]])
+    ensure(mesh_dir(workdir, mesh_id) / "describe.h5", "describe", key, lambda: signatures(eig, p), p,
+           outcomes, mesh_id)
+
+
+def describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha: float) -> list[Outcome]:
+    """Picklable per-mesh entry point for the batch runner."""
+    return guarded("describe", mesh_id,
+                   lambda out: ensure_describe(mesh_id, Path(mesh_path), Path(workdir), cfg, alpha, out))

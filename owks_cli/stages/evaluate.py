@@ -1,0 +1,142 @@
+"""The evaluate stage: SHREC metrics, PR curves, embeddings, scatter and MPSO tables, and ``report.md``.
+
+Works from cached artefacts only (``distances.h5``, ``optimize/*``, ``describe.h5``): no eigenpair is
+computed here. Every metric is reported on the test split (the shapes no optimiser saw) and on all shapes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .. import figures
+from ..artefacts import read_artefact
+from ..embedding import classical_mds
+from ..errors import ArtefactError
+from ..metrics import pr_curve, retrieval_metrics
+from ..retrieval import pairwise_distances, scatter
+from .common import mesh_dir
+
+METRICS = ("NN", "FT", "ST", "E", "DCG")
+
+#: SPEC 10: the paper's SHREC'15 figures, printed beside ours and labelled as the paper's.
+PAPER = {
+    "WKS (plain)": (0.134, 0.074, 0.137, 0.083, 0.408),
+    "FVF-HKS": (0.960, 0.725, 0.809, 0.644, 0.913),
+    "OWKS (paper)": (0.969, 0.732, 0.810, 0.656, 0.936),
+    "SV-LSF (best SHREC'15 run)": (1.000, 0.997, 1.000, 0.836, 1.000),
+}
+PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15.93}
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _table(rows: dict[str, dict], title: str) -> str:
+    out = [f"| {title} | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
+    for name, m in rows.items():
+        out.append(f"| {name} | " + " | ".join(f"{m[k]:.3f}" for k in METRICS) + " |")
+    return "\n".join(out)
+
+
+def evaluate(workdir: Path) -> Path:
+    """Write ``W/evaluation/`` from the cached artefacts; returns the report's path."""
+    workdir = Path(workdir)
+    art = read_artefact(workdir / "retrieval" / "distances.h5", "retrieve", require=("ids", "labels", "D", "test"))
+    out = workdir / "evaluation"
+    out.mkdir(parents=True, exist_ok=True)
+    ids, labels = list(art["ids"]), np.asarray(art["labels"])
+    test = np.asarray(art["test"], dtype=int)
+    D = art["D"]
+    names = sorted(D, key=lambda n: (not n.startswith("owks"), n))
+    on_test, on_all, curves = {}, {}, {}
+    for name in names:
+        Dt = D[name][np.ix_(test, test)]
+        on_test[name] = retrieval_metrics(Dt, labels[test])
+        on_all[name] = retrieval_metrics(D[name], labels)
+        curves[name] = pr_curve(Dt, labels[test])
+    _write(out / "metrics.json", json.dumps({n: {k: on_test[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
+    _write(out / "metrics_all.json", json.dumps({n: {k: on_all[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
+    figures.pr_curves(curves, out / "pr_curves.png", title=f"test split, {len(test)} shapes")
+
+    # Fig. 8: shapes embedded by their dissimilarities, standard WKS against the OWKS protocols.
+    panels = {n: classical_mds(D[n]) for n in names if n == "wks" or n.startswith("owks-")}
+    figures.embedding_plot(panels, labels, out / "mds_shapes.png", "classical MDS of shape dissimilarities")
+
+    # Table 4: extra- and intra-class scatter of every class.
+    scatter_rows = ["| class | descriptor | extra-class | intra-class | ratio |", "|---|---|---|---|---|"]
+    for c in sorted(set(labels.tolist())):
+        if (labels == c).sum() < 2:
+            continue
+        for n in panels:
+            extra, intra = scatter(D[n], labels, c)
+            scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
+
+    kp_png = _keypoint_figures(workdir, ids, labels, out)
+    opt_md = _optimize_tables(workdir, out)
+    report = [
+        "# owks evaluation report", "",
+        f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on the test split ({len(test)} shapes, "
+        "never seen by the optimiser) unless stated. `owks-paper` describes each shape with the alpha tuned for "
+        "its own class: it uses the query's label (leakage), as the paper does.", "",
+        "## Retrieval (test split)", "", _table(on_test, "descriptor"), "",
+        "## Retrieval (all shapes)", "", _table(on_all, "descriptor"), "",
+        "## The paper's figures (SHREC'15, 1200 shapes; the paper's numbers, not ours)", "",
+        _table({k: dict(zip(METRICS, v)) for k, v in PAPER.items()}, "method (paper)"), "",
+        "![precision-recall](pr_curves.png)", "",
+        "## Embeddings", "", "![MDS of shapes](mds_shapes.png)", "",
+        *( [f"![keypoints]({kp_png.name})", ""] if kp_png else []),
+        "## Intra- and extra-class scatter (like the paper's Table 4)", "", "\n".join(scatter_rows), "",
+        opt_md,
+    ]
+    _write(out / "report.md", "\n".join(report) + "\n")
+    return out / "report.md"
+
+
+def _keypoint_figures(workdir: Path, ids: list[str], labels: np.ndarray, out: Path) -> Path | None:
+    """Fig. 7c/d: MDS of the keypoints of one class's shapes by their multi-scale WKS; Fig. 7 top."""
+    cls = sorted(set(labels.tolist()))[0]
+    members = [ids[i] for i in range(len(ids)) if labels[i] == cls]
+    vectors, owner = [], []
+    for mid in members:
+        try:
+            art = read_artefact(mesh_dir(workdir, mid) / "describe.h5", "describe")
+        except ArtefactError:
+            continue
+        kp = np.asarray(art["keypoints"], dtype=int)
+        vectors.append(np.asarray(art["wks_multiscale"])[kp])
+        owner += [mid] * len(kp)
+    if sum(len(v) for v in vectors) < 3:
+        return None
+    X = np.concatenate(vectors)
+    Y = classical_mds(pairwise_distances(X, "l1"))
+    path = figures.embedding_plot({f"{cls}: keypoints by multi-scale WKS": Y}, owner, out / "mds_keypoints.png")
+    lap = read_artefact(mesh_dir(workdir, members[0]) / "laplacian.h5", "laplacian")
+    art = read_artefact(mesh_dir(workdir, members[0]) / "describe.h5", "describe")
+    figures.keypoint_picture(lap["V"], lap["F"], art["owks"], np.asarray(art["keypoints"], int),
+                             out / "keypoints.png", f"{members[0]}: OWKS(s, e1), {len(art['keypoints'])} keypoints")
+    return path
+
+
+def _optimize_tables(workdir: Path, out: Path) -> str:
+    """Table 3 (fitness at alpha = 7, mean fitness, mean alpha) and the traces of Fig. 7a/b."""
+    rows = ["## MPSO (like the paper's Table 3)", "",
+            "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | runs on a bound | paper alpha |",
+            "|---|---|---|---|---|---|---|"]
+    found = False
+    for f in sorted((workdir / "optimize").glob("*.json")):
+        s = json.loads(f.read_text())
+        found = True
+        trace = read_artefact(workdir / "optimize" / f"{f.stem}.h5", "optimize")
+        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], f.stem, out / f"mpso_{f.stem}.png")
+        paper = PAPER_ALPHA.get(f.stem)
+        rows.append(f"| [{f.stem}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
+                    f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
+                    f"{sum(s['on_bound'])}/{len(s['on_bound'])} | {paper if paper else '-'} |")
+    return "\n".join(rows) + "\n" if found else ""

@@ -1,0 +1,142 @@
+"""The optimize stage: MPSO over alpha per class and globally, ``W/optimize/<name>.h5`` and ``.json``.
+
+Per class (the paper): the class fitness of the reference shape against the other members. Globally: one
+alpha for all training shapes, with either the mean class fitness (``global``) or the discriminative
+ratio of within- to between-class MSE (``global-discriminative``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..artefacts import artefact_key, make_key, read_artefact, write_artefact
+from ..dataset import Dataset
+from ..errors import ParameterError
+from ..fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
+from ..mpso import MPSOParams, mpso_runs, summarize_runs
+from .describe import STANDARD_ALPHA
+from .spectral import load_eigen
+
+GLOBAL = ("global", "global-discriminative")
+
+
+class MeanClassFitness:
+    """Mean of the class fitness over several classes (the ``global`` objective of SPEC 6)."""
+
+    def __init__(self, parts: list[ClassFitness]):
+        self.parts = parts
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        return np.mean([f(X) for f in self.parts], axis=0)
+
+
+def mpso_params(cfg: dict) -> MPSOParams:
+    m = cfg["mpso"]
+    return MPSOParams(swarm_size=m["swarm_size"], iterations=m["iterations"], w_max=m["w_max"], w_min=m["w_min"],
+                      c1=m["c1"], c2=m["c2"], bounds=tuple(m["bounds"]), velocity_clamp=m["velocity_clamp"])
+
+
+def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> tuple[list[ShapeBasis], list[str]]:
+    eigs = [load_eigen(workdir, ds.ids[i]) for i in idx]
+    return ([ShapeBasis.from_eigen(e["evals"], e["evecs"], e["mass"], cfg["wks"]["n_energies"]) for e in eigs],
+            [e["eigen_key"] for e in eigs])
+
+
+def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str) -> dict:
+    """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
+
+    Returns the JSON summary written to ``W/optimize/<target>.json``.
+    """
+    h = cfg["histogram"]
+    fit_opts = {"bins": h["bins"], "quantile": h["quantile"], "weighted": h["weighted"]}
+    if target in GLOBAL:
+        idx = [i for c in ds.classes for i in ds.members(c, subset)]
+    else:
+        if target not in ds.classes:
+            raise ParameterError(f"--class: no class {target!r} in the dataset (classes: {', '.join(ds.classes)})")
+        idx = ds.members(target, subset)
+        if len(idx) < 2:
+            raise ParameterError(f"class {target!r}: needs at least 2 shapes in the {subset} set, has {len(idx)}")
+    m = cfg["mpso"]
+    seeds = [m["seed"] + r for r in range(m["runs"])]
+    params = {"mpso": m, "fitness": fit_opts, "n_energies": cfg["wks"]["n_energies"], "target": target,
+              "subset": subset, "members": [ds.ids[i] for i in idx], "seeds": seeds}
+    folder = workdir / "optimize"
+    h5_path, json_path = folder / f"{target}.h5", folder / f"{target}.json"
+    bases, eig_keys = _bases(ds, workdir, idx, cfg)
+    key = make_key("optimize", params, parents=eig_keys)
+    if artefact_key(h5_path, "optimize") == key and json_path.exists():
+        summary = json.loads(json_path.read_text())
+        if summary.get("key") == key:
+            summary["reused"] = True
+            return summary
+    if target == "global":
+        parts = []
+        for c in ds.classes:
+            members = [j for j, i in enumerate(idx) if ds.labels[i] == c]
+            if len(members) >= 2:
+                parts.append(ClassFitness([bases[j] for j in members], 0, **fit_opts))
+        fitness = MeanClassFitness(parts)
+    elif target == "global-discriminative":
+        fitness = DiscriminativeFitness(bases, [ds.labels[i] for i in idx], **fit_opts)
+    else:
+        fitness = ClassFitness(bases, 0, **fit_opts)
+    t0 = time.perf_counter()
+    runs = mpso_runs(fitness, mpso_params(cfg), seeds, dim=1, vectorized=True)
+    seconds = time.perf_counter() - t0
+    s = summarize_runs(runs)
+    at_default = float(fitness(np.array([[STANDARD_ALPHA]]))[0])
+    summary = {
+        "target": target,
+        "objective": {"global": "mean class fitness", "global-discriminative": "within/between MSE ratio"}.get(
+            target, "class fitness (reference vs members)"),
+        "alpha_opt": float(s["mean_position"][0]),
+        "alpha_std": float(s["std_position"][0]),
+        "alpha_runs": [float(r.best_position[0]) for r in runs],
+        "fitness": float(s["mean_fitness"]),
+        "fitness_std": float(s["std_fitness"]),
+        "fitness_runs": [float(r.best_fitness) for r in runs],
+        "fitness_at_default_alpha": at_default,
+        "default_alpha": STANDARD_ALPHA,
+        "on_bound": [bool(r.on_bound) for r in runs],
+        "flat_fitness": [bool(r.all_equal) for r in runs],
+        "seeds": seeds,
+        "members": params["members"],
+        "reference": params["members"][0],
+        "subset": subset,
+        "bounds": m["bounds"],
+        "seconds": round(seconds, 3),
+        "evaluations": int(sum(r.n_evaluations for r in runs)),
+        "key": key,
+    }
+    datasets = {
+        "gbest": np.stack([r.gbest_history[:, 0] for r in runs]),
+        "best_fitness": np.stack([r.best_fitness_history for r in runs]),
+        "positions": np.stack([r.positions[:, :, 0] for r in runs]),
+        "fitness": np.stack([r.fitness for r in runs]),
+        "seeds": np.array(seeds),
+    }
+    write_artefact(h5_path, "optimize", key, datasets, params=params, info={k: v for k, v in summary.items()
+                                                                              if k != "members"})
+    tmp = json_path.with_name(f".{json_path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    os.replace(tmp, json_path)
+    summary["reused"] = False
+    return summary
+
+
+def load_alphas(workdir: Path) -> dict[str, float]:
+    """alpha_opt of every optimisation result in ``W/optimize`` (class names and the global targets)."""
+    out = {}
+    for f in sorted((Path(workdir) / "optimize").glob("*.json")):
+        out[f.stem] = float(json.loads(f.read_text())["alpha_opt"])
+    return out
+
+
+def load_traces(workdir: Path, target: str) -> dict:
+    return read_artefact(Path(workdir) / "optimize" / f"{target}.h5", "optimize", require=("gbest", "best_fitness"))

@@ -1,0 +1,104 @@
+"""The retrieve stage: descriptors of every shape over shared bin ranges, and their distance matrices.
+
+``W/retrieval/distances.h5`` holds, per descriptor name, the histogram matrix ``X/<name>`` (N, b * c) and
+the dissimilarity matrix ``D/<name>`` (N, N), with ``ids``, ``labels``, ``train`` and ``test``.
+
+Descriptors: the baselines ``wks`` (alpha = 7 at e_1), ``wks-multiscale``, ``hks``, ``hks-multiscale``,
+``sihks``, ``gps``; ``owks`` at the alpha ``describe`` used; and the protocols of SPEC 6 when their
+optimisation results exist: ``owks-paper`` (each shape with its own class's alpha), ``owks-global``,
+``owks-global-discriminative`` and ``owks-multi-alpha`` (every class's alpha, concatenated).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import numpy as np
+from tqdm import tqdm
+
+from ..artefacts import artefact_key, make_key, read_artefact, write_artefact
+from ..dataset import Dataset
+from ..fitness import ShapeBasis
+from ..histogram import shared_range, weighted_histogram
+from ..retrieval import pairwise_distances
+from .describe import DESCRIBE_DATA
+from .common import mesh_dir
+from .spectral import load_eigen
+
+#: Values per shape and column pooled to find the shared bin range (a deterministic stride sample).
+RANGE_SAMPLE = 4096
+
+
+def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> dict[str, object]:
+    """Per protocol, either one alpha for everyone, a per-shape list, or the list of every class's alpha."""
+    out: dict[str, object] = {}
+    if all(c in alphas for c in ds.classes):
+        out["owks-paper"] = [alphas[c] for c in ds.labels]
+        out["owks-multi-alpha"] = [alphas[c] for c in ds.classes]
+    for g in ("global", "global-discriminative"):
+        if g in alphas:
+            out[f"owks-{g}"] = alphas[g]
+    return out
+
+
+def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]) -> tuple[np.ndarray, list]:
+    """Vertex areas (n,) and the (descriptor, values (n, c) or (p, 1), per-vertex?) triples of shape i."""
+    art = read_artefact(mesh_dir(workdir, ds.ids[i]) / "describe.h5", "describe", require=DESCRIBE_DATA)
+    cols = [("owks", art["owks"][:, None], True),
+            ("wks", art["wks7"][:, None], True),
+            ("wks-multiscale", art["wks_multiscale"], True),
+            ("hks", art["hks"][:, :1], True),
+            ("hks-multiscale", art["hks"], True),
+            ("sihks", art["sihks"], True),
+            ("gps", art["gps_distances"][:, None], False)]
+    if protocols:
+        eig = load_eigen(workdir, ds.ids[i])
+        basis = ShapeBasis.from_eigen(eig["evals"], eig["evecs"], eig["mass"], art.attrs["params"]["n_energies"])
+        for name, a in protocols.items():
+            alpha = a[i] if name == "owks-paper" else a
+            cols.append((name, basis.owks(np.atleast_1d(np.asarray(alpha, float))), True))
+    return art["mass"], cols
+
+
+def retrieval_key(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float]) -> str:
+    parents = [artefact_key(mesh_dir(workdir, mid) / "describe.h5", "describe") or "missing" for mid in ds.ids]
+    params = {"histogram": cfg["histogram"], "metric": cfg["retrieval"]["metric"], "ids": ds.ids,
+              "labels": ds.labels, "alphas": alphas, "split": cfg["split"], "gps_bins": cfg["baselines"]["gps_bins"]}
+    return make_key("retrieve", params, parents=parents)
+
+
+def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float], progress: bool = True) -> Path:
+    """Compute every descriptor's histograms and distances; reuse ``distances.h5`` when its key matches."""
+    path = Path(workdir) / "retrieval" / "distances.h5"
+    key = retrieval_key(ds, workdir, cfg, alphas)
+    if artefact_key(path, "retrieve") == key:
+        return path
+    h = cfg["histogram"]
+    protocols = _protocol_alphas(ds, alphas)
+    # Pass 1: pooled samples of every column, for the bin ranges shared by the collection.
+    samples: dict[str, list[list[np.ndarray]]] = {}
+    for i in tqdm(range(len(ds.ids)), desc="ranges", unit="mesh", disable=not progress):
+        for name, vals, _ in _columns(ds, workdir, i, protocols)[1]:
+            step = max(1, len(vals) // RANGE_SAMPLE)
+            cols = samples.setdefault(name, [[] for _ in range(vals.shape[1])])
+            for c in range(vals.shape[1]):
+                cols[c].append(np.asarray(vals[::step, c], float))
+    ranges = {name: [shared_range(col, h["quantile"]) for col in cols] for name, cols in samples.items()}
+    # Pass 2: histograms over those ranges.
+    rows: dict[str, list[np.ndarray]] = {name: [] for name in ranges}
+    for i in tqdm(range(len(ds.ids)), desc="histograms", unit="mesh", disable=not progress):
+        mass, cols = _columns(ds, workdir, i, protocols)
+        for name, vals, per_vertex in cols:
+            bins = h["bins"] if per_vertex else cfg["baselines"]["gps_bins"]
+            w = mass if (per_vertex and h["weighted"]) else None
+            rows[name].append(np.concatenate([weighted_histogram(vals[:, c], w, bins, ranges[name][c])
+                                              for c in range(vals.shape[1])]))
+    datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
+    for name, r in rows.items():
+        X = np.stack(r)
+        datasets[f"X/{name}"] = X
+        datasets[f"D/{name}"] = pairwise_distances(X, cfg["retrieval"]["metric"])
+        datasets[f"range/{name}"] = np.array(ranges[name])
+    info = {"descriptors": sorted(rows), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols)}
+    write_artefact(path, "retrieve", key, datasets, params={"histogram": h, "metric": cfg["retrieval"]["metric"]},
+                   info=info)
+    return path

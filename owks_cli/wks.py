@@ -1,0 +1,238 @@
+"""Wave kernel signature (Aubry et al. 2011) on the paper's energy grid, and OWKS = WKS at the first energy.
+
+Conventions (SPEC 3): eigenpairs of a unit-area mesh, ascending, M-orthonormal, lambda_0 ~ 0 included in
+the input and dropped here; ``delta = (e_max - e_min) / M`` (the paper's, not Aubry's ``/(M - 1)``);
+``sigma = alpha * delta``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ParameterError, check_array
+
+
+def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
+    """Mask of the eigenvalues kept by every spectral descriptor: ``lambda > rel_eps * lambda_max``.
+
+    Parameters
+    ----------
+    evals : (k,) float array, ascending, ``evals[0]`` = lambda_0 ~ 0
+    rel_eps : float
+        Eigenvalues at or below ``rel_eps * max(evals)`` count as zero (one per connected component).
+
+    Returns
+    -------
+    keep : (k,) bool array
+        False for lambda_0 and every other near-zero eigenvalue.
+
+    Raises
+    ------
+    ParameterError
+        When evals is not ascending, has a clearly negative entry, or ``evals[0]`` is not ~0 (the input
+        must be the spectrum as :func:`owks_cli.eigen.eigenpairs` returns it, lambda_0 included).
+    """
+    evals = check_array("evals", evals, ndim=1).astype(float, copy=False)
+    if not 0 < rel_eps < 1:
+        raise ParameterError(f"rel_eps: expected a value in (0, 1), got {rel_eps}")
+    if evals.size == 0:
+        raise ParameterError("evals: expected at least one eigenvalue, got none")
+    if not evals[-1] > 0:
+        raise ParameterError(f"evals: expected a positive largest eigenvalue, got {evals[-1]:.3g}")
+    if np.any(np.diff(evals) < 0):
+        raise ParameterError("evals: expected ascending eigenvalues")
+    tol = rel_eps * evals[-1]
+    if evals[0] < -tol:
+        raise ParameterError(f"evals: expected a positive semi-definite spectrum, got lambda_0 = {evals[0]:.3g}")
+    if evals[0] > tol:
+        raise ParameterError(
+            f"evals: expected evals[0] = lambda_0 ~ 0 (<= {tol:.3g}), got {evals[0]:.3g}; "
+            "pass the spectrum with lambda_0 included"
+        )
+    return evals > tol
+
+
+def spectral_basis(evals: np.ndarray, evecs: np.ndarray, rel_eps: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:
+    """Log of the nonzero eigenvalues and the squared eigenvectors that go with them.
+
+    Parameters
+    ----------
+    evals : (k,) float array, ascending, lambda_0 ~ 0 included
+    evecs : (n, k) float array, M-orthonormal columns
+    rel_eps : float
+        See :func:`nonzero_spectrum`.
+
+    Returns
+    -------
+    log_E : (K,) float array
+        ``log(E_1) <= ... <= log(E_K)`` of the kept eigenvalues.
+    phi2 : (n, K) float array, C-contiguous float64
+        ``evecs[:, kept] ** 2``.
+
+    Raises
+    ------
+    ParameterError
+        When shapes disagree or fewer than 2 eigenvalues remain.
+    """
+    keep = nonzero_spectrum(evals, rel_eps)
+    evecs = check_array("evecs", evecs, ndim=2)
+    if evecs.shape[1] != keep.size:
+        raise ParameterError(f"evecs: expected {keep.size} columns (one per eigenvalue), got {evecs.shape[1]}")
+    if keep.sum() < 2:
+        raise ParameterError(f"evals: expected at least 2 nonzero eigenvalues, got {int(keep.sum())}")
+    log_E = np.log(np.asarray(evals, dtype=float)[keep])
+    phi2 = np.ascontiguousarray(np.asarray(evecs, dtype=np.float64)[:, keep] ** 2)
+    return log_E, phi2
+
+
+def energy_grid(log_E: np.ndarray, n_energies: int = 100) -> tuple[np.ndarray, float]:
+    """The paper's energies ``linspace(log E_1, log E_K / 1.02, M)`` and ``delta = (e_max - e_min) / M``.
+
+    Parameters
+    ----------
+    log_E : (K,) float array, log of the nonzero eigenvalues
+    n_energies : int
+        M, the number of energies.
+
+    Returns
+    -------
+    energies : (M,) float array, ascending, ``energies[0] = e_1 = log E_1``
+    delta : float, > 0
+
+    Raises
+    ------
+    ParameterError
+        When ``e_max <= e_min``: the ``/ 1.02`` of SPEC 3 assumes a unit-area mesh, on which the
+        spectrum spans far more than 2 % in log scale.
+    """
+    log_E = check_array("log_E", log_E, ndim=1)
+    if log_E.size < 2:
+        raise ParameterError(f"log_E: expected at least 2 values, got {log_E.size}")
+    if isinstance(n_energies, bool) or not isinstance(n_energies, (int, np.integer)) or n_energies < 1:
+        raise ParameterError(f"n_energies: expected an integer >= 1, got {n_energies!r}")
+    e_min = float(log_E.min())
+    e_max = float(log_E.max()) / 1.02
+    if not e_max > e_min:
+        raise ParameterError(
+            f"log_E: e_max = log(E_K)/1.02 = {e_max:.4g} is not above e_min = log(E_1) = {e_min:.4g}; "
+            "normalise the mesh to unit area (normalize_unit_area) before computing eigenpairs"
+        )
+    return np.linspace(e_min, e_max, n_energies), (e_max - e_min) / n_energies
+
+
+def _check_sigma(sigma) -> float:
+    sigma = float(sigma)
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise ParameterError(f"sigma: expected a finite value > 0, got {sigma}")
+    return sigma
+
+
+def _check_energy(energy) -> float:
+    energy = float(energy)
+    if not np.isfinite(energy):
+        raise ParameterError(f"energy: expected a finite value, got {energy}")
+    return energy
+
+
+def _weights(log_E: np.ndarray, energies, sigmas) -> np.ndarray:
+    """Normalised band-pass weights ``g_k / sum_k g_k``, (K, P) for energies and sigmas broadcast to (P,).
+
+    The largest exponent of each column is subtracted before ``exp``, so a tiny sigma gives weight 1 to
+    the nearest log-eigenvalue instead of 0 / 0.
+    """
+    e, s = np.broadcast_arrays(np.atleast_1d(energies), np.atleast_1d(sigmas))
+    a = -((e[None, :] - log_E[:, None]) ** 2) / (2.0 * s[None, :] ** 2)
+    g = np.exp(a - a.max(axis=0, keepdims=True))
+    return g / g.sum(axis=0, keepdims=True)
+
+
+def _check_basis(phi2: np.ndarray, log_E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # phi2 is not scanned for NaN here: this is the optimiser's hot path and spectral_basis already checked it.
+    phi2 = np.asarray(phi2)
+    log_E = check_array("log_E", log_E, ndim=1)
+    if phi2.ndim != 2 or phi2.shape[1] != log_E.size:
+        raise ParameterError(f"phi2: expected shape (n, {log_E.size}), got {phi2.shape}")
+    return phi2, log_E
+
+
+def wks_at_energy_batch(phi2: np.ndarray, log_E: np.ndarray, energy: float, sigmas: np.ndarray) -> np.ndarray:
+    """WKS at one energy for several sigmas at once (a whole swarm): one (n, K) @ (K, S) product.
+
+    Parameters
+    ----------
+    phi2 : (n, K) float array, from :func:`spectral_basis`
+    log_E : (K,) float array, from :func:`spectral_basis`
+    energy : float
+    sigmas : (S,) float array, > 0
+
+    Returns
+    -------
+    (n, S) float array, >= 0; column j is :func:`wks_at_energy` with ``sigmas[j]``
+    """
+    phi2, log_E = _check_basis(phi2, log_E)
+    sigmas = check_array("sigmas", sigmas, ndim=1).astype(float, copy=False)
+    if sigmas.size == 0 or not np.all(sigmas > 0):
+        raise ParameterError("sigmas: expected a non-empty array of values > 0")
+    return phi2 @ _weights(log_E, _check_energy(energy), sigmas)
+
+
+def wks_at_energy(phi2: np.ndarray, log_E: np.ndarray, energy: float, sigma: float) -> np.ndarray:
+    """WKS at one energy, ``sum_k phi_k^2 g_k / sum_k g_k`` with ``g_k = exp(-(e - log E_k)^2 / (2 sigma^2))``.
+
+    One (n, K) @ (K,) product. The largest exponent is subtracted before ``exp`` so that a tiny sigma
+    gives the nearest eigenvector's ``phi^2`` instead of 0 / 0.
+
+    Parameters
+    ----------
+    phi2 : (n, K) float array, from :func:`spectral_basis`
+    log_E : (K,) float array, from :func:`spectral_basis`
+    energy : float
+    sigma : float, > 0
+
+    Returns
+    -------
+    (n,) float array, >= 0
+    """
+    phi2, log_E = _check_basis(phi2, log_E)
+    return phi2 @ _weights(log_E, _check_energy(energy), _check_sigma(sigma))[:, 0]
+
+
+def wks(phi2: np.ndarray, log_E: np.ndarray, energies: np.ndarray, sigma: float) -> np.ndarray:
+    """Full WKS matrix, column j = :func:`wks_at_energy` at ``energies[j]``.
+
+    Parameters
+    ----------
+    phi2 : (n, K) float array
+    log_E : (K,) float array
+    energies : (M,) float array
+    sigma : float, > 0
+
+    Returns
+    -------
+    (n, M) float array, >= 0
+    """
+    phi2, log_E = _check_basis(phi2, log_E)
+    energies = check_array("energies", energies, ndim=1)
+    return phi2 @ _weights(log_E, energies, _check_sigma(sigma))
+
+
+def owks(evals: np.ndarray, evecs: np.ndarray, alpha: float = 7.0, n_energies: int = 100) -> np.ndarray:
+    """OWKS(s) = WKS(s, e_1) with ``sigma = alpha * delta`` (alpha = 7: the paper's standard WKS).
+
+    Parameters
+    ----------
+    evals : (k,) float array, ascending, lambda_0 included, of a unit-area mesh
+    evecs : (n, k) float array, M-orthonormal
+    alpha : float, > 0
+    n_energies : int, M of the energy grid (fixes delta)
+
+    Returns
+    -------
+    (n,) float array, >= 0; its area-weighted mean is 1
+    """
+    alpha = float(alpha)
+    if not (np.isfinite(alpha) and alpha > 0):
+        raise ParameterError(f"alpha: expected a finite value > 0, got {alpha}")
+    log_E, phi2 = spectral_basis(evals, evecs)
+    energies, delta = energy_grid(log_E, n_energies)
+    return wks_at_energy(phi2, log_E, energies[0], alpha * delta)

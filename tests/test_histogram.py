@@ -1,0 +1,90 @@
+"""Histograms: hand-computed cases, clipping, shared range, and invariance of the OWKS histogram."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import icosphere, random_rotation
+
+from owks_cli.eigen import eigenpairs
+from owks_cli.errors import ParameterError
+from owks_cli.histogram import shared_range, weighted_histogram
+from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.wks import owks
+
+
+def owks_and_mass(V, F):
+    Vn, _, _ = normalize_unit_area(V, F)
+    L, mass = cotangent_laplacian(Vn, F)
+    r = eigenpairs(L, mass, 60)
+    return owks(r.evals, r.evecs), mass
+
+
+def test_hand_computed_with_clipping():
+    values = np.array([0.1, 0.2, 0.6, 0.9, 1.5, -0.3])
+    weights = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    # bin [0, 0.5): 0.1, 0.2 and -0.3 clipped to 0 -> 1 + 2 + 6; bin [0.5, 1]: 0.6, 0.9, 1.5 clipped -> 3 + 4 + 5
+    np.testing.assert_allclose(weighted_histogram(values, weights, bins=2, range_=(0.0, 1.0)), [9 / 21, 12 / 21])
+    np.testing.assert_allclose(weighted_histogram(values, None, bins=2, range_=(0.0, 1.0)), [0.5, 0.5])
+    # The upper end itself belongs to the last bin.
+    np.testing.assert_allclose(weighted_histogram(np.array([0.0, 1.0]), None, bins=4, range_=(0.0, 1.0)), [0.5, 0, 0, 0.5])
+
+
+def test_sums_to_one():
+    rng = np.random.default_rng(0)
+    h = weighted_histogram(rng.random(500) * 3, rng.random(500) + 0.1, bins=10, range_=(0.5, 2.0))
+    assert h.shape == (10,) and np.all(h >= 0)
+    assert h.sum() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_shared_range_by_hand():
+    # 0.99 quantile of 1..100 with linear interpolation: position 0.99 * 99 = 98.01 -> 99.01
+    assert shared_range([np.arange(1.0, 51.0), np.arange(51.0, 101.0)]) == pytest.approx((0.0, 99.01))
+    assert shared_range([np.array([3.0, 1.0, 2.0])], quantile=1.0) == (0.0, 3.0)
+    # Signed values: symmetric quantiles.
+    assert shared_range([np.arange(-50.0, 51.0)], quantile=0.9) == pytest.approx((-40.0, 40.0))
+
+
+def test_owks_histogram_invariant_to_rigid_motion_scale_and_vertex_order():
+    rng = np.random.default_rng(2)
+    V, F = icosphere(3)
+    V = V * (1 + 0.15 * rng.random((len(V), 1)))
+    values, mass = owks_and_mass(V, F)
+    lohi = shared_range([values])
+    ref = weighted_histogram(values, mass, range_=lohi)
+
+    moved, mass_m = owks_and_mass(2.5 * V @ random_rotation(rng).T + rng.standard_normal(3), F)
+    np.testing.assert_allclose(weighted_histogram(moved, mass_m, range_=lohi), ref, atol=1e-12)
+
+    perm = rng.permutation(len(V))  # new vertex i is old vertex perm[i]
+    inverse = np.argsort(perm)
+    values_p, mass_p = owks_and_mass(V[perm], inverse[F])
+    np.testing.assert_allclose(values_p, values[perm], rtol=1e-8)
+    np.testing.assert_allclose(weighted_histogram(values_p, mass_p, range_=lohi), ref, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(values=np.ones((2, 2)), weights=None), "values"),
+        (dict(values=np.array([0.1, np.nan]), weights=None), "values"),
+        (dict(values=np.ones(3), weights=np.ones(2)), "weights"),
+        (dict(values=np.ones(3), weights=np.array([1.0, 0.0, 1.0])), "weights"),
+        (dict(values=np.ones(3), weights=None, bins=0), "bins"),
+        (dict(values=np.ones(3), weights=None, range_=(1.0, 1.0)), "range_"),
+        (dict(values=np.ones(3), weights=None, range_=(0.0,)), "range_"),
+    ],
+)
+def test_weighted_histogram_rejects(kwargs, match):
+    kwargs.setdefault("range_", (0.0, 2.0))
+    with pytest.raises(ParameterError, match=match):
+        weighted_histogram(**kwargs)
+
+
+def test_shared_range_rejects():
+    with pytest.raises(ParameterError, match="empty"):
+        shared_range([np.zeros(4)])
+    with pytest.raises(ParameterError, match="quantile"):
+        shared_range([np.ones(4)], quantile=0.2)
+    with pytest.raises(ParameterError, match="at least one"):
+        shared_range([])
