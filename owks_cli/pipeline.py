@@ -28,6 +28,9 @@ def dataset_from(cfg: dict, paths: list | None = None) -> Dataset:
     paths = paths or ([cfg["dataset"]] if cfg["dataset"] else None)
     if not paths:
         raise ConfigError("dataset: no dataset given (set dataset in the config or pass a folder)")
+    missing = [p for p in paths if not Path(p).exists()]
+    if missing:
+        raise ConfigError(f"dataset {missing[0]} does not exist: set dataset in the config or --set dataset=PATH")
     return load_dataset(paths, cfg["labels"]["cla"], cfg["split"]["train_fraction"], cfg["split"]["seed"])
 
 

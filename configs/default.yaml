@@ -1,0 +1,50 @@
+# owks: every parameter with its default (the paper's values where the paper gives one).
+# Relative paths are taken relative to this file's folder.
+dataset: null            # folder of meshes (OFF/OBJ/PLY/STL, searched recursively)
+workdir: ../runs/default # artefacts: meshes/<id>/*.h5, optimize/, retrieval/, evaluation/
+jobs: 2                  # parallel workers; each gets one BLAS thread
+backend: loky            # loky (this machine), dask (a dask.distributed cluster), sequential
+scheduler: null          # dask scheduler address, e.g. tcp://10.0.0.1:8786 (backend: dask)
+labels:
+  cla: null              # PSB .cla file; default: a single *.cla in the dataset folder, else folder names,
+                         # else the leading letters of the file names (cat10 -> cat)
+mesh:
+  max_vertices: 2000000  # larger meshes are refused with a clear error
+laplacian:
+  mass: voronoi          # lumped mass: voronoi (SPEC 1) or barycentric
+eigen:
+  k: 300                 # eigenpairs (clamped to n - 1 on tiny meshes)
+  solver: reference      # scipy eigsh shift-invert (SPEC 2)
+  tol: 1.0e-8            # max relative residual and |Phi^T M Phi - I|; a mesh above it fails
+  seed: 0                # start vector of the solver
+wks:
+  n_energies: 100        # M energies, e_j = linspace(log E_1, log E_K / 1.02, M)
+  alpha: 7.0             # sigma = alpha * delta, delta = (e_max - e_min) / M; 7 is the paper's standard WKS
+histogram:
+  bins: 10               # b, bins of each histogram
+  quantile: 0.99         # shared bin range [0, this quantile of all values of the shapes compared]
+  weighted: true         # counts weighted by vertex area (false: the paper's literal unweighted counts)
+baselines:
+  hks_times: 100         # HKS times log-spaced in [4 ln 10 / E_K, 4 ln 10 / E_1]
+  sihks_frequencies: 6   # SI-HKS: first |FFT| frequencies kept
+  gps_components: 20     # GPS embedding dimensions
+  gps_pairs: 20000       # vertex pairs sampled (by area) for the GPS distance histogram
+  gps_bins: 32
+  seed: 0
+mpso:                    # the paper's Table 1
+  swarm_size: 10
+  iterations: 50
+  w_max: 0.9             # inertia decreases linearly from w_max to w_min
+  w_min: 0.4
+  c1: 2.0
+  c2: 2.0
+  bounds: [1.0, 30.0]    # search range of alpha
+  velocity_clamp: 0.2    # fraction of the range
+  runs: 10               # repeated runs with seeds seed .. seed + runs - 1; alpha_opt is their mean
+  seed: 0
+split:                   # per-class train/test split: optimisers see only train, metrics use test
+  train_fraction: 0.5
+  seed: 0
+retrieval:
+  metric: l1             # l1 (the paper), l2 or chi2
+  top: 6                 # ranked list length printed for a query

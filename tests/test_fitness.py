@@ -1,0 +1,77 @@
+import numpy as np
+import pytest
+
+from conftest import icosphere
+from owks_cli.eigen import eigenpairs
+from owks_cli.errors import ParameterError
+from owks_cli.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis, mse
+from owks_cli.histogram import shared_range, weighted_histogram
+from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.wks import owks
+
+
+def basis(V, F, k=40):
+    Vn, _, _ = normalize_unit_area(V, F)
+    L, m = cotangent_laplacian(Vn, F)
+    r = eigenpairs(L, m, k=k)
+    return ShapeBasis.from_eigen(r.evals, r.evecs, m), r, m
+
+
+@pytest.fixture(scope="module")
+def shapes():
+    V, F = icosphere(3)
+    out = []
+    for a, b in [(0.0, 0.0), (0.05, 0.0), (0.3, 0.2), (0.35, 0.2)]:
+        W = V * (1 + a * V[:, [0]] ** 2 + b * V[:, [1]])
+        out.append((basis(W, F), W, F))
+    return out
+
+
+def test_mse_is_the_papers_eq_12():
+    assert mse([0.5, 0.5, 0.0, 0.0], [0.25, 0.25, 0.25, 0.25]) == pytest.approx((4 * 0.0625) / 4)
+
+
+def test_basis_owks_matches_the_direct_formula(shapes):
+    (b, r, _), _, _ = shapes[2]
+    got = b.owks(np.array([3.0, 7.0]))
+    np.testing.assert_allclose(got[:, 1], owks(r.evals, r.evecs, alpha=7.0), rtol=1e-12)
+    np.testing.assert_allclose(got[:, 0], owks(r.evals, r.evecs, alpha=3.0), rtol=1e-12)
+
+
+def test_class_fitness_is_mean_pair_mse_over_pair_ranges(shapes):
+    bases = [s[0][0] for s in shapes]
+    f = ClassFitness(bases, reference=1, bins=10)
+    alpha = 9.0
+    vals = [b.owks(np.array([alpha]))[:, 0] for b in bases]
+    expected = []
+    for i in (0, 2, 3):  # the reference (1) against each other member, each pair over its own range
+        rng = shared_range([vals[1], vals[i]])
+        expected.append(np.mean((weighted_histogram(vals[1], bases[1].mass, 10, rng)
+                                 - weighted_histogram(vals[i], bases[i].mass, 10, rng)) ** 2))
+    assert f(np.array([[alpha]]))[0] == pytest.approx(np.mean(expected), rel=1e-12)
+
+
+def test_identical_shapes_have_zero_fitness(shapes):
+    b = shapes[0][0][0]
+    f = ClassFitness([b, b, b])
+    np.testing.assert_array_equal(f(np.array([[2.0], [7.0], [25.0]])), 0.0)
+
+
+def test_discriminative_fitness_separates_classes(shapes):
+    bases = [s[0][0] for s in shapes]
+    f = DiscriminativeFitness(bases, ["a", "a", "b", "b"])
+    v = f(np.array([[5.0], [15.0]]))
+    assert np.all(np.isfinite(v)) and np.all(v >= 0)
+    # Swapping labels so that each "class" mixes both shapes must not score better.
+    g = DiscriminativeFitness(bases, ["a", "b", "a", "b"])
+    assert np.all(g(np.array([[5.0], [15.0]])) > v)
+
+
+def test_bad_inputs(shapes):
+    b = shapes[0][0][0]
+    with pytest.raises(ParameterError, match="at least 2"):
+        ClassFitness([b])
+    with pytest.raises(ParameterError, match="reference"):
+        ClassFitness([b, b], reference=2)
+    with pytest.raises(ParameterError, match="two classes"):
+        DiscriminativeFitness([b, b], ["a", "a"])
