@@ -1,0 +1,459 @@
+"""Articulated demo shapes: smooth unions of round cones posed by forward kinematics, meshed by marching cubes.
+
+Each class is a fixed tree of bones (lengths and radii never change), so the poses of a class are
+near-isometric. Every pose is meshed on its own grid, aligned to its own bounding box, so two poses of
+a class differ in connectivity as well as in vertex positions. Meshes are closed, oriented with outward
+normals (positive signed volume) and have one component; all units are model units (height ~2).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import tempfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, shortest_path
+
+from .errors import MeshError, NumericalError, ParameterError
+from .laplacian import face_areas
+
+CLASSES: tuple[str, ...] = ("biped", "quadruped", "centaur", "star", "snake", "hand")
+
+BLEND = 0.04  # polynomial smooth-min width: fillets at joints, bridges gaps narrower than ~1.5 * BLEND
+MIN_RESOLUTION = 16
+VERTEX_SPACING = 1.3  # grid step = VERTEX_SPACING * sqrt(rest area) / resolution: ~0.75 * resolution**2 vertices
+_AREA_STEP = 0.02  # grid step that measures a class's rest area
+POSE_GAP = 0.15  # loop-closing gaps kept in a pose: past the smooth-min's reach, ~1 cell at resolution 20
+FORMATS = ("off", "obj")
+_SAMPLES = 17  # points per bone in the self-contact test
+_MAX_TRIES = 64
+
+
+@dataclass(frozen=True)
+class _Bone:
+    parent: int  # -1 for the root
+    t: float  # where on the parent's axis the bone starts (0: its start, 1: its tip)
+    direction: np.ndarray  # rest direction, unit, world frame
+    length: float
+    r0: float  # radius at the start
+    r1: float  # radius at the tip
+    limit: float  # largest swing (rad) of the joint away from its rest direction
+
+
+class _Skeleton:
+    def __init__(self, origin):
+        self.origin = np.asarray(origin, dtype=float)
+        self.bones: list[_Bone] = []
+        self.names: dict[str, int] = {}
+
+    def add(self, name, parent, t, direction, length, r0, r1, limit):
+        d = np.asarray(direction, dtype=float)
+        self.names[name] = len(self.bones)
+        self.bones.append(_Bone(self.names.get(parent, -1), t, d / np.linalg.norm(d), length, r0, r1, limit))
+        return name
+
+    def chain(self, name, parent, t, direction, lengths, radii, limits):
+        """Bones along one rest direction; ``radii`` has one more entry than ``lengths``."""
+        for i, (L, lim) in enumerate(zip(lengths, limits)):
+            parent = self.add(f"{name}{i}", parent, t if i == 0 else 1.0, direction, L, radii[i], radii[i + 1], lim)
+        return parent
+
+
+def _biped() -> _Skeleton:
+    s = _Skeleton((0, 0, 0))
+    s.add("torso", None, 0, (0, 0, 1), 0.65, 0.19, 0.21, 0.0)
+    s.add("head", "torso", 1.0, (0, 0, 1), 0.42, 0.07, 0.15, 0.35)
+    for side in (-1, 1):
+        s.chain(f"arm{side}", "torso", 0.85, (side, 0, -0.15), (0.5, 0.4), (0.08, 0.07, 0.06), (0.6, 0.8))
+        s.chain(f"leg{side}", "torso", 0.0, (0.45 * side, 0, -1), (0.5, 0.5), (0.1, 0.08, 0.065), (0.45, 0.6))
+    return s
+
+
+def _four_legs(s: _Skeleton, body: str) -> None:
+    for t in (0.92, 0.08):
+        for side in (-1, 1):
+            s.chain(f"leg{t}{side}", body, t, (0, 0.5 * side, -1), (0.42, 0.4), (0.085, 0.075, 0.068), (0.45, 0.55))
+    s.chain("tail", body, 0.0, (-1, 0, 0.5), (0.3, 0.3), (0.08, 0.072, 0.066), (0.5, 0.6))
+
+
+def _quadruped() -> _Skeleton:
+    s = _Skeleton((-0.55, 0, 0))
+    s.add("body", None, 0, (1, 0, 0), 1.1, 0.2, 0.21, 0.0)
+    s.add("neck", "body", 1.0, (0.4, 0, 1), 0.5, 0.1, 0.09, 0.35)
+    s.add("head", "neck", 1.0, (1, 0, -0.2), 0.3, 0.13, 0.08, 0.5)
+    _four_legs(s, "body")
+    return s
+
+
+def _centaur() -> _Skeleton:
+    s = _Skeleton((-0.5, 0, 0))
+    s.add("body", None, 0, (1, 0, 0), 1.0, 0.19, 0.2, 0.0)
+    s.add("torso", "body", 1.0, (0.2, 0, 1), 0.5, 0.15, 0.16, 0.25)
+    s.add("head", "torso", 1.0, (0, 0, 1), 0.38, 0.06, 0.12, 0.35)
+    for side in (-1, 1):
+        s.chain(f"arm{side}", "torso", 0.85, (0.1, side, -0.1), (0.4, 0.35), (0.08, 0.074, 0.068), (0.5, 0.7))
+    _four_legs(s, "body")
+    return s
+
+
+def _star() -> _Skeleton:
+    s = _Skeleton((0, 0, -0.06))
+    s.add("body", None, 0, (0, 0, 1), 0.12, 0.3, 0.3, 0.0)
+    for i in range(5):
+        a = 2 * np.pi * i / 5
+        radii = (0.13, 0.11, 0.09, 0.065)
+        s.chain(f"arm{i}", "body", 0.5, (np.cos(a), np.sin(a), 0), (0.5, 0.35, 0.3), radii, (0.25, 0.5, 0.6))
+    return s
+
+
+def _snake() -> _Skeleton:
+    s = _Skeleton((0, 0, 0))
+    n = 10
+    radii = np.concatenate([np.linspace(0.065, 0.1, n), [0.12]])  # tail tip ... head
+    parent = None
+    for i in range(n):
+        phi = 0.5 * np.sin(2 * np.pi * i / (n - 1))  # an S-curve at rest
+        limit = 0.0 if i == 0 else 0.35
+        parent = s.add(f"s{i}", parent, 1.0, (np.cos(phi), np.sin(phi), 0), 0.26, radii[i], radii[i + 1], limit)
+    return s
+
+
+def _hand() -> _Skeleton:
+    s = _Skeleton((-0.25, 0, 0.5))
+    s.add("knuckles", None, 0, (1, 0, 0), 0.5, 0.12, 0.12, 0.0)
+    s.add("palm", "knuckles", 0.5, (0, 0, -1), 0.45, 0.15, 0.13, 0.0)
+    s.add("wrist", "palm", 1.0, (0, 0, -1), 0.3, 0.11, 0.11, 0.2)
+    for i, a in enumerate((-0.45, -0.15, 0.15, 0.45)):
+        radii = (0.06, 0.056, 0.052, 0.048)
+        s.chain(f"finger{i}", "knuckles", i / 3, (np.sin(a), 0, np.cos(a)), (0.34, 0.2, 0.16), radii, (0.3, 0.6, 0.6))
+    s.chain("thumb", "palm", 0.75, (1, -0.6, 0), (0.3, 0.2, 0.15), (0.07, 0.065, 0.055, 0.048), (0.3, 0.5, 0.5))
+    return s
+
+
+_BUILDERS = {
+    "biped": _biped, "quadruped": _quadruped, "centaur": _centaur, "star": _star, "snake": _snake, "hand": _hand
+}
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues: rotation by ``angle`` (rad, right-handed) about the unit ``axis``."""
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def _forward_kinematics(sk: _Skeleton, swings: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Bone start and tip points, (b, 3) each, for per-joint rotations ``swings`` (parents first)."""
+    b = len(sk.bones)
+    W = np.zeros((b, 3, 3))
+    A = np.zeros((b, 3))
+    B = np.zeros((b, 3))
+    for i, bone in enumerate(sk.bones):
+        if bone.parent < 0:
+            W[i], A[i] = swings[i], sk.origin
+        else:
+            p = bone.parent
+            W[i], A[i] = W[p] @ swings[i], A[p] + bone.t * (B[p] - A[p])
+        B[i] = A[i] + bone.length * (W[i] @ bone.direction)
+    return A, B
+
+
+def _tree_distance(sk: _Skeleton) -> np.ndarray:
+    """(b, b) number of edges between two bones in the skeleton tree."""
+    b = len(sk.bones)
+    child = [i for i, x in enumerate(sk.bones) if x.parent >= 0]
+    adj = sp.coo_matrix((np.ones(len(child)), (child, [sk.bones[i].parent for i in child])), shape=(b, b))
+    return shortest_path(adj, directed=False, unweighted=True).astype(int)
+
+
+def _contact_gap(sk: _Skeleton, A: np.ndarray, B: np.ndarray, hops: np.ndarray, margin: float) -> float:
+    """Smallest gap between bones where a contact would close a loop (a gap > 0 keeps the solid a ball).
+
+    Parent and child always touch and are skipped. Two bones two hops apart (siblings, or a bone and
+    its grandparent) may touch within ``margin`` of the bone between them, where the contact is a
+    triple one and closes no loop; only their samples further out count. Other pairs count in full.
+    """
+    s = np.linspace(0.0, 1.0, _SAMPLES)
+    P = A[:, None, :] + s[None, :, None] * (B - A)[:, None, :]  # (b, S, 3)
+    r0 = np.array([x.r0 for x in sk.bones])
+    r1 = np.array([x.r1 for x in sk.bones])
+    R = r0[:, None] + s[None, :] * (r1 - r0)[:, None]  # (b, S)
+    nb = len(sk.bones)
+    best = np.inf
+    for i in range(nb):
+        for j in range(i + 1, nb):
+            if hops[i, j] < 2:
+                continue
+            gap = np.linalg.norm(P[i][:, None] - P[j][None], axis=-1) - R[i][:, None] - R[j][None]
+            if hops[i, j] == 2:
+                q = int(np.flatnonzero((hops[i] == 1) & (hops[j] == 1))[0])
+                far_i = _clearance(P[i], A[q], B[q], sk.bones[q]) > R[i] + margin
+                far_j = _clearance(P[j], A[q], B[q], sk.bones[q]) > R[j] + margin
+                gap = gap[np.ix_(far_i, far_j)]
+            if gap.size:
+                best = min(best, float(gap.min()))
+    return best
+
+
+def _clearance(X: np.ndarray, a: np.ndarray, b: np.ndarray, bone: _Bone) -> np.ndarray:
+    """Distance from points X (k, 3) to the axis of a bone minus its radius there (sampled taper)."""
+    ab = b - a
+    t = np.clip((X - a) @ ab / (ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(X - (a + t[:, None] * ab), axis=1) - (bone.r0 + t * (bone.r1 - bone.r0))
+
+
+def _pose(sk: _Skeleton, cls: str, pose: int, seed: int, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bone endpoints of one pose; pose 0 is the rest pose.
+
+    Joint swings are rejection-sampled until every loop-closing gap exceeds ``margin``, capped at 90 %
+    of the rest pose's gap so that draws shrunk towards rest always end the search.
+    """
+    nb = len(sk.bones)
+    A, B = _forward_kinematics(sk, [np.eye(3)] * nb)
+    if pose == 0:
+        return A, B
+    hops = _tree_distance(sk)
+    margin = min(margin, 0.9 * _contact_gap(sk, A, B, hops, margin))
+    # crc32, not hash(): the stream must not depend on PYTHONHASHSEED
+    rng = np.random.default_rng([seed, zlib.crc32(cls.encode()), pose])
+    for attempt in range(_MAX_TRIES):
+        u = rng.uniform(-1.0, 1.0, nb) * 0.95**attempt  # shrink towards rest when contacts persist
+        g = rng.standard_normal((nb, 3))
+        swings = []
+        for bone, ui, gi in zip(sk.bones, u, g):
+            axis = np.cross(bone.direction, gi)  # a swing: bending, no twist about the bone
+            swings.append(_rotation(axis / np.linalg.norm(axis), bone.limit * ui))
+        A, B = _forward_kinematics(sk, swings)
+        if _contact_gap(sk, A, B, hops, margin) > margin:
+            return A, B
+    raise NumericalError(f"pose {pose} of {cls!r}: no contact-free pose in {_MAX_TRIES} draws (seed {seed})")
+
+
+def _round_cone_sdf(X: np.ndarray, a: np.ndarray, b: np.ndarray, r0: float, r1: float) -> np.ndarray:
+    """Exact signed distance (negative inside) from X (k, 3) to the hull of two balls (a, r0), (b, r1)."""
+    ba = b - a
+    l2 = ba @ ba
+    rr = r0 - r1
+    a2 = l2 - rr * rr
+    pa = X - a
+    y = pa @ ba
+    z = y - l2
+    x2 = np.sum((pa * l2 - y[:, None] * ba) ** 2, axis=1)
+    y2 = y * y * l2
+    z2 = z * z * l2
+    k = np.sign(rr) * rr * rr * x2
+    tip = np.sqrt(x2 + z2) / l2 - r1
+    start = np.sqrt(x2 + y2) / l2 - r0
+    side = (np.sqrt(x2 * a2 / l2) + y * rr) / l2 - r0
+    return np.where(np.sign(z) * a2 * z2 > k, tip, np.where(np.sign(y) * a2 * y2 < k, start, side))
+
+
+def _smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
+    """Polynomial smooth minimum: equals min(a, b) where |a - b| >= k, lies below it by <= k / 4."""
+    h = np.maximum(k - np.abs(a - b), 0.0) / k
+    return np.minimum(a, b) - h * h * k * 0.25
+
+
+@functools.lru_cache(maxsize=None)
+def _rest_area(cls: str) -> float:
+    """Surface area of the rest pose, meshed at a fixed fine step (sets the class's grid step)."""
+    sk = _BUILDERS[cls]()
+    A, B = _forward_kinematics(sk, [np.eye(3)] * len(sk.bones))
+    V, F = _mesh(sk, A, B, _AREA_STEP)
+    return float(face_areas(V, F).sum())
+
+
+def _closed_and_oriented(F: np.ndarray, n: int) -> bool:
+    """Every directed edge occurs once and so does its reverse: closed, edge-manifold, consistently oriented."""
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    key = np.unique(e[:, 0] * n + e[:, 1])
+    return key.size == e.shape[0] and np.array_equal(key, np.unique(e[:, 1] * n + e[:, 0]))
+
+
+def _check_args(cls, pose, resolution) -> None:
+    if cls not in _BUILDERS:
+        raise ParameterError(f"cls: expected one of {', '.join(CLASSES)}, got {cls!r}")
+    if isinstance(pose, bool) or not isinstance(pose, (int, np.integer)) or pose < 0:
+        raise ParameterError(f"pose: expected an integer >= 0, got {pose!r}")
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < MIN_RESOLUTION:
+        raise ParameterError(f"resolution: expected an integer >= {MIN_RESOLUTION}, got {resolution!r}")
+
+
+def generate_shape(cls: str, pose: int, resolution: int = 64, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Mesh of pose ``pose`` of class ``cls``: closed, one component, outward normals (positive signed volume).
+
+    Deterministic in (cls, pose, resolution, seed); pose 0 is the rest pose and ignores ``seed``, and the
+    joint angles do not depend on ``resolution``. The grid step, ``VERTEX_SPACING * sqrt(rest area) /
+    resolution``, is shared by all poses of a class, so every mesh has about ``0.75 * resolution**2``
+    vertices whatever its class. Genus 0 from resolution 20 up; from 30 up no limb tip is lost (coarser
+    grids may fuse fingers or drop thin tips, as the largest component is kept).
+
+    Parameters
+    ----------
+    cls : str
+        One of :data:`CLASSES`.
+    pose : int
+        >= 0.
+    resolution : int
+        >= 16.
+    seed : int
+        Seeds the joint angles of poses >= 1.
+
+    Returns
+    -------
+    V : (n, 3) float array
+    F : (m, 3) int64 array
+        Counter-clockwise seen from outside.
+
+    Raises
+    ------
+    ParameterError
+        Unknown class, negative pose or resolution < 16.
+    MeshError
+        When the cleaned marching-cubes surface is not closed and oriented (too coarse a grid).
+    """
+    _check_args(cls, pose, resolution)
+    sk = _BUILDERS[cls]()
+    h = VERTEX_SPACING * np.sqrt(_rest_area(cls)) / resolution
+    A, B = _pose(sk, cls, int(pose), int(seed), margin=POSE_GAP)
+    V, F = _mesh(sk, A, B, h)
+    if not _closed_and_oriented(F, len(V)):
+        raise MeshError(f"<demo {cls}{pose} resolution {resolution}>", "marching cubes surface is not closed")
+    return V, F
+
+
+def _mesh(sk: _Skeleton, A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes of the smooth union of the bones on a grid of step h around their bounding box."""
+    r = np.array([max(x.r0, x.r1) for x in sk.bones])[:, None]
+    pad = 1.5 * BLEND + 2 * h
+    lo = np.minimum(A - r, B - r).min(axis=0) - pad
+    n = np.ceil((np.maximum(A + r, B + r).max(axis=0) + pad - lo) / h).astype(int) + 1
+    axes = [lo[d] + h * np.arange(n[d]) for d in range(3)]
+
+    # Each bone is evaluated only on its own box grown by pad: beyond it the bone is further than pad,
+    # which leaves every value that marching cubes interpolates (within a cell of the surface) unchanged.
+    S = np.full((n[2], n[1], n[0]), 10.0 * pad)  # (z, y, x): raveled, x runs fastest as igl expects
+    for a, b, bone in zip(A, B, sk.bones):
+        rb = max(bone.r0, bone.r1) + pad
+        i0 = [int(np.searchsorted(ax, min(a[d], b[d]) - rb)) for d, ax in enumerate(axes)]
+        i1 = [int(np.searchsorted(ax, max(a[d], b[d]) + rb, side="right")) for d, ax in enumerate(axes)]
+        block = (slice(i0[2], i1[2]), slice(i0[1], i1[1]), slice(i0[0], i1[0]))
+        Z, Y, X = np.meshgrid(axes[2][block[0]], axes[1][block[1]], axes[0][block[2]], indexing="ij")
+        d = _round_cone_sdf(np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1), a, b, bone.r0, bone.r1)
+        S[block] = _smooth_min(S[block], d.reshape(X.shape), BLEND)
+    # keep every value off the isovalue so no marching-cubes vertex sits on a grid point (duplicates, slivers)
+    eps = 0.02 * h
+    S = np.where(np.abs(S) < eps, np.where(S < 0, -eps, eps), S).ravel()
+    Z, Y, X = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+    GV = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+
+    V, F, _ = igl.marching_cubes(S, GV, int(n[0]), int(n[1]), int(n[2]), 0.0)
+    return _clean(np.asarray(V, dtype=float), np.asarray(F, dtype=np.int64), 1e-9 * h)
+
+
+def _clean(V: np.ndarray, F: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge duplicate vertices, drop collapsed faces, keep the largest component, orient outwards."""
+    V, _, _, F = igl.remove_duplicate_vertices(V, F, tol)
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])]
+    n = len(V)
+    rows = np.repeat(np.arange(len(F)), 3)
+    inc = sp.csr_matrix((np.ones(rows.size), (rows, F.ravel())), shape=(len(F), n))
+    _, label = connected_components(inc.T @ inc, directed=False)
+    F = F[label[F[:, 0]] == np.argmax(np.bincount(label[F[:, 0]]))]
+    used = np.unique(F)
+    remap = np.full(n, -1, dtype=np.int64)
+    remap[used] = np.arange(used.size)
+    V, F = V[used], remap[F]
+    volume = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum() / 6.0
+    if volume < 0:
+        F = F[:, ::-1].copy()
+    return V, F
+
+
+def _mesh_text(V: np.ndarray, F: np.ndarray, fmt: str) -> str:
+    if fmt == "off":
+        head, vline, fline, base = f"OFF\n{len(V)} {len(F)} 0\n", "%.9g %.9g %.9g", "3 %d %d %d", 0
+    else:
+        head, vline, fline, base = "", "v %.9g %.9g %.9g", "f %d %d %d", 1  # OBJ counts from 1
+    return head + "\n".join([vline % tuple(v) for v in V] + [fline % tuple(f) for f in (F + base)]) + "\n"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def generate_dataset(
+    out_dir, classes=None, poses: int = 4, resolution: int = 64, seed: int = 0, fmt: str = "off"
+) -> list[Path]:
+    """Write ``<out_dir>/<cls><pose>.<fmt>`` for every class and pose, ``demo.cla`` (PSB) and ``README.txt``.
+
+    Files are byte-identical between runs with the same arguments and each is written atomically. The
+    class of a mesh is the leading letters of its file name (class names contain no digits).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Created when missing.
+    classes : sequence of str, optional
+        Subset of :data:`CLASSES`, in the order wanted; default all.
+    poses : int
+        Poses per class, >= 1 (pose 0 is the rest pose).
+    resolution, seed
+        As in :func:`generate_shape`.
+    fmt : {"off", "obj"}
+
+    Returns
+    -------
+    list of Path
+        The mesh files, class by class, pose by pose (not ``demo.cla`` or ``README.txt``).
+    """
+    classes = list(CLASSES if classes is None else ([classes] if isinstance(classes, str) else classes))
+    unknown = [c for c in classes if c not in _BUILDERS]
+    if unknown or not classes or len(set(classes)) != len(classes):
+        raise ParameterError(f"classes: expected distinct names from {', '.join(CLASSES)}, got {classes!r}")
+    if isinstance(poses, bool) or not isinstance(poses, (int, np.integer)) or poses < 1:
+        raise ParameterError(f"poses: expected an integer >= 1, got {poses!r}")
+    if fmt not in FORMATS:
+        raise ParameterError(f"fmt: expected one of {', '.join(FORMATS)}, got {fmt!r}")
+    _check_args(classes[0], 0, resolution)
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths, rows = [], []
+    for c in classes:
+        for p in range(poses):
+            V, F = generate_shape(c, p, resolution, seed)
+            path = out / f"{c}{p}.{fmt}"
+            _write_atomic(path, _mesh_text(V, F, fmt))
+            paths.append(path)
+            rows.append(f"{path.name} {len(V)} {len(F)}")
+
+    blocks = ["\n".join([f"{c} 0 {poses}"] + [f"{c}{p}" for p in range(poses)]) for c in classes]
+    _write_atomic(out / "demo.cla", f"PSB 1\n{len(classes)} {len(paths)}\n\n" + "\n\n".join(blocks) + "\n")
+    readme = [
+        "owks demo dataset, written by owks_cli.demo_data.generate_dataset",
+        "Articulated shapes: smooth unions of round cones posed by forward kinematics, meshed by marching cubes;",
+        "poses of a class are near-isometric and meshed independently. Pose 0 is the rest pose.",
+        f"classes: {' '.join(classes)}",
+        f"poses per class: {poses}",
+        f"resolution: {resolution}",
+        f"seed: {seed}",
+        f"format: {fmt}",
+        f"blend: {BLEND}",
+        "labels: demo.cla (PSB 1)",
+        "file vertices faces:",
+    ]
+    _write_atomic(out / "README.txt", "\n".join(readme + rows) + "\n")
+    return paths
