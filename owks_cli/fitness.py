@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ParameterError
-from .histogram import shared_range, weighted_histogram
+from .histogram import shared_ranges, weighted_histograms
 from .wks import energy_grid, spectral_basis, wks_at_energy_batch
 
 
@@ -52,10 +52,12 @@ def mse(h1: np.ndarray, h2: np.ndarray) -> float:
     return float(np.mean((np.asarray(h1) - np.asarray(h2)) ** 2))
 
 
-def _pair_mse(v1, w1, v2, w2, bins: int, quantile: float, weighted: bool) -> float:
-    rng = shared_range([v1, v2], quantile)
-    return mse(weighted_histogram(v1, w1 if weighted else None, bins, rng),
-               weighted_histogram(v2, w2 if weighted else None, bins, rng))
+def _pair_mse(v1, w1, v2, w2, bins: int, quantile: float, weighted: bool) -> np.ndarray:
+    """MSE between two shapes' histograms for each of S alphas; v1 (n1, S), v2 (n2, S) -> (S,)."""
+    lo, hi = shared_ranges([v1, v2], quantile)
+    H1 = weighted_histograms(v1, w1 if weighted else None, bins, lo, hi)
+    H2 = weighted_histograms(v2, w2 if weighted else None, bins, lo, hi)
+    return np.mean((H1 - H2) ** 2, axis=1)
 
 
 class ClassFitness:
@@ -77,15 +79,10 @@ class ClassFitness:
     def __call__(self, X: np.ndarray) -> np.ndarray:
         alphas = np.asarray(X, float).reshape(len(X), -1)[:, 0]
         values = [s.owks(alphas) for s in self.shapes]
-        ref = self.shapes[self.reference]
-        out = np.zeros(len(alphas))
-        others = [i for i in range(len(self.shapes)) if i != self.reference]
-        for j in range(len(alphas)):
-            out[j] = np.mean([
-                _pair_mse(values[self.reference][:, j], ref.mass, values[i][:, j], self.shapes[i].mass,
-                          self.bins, self.quantile, self.weighted)
-                for i in others])
-        return out
+        r = self.reference
+        return np.mean([_pair_mse(values[r], self.shapes[r].mass, values[i], s.mass, self.bins, self.quantile,
+                                  self.weighted)
+                        for i, s in enumerate(self.shapes) if i != r], axis=0)
 
 
 class DiscriminativeFitness:
@@ -111,12 +108,9 @@ class DiscriminativeFitness:
     def histograms(self, alphas: np.ndarray) -> np.ndarray:
         """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes."""
         values = [s.owks(alphas) for s in self.shapes]
-        H = np.zeros((len(alphas), len(self.shapes), self.bins))
-        for j in range(len(alphas)):
-            rng = shared_range([v[:, j] for v in values], self.quantile)
-            for i, (v, s) in enumerate(zip(values, self.shapes)):
-                H[j, i] = weighted_histogram(v[:, j], s.mass if self.weighted else None, self.bins, rng)
-        return H
+        lo, hi = shared_ranges(values, self.quantile)
+        return np.stack([weighted_histograms(v, s.mass if self.weighted else None, self.bins, lo, hi)
+                         for v, s in zip(values, self.shapes)], axis=1)
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         alphas = np.asarray(X, float).reshape(len(X), -1)[:, 0]

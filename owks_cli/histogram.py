@@ -27,17 +27,38 @@ def shared_range(values_list, quantile: float = 0.99) -> tuple[float, float]:
     ParameterError
         When there are no values, a value is not finite, or the range is empty (all values equal 0).
     """
+    arrays = [check_array(f"values_list[{i}]", v).astype(float, copy=False).reshape(-1, 1)
+              for i, v in enumerate(values_list)]
+    lo, hi = shared_ranges(arrays, quantile)
+    return float(lo[0]), float(hi[0])
+
+
+def shared_ranges(values_list, quantile: float = 0.99) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`shared_range` of each column: S ranges at once, for a swarm of S alphas.
+
+    Parameters
+    ----------
+    values_list : sequence of (n_i, S) float arrays, pooled along axis 0 (finite, not re-checked here)
+    quantile : float in (0.5, 1]
+
+    Returns
+    -------
+    lo, hi : (S,) float arrays
+    """
     q = float(quantile)
     if not 0.5 < q <= 1:
         raise ParameterError(f"quantile: expected a value in (0.5, 1], got {quantile}")
-    arrays = [check_array(f"values_list[{i}]", v).astype(float, copy=False).ravel() for i, v in enumerate(values_list)]
-    pooled = np.concatenate(arrays) if arrays else np.empty(0)
-    if pooled.size == 0:
+    pooled = np.concatenate([np.asarray(v, dtype=float) for v in values_list], axis=0) if len(values_list) else np.empty((0, 1))
+    if pooled.shape[0] == 0:
         raise ParameterError("values_list: expected at least one value, got none")
-    lo = 0.0 if pooled.min() >= 0 else float(np.quantile(pooled, 1.0 - q))
-    hi = float(np.quantile(pooled, q))
-    if not hi > lo:
-        raise ParameterError(f"values_list: the range [{lo:.4g}, {hi:.4g}] is empty (constant values?)")
+    hi = np.quantile(pooled, q, axis=0)
+    signed = pooled.min(axis=0) < 0
+    lo = np.zeros_like(hi)
+    if signed.any():
+        lo[signed] = np.quantile(pooled[:, signed], 1.0 - q, axis=0)
+    if not np.all(hi > lo):
+        j = int(np.argmax(~(hi > lo)))
+        raise ParameterError(f"values_list: the range [{lo[j]:.4g}, {hi[j]:.4g}] is empty (constant values?)")
     return lo, hi
 
 
@@ -83,6 +104,31 @@ def weighted_histogram(values: np.ndarray, weights: np.ndarray | None, bins: int
     if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 1:
         raise ParameterError(f"bins: expected an integer >= 1, got {bins!r}")
     lo, hi = shared_range([values]) if range_ is None else _check_range(range_)
-    # np.histogram puts hi itself in the last bin, so clipping to [lo, hi] is all the clamping needed.
-    counts, _ = np.histogram(np.clip(values, lo, hi), bins=bins, range=(lo, hi), weights=weights)
-    return counts / counts.sum()
+    return weighted_histograms(values[:, None], weights, bins, np.array([lo]), np.array([hi]))[0]
+
+
+def weighted_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo: np.ndarray,
+                        hi: np.ndarray) -> np.ndarray:
+    """:func:`weighted_histogram` of each column over its own range: S histograms in one pass.
+
+    Bin j of column s holds ``lo_s + j w_s <= v < lo_s + (j + 1) w_s`` with ``w_s = (hi_s - lo_s) / bins``,
+    values clipped into the first and last bins (as numpy's histogram, up to rounding exactly at an edge).
+
+    Parameters
+    ----------
+    values : (n, S) float array
+    weights : (n,) float array, > 0, or None (validated by the caller)
+    bins : int
+    lo, hi : (S,) float arrays, lo < hi
+
+    Returns
+    -------
+    (S, bins) float array, each row >= 0 and summing to 1
+    """
+    n, S = values.shape
+    idx = np.floor((values - lo) * (bins / (hi - lo))).astype(np.int64)
+    np.clip(idx, 0, bins - 1, out=idx)
+    idx += np.arange(S) * bins
+    w = None if weights is None else np.broadcast_to(np.asarray(weights, float)[:, None], (n, S)).ravel()
+    counts = np.bincount(idx.ravel(), weights=w, minlength=S * bins).reshape(S, bins)
+    return counts / counts.sum(axis=1, keepdims=True)

@@ -1,0 +1,139 @@
+"""``make bench``: stage timings and the optimiser's hot path against plain reference implementations.
+
+Prints medians and ratios measured in this run, on one BLAS thread:
+- stages of one mesh (read+validate, Laplacian, eigenpairs with the reference solver, describe) on TOSCA
+  meshes when ../shared/data/tosca_5k exists, else on generated shapes;
+- OWKS for a new alpha: the single-energy path (one (n, K) @ (K,) product) against building the full
+  n x M WKS matrix and taking its first column, at about 9.4k vertices;
+- one MPSO class budget (24 shapes at ~9.4k vertices, 10 particles x 50 iterations x 10 runs) with the
+  swarm-batched fitness, against evaluating particles one at a time (timed on a fraction, extrapolated).
+The eigensolver comparison lives in benchmarks/bench_eigen.py (``make bench`` runs both).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+TOSCA = ROOT.parent / "shared" / "data" / "tosca_5k"
+
+from owks_cli.eigen import eigenpairs  # noqa: E402
+from owks_cli.fitness import ClassFitness, ShapeBasis  # noqa: E402
+from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
+from owks_cli.mesh_io import read_mesh  # noqa: E402
+from owks_cli.mpso import MPSOParams, mpso_runs  # noqa: E402
+from owks_cli.stages.describe import describe_params, signatures  # noqa: E402
+from owks_cli.config import DEFAULTS  # noqa: E402
+from owks_cli.validate import clean_mesh  # noqa: E402
+from owks_cli.wks import wks  # noqa: E402
+
+
+def median_time(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def stage_table(files: list[Path], k: int) -> None:
+    print(f"\n## stages per mesh (k = {k}, reference solver, median over {len(files)} meshes)")
+    rows = {"read+validate": [], "laplacian": [], "eigen": [], "describe": []}
+    cfg = {**DEFAULTS}
+    for f in files:
+        t0 = time.perf_counter()
+        V, polys = read_mesh(f)
+        mesh = clean_mesh(f, V, polys)
+        t1 = time.perf_counter()
+        Vn, _, _ = normalize_unit_area(mesh.V, mesh.F)
+        L, m = cotangent_laplacian(Vn, mesh.F)
+        t2 = time.perf_counter()
+        res = eigenpairs(L, m, k=k)
+        t3 = time.perf_counter()
+        signatures({"evals": res.evals, "evecs": res.evecs, "mass": m, "F": mesh.F}, describe_params(cfg, 7.0))
+        t4 = time.perf_counter()
+        for name, dt in zip(rows, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            rows[name].append(dt)
+    n = len(read_mesh(files[0])[0])
+    print(f"| stage | median s (n ~ {n}) |\n|---|---|")
+    for name, ts in rows.items():
+        print(f"| {name} | {statistics.median(ts):.3f} |")
+
+
+def bumpy_sphere(freq: int):
+    from bench_eigen import geodesic_sphere
+
+    return geodesic_sphere(freq)
+
+
+def basis_of(V, F, k: int) -> ShapeBasis:
+    Vn, _, _ = normalize_unit_area(V, F)
+    L, m = cotangent_laplacian(Vn, F)
+    r = eigenpairs(L, m, k=k)
+    return ShapeBasis.from_eigen(r.evals, r.evecs, m)
+
+
+def hot_path(basis: ShapeBasis, repeat: int) -> None:
+    n, K = basis.phi2.shape
+    print(f"\n## OWKS for a new alpha (n = {n}, K = {K}, M = 100, median of {repeat})")
+    t_single = median_time(lambda: basis.owks(np.array([9.0])), repeat)
+    t_full = median_time(lambda: wks(basis.phi2, basis.log_E, basis.energies, 9.0 * basis.delta)[:, 0], max(3, repeat // 10))
+    np.testing.assert_allclose(basis.owks(np.array([9.0]))[:, 0],
+                               wks(basis.phi2, basis.log_E, basis.energies, 9.0 * basis.delta)[:, 0], rtol=1e-10)
+    print("| path | ms | ratio |\n|---|---|---|")
+    print(f"| full n x M matrix, column 0 (reference) | {t_full * 1e3:.2f} | 1.0 |")
+    print(f"| single energy (owks) | {t_single * 1e3:.3f} | {t_full / t_single:.0f}x faster |")
+
+
+def mpso_budget(basis: ShapeBasis, shapes: int, runs: int) -> None:
+    rng = np.random.default_rng(0)
+    bases = [basis]
+    for _ in range(shapes - 1):  # same cost as distinct shapes: permuted vertices
+        p = rng.permutation(basis.phi2.shape[0])
+        bases.append(ShapeBasis(basis.phi2[p], basis.log_E, basis.energies, basis.delta, basis.mass[p]))
+    f = ClassFitness(bases)
+    params = MPSOParams()
+    t0 = time.perf_counter()
+    mpso_runs(f, params, seeds=range(runs), vectorized=True)
+    batched = (time.perf_counter() - t0) * 10 / runs
+    # Reference: particles one at a time, timed on one iteration's worth of evaluations.
+    X = rng.uniform(1, 30, size=(params.swarm_size, 1))
+    t0 = time.perf_counter()
+    for x in X:
+        f(x[None, :])
+    per_iter = time.perf_counter() - t0
+    single = per_iter * (params.iterations + 1) * 10
+    print(f"\n## one MPSO class budget ({shapes} shapes x n = {basis.phi2.shape[0]}, 10 particles x 50 iterations x 10 runs)")
+    print("| fitness evaluation | s (10 runs) | ratio |\n|---|---|---|")
+    print(f"| one particle at a time (reference, extrapolated from one iteration) | {single:.1f} | 1.0 |")
+    print(f"| swarm-batched (measured on {runs} runs, scaled to 10) | {batched:.1f} | {single / batched:.1f}x faster |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
+    args = ap.parse_args()
+    with threadpool_limits(limits=1):
+        files = sorted(TOSCA.glob("*.off"))[:: 20] if TOSCA.is_dir() else []
+        k = 50 if args.quick else 300
+        if files:
+            stage_table(files[:2] if args.quick else files, k)
+        else:
+            print("\n(../shared/data/tosca_5k absent: stage table skipped)")
+        V, F = bumpy_sphere(12 if args.quick else 31)
+        basis = basis_of(V, F, k)
+        hot_path(basis, 20 if args.quick else 200)
+        mpso_budget(basis, 4 if args.quick else 24, 1 if args.quick else 2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,146 @@
+"""``owks run`` end to end on a tiny generated dataset: results, reuse, resume after SIGKILL, dask backend."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from owks_cli.demo_data import generate_dataset
+
+DESCRIPTORS = {"owks", "owks-paper", "owks-global", "owks-global-discriminative", "owks-multi-alpha", "wks",
+               "wks-multiscale", "hks", "hks-multiscale", "sihks", "gps"}
+
+
+def owks(*args, timeout=600):
+    return subprocess.run([sys.executable, "-c", "from owks_cli.cli import main; main()", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny")
+    generate_dataset(root / "data", classes=["biped", "star", "snake"], poses=4, resolution=30)
+    cfg = root / "tiny.yaml"
+    cfg.write_text("dataset: data\nworkdir: work\njobs: 2\neigen: {k: 40}\n"
+                   "mpso: {swarm_size: 6, iterations: 8, runs: 2}\nbaselines: {gps_pairs: 2000}\n")
+    first = owks("run", cfg)
+    assert first.returncode == 0, first.stderr
+    return root, cfg, first
+
+
+def metrics(workdir):
+    return json.loads((workdir / "evaluation" / "metrics.json").read_text())
+
+
+def test_run_writes_every_result(tiny):
+    root, _, first = tiny
+    w = root / "work"
+    m = metrics(w)
+    assert set(m) == DESCRIPTORS
+    for name, row in m.items():
+        assert set(row) == {"NN", "FT", "ST", "E", "DCG"}
+        assert all(0 <= v <= 1 for v in row.values()), name
+    for target in ["biped", "star", "snake", "global", "global-discriminative"]:
+        res = json.loads((w / "optimize" / f"{target}.json").read_text())
+        assert 1.0 <= res["alpha_opt"] <= 30.0 and len(res["alpha_runs"]) == 2
+        assert res["fitness"] <= res["fitness_at_default_alpha"] + 1e-15
+    with h5py.File(w / "retrieval" / "distances.h5") as h5:
+        D = h5["D/owks-paper"][()]
+        assert D.shape == (12, 12) and np.allclose(D, D.T) and np.all(np.diag(D) == 0)
+    report = (w / "evaluation" / "report.md").read_text()
+    for png in ["pr_curves.png", "mds_shapes.png", "mds_keypoints.png", "keypoints.png", "mpso_star.png"]:
+        assert (w / "evaluation" / png).stat().st_size > 1000 and png in report
+    assert "OWKS (paper)" in report and "time per stage" in first.stderr
+    assert "labels from cla" in first.stderr  # demo.cla found in the dataset folder
+
+
+def test_second_run_reuses_everything(tiny):
+    _, cfg, _ = tiny
+    r = owks("run", cfg)
+    assert r.returncode == 0, r.stderr
+    for stage in ["laplacian", "eigen", "describe"]:
+        assert f"{stage}: 0 built, 12 reused" in r.stderr
+    assert "optimize: 0 built, 5 reused" in r.stderr
+
+
+def test_changed_mpso_parameter_redoes_no_eigendecomposition(tiny, tmp_path):
+    root, cfg, _ = tiny
+    r = owks("run", cfg, "--set", "mpso.iterations=9", "--set", f"workdir={root / 'work'}")
+    assert r.returncode == 0, r.stderr
+    assert "eigen: 0 built, 12 reused" in r.stderr and "optimize: 5 built, 0 reused" in r.stderr
+    owks("run", cfg)  # back to the module's configuration for the other tests
+
+
+def test_evaluate_runs_from_cached_artefacts_only(tiny, tmp_path):
+    root, _, _ = tiny
+    import shutil
+
+    w = tmp_path / "copy"
+    shutil.copytree(root / "work", w)
+    for f in (w / "meshes").rglob("eigen.h5"):
+        f.unlink()
+    r = owks("evaluate", "-w", w)
+    assert r.returncode == 0, r.stderr
+    assert metrics(w) == metrics(root / "work")
+
+
+def test_query_prints_ranked_lists_and_writes_tsv(tiny):
+    root, cfg, _ = tiny
+    r = owks("retrieve", root / "data", "-c", cfg, "--query", "star1", "--top", "3")
+    assert r.returncode == 0, r.stderr
+    assert "query star1 (class star)" in r.stdout and "owks-paper" in r.stdout
+    rows = (root / "work" / "retrieval" / "query_star1.tsv").read_text().splitlines()
+    assert rows[0].split("\t") == ["descriptor", "rank", "id", "label", "distance", "relevant"]
+    assert len(rows) == 1 + 3 * len(DESCRIPTORS)
+    bad = owks("retrieve", root / "data", "-c", cfg, "--query", "nosuch")
+    assert bad.returncode == 2 and "not a mesh id" in bad.stderr
+
+
+def test_optimize_command_and_its_errors(tiny):
+    root, cfg, _ = tiny
+    r = owks("optimize", root / "data", "-c", cfg, "--class", "star", "--runs", "2")
+    assert r.returncode == 0, r.stderr
+    assert "star: alpha_opt" in r.stderr
+    r = owks("optimize", root / "data", "-c", cfg, "--class", "dragon")
+    assert r.returncode == 1 and "no class 'dragon'" in r.stderr
+    r = owks("optimize", root / "data", "-c", cfg)
+    assert r.returncode == 2 and "name a --class" in r.stderr
+
+
+def test_sigkill_at_random_moments_resumes_to_the_same_metrics(tiny, tmp_path):
+    root, cfg, _ = tiny
+    w = tmp_path / "killed"
+    rng = np.random.default_rng(7)
+    for delay in rng.uniform(1.0, 8.0, size=3):
+        p = subprocess.Popen([sys.executable, "-c", "from owks_cli.cli import main; main()", "run", str(cfg),
+                              "--set", f"workdir={w}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             start_new_session=True)
+        time.sleep(delay)
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+    r = owks("run", cfg, "--set", f"workdir={w}")
+    assert r.returncode == 0, r.stderr
+    assert metrics(w) == metrics(root / "work")
+    from owks_cli.artefacts import artefact_key
+
+    for f in w.rglob("*.h5"):  # a kill mid-write may leave a hidden temporary, never a corrupt artefact
+        with h5py.File(f) as h5:
+            stage = h5.attrs["stage"]
+        assert artefact_key(f, stage) is not None, f
+
+
+def test_dask_backend_gives_the_same_metrics(tiny, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    root, cfg, _ = tiny
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        r = owks("run", cfg, "--set", f"workdir={tmp_path / 'dask'}", "--set", "backend=dask",
+                 "--set", f"scheduler={cl.scheduler_address}")
+    assert r.returncode == 0, r.stderr
+    assert metrics(tmp_path / "dask") == metrics(root / "work")
