@@ -9,7 +9,8 @@ labels:
   cla: null              # PSB .cla file; default: a single *.cla in the dataset folder, else folder names,
                          # else the leading letters of the file names (cat10 -> cat)
 mesh:
-  max_vertices: 2000000  # larger meshes are refused with a clear error
+  max_vertices: 500000   # larger meshes are refused before parsing (k = 300 eigenvectors alone need
+                         # 2.4 GB per million vertices); raise it deliberately for bigger meshes
 laplacian:
   mass: voronoi          # lumped mass: voronoi (SPEC 1) or barycentric
 eigen:

@@ -80,7 +80,8 @@ def eigen(
     workdir: Optional[Path] = WorkdirOpt,
     jobs: Optional[int] = JobsOpt,
     k: Optional[int] = typer.Option(None, "--k", help="Number of eigenpairs (default 300; clamped to n-1)."),
-    solver: Optional[str] = typer.Option(None, help="Eigensolver: reference (scipy eigsh shift-invert)."),
+    solver: Optional[str] = typer.Option(None, help="Eigensolver: reference (scipy eigsh shift-invert), fast "
+                                         "(certified block Lanczos), auto (fast, falling back to reference)."),
     config: Optional[Path] = ConfigOpt,
     sets: List[str] = SetOpt,
 ) -> None:

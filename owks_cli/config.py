@@ -22,7 +22,7 @@ DEFAULTS: dict[str, Any] = {
     "backend": "loky",
     "scheduler": None,
     "labels": {"cla": None},
-    "mesh": {"max_vertices": 2_000_000},
+    "mesh": {"max_vertices": 500_000},
     "laplacian": {"mass": "voronoi"},
     "eigen": {"k": 300, "solver": "reference", "tol": 1e-8, "seed": 0},
     "wks": {"n_energies": 100, "alpha": 7.0},
@@ -38,6 +38,7 @@ DEFAULTS: dict[str, Any] = {
 CHOICES = {
     ("backend",): ("loky", "dask", "sequential"),
     ("laplacian", "mass"): ("voronoi", "barycentric"),
+    ("eigen", "solver"): ("auto", "reference", "fast"),
     ("retrieval", "metric"): ("l1", "l2", "chi2"),
 }
 

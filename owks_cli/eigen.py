@@ -11,8 +11,10 @@ import scipy.sparse.linalg as sla
 
 from .errors import NumericalError, ParameterError
 
-#: The reference call's shift: just below 0 so that L - sigma M is positive definite.
-REFERENCE_SIGMA = -1e-8
+#: The reference call's shift: below 0 so that L - sigma M is positive definite, yet far below lambda_1 (> 1 on a
+#: unit-area mesh). Not closer to 0: with two components, -1e-8 gave null-space residuals of 4.4e-8 (the
+#: factor is nearly singular twice over), -1e-5 gave 4.4e-12, and the connected case is unchanged (1.1e-13).
+REFERENCE_SIGMA = -1e-5
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,15 @@ def reference_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) ->
     return sla.eigsh(L.tocsc(), k=k, M=M, sigma=REFERENCE_SIGMA, which="LM", v0=v0)
 
 
-SOLVERS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {"reference": reference_solver}
+def _fast(L, mass, k, seed=0):
+    from .eigen_fast import fast_solver
+
+    return fast_solver(L, mass, k, seed=seed)
+
+
+#: ``auto`` is not a solver of its own: :func:`eigenpairs` tries ``fast`` and falls back to ``reference``.
+SOLVERS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {"reference": reference_solver, "fast": _fast}
+SOLVER_CHOICES = ("auto", *SOLVERS)
 
 
 def canonicalize(evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -101,7 +111,8 @@ def eigenpairs(
     k : int
         Number of pairs; clamped to n - 1 on tiny meshes.
     solver : str
-        A key of :data:`SOLVERS`.
+        A key of :data:`SOLVERS`, or ``"auto"``: the fast solver, and the reference when the fast one cannot
+        certify its result or misses the tolerance (``EigenResult.solver`` says which, and why).
     seed : int
         Seed of the solver's random start.
     tol : float
@@ -117,9 +128,19 @@ def eigenpairs(
         raise ParameterError(f"k: expected >= 1, got {k}")
     if n < 3:
         raise ParameterError(f"L: expected at least 3 vertices, got {n}")
-    if solver not in SOLVERS:
-        raise ParameterError(f"solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
+    if solver not in SOLVER_CHOICES:
+        raise ParameterError(f"solver: expected one of {', '.join(SOLVER_CHOICES)}, got {solver!r}")
     k = min(k, n - 1)
+    if solver == "auto":
+        try:
+            return _solve(L, mass, k, "fast", seed, tol)
+        except NumericalError as exc:
+            res = _solve(L, mass, k, "reference", seed, tol)
+            return EigenResult(res.evals, res.evecs, res.residual, res.orthogonality, f"reference (fast: {exc})")
+    return _solve(L, mass, k, solver, seed, tol)
+
+
+def _solve(L, mass, k: int, solver: str, seed: int, tol: float) -> EigenResult:
     evals, evecs = canonicalize(*SOLVERS[solver](L, mass, k, seed=seed))
     residual, ortho = quality(L, mass, evals, evecs)
     if not (residual <= tol and ortho <= tol):

@@ -17,12 +17,13 @@ from .errors import MeshError
 SUFFIXES = (".off", ".obj", ".ply", ".stl")
 
 
-def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, list[np.ndarray]]:
+def read_mesh(path: str | os.PathLike, max_vertices: int | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
     """Read a mesh file into vertices and polygon faces (0-based indices, unchecked).
 
     Parameters
     ----------
     path : path to an OFF, OBJ, PLY or STL file
+    max_vertices : refuse a mesh with more vertices (for OFF before parsing its body); None: no limit
 
     Returns
     -------
@@ -45,12 +46,13 @@ def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, list[np.ndarray]]:
         raise MeshError(path, f"cannot read file ({exc.strerror or exc})") from None
     if not raw.strip():
         raise MeshError(path, "empty file")
-    if suffix == ".off":
-        return _parse_off(path, raw)
-    return _read_with_igl(path)
+    V, polygons = _parse_off(path, raw, max_vertices) if suffix == ".off" else _read_with_igl(path)
+    if max_vertices is not None and len(V) > max_vertices:
+        raise MeshError(path, f"{len(V)} vertices exceed the configured limit of {max_vertices}")
+    return V, polygons
 
 
-def _parse_off(path: Path, raw: bytes) -> tuple[np.ndarray, list[np.ndarray]]:
+def _parse_off(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
     try:
         text = raw.decode("ascii")
     except UnicodeDecodeError:
@@ -80,6 +82,8 @@ def _parse_off(path: Path, raw: bytes) -> tuple[np.ndarray, list[np.ndarray]]:
         raise MeshError(path, f"line {no}: expected 'n_vertices n_faces n_edges', got {' '.join(counts)[:40]!r}") from None
     if nv < 0 or nf < 0:
         raise MeshError(path, f"line {no}: negative counts in header ({nv} vertices, {nf} faces)")
+    if max_vertices is not None and nv > max_vertices:
+        raise MeshError(path, f"{nv} vertices exceed the configured limit of {max_vertices}")
     if len(rest) < nv + nf:
         raise MeshError(
             path, f"truncated: header declares {nv} vertices and {nf} faces, file has {len(rest)} data lines"
@@ -138,6 +142,8 @@ def _read_with_igl(path: Path) -> tuple[np.ndarray, list[np.ndarray]]:
         raise MeshError(path, f"unreadable {path.suffix.lstrip('.').upper()} file ({detail})")
     V = np.asarray(V, dtype=float)
     F = np.asarray(F, dtype=np.int64)
+    if V.size == 0:
+        raise MeshError(path, f"unreadable {path.suffix.lstrip('.').upper()} file (no vertices read)")
     if V.ndim != 2 or V.shape[1] != 3:
         raise MeshError(path, f"expected 3-D vertices, got array of shape {V.shape}")
     return V, [F.reshape(-1, 3)] if F.size else []

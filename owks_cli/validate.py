@@ -19,6 +19,8 @@ from .laplacian import face_areas
 
 #: Faces with less than this fraction of the mean face area count as zero-area.
 ZERO_AREA_RTOL = 1e-12
+#: Fewest vertices with which a WKS exists: it needs at least two nonzero eigenvalues (e_min < e_max).
+MIN_VERTICES = 4
 
 
 @dataclass
@@ -54,7 +56,7 @@ def triangulate(polygons: list[np.ndarray]) -> tuple[np.ndarray, int]:
     return (np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)), split
 
 
-def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], max_vertices: int | None = None) -> CleanMesh:
+def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray]) -> CleanMesh:
     """Validate and repair a mesh read from ``path`` (used only in messages).
 
     Parameters
@@ -62,7 +64,6 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], max_vertices: in
     path : str or Path, the source file, named in every error
     V : (n, 3) float array
     polygons : list of (m_j, d_j) int arrays, faces grouped by size
-    max_vertices : refuse meshes with more vertices than this (None: no limit)
 
     Raises
     ------
@@ -71,8 +72,6 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], max_vertices: in
     V = np.asarray(V, dtype=float)
     if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
         raise MeshError(path, "no vertices")
-    if max_vertices is not None and len(V) > max_vertices:
-        raise MeshError(path, f"{len(V)} vertices exceed the configured limit of {max_vertices}")
     F, split = triangulate(polygons)
     if len(F) == 0:
         raise MeshError(path, "no faces")
@@ -106,6 +105,8 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], max_vertices: in
         mesh.repairs.append(f"dropped {int((~used).sum())} unreferenced vertices")
         remap = np.cumsum(used) - 1
         V, F = V[used], remap[F]
+    if len(V) < MIN_VERTICES:
+        raise MeshError(path, f"too small: {len(V)} vertices, spectral descriptors need at least {MIN_VERTICES}")
     mesh.V, mesh.F = np.ascontiguousarray(V), np.ascontiguousarray(F, dtype=np.int64)
     _topology(mesh)
     return mesh

@@ -104,3 +104,20 @@ def test_bad_arguments(sphere_pairs):
         eigenpairs(L, m, k=5, solver="magic")
     with pytest.raises(ParameterError, match="3 vertices"):
         eigenpairs(sp.eye(2).tocsc(), np.ones(2), k=1)
+
+
+def test_auto_uses_fast_and_falls_back_to_reference(sphere_pairs, monkeypatch):
+    from owks_cli import eigen
+
+    *_, L, m, res = sphere_pairs
+    auto = eigenpairs(L, m, k=36, solver="auto")
+    assert auto.solver == "fast"
+    np.testing.assert_allclose(auto.evals, res.evals, rtol=1e-9, atol=1e-9)
+
+    def refuses(*args, **kwargs):
+        raise NumericalError("cannot certify")
+
+    monkeypatch.setitem(eigen.SOLVERS, "fast", refuses)
+    fell_back = eigenpairs(L, m, k=36, solver="auto")
+    assert fell_back.solver == "reference (fast: cannot certify)"
+    np.testing.assert_array_equal(fell_back.evals, res.evals)

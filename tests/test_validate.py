@@ -41,11 +41,6 @@ def test_rejections_name_file_and_defect(mutate, message):
     assert str(info.value).startswith("dir/bad.off: ")
 
 
-def test_vertex_limit():
-    with pytest.raises(MeshError, match="exceed the configured limit of 3"):
-        clean_mesh("big.off", *(lambda V, F: (V, [F]))(*tet()), max_vertices=3)
-
-
 def test_repairs_are_applied_and_recorded():
     V, F = tet()
     V = np.vstack([V, [[5, 5, 5]]])  # unreferenced vertex 4

@@ -64,19 +64,20 @@ def ensure(
     return True
 
 
-def guarded(stage: str, mesh_id: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:
+def guarded(stage: str, mesh_id: str, source: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:
     """Run ``work`` for one mesh; turn any error into a failed Outcome so that a batch goes on.
 
-    Expected errors (OwksError) keep their one-line message; anything else is reported as an internal
-    error with its traceback kept for ``--debug``.
+    Expected errors (OwksError) keep their one-line message, prefixed with the source file when they do not
+    name it already; anything else is reported as an internal error with its traceback kept for ``--debug``.
     """
     outcomes: list[Outcome] = []
     t0 = time.perf_counter()
     try:
         work(outcomes)
     except OwksError as exc:
+        message = str(exc) if source in str(exc) else f"{source}: {exc}"
         outcomes.append(Outcome(mesh_id, getattr(exc, "owks_stage", stage), "failed", time.perf_counter() - t0,
-                                str(exc)))
+                                message))
     except Exception as exc:  # noqa: BLE001 - reported, never swallowed: the batch summary lists it
         outcomes.append(
             Outcome(mesh_id, getattr(exc, "owks_stage", stage), "failed", time.perf_counter() - t0,

@@ -66,5 +66,5 @@ def ensure_describe(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, alp
 
 def describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha: float) -> list[Outcome]:
     """Picklable per-mesh entry point for the batch runner."""
-    return guarded("describe", mesh_id,
+    return guarded("describe", mesh_id, mesh_path,
                    lambda out: ensure_describe(mesh_id, Path(mesh_path), Path(workdir), cfg, alpha, out))

@@ -19,7 +19,8 @@ EIGEN_DATA = ("evals", "evecs")
 
 
 def laplacian_params(cfg: dict) -> dict:
-    return {"mass": cfg["laplacian"]["mass"], "max_vertices": cfg["mesh"]["max_vertices"]}
+    """What the laplacian artefact depends on (the vertex limit is a guard, not part of the result)."""
+    return {"mass": cfg["laplacian"]["mass"]}
 
 
 def eigen_params(cfg: dict) -> dict:
@@ -39,8 +40,8 @@ def build_laplacian(mesh_path: Path, digest: str, cfg: dict) -> tuple[dict, dict
     """Read, validate, normalise to unit area and assemble the operator of one mesh file."""
     params = laplacian_params(cfg)
     t0 = time.perf_counter()
-    V, polygons = read_mesh(mesh_path)
-    mesh = clean_mesh(mesh_path, V, polygons, max_vertices=params["max_vertices"])
+    V, polygons = read_mesh(mesh_path, max_vertices=cfg["mesh"]["max_vertices"])
+    mesh = clean_mesh(mesh_path, V, polygons)
     t1 = time.perf_counter()
     Vn, centroid, scale = normalize_unit_area(mesh.V, mesh.F)
     L, mass = cotangent_laplacian(Vn, mesh.F, mass=params["mass"])
@@ -87,7 +88,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
 
 def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: str = "eigen") -> list[Outcome]:
     """Picklable per-mesh entry point for the batch runner."""
-    return guarded(upto, mesh_id,
+    return guarded(upto, mesh_id, mesh_path,
                    lambda out: ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out, upto))
 
 

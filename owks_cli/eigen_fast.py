@@ -1,0 +1,272 @@
+"""Fast certified solver for the k smallest pairs of ``L phi = lambda M phi`` (SPEC section 2).
+
+Method: block Lanczos with full reorthogonalisation on the shift-inverted operator
+``S = M^{1/2} (L - sigma M)^{-1} M^{1/2}`` (symmetric, so Euclidean BLAS-3 Gram-Schmidt suffices), using one
+sparse LDL^T-type factorisation at an interior shift ``sigma = SHIFT_FRACTION * 4 pi k / area`` (Weyl's
+estimate of lambda_k). An interior shift maps both ends of [0, lambda_k] to the largest ``|theta|``, which
+converges in a smaller basis than the reference's shift near 0, where lambda_k's neighbours crowd at
+theta ~ 0. A Rayleigh-Ritz on the pencil follows; pairs far from sigma whose residual is still large get
+one inverse-iteration step with a second, positive-definite factor near 0; a third factorisation at the
+cut certifies completeness.
+
+Certification (the result is returned only if all of these hold, otherwise NumericalError):
+
+1. Completeness below sigma: the factor of ``L - sigma M`` is taken without off-diagonal pivoting, so by
+   Sylvester's law of inertia its negative pivots count the eigenvalues below sigma; the Lanczos loop does
+   not stop before it holds exactly that many converged Ritz values below sigma.
+2. Completeness up to the cut: the returned pairs end at a cut ``tau`` placed in a gap between converged
+   Ritz values after the k-th; a second factorisation of ``L - tau M`` must have exactly as many negative
+   pivots as there are converged pairs below tau (and a test solve with it must be accurate, so the
+   pivots are those of a nearby matrix).
+3. Accuracy: the residuals ``||L phi - lambda M phi|| / (max(|lambda|, 1) ||M phi||)`` of every pair below
+   tau, computed directly, are <= ``RESIDUAL_TOL`` and ``|Phi^T M Phi - I| <= ORTHO_TOL``; and the
+   Frobenius norm of the residual matrix ``M^{-1/2} (L Phi - M Phi Lambda)`` is below ``tau - lambda_last``,
+   so (Kahan's theorem) the pairs below tau match the true eigenvalues below tau one to one, each within
+   that norm.
+
+A block method finds at most ``BLOCK`` copies of an exactly multiple eigenvalue; a larger multiplicity
+makes check 1 or 2 fail (NumericalError) rather than silently drop a pair.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from .errors import NumericalError, ParameterError, check_array
+
+#: Lanczos block size: a multiple of the cache line, at least the icosahedral irreps' largest dimension (5).
+BLOCK = 8
+#: Stop criterion of a Ritz pair of S: ||S y - theta y|| <= KRYLOV_TOL |theta|.
+KRYLOV_TOL = 1e-10
+#: First convergence check at this many basis vectors per wanted pair, then every ~10 %.
+CHECK_START = 1.6
+#: Acceptance of the final pairs (SPEC's residual, see module docstring).
+RESIDUAL_TOL = 1e-9
+#: Pairs whose residual after the Lanczos Rayleigh-Ritz exceeds this get one step of refinement.
+REFINE_TOL = 1e-11
+ORTHO_TOL = 1e-11
+#: A cut tau needs a relative gap of at least this between the Ritz values on either side.
+MIN_GAP = 1e-6
+#: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
+SHIFT_FRACTION = 0.6
+
+
+def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The k smallest pairs of ``L phi = lambda M phi``, ascending, M-orthonormal and certified complete.
+
+    Same contract as :func:`owks_cli.eigen.reference_solver`; see the module docstring for the method
+    and the certification.
+
+    Parameters
+    ----------
+    L : (n, n) sparse symmetric positive semi-definite matrix
+    mass : (n,) float array, > 0, diagonal of M
+    k : int, 1 <= k < n
+    seed : int
+        Seeds the random start block; the result is deterministic for a seed (and a BLAS thread count).
+
+    Returns
+    -------
+    evals : (k,) float array, ascending
+    evecs : (n, k) float array, ``evecs.T @ (mass[:, None] * evecs) = I``
+
+    Raises
+    ------
+    ParameterError
+        On malformed arguments.
+    NumericalError
+        When the pairs cannot be certified (the caller may fall back to the reference solver).
+    """
+    L, mass, k = _validated(L, mass, k)
+    n = L.shape[0]
+    if 3 * k + 2 * BLOCK >= n:
+        return _dense(L, mass, k)
+    d = np.sqrt(mass)
+    sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
+    lu, below_sigma = _factor(L, mass, sigma, "shift")
+    Y, theta = _lanczos(lambda X: d[:, None] * lu.solve(d[:, None] * X), n, k, sigma, below_sigma, seed)
+    # Rayleigh-Ritz on the pencil: near-equal theta far from sigma leave those Ritz vectors mixed.
+    evals, Phi, LPhi = _rayleigh_ritz(L, mass, Y / d[:, None])
+    # Pairs far from sigma have small |theta|, so solve errors and weakly damped high frequencies limit
+    # them; the SPEC residual (floor 1) is strictest for them. One step of inverse iteration with a
+    # positive-definite factor near 0 (high frequencies damped by about lambda / lambda_max) repairs them.
+    bad = _residuals(mass, evals, Phi, LPhi) > REFINE_TOL
+    if bad.any():
+        lu0, _ = _factor(L, mass, -4.0 * np.pi / float(mass.sum()), "refinement")
+        X = lu0.solve(mass[:, None] * Phi[:, bad])
+        good = ~bad
+        X -= Phi[:, good] @ (Phi[:, good].T @ (mass[:, None] * X))
+        ev_b, Phi_b, LPhi_b = _rayleigh_ritz(L, mass, X)
+        evals = np.concatenate([evals[good], ev_b])
+        Phi = np.concatenate([Phi[:, good], Phi_b], axis=1)
+        LPhi = np.concatenate([LPhi[:, good], LPhi_b], axis=1)
+        order = np.argsort(evals, kind="stable")
+        evals, Phi, LPhi = evals[order], Phi[:, order], LPhi[:, order]
+    count, tau = _cut(evals, k)
+    _certify(L, mass, evals[:count], Phi[:, :count], LPhi[:, :count], tau)
+    return evals[:k], np.ascontiguousarray(Phi[:, :k])
+
+
+def _sym(A: np.ndarray) -> np.ndarray:
+    return 0.5 * (A + A.T)
+
+
+def _rayleigh_ritz(L: sp.csc_matrix, mass: np.ndarray, B: np.ndarray):
+    """Ritz pairs of the pencil (L, M) on span(B): ascending values, M-orthonormal vectors, L @ vectors."""
+    evals, Z = la.eigh(_sym(B.T @ (L @ B)), _sym(B.T @ (mass[:, None] * B)))
+    B = B @ Z
+    return evals, B, L @ B
+
+
+def _residuals(mass, evals, Phi, LPhi) -> np.ndarray:
+    """SPEC's relative residual of each pair: ||L phi - lambda M phi|| / (max(|lambda|, 1) ||M phi||)."""
+    MPhi = Phi * mass[:, None]
+    R = LPhi - MPhi * evals
+    return np.linalg.norm(R, axis=0) / (np.maximum(np.abs(evals), 1.0) * np.linalg.norm(MPhi, axis=0))
+
+
+def _validated(L, mass, k) -> tuple[sp.csc_matrix, np.ndarray, int]:
+    if not sp.issparse(L) or L.ndim != 2 or L.shape[0] != L.shape[1]:
+        got = f"{type(L).__name__} {getattr(L, 'shape', '')}"
+        raise ParameterError(f"L: expected a square sparse matrix, got {got}")
+    n = L.shape[0]
+    mass = check_array("mass", mass, shape=(n,)).astype(float)
+    if np.any(mass <= 0):
+        raise ParameterError(f"mass: expected entries > 0, {int(np.sum(mass <= 0))} are not")
+    if not isinstance(k, (int, np.integer)) or not 1 <= k < n:
+        raise ParameterError(f"k: expected an int in [1, {n - 1}], got {k!r}")
+    return sp.csc_matrix(L, dtype=float), mass, int(k)
+
+
+def _dense(L: sp.csc_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Small problems (a Krylov basis would not be smaller than n): LAPACK on the symmetric form."""
+    dinv = 1.0 / np.sqrt(mass)
+    A = L.toarray() * dinv[:, None] * dinv[None, :]
+    evals, Y = la.eigh(A, subset_by_index=[0, k - 1])
+    return evals, np.ascontiguousarray(Y * dinv[:, None])
+
+
+def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
+    """Sparse factor of ``L - shift M`` without off-diagonal pivots, and its count of negative pivots.
+
+    With a symmetric ordering and ``diag_pivot_thresh=0`` SuperLU computes ``P A P^T = L_u U`` with
+    ``U = D L_u^T``, so the signs of diag(U) are the inertia of A (Sylvester). If SuperLU had to pivot off
+    the diagonal (an exactly zero pivot) that no longer holds and we refuse to certify.
+    """
+    A = (L - shift * sp.diags(mass)).tocsc()
+    try:
+        lu = sla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError as exc:  # exactly singular
+        raise NumericalError(f"fast eigensolver: {what} factorisation of L - {shift:.6g} M failed: {exc}") from exc
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        raise NumericalError(f"fast eigensolver: {what} factorisation of L - {shift:.6g} M needed pivoting")
+    return lu, int(np.count_nonzero(lu.U.diagonal() < 0))
+
+
+def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Block Lanczos on the symmetric operator ``op`` until the wanted Ritz pairs have converged.
+
+    Wanted: ``below_sigma`` converged pairs with lambda = sigma + 1/theta < sigma (all that exist) and,
+    above sigma, an unbroken run of converged pairs long enough to reach k + 1 in total.
+
+    Returns
+    -------
+    Y : (n, p) float array, orthonormal Ritz vectors of the converged pairs (p >= k + 1)
+    theta : (p,) float array, their Ritz values of ``op``
+    """
+    b = BLOCK
+    m_max = min(n - b, 4 * k + 12 * b)
+    Q = np.empty((n, m_max + b), order="F")
+    T = np.zeros((m_max + b, m_max + b))
+    start = np.random.default_rng(seed).standard_normal((n, b))
+    Q[:, :b] = np.linalg.qr(start)[0]
+    j = 0
+    next_check = int(CHECK_START * k)
+    while j + b <= m_max:
+        W = op(Q[:, j:j + b])
+        # Three-term recurrence, then one full classical Gram-Schmidt pass: "twice is enough".
+        lo = max(j - b, 0)
+        C = Q[:, lo:j + b].T @ W
+        W -= Q[:, lo:j + b] @ C
+        C2 = Q[:, :j + b].T @ W
+        W -= Q[:, :j + b] @ C2
+        T[j:j + b, j:j + b] = C[j - lo:] + C2[j:j + b]
+        Qn, R = np.linalg.qr(W)
+        Q[:, j + b:j + 2 * b] = Qn
+        T[j + b:j + 2 * b, j:j + b] = R
+        T[j:j + b, j + b:j + 2 * b] = R.T
+        j += b
+        if j >= next_check or j + b > m_max:
+            theta, Z = la.eigh(_sym(T[:j, :j]))
+            beta = np.linalg.norm(T[j:j + b, j - b:j] @ Z[j - b:j], axis=0)
+            sel = _wanted(theta, beta <= KRYLOV_TOL * np.abs(theta), sigma, below_sigma, k)
+            if sel is not None:
+                # Ericsson-Ruhe purification: S y / theta = y + Q_next B z_last / theta, one free
+                # inverse-iteration step that removes the high-frequency error L would amplify.
+                Zs = Z[:, sel]
+                Y = Q[:, :j] @ Zs + Q[:, j:j + b] @ ((T[j:j + b, j - b:j] @ Zs[j - b:]) / theta[sel])
+                return Y, theta[sel]
+            next_check = j + max(2 * b, j // 10)
+    raise NumericalError(
+        f"fast eigensolver: block Lanczos did not converge {k} pairs within a basis of {m_max} vectors"
+    )
+
+
+def _wanted(theta: np.ndarray, converged: np.ndarray, sigma: float, below_sigma: int, k: int):
+    """Indices of the Ritz pairs to keep, or None while the wanted set is incomplete."""
+    with np.errstate(divide="ignore"):
+        lam = sigma + 1.0 / theta
+    below = np.flatnonzero(theta < 0)
+    if np.count_nonzero(converged[below]) != below_sigma or not converged[below].all():
+        return None
+    above = np.flatnonzero(theta > 0)
+    above = above[np.argsort(lam[above])]
+    run = np.argmin(converged[above]) if not converged[above].all() else len(above)
+    if below_sigma + run < k + 1:
+        return None
+    return np.concatenate([below, above[:run]])
+
+
+def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
+    """The first count >= k with a gap after evals[count - 1], and the cut tau in the middle of that gap."""
+    gaps = np.diff(evals) > MIN_GAP * np.maximum(np.abs(evals[1:]), 1.0)
+    ok = np.flatnonzero(gaps[k - 1:])
+    if not len(ok):
+        raise NumericalError(f"fast eigensolver: no gap after the {k}-th converged eigenvalue to certify at")
+    count = k + int(ok[0])
+    return count, 0.5 * (evals[count - 1] + evals[count])
+
+
+def _certify(L, mass, evals, Phi, LPhi, tau) -> None:
+    """Checks 2 and 3 of the module docstring; raises NumericalError on failure."""
+    residual = _residuals(mass, evals, Phi, LPhi)
+    G = Phi.T @ (Phi * mass[:, None])
+    G[np.diag_indices_from(G)] -= 1.0
+    ortho = float(np.abs(G).max())
+    if not (residual.max() <= RESIDUAL_TOL and ortho <= ORTHO_TOL):
+        raise NumericalError(
+            f"fast eigensolver: residual {residual.max():.2e} / orthogonality {ortho:.2e} exceed "
+            f"{RESIDUAL_TOL:.0e} / {ORTHO_TOL:.0e}"
+        )
+    # Kahan: each Ritz value is within ||R||_2 <= ||R||_F (symmetric form) of a distinct eigenvalue, so
+    # if that is below tau's distance to the last one, all matched eigenvalues lie below tau.
+    R = (LPhi - (Phi * mass[:, None]) * evals) / np.sqrt(mass)[:, None]
+    bound = float(np.linalg.norm(R))
+    if not bound < tau - evals[-1]:
+        raise NumericalError(
+            f"fast eigensolver: residual norm {bound:.2e} not below the margin {tau - evals[-1]:.2e} at the cut"
+        )
+    lu, below_tau = _factor(L, mass, tau, "certification")
+    A = L - tau * sp.diags(mass)
+    x = np.random.default_rng(0).standard_normal(L.shape[0])
+    xs = lu.solve(A @ x)
+    err = np.linalg.norm(xs - x) / np.linalg.norm(x)
+    if not err <= 1e-6:
+        raise NumericalError(f"fast eigensolver: factor of L - {tau:.6g} M is inaccurate ({err:.1e})")
+    if below_tau != len(evals):
+        raise NumericalError(
+            f"fast eigensolver: {below_tau} eigenvalues lie below {tau:.6g} but {len(evals)} were found"
+        )

@@ -1,0 +1,157 @@
+"""owks_cli.eigen_fast: accuracy against independent solvers, sphere structure, certification failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as la
+from conftest import icosphere
+from threadpoolctl import threadpool_limits
+
+import owks_cli.eigen_fast as ef
+from owks_cli.eigen import quality, reference_solver
+from owks_cli.errors import NumericalError, ParameterError
+from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_blas_thread():
+    """Tall-skinny BLAS gains nothing from threads here, and busy-waiting threads stall on a shared box."""
+    with threadpool_limits(1):
+        yield
+
+
+def _operator(V, F):
+    V, _, _ = normalize_unit_area(V, F)
+    return cotangent_laplacian(V, F)
+
+
+def _dense_evals(L, mass, k):
+    """Independent truth: LAPACK on the full generalized pencil."""
+    return la.eigh(L.toarray(), np.diag(mass), eigvals_only=True, subset_by_index=[0, k - 1])
+
+
+def _rel(a, b):
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1.0)))
+
+
+@pytest.fixture(scope="module")
+def op3(sphere3):
+    return _operator(*sphere3)
+
+
+@pytest.fixture(scope="module")
+def op4(sphere4):
+    return _operator(*sphere4)
+
+
+@pytest.fixture(scope="module")
+def fast4(op4):
+    return ef.fast_solver(*op4, 150)
+
+
+def test_sphere3_matches_dense_lapack(op3):
+    L, mass = op3
+    for k in (50, 100):
+        evals, evecs = ef.fast_solver(L, mass, k)
+        assert evals.shape == (k,) and evecs.shape == (L.shape[0], k)
+        assert _rel(evals, _dense_evals(L, mass, k)) <= 1e-9
+
+
+def test_sphere4_matches_reference_with_small_residuals(op4, fast4):
+    L, mass = op4
+    evals, evecs = fast4
+    ref = np.sort(reference_solver(L, mass, 150)[0])
+    assert _rel(evals, ref) <= 1e-9
+    assert np.all(np.diff(evals) >= 0)
+    residual, ortho = quality(L, mass, evals, evecs)
+    assert residual <= 1e-8
+    assert ortho <= 1e-10
+
+
+def test_sphere_shells_have_the_continuous_multiplicities(fast4):
+    """Unit-area sphere: lambda = 4 pi l (l + 1) with multiplicity 2l + 1 (l = 1, 2 stay exact under I_h)."""
+    evals = fast4[0]
+    assert abs(evals[0]) < 1e-8
+    start = 1
+    for l in range(1, 8):
+        shell = evals[start:start + 2 * l + 1]
+        exact = 4 * np.pi * l * (l + 1)
+        assert np.all(np.abs(shell / exact - 1) < 0.03), l  # discretisation error ~2 % at l = 7
+        if l <= 2:  # irreducible icosahedral representations: exactly degenerate
+            assert np.ptp(shell) <= 1e-9 * exact, l
+        assert evals[start + 2 * l + 1] > shell.max() * (1 + 0.1 / l), l  # a real gap to the next shell
+        start += 2 * l + 1
+
+
+def test_deterministic_for_a_seed_and_seed_independent(op3):
+    L, mass = op3
+    a = ef.fast_solver(L, mass, 60, seed=3)
+    b = ef.fast_solver(L, mass, 60, seed=3)
+    c = ef.fast_solver(L, mass, 60, seed=4)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert _rel(a[0], c[0]) <= 1e-10
+    # Same invariant subspace: the M-projector onto the first 49 (a whole number of shells) agrees.
+    Pa, Pc = a[1][:, :49], c[1][:, :49]
+    overlap = Pa.T @ (mass[:, None] * Pc)
+    assert np.allclose(np.linalg.svd(overlap, compute_uv=False), 1.0, atol=1e-8)
+
+
+def test_two_disjoint_spheres_have_two_zero_eigenvalues():
+    V1, F1 = icosphere(3)
+    V2, F2 = icosphere(3)
+    V = np.concatenate([V1, 0.7 * V2 + [5.0, 0.0, 0.0]])
+    F = np.concatenate([F1, F2 + len(V1)])
+    L, mass = _operator(V, F)
+    evals, evecs = ef.fast_solver(L, mass, 80)
+    assert np.all(np.abs(evals[:2]) < 1e-8) and evals[2] > 1.0
+    assert _rel(evals, _dense_evals(L, mass, 80)) <= 1e-9
+    residual, ortho = quality(L, mass, evals, evecs)
+    assert residual <= 1e-8 and ortho <= 1e-10
+    # Each null vector is constant on each component.
+    comp = np.r_[np.zeros(len(V1)), np.ones(len(V2))]
+    for v in evecs[:, :2].T:
+        assert np.ptp(v[comp == 0]) < 1e-6 * np.abs(v).max() and np.ptp(v[comp == 1]) < 1e-6 * np.abs(v).max()
+
+
+def test_tiny_mesh_uses_lapack_and_clamps_nothing():
+    L, mass = _operator(*icosphere(1))  # 42 vertices: a Krylov basis would not be smaller than n
+    evals, evecs = ef.fast_solver(L, mass, 41)
+    assert _rel(evals, _dense_evals(L, mass, 41)) <= 1e-9
+    assert quality(L, mass, evals, evecs)[1] <= 1e-10
+
+
+def test_a_missed_eigenvalue_is_caught_by_the_inertia_count(op3, monkeypatch):
+    lanczos = ef._lanczos
+
+    def drop_one(*args, **kwargs):
+        Y, theta = lanczos(*args, **kwargs)
+        return np.delete(Y, 10, axis=1), np.delete(theta, 10)
+
+    monkeypatch.setattr(ef, "_lanczos", drop_one)
+    with pytest.raises(NumericalError, match="eigenvalues lie below"):
+        ef.fast_solver(*op3, 50)
+
+
+def test_unmet_tolerances_raise(op3, monkeypatch):
+    with monkeypatch.context() as m:
+        m.setattr(ef, "RESIDUAL_TOL", 1e-30)
+        with pytest.raises(NumericalError, match="residual"):
+            ef.fast_solver(*op3, 50)
+    with monkeypatch.context() as m:
+        m.setattr(ef, "KRYLOV_TOL", 1e-30)
+        with pytest.raises(NumericalError, match="did not converge"):
+            ef.fast_solver(*op3, 50)
+
+
+def test_arguments_are_validated(op3):
+    L, mass = op3
+    n = L.shape[0]
+    with pytest.raises(ParameterError, match="k"):
+        ef.fast_solver(L, mass, n)
+    with pytest.raises(ParameterError, match="k"):
+        ef.fast_solver(L, mass, 0)
+    with pytest.raises(ParameterError, match="mass"):
+        ef.fast_solver(L, -mass, 10)
+    with pytest.raises(ParameterError, match="L"):
+        ef.fast_solver(L.toarray(), mass, 10)
