@@ -41,8 +41,9 @@ from .errors import NumericalError, ParameterError, check_array
 BLOCK = 8
 #: Stop criterion of a Ritz pair of S: ||S y - theta y|| <= KRYLOV_TOL |theta|.
 KRYLOV_TOL = 1e-10
-#: First convergence check at this many basis vectors per wanted pair, then every ~10 %.
+#: First convergence check at this many basis vectors per expected pair, then every 1 / CHECK_EVERY.
 CHECK_START = 1.6
+CHECK_EVERY = 10
 #: Acceptance of the final pairs (SPEC's residual, see module docstring).
 RESIDUAL_TOL = 1e-9
 #: Pairs whose residual after the Lanczos Rayleigh-Ritz exceeds this get one step of refinement.
@@ -52,6 +53,10 @@ ORTHO_TOL = 1e-11
 MIN_GAP = 1e-6
 #: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
 SHIFT_FRACTION = 0.6
+#: Width of an interior slice relative to the first.
+INTERIOR_WIDTH = 0.8
+#: About this many wanted pairs per slice.
+PAIRS_PER_SLICE = 150
 
 
 def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -66,7 +71,7 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     mass : (n,) float array, > 0, diagonal of M
     k : int, 1 <= k < n
     seed : int
-        Seeds the random start block; the result is deterministic for a seed (and a BLAS thread count).
+        Seeds the random start blocks; the result is deterministic for a seed (and a BLAS thread count).
 
     Returns
     -------
@@ -85,11 +90,27 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     if 3 * k + 2 * BLOCK >= n:
         return _dense(L, mass, k)
     d = np.sqrt(mass)
-    sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
-    lu, below_sigma = _factor(L, mass, sigma, "shift")
-    Y, theta = _lanczos(lambda X: d[:, None] * lu.solve(d[:, None] * X), n, k, sigma, below_sigma, seed)
-    # Rayleigh-Ritz on the pencil: near-equal theta far from sigma leave those Ritz vectors mixed.
-    evals, Phi, LPhi = _rayleigh_ritz(L, mass, Y / d[:, None])
+    density = float(mass.sum()) / (4.0 * np.pi)  # Weyl: about density * lambda eigenvalues lie below lambda
+    shifts, bounds = _slices(k / density, max(1, round(k / PAIRS_PER_SLICE)))
+    found: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    n_found = 0
+    for i, sigma in enumerate(shifts):
+        lu, below_sigma = _factor(L, mass, sigma, "shift")
+        last = i == len(shifts) - 1
+        # Earlier slices hold every eigenvalue below their upper bound, so the rest below sigma is this slice's.
+        need_below = below_sigma - n_found
+        need_above = k + 1 - below_sigma if last else None
+        expected = need_below + (need_above if last else density * (bounds[i] - sigma))
+        Y, theta = _lanczos(
+            lambda X, lu=lu: d[:, None] * lu.solve(d[:, None] * X),
+            n, k, sigma, need_below, need_above, None if last else bounds[i], expected, (seed, i),
+        )
+        # Rayleigh-Ritz on the pencil: near-equal theta far from sigma leave those Ritz vectors mixed.
+        found.append(_rayleigh_ritz(L, mass, Y / d[:, None]))
+        n_found += len(theta)
+    evals, Phi, LPhi = (np.concatenate(parts, axis=-1) for parts in zip(*found))
+    order = np.argsort(evals, kind="stable")
+    evals, Phi, LPhi = evals[order], Phi[:, order], LPhi[:, order]
     # Pairs far from sigma have small |theta|, so solve errors and weakly damped high frequencies limit
     # them; the SPEC residual (floor 1) is strictest for them. One step of inverse iteration with a
     # positive-definite factor near 0 (high frequencies damped by about lambda / lambda_max) repairs them.
@@ -166,15 +187,27 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
     return lu, int(np.count_nonzero(lu.U.diagonal() < 0))
 
 
-def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Block Lanczos on the symmetric operator ``op`` until the wanted Ritz pairs have converged.
+def _slices(top: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Shifts of ``count`` slices covering [0, top], and the upper bounds of all slices but the last.
 
-    Wanted: ``below_sigma`` converged pairs with lambda = sigma + 1/theta < sigma (all that exist) and,
-    above sigma, an unbroken run of converged pairs long enough to reach k + 1 in total.
+    The first slice [0, b] has the spectrum's edge below it and its shift at ``SHIFT_FRACTION * b``; the
+    others are interior, ``INTERIOR_WIDTH * b`` wide, shift in the middle (equal reach above their shifts).
+    """
+    first = top / (1.0 + (count - 1) * INTERIOR_WIDTH)
+    bounds = first + INTERIOR_WIDTH * first * np.arange(count)
+    shifts = np.r_[SHIFT_FRACTION * first, bounds[:-1] + 0.5 * INTERIOR_WIDTH * first]
+    return shifts, bounds[:-1]
+
+
+def _lanczos(op, n, k, sigma, need_below, need_above, upto, expected, seed) -> tuple[np.ndarray, np.ndarray]:
+    """Block Lanczos on the symmetric operator ``op`` until this slice's Ritz pairs have converged.
+
+    Wanted (lambda = sigma + 1/theta): the ``need_below`` pairs just below sigma, and above sigma an unbroken
+    run of converged pairs, either ``need_above`` long or (``upto`` given) all of them below ``upto``.
 
     Returns
     -------
-    Y : (n, p) float array, orthonormal Ritz vectors of the converged pairs (p >= k + 1)
+    Y : (n, p) float array, orthonormal Ritz vectors of the wanted pairs
     theta : (p,) float array, their Ritz values of ``op``
     """
     b = BLOCK
@@ -184,7 +217,7 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
     start = np.random.default_rng(seed).standard_normal((n, b))
     Q[:, :b] = np.linalg.qr(start)[0]
     j = 0
-    next_check = int(CHECK_START * k)
+    next_check = int(CHECK_START * expected)
     while j + b <= m_max:
         W = op(Q[:, j:j + b])
         # Three-term recurrence, then one full classical Gram-Schmidt pass: "twice is enough".
@@ -202,32 +235,35 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
         if j >= next_check or j + b > m_max:
             theta, Z = la.eigh(_sym(T[:j, :j]))
             beta = np.linalg.norm(T[j:j + b, j - b:j] @ Z[j - b:j], axis=0)
-            sel = _wanted(theta, beta <= KRYLOV_TOL * np.abs(theta), sigma, below_sigma, k)
+            converged = beta <= KRYLOV_TOL * np.abs(theta)
+            sel = _wanted(theta, converged, sigma, need_below, need_above, upto)
             if sel is not None:
                 # Ericsson-Ruhe purification: S y / theta = y + Q_next B z_last / theta, one free
                 # inverse-iteration step that removes the high-frequency error L would amplify.
                 Zs = Z[:, sel]
                 Y = Q[:, :j] @ Zs + Q[:, j:j + b] @ ((T[j:j + b, j - b:j] @ Zs[j - b:]) / theta[sel])
                 return Y, theta[sel]
-            next_check = j + max(2 * b, j // 10)
+            next_check = j + max(2 * b, j // CHECK_EVERY)
     raise NumericalError(
         f"fast eigensolver: block Lanczos did not converge {k} pairs within a basis of {m_max} vectors"
     )
 
 
-def _wanted(theta: np.ndarray, converged: np.ndarray, sigma: float, below_sigma: int, k: int):
+def _wanted(theta, converged, sigma, need_below, need_above, upto):
     """Indices of the Ritz pairs to keep, or None while the wanted set is incomplete."""
     with np.errstate(divide="ignore"):
         lam = sigma + 1.0 / theta
     below = np.flatnonzero(theta < 0)
-    if np.count_nonzero(converged[below]) != below_sigma or not converged[below].all():
+    below = below[np.argsort(-lam[below], kind="stable")][:need_below]
+    if len(below) < need_below or not converged[below].all():
         return None
     above = np.flatnonzero(theta > 0)
-    above = above[np.argsort(lam[above])]
+    above = above[np.argsort(lam[above], kind="stable")]
     run = np.argmin(converged[above]) if not converged[above].all() else len(above)
-    if below_sigma + run < k + 1:
-        return None
-    return np.concatenate([below, above[:run]])
+    if upto is None:
+        return np.concatenate([below, above[:run]]) if run >= need_above else None
+    inside = int(np.searchsorted(lam[above], upto))
+    return np.concatenate([below, above[:inside]]) if run > inside else None
 
 
 def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:

@@ -1,13 +1,13 @@
 """Reading triangle meshes (OFF, OBJ, PLY, STL) into (V, F) arrays; nothing else.
 
-OFF, the format of TOSCA and SHREC, is parsed here so that every defect gets a precise message with a
-line number; the other formats go through libigl, whose own diagnostics are captured into the error.
+Every format is parsed here, so that every defect gets a precise message with a line number: libigl's readers
+aborted the whole process (C++ abort, not an exception) on fuzzed OBJ and PLY files, which a batch cannot
+survive.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +46,8 @@ def read_mesh(path: str | os.PathLike, max_vertices: int | None = None) -> tuple
         raise MeshError(path, f"cannot read file ({exc.strerror or exc})") from None
     if not raw.strip():
         raise MeshError(path, "empty file")
-    V, polygons = _parse_off(path, raw, max_vertices) if suffix == ".off" else _read_with_igl(path)
+    parse = {".off": _parse_off, ".obj": _parse_obj, ".stl": _parse_stl, ".ply": _parse_ply}[suffix]
+    V, polygons = parse(path, raw, max_vertices)
     if max_vertices is not None and len(V) > max_vertices:
         raise MeshError(path, f"{len(V)} vertices exceed the configured limit of {max_vertices}")
     return V, polygons
@@ -112,6 +113,62 @@ def _parse_off(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
     return V, [np.array(g, dtype=np.int64) for _, g in sorted(groups.items())]
 
 
+def _parse_obj(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
+    text = raw.decode("utf-8", "replace")
+    verts: list[list[str]] = []
+    groups: dict[int, list[list[int]]] = {}
+    for no, line in enumerate(text.splitlines(), start=1):
+        tok = line.split("#", 1)[0].split()
+        if not tok:
+            continue
+        if tok[0] == "v":
+            if len(tok) < 4 or not _all_float(tok[1:4]):
+                raise MeshError(path, f"line {no}: expected 'v x y z'")
+            verts.append(tok[1:4])
+            if max_vertices is not None and len(verts) > max_vertices:
+                raise MeshError(path, f"more than {max_vertices} vertices exceed the configured limit")
+        elif tok[0] == "f":
+            try:
+                # OBJ indices are 1-based; negative ones count back from the last vertex read so far.
+                idx = [int(t.split("/", 1)[0]) for t in tok[1:]]
+            except ValueError:
+                raise MeshError(path, f"line {no}: expected integer face indices") from None
+            if len(idx) < 3 or 0 in idx:
+                raise MeshError(path, f"line {no}: a face needs >= 3 nonzero 1-based indices")
+            groups.setdefault(len(idx), []).append([i - 1 if i > 0 else len(verts) + i for i in idx])
+    if not verts:
+        raise MeshError(path, "no vertices ('v' lines)")
+    V = np.array(verts, dtype=float)
+    return V, [np.array(g, dtype=np.int64) for _, g in sorted(groups.items())]
+
+
+def _parse_stl(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
+    # Binary STL: 80-byte header, uint32 count, 50 bytes per triangle; anything else is read as ASCII.
+    if len(raw) >= 84 and 84 + 50 * int(np.frombuffer(raw, "<u4", 1, 80)[0]) == len(raw):
+        m = int(np.frombuffer(raw, "<u4", 1, 80)[0])
+        rec = np.frombuffer(raw, np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]), m, 84)
+        corners = rec["v"].reshape(-1, 3).astype(float)
+    else:
+        text = raw.decode("ascii", "replace")
+        if not text.lstrip().lower().startswith("solid"):
+            raise MeshError(path, "not an STL file (no 'solid' header, size does not match binary STL)")
+        rows = []
+        for no, line in enumerate(text.splitlines(), start=1):
+            tok = line.split()
+            if tok and tok[0].lower() == "vertex":
+                if len(tok) < 4 or not _all_float(tok[1:4]):
+                    raise MeshError(path, f"line {no}: expected 'vertex x y z'")
+                rows.append(tok[1:4])
+        if not rows or len(rows) % 3:
+            raise MeshError(path, f"expected 3 vertices per facet, got {len(rows)} vertex lines")
+        corners = np.array(rows, dtype=float)
+    # STL repeats shared corners per triangle: merge exact duplicates to recover the connectivity.
+    V, inverse = np.unique(corners, axis=0, return_inverse=True)
+    if max_vertices is not None and len(V) > max_vertices:
+        raise MeshError(path, f"{len(V)} vertices exceed the configured limit of {max_vertices}")
+    return V, [inverse.reshape(-1, 3).astype(np.int64)]
+
+
 def _all_float(tokens) -> bool:
     try:
         [float(t) for t in tokens]
@@ -120,33 +177,123 @@ def _all_float(tokens) -> bool:
     return True
 
 
-def _read_with_igl(path: Path) -> tuple[np.ndarray, list[np.ndarray]]:
-    import igl
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
 
-    # libigl reports parse errors on the C stderr; capture them so the user sees one line.
-    with tempfile.TemporaryFile(mode="w+b") as err:
-        saved = os.dup(2)
-        os.dup2(err.fileno(), 2)
+
+def _parse_ply(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
+    end = raw.find(b"end_header")
+    if not raw.startswith(b"ply") or end < 0:
+        raise MeshError(path, "not a PLY file (no 'ply' ... 'end_header' header)")
+    body_start = raw.index(b"\n", end) + 1 if b"\n" in raw[end:] else len(raw)
+    fmt, elements = None, []  # elements: [name, count, [(prop, dtype) or (prop, count dtype, item dtype)]]
+    for no, line in enumerate(raw[:end].decode("ascii", "replace").splitlines(), start=1):
+        tok = line.split()
         try:
-            V, F = igl.read_triangle_mesh(str(path))
-            failure = None
-        except (RuntimeError, ValueError) as exc:
-            failure = str(exc)
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-        err.seek(0)
-        said = err.read().decode("utf-8", "replace").strip().splitlines()
-    if failure is not None:
-        detail = said[-1][:120] if said else failure
-        raise MeshError(path, f"unreadable {path.suffix.lstrip('.').upper()} file ({detail})")
-    V = np.asarray(V, dtype=float)
-    F = np.asarray(F, dtype=np.int64)
-    if V.size == 0:
-        raise MeshError(path, f"unreadable {path.suffix.lstrip('.').upper()} file (no vertices read)")
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise MeshError(path, f"expected 3-D vertices, got array of shape {V.shape}")
-    return V, [F.reshape(-1, 3)] if F.size else []
+            if not tok or tok[0] in ("ply", "comment", "obj_info"):
+                continue
+            if tok[0] == "format":
+                fmt = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}[tok[1]]
+                fmt = fmt or "ascii"
+            elif tok[0] == "element":
+                elements.append([tok[1], int(tok[2]), []])
+            elif tok[0] == "property" and tok[1] == "list":
+                elements[-1][2].append((tok[4], _PLY_TYPES[tok[2]], _PLY_TYPES[tok[3]]))
+            elif tok[0] == "property":
+                elements[-1][2].append((tok[2], _PLY_TYPES[tok[1]]))
+            else:
+                raise KeyError(tok[0])
+        except (KeyError, IndexError, ValueError):
+            raise MeshError(path, f"header line {no}: cannot parse {line.strip()[:40]!r}") from None
+    if fmt is None:
+        raise MeshError(path, "PLY header has no format line")
+    counts = {name: n for name, n, _ in elements}
+    if "vertex" not in counts or "face" not in counts:
+        raise MeshError(path, "PLY file needs 'vertex' and 'face' elements")
+    if max_vertices is not None and counts["vertex"] > max_vertices:
+        raise MeshError(path, f"{counts['vertex']} vertices exceed the configured limit of {max_vertices}")
+    body = raw[body_start:]
+    reader = _PlyAscii(path, body) if fmt == "ascii" else _PlyBinary(path, body, fmt)
+    V, faces = None, []
+    for name, n, props in elements:
+        rows = reader.element(n, props)
+        if name == "vertex":
+            names = [p[0] for p in props]
+            if not {"x", "y", "z"} <= set(names):
+                raise MeshError(path, "PLY vertex element lacks x, y or z")
+            V = np.array([[r[names.index(c)] for c in "xyz"] for r in rows], dtype=float).reshape(-1, 3)
+        elif name == "face":
+            lists = [i for i, p in enumerate(props) if len(p) == 3]
+            if not lists:
+                raise MeshError(path, "PLY face element has no index list")
+            faces = [r[lists[0]] for r in rows]
+    groups: dict[int, list] = {}
+    for no, f in enumerate(faces):
+        if len(f) < 3:
+            raise MeshError(path, f"face {no} has {len(f)} vertices (need >= 3)")
+        groups.setdefault(len(f), []).append(f)
+    return V, [np.array(g, dtype=np.int64) for _, g in sorted(groups.items())]
+
+
+class _PlyAscii:
+    def __init__(self, path: Path, body: bytes):
+        self.path, self.tokens, self.pos = path, body.decode("ascii", "replace").split(), 0
+
+    def _take(self, dtype: str):
+        if self.pos >= len(self.tokens):
+            raise MeshError(self.path, "truncated PLY body")
+        tok = self.tokens[self.pos]
+        self.pos += 1
+        try:
+            return float(tok) if dtype[0] == "f" else int(tok)
+        except ValueError:
+            raise MeshError(self.path, f"PLY body: expected a number, got {tok[:20]!r}") from None
+
+    def element(self, n: int, props) -> list:
+        rows = []
+        for _ in range(n):
+            row = []
+            for p in props:
+                if len(p) == 3:
+                    m = self._take(p[1])
+                    if not 0 <= m <= 1000:
+                        raise MeshError(self.path, f"PLY body: list length {m} out of range")
+                    row.append([self._take(p[2]) for _ in range(m)])
+                else:
+                    row.append(self._take(p[1]))
+            rows.append(row)
+        return rows
+
+
+class _PlyBinary:
+    def __init__(self, path: Path, body: bytes, order: str):
+        self.path, self.body, self.pos, self.order = path, body, 0, order
+
+    def _take(self, dtype, count: int = 1) -> np.ndarray:
+        dt = np.dtype(self.order + dtype) if isinstance(dtype, str) else dtype
+        end = self.pos + dt.itemsize * count
+        if count < 0 or end > len(self.body):
+            raise MeshError(self.path, "truncated PLY body")
+        out = np.frombuffer(self.body, dt, count, self.pos)
+        self.pos = end
+        return out
+
+    def element(self, n: int, props) -> list:
+        if all(len(p) == 2 for p in props):  # fixed-size records: one read
+            dt = np.dtype([(f"p{i}", self.order + p[1]) for i, p in enumerate(props)])
+            return [list(r) for r in self._take(dt, n).tolist()]
+        rows = []
+        for _ in range(n):
+            row = []
+            for p in props:
+                if len(p) == 3:
+                    m = int(self._take(p[1])[0])
+                    row.append(self._take(p[2], m).tolist())
+                else:
+                    row.append(self._take(p[1])[0].item())
+            rows.append(row)
+        return rows
 
 
 def write_ply(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = None) -> None:

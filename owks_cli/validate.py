@@ -86,8 +86,11 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray]) -> CleanMesh:
     if split:
         mesh.repairs.append(f"triangulated {split} polygons with more than 3 vertices")
 
-    A = face_areas(V, F)
-    total = float(A.sum())
+    with np.errstate(over="ignore", invalid="ignore"):
+        A = face_areas(V, F)
+        total = float(A.sum())
+    if not np.isfinite(total):
+        raise MeshError(path, "coordinates too large: the surface area overflows")
     if not total > 0:
         raise MeshError(path, "zero total surface area (all faces degenerate)")
     repeated = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
@@ -105,6 +108,8 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray]) -> CleanMesh:
         mesh.repairs.append(f"dropped {int((~used).sum())} unreferenced vertices")
         remap = np.cumsum(used) - 1
         V, F = V[used], remap[F]
+    if len(F) == 0:
+        raise MeshError(path, "no faces left after dropping degenerate ones")
     if len(V) < MIN_VERTICES:
         raise MeshError(path, f"too small: {len(V)} vertices, spectral descriptors need at least {MIN_VERTICES}")
     mesh.V, mesh.F = np.ascontiguousarray(V), np.ascontiguousarray(F, dtype=np.int64)

@@ -35,7 +35,7 @@ CORPUS = {
     "empty": ("", ".off", ("error", "empty file")),
     "truncated": (off(SPHERE_V, SPHERE_F)[:3000], ".off", ("error", "truncated")),
     "garbage": (bytes(np.random.default_rng(0).integers(0, 256, 2000, dtype=np.uint8)), ".off", ("error", "binary")),
-    "garbage_ply": (b"ply\nformat binary_little_endian 1.0\n\x00\x13garbage", ".ply", ("error", "unreadable PLY")),
+    "garbage_ply": (b"ply\nformat binary_little_endian 1.0\n\x00\x13garbage", ".ply", ("error", "not a PLY file")),
     "garbage_stl": (b"solid x\nfacet nonsense\n", ".stl", ("error", "garbage_stl.stl")),
     "header_too_few": (off(SPHERE_V, SPHERE_F, f"OFF\n{len(SPHERE_V)} {len(SPHERE_F) - 5} 0\n"), ".off",
                        ("error", "more data than the header declares")),

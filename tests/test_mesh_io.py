@@ -106,3 +106,57 @@ def _empty(tmp_path):
     d = tmp_path / "empty"
     d.mkdir()
     return d
+
+
+def test_obj_with_slashes_negative_indices_and_polygons(tmp_path):
+    p = tmp_path / "o.obj"
+    p.write_text("# comment\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1 4/4/1\nf -4 -2 -1\n")
+    V, polys = read_mesh(p)
+    assert V.shape == (4, 3)
+    assert [g.tolist() for g in polys] == [[[0, 2, 3]], [[0, 1, 2, 3]]]
+    for bad, msg in [("v 0 0\n", "line 1: expected 'v x y z'"), ("v 0 0 0\nf 1 a 2\n", "line 2: expected integer"),
+                     ("f 1 2 3\n", "no vertices"), ("v 0 0 0\nf 1 0 1\n", "nonzero 1-based")]:
+        p.write_text(bad)
+        with pytest.raises(MeshError, match=msg):
+            read_mesh(p)
+
+
+def test_stl_ascii_and_binary_merge_shared_corners(tmp_path, sphere3):
+    V, F = sphere3
+    V = V.astype(np.float32).astype(float)  # STL stores float32
+    facets = "".join("facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in V[f])
+                     + "endloop\nendfacet\n" for f in F)
+    (tmp_path / "a.stl").write_text("solid s\n" + facets + "endsolid s\n")
+    rec = np.zeros(len(F), np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]))
+    rec["v"] = V[F]
+    (tmp_path / "b.stl").write_bytes(b"\0" * 80 + np.uint32(len(F)).tobytes() + rec.tobytes())
+    for name in ("a.stl", "b.stl"):
+        W, polys = read_mesh(tmp_path / name)
+        assert len(W) == len(V)
+        # Same triangles as the input, up to the vertex renumbering.
+        np.testing.assert_allclose(np.sort(W[polys[0]].reshape(-1, 9), axis=0), np.sort(V[F].reshape(-1, 9), axis=0))
+    (tmp_path / "c.stl").write_text("solid s\nvertex 0 0 0\nvertex 1 0 0\n")
+    with pytest.raises(MeshError, match="3 vertices per facet"):
+        read_mesh(tmp_path / "c.stl")
+    (tmp_path / "d.stl").write_bytes(b"\x01" * 100)
+    with pytest.raises(MeshError, match="not an STL file"):
+        read_mesh(tmp_path / "d.stl")
+
+
+def test_binary_ply_big_and_little_endian(tmp_path, sphere3):
+    V, F = sphere3
+    for order, name in (("<", "binary_little_endian"), (">", "binary_big_endian")):
+        head = (f"ply\nformat {name} 1.0\ncomment hand-written\nelement vertex {len(V)}\nproperty float x\n"
+                f"property float y\nproperty float z\nproperty uchar red\nelement face {len(F)}\n"
+                "property list uchar int vertex_indices\nend_header\n").encode()
+        verts = np.zeros(len(V), np.dtype([("x", order + "f4"), ("y", order + "f4"), ("z", order + "f4"), ("r", "u1")]))
+        verts["x"], verts["y"], verts["z"] = V.T
+        faces = np.zeros(len(F), np.dtype([("n", "u1"), ("i", order + "i4", 3)]))
+        faces["n"], faces["i"] = 3, F
+        (tmp_path / "b.ply").write_bytes(head + verts.tobytes() + faces.tobytes())
+        W, polys = read_mesh(tmp_path / "b.ply")
+        np.testing.assert_allclose(W, V.astype(np.float32))
+        np.testing.assert_array_equal(polys[0], F)
+        (tmp_path / "t.ply").write_bytes(head + verts.tobytes() + faces.tobytes()[:-5])
+        with pytest.raises(MeshError, match="truncated PLY body"):
+            read_mesh(tmp_path / "t.ply")
