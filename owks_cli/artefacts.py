@@ -13,7 +13,6 @@ import json
 import os
 import platform
 import time
-import uuid
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterable
@@ -23,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import __version__
+from .atomic import replacing
 from .errors import ArtefactError
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
@@ -102,29 +102,21 @@ def write_artefact(
     info : timings, residuals, repairs and other provenance (stored as JSON)
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
-    try:
-        with h5py.File(tmp, "w") as h5:
-            h5.attrs["stage"] = stage
-            h5.attrs["schema_version"] = SCHEMA_VERSIONS[stage]
-            h5.attrs["key"] = key
-            h5.attrs["owks_version"] = __version__
-            h5.attrs["versions"] = canonical_json(versions())
-            h5.attrs["params"] = canonical_json(params or {})
-            h5.attrs["info"] = canonical_json(info or {})
-            h5.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-            h5.attrs["host"] = platform.node()
-            for name, value in datasets.items():
-                _put(h5, name, value)
-            h5.flush()
-            os.fsync(h5.id.get_vfd_handle())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise ArtefactError(f"{path}: cannot write artefact ({exc.strerror or exc})") from exc
-        raise
+    # The file is closed (on leaving the inner block) before it is renamed over the target.
+    with replacing(path) as tmp, h5py.File(tmp, "w") as h5:
+        h5.attrs["stage"] = stage
+        h5.attrs["schema_version"] = SCHEMA_VERSIONS[stage]
+        h5.attrs["key"] = key
+        h5.attrs["owks_version"] = __version__
+        h5.attrs["versions"] = canonical_json(versions())
+        h5.attrs["params"] = canonical_json(params or {})
+        h5.attrs["info"] = canonical_json(info or {})
+        h5.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        h5.attrs["host"] = platform.node()
+        for name, value in datasets.items():
+            _put(h5, name, value)
+        h5.flush()
+        os.fsync(h5.id.get_vfd_handle())
     return path
 
 

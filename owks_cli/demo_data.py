@@ -9,8 +9,6 @@ normals (positive signed volume) and have one component; all units are model uni
 from __future__ import annotations
 
 import functools
-import os
-import tempfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, shortest_path
 
+from .atomic import write_text
 from .errors import MeshError, NumericalError, ParameterError
 from .laplacian import face_areas
 
@@ -383,17 +382,6 @@ def _mesh_text(V: np.ndarray, F: np.ndarray, fmt: str) -> str:
     return head + "\n".join([vline % tuple(v) for v in V] + [fline % tuple(f) for f in (F + base)]) + "\n"
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def generate_dataset(
     out_dir, classes=None, poses: int = 4, resolution: int = 64, seed: int = 0, fmt: str = "off"
 ) -> list[Path]:
@@ -436,12 +424,12 @@ def generate_dataset(
         for p in range(poses):
             V, F = generate_shape(c, p, resolution, seed)
             path = out / f"{c}{p}.{fmt}"
-            _write_atomic(path, _mesh_text(V, F, fmt))
+            write_text(path, _mesh_text(V, F, fmt))
             paths.append(path)
             rows.append(f"{path.name} {len(V)} {len(F)}")
 
     blocks = ["\n".join([f"{c} 0 {poses}"] + [f"{c}{p}" for p in range(poses)]) for c in classes]
-    _write_atomic(out / "demo.cla", f"PSB 1\n{len(classes)} {len(paths)}\n\n" + "\n\n".join(blocks) + "\n")
+    write_text(out / "demo.cla", f"PSB 1\n{len(classes)} {len(paths)}\n\n" + "\n\n".join(blocks) + "\n")
     readme = [
         "owks demo dataset, written by owks_cli.demo_data.generate_dataset",
         "Articulated shapes: smooth unions of round cones posed by forward kinematics, meshed by marching cubes;",
@@ -455,5 +443,5 @@ def generate_dataset(
         "labels: demo.cla (PSB 1)",
         "file vertices faces:",
     ]
-    _write_atomic(out / "README.txt", "\n".join(readme + rows) + "\n")
+    write_text(out / "README.txt", "\n".join(readme + rows) + "\n")
     return paths

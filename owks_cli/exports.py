@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import typer
 
 from .artefacts import read_artefact
+from .atomic import write_text
 from .errors import ParameterError
 from .mesh_io import write_ply
 from .retrieval import ranked_list
@@ -51,8 +51,6 @@ def print_query(distances: Path, query: str, top: int) -> Path:
         lines += [f"{name}\t{r + 1}\t{ids[j]}\t{labels[j]}\t{d:.6g}\t{int(labels[j] == labels[i])}"
                   for r, (j, d) in enumerate(zip(idx, dist))]
     out = distances.parent / f"query_{q.replace('/', '_')}.tsv"
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, out)
+    write_text(out, "\n".join(lines) + "\n")
     typer.echo(f"ranked lists: {out}", err=True)
     return out

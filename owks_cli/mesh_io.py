@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_text
 from .errors import MeshError
 
 SUFFIXES = (".off", ".obj", ".ply", ".stl")
@@ -309,9 +310,7 @@ def write_ply(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, colors: np.
     else:
         body = [f"{x:.9g} {y:.9g} {z:.9g} {r} {g} {b}" for (x, y, z), (r, g, b) in zip(V, colors)]
     body += [f"3 {a} {b} {c}" for a, b, c in F]
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text("\n".join(lines + body) + "\n")
-    os.replace(tmp, path)
+    write_text(path, "\n".join(lines + body) + "\n")
 
 
 def discover(paths: list[str | os.PathLike]) -> list[tuple[str, Path]]:

@@ -7,13 +7,13 @@ computed here. Every metric is reported on the test split (the shapes no optimis
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
 from .. import figures
 from ..artefacts import read_artefact
+from ..atomic import write_text
 from ..embedding import classical_mds
 from ..errors import ArtefactError
 from ..metrics import pr_curve, retrieval_metrics
@@ -30,12 +30,6 @@ PAPER = {
     "SV-LSF (best SHREC'15 run)": (1.000, 0.997, 1.000, 0.836, 1.000),
 }
 PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15.93}
-
-
-def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _table(rows: dict[str, dict], title: str) -> str:
@@ -61,8 +55,8 @@ def evaluate(workdir: Path) -> Path:
         on_test[name] = retrieval_metrics(Dt, labels[test])
         on_all[name] = retrieval_metrics(D[name], labels)
         curves[name] = pr_curve(Dt, labels[test])
-    _write(out / "metrics.json", json.dumps({n: {k: on_test[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
-    _write(out / "metrics_all.json", json.dumps({n: {k: on_all[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
+    write_text(out / "metrics.json", json.dumps({n: {k: on_test[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
+    write_text(out / "metrics_all.json", json.dumps({n: {k: on_all[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
     figures.pr_curves(curves, out / "pr_curves.png", title=f"test split, {len(test)} shapes")
 
     # Fig. 8: shapes embedded by their dissimilarities, standard WKS against the OWKS protocols.
@@ -95,7 +89,7 @@ def evaluate(workdir: Path) -> Path:
         "## Intra- and extra-class scatter (like the paper's Table 4)", "", "\n".join(scatter_rows), "",
         opt_md,
     ]
-    _write(out / "report.md", "\n".join(report) + "\n")
+    write_text(out / "report.md", "\n".join(report) + "\n")
     return out / "report.md"
 
 

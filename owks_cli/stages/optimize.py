@@ -8,13 +8,13 @@ ratio of within- to between-class MSE (``global-discriminative``).
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 from ..artefacts import artefact_key, make_key, read_artefact, write_artefact
+from ..atomic import write_text
 from ..dataset import Dataset
 from ..errors import ParameterError
 from ..fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
@@ -123,9 +123,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
     }
     write_artefact(h5_path, "optimize", key, datasets, params=params, info={k: v for k, v in summary.items()
                                                                               if k != "members"})
-    tmp = json_path.with_name(f".{json_path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    os.replace(tmp, json_path)
+    write_text(json_path, json.dumps(summary, indent=2) + "\n")
     summary["reused"] = False
     return summary
 
