@@ -8,10 +8,12 @@ file and an interrupted run leaves at worst a stray ``.tmp`` file that the next 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import platform
+import re
 import time
 from importlib import metadata
 from pathlib import Path
@@ -103,7 +105,7 @@ def write_artefact(
     """
     path = Path(path)
     # The file is closed (on leaving the inner block) before it is renamed over the target.
-    with replacing(path) as tmp, h5py.File(tmp, "w") as h5:
+    with replacing(path) as tmp, _hdf5_io_errors(), h5py.File(tmp, "w") as h5:
         h5.attrs["stage"] = stage
         h5.attrs["schema_version"] = SCHEMA_VERSIONS[stage]
         h5.attrs["key"] = key
@@ -118,6 +120,16 @@ def write_artefact(
         h5.flush()
         os.fsync(h5.id.get_vfd_handle())
     return path
+
+
+@contextlib.contextmanager
+def _hdf5_io_errors():
+    """HDF5 reports I/O failures (disk full, file too large) as RuntimeError: make them OSErrors."""
+    try:
+        yield
+    except RuntimeError as exc:
+        found = re.search(r"error message = '([^']+)'", str(exc))
+        raise OSError(found.group(1) if found else str(exc)) from exc
 
 
 def _put(h5: h5py.File, name: str, value: Any) -> None:

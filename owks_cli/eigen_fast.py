@@ -41,9 +41,8 @@ from .errors import NumericalError, ParameterError, check_array
 BLOCK = 8
 #: Stop criterion of a Ritz pair of S: ||S y - theta y|| <= KRYLOV_TOL |theta|.
 KRYLOV_TOL = 1e-10
-#: First convergence check at this many basis vectors per expected pair, then every 1 / CHECK_EVERY.
+#: First convergence check at this many basis vectors per wanted pair, then every ~10 %.
 CHECK_START = 1.6
-CHECK_EVERY = 10
 #: Acceptance of the final pairs (SPEC's residual, see module docstring).
 RESIDUAL_TOL = 1e-9
 #: Pairs whose residual after the Lanczos Rayleigh-Ritz exceeds this get one step of refinement.
@@ -53,10 +52,6 @@ ORTHO_TOL = 1e-11
 MIN_GAP = 1e-6
 #: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
 SHIFT_FRACTION = 0.6
-#: Width of an interior slice relative to the first.
-INTERIOR_WIDTH = 0.8
-#: About this many wanted pairs per slice.
-PAIRS_PER_SLICE = 150
 
 
 def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -71,7 +66,7 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     mass : (n,) float array, > 0, diagonal of M
     k : int, 1 <= k < n
     seed : int
-        Seeds the random start blocks; the result is deterministic for a seed (and a BLAS thread count).
+        Seeds the random start block; the result is deterministic for a seed (and a BLAS thread count).
 
     Returns
     -------
@@ -90,44 +85,28 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     if 3 * k + 2 * BLOCK >= n:
         return _dense(L, mass, k)
     d = np.sqrt(mass)
-    density = float(mass.sum()) / (4.0 * np.pi)  # Weyl: about density * lambda eigenvalues lie below lambda
-    shifts, bounds = _slices(k / density, max(1, round(k / PAIRS_PER_SLICE)))
-    found: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    n_found = 0
-    for i, sigma in enumerate(shifts):
-        lu, below_sigma = _factor(L, mass, sigma, "shift")
-        last = i == len(shifts) - 1
-        # Earlier slices hold every eigenvalue below their upper bound, so the rest below sigma is this slice's.
-        need_below = below_sigma - n_found
-        need_above = k + 1 - below_sigma if last else None
-        expected = need_below + (need_above if last else density * (bounds[i] - sigma))
-        Y, theta = _lanczos(
-            lambda X, lu=lu: d[:, None] * lu.solve(d[:, None] * X),
-            n, k, sigma, need_below, need_above, None if last else bounds[i], expected, (seed, i),
-        )
-        # Rayleigh-Ritz on the pencil: near-equal theta far from sigma leave those Ritz vectors mixed.
-        found.append(_rayleigh_ritz(L, mass, Y / d[:, None]))
-        n_found += len(theta)
-    evals, Phi, LPhi = (np.concatenate(parts, axis=-1) for parts in zip(*found))
-    order = np.argsort(evals, kind="stable")
-    evals, Phi, LPhi = evals[order], Phi[:, order], LPhi[:, order]
+    sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
+    lu, below_sigma = _factor(L, mass, sigma, "shift")
+    Y, theta = _lanczos(lambda X: d[:, None] * lu.solve(d[:, None] * X), n, k, sigma, below_sigma, seed)
+    # Rayleigh-Ritz on the pencil: near-equal theta far from sigma leave those Ritz vectors mixed.
+    evals, Phi, LPhi = _rayleigh_ritz(L, mass, Y / d[:, None])
     # Pairs far from sigma have small |theta|, so solve errors and weakly damped high frequencies limit
     # them; the SPEC residual (floor 1) is strictest for them. One step of inverse iteration with a
     # positive-definite factor near 0 (high frequencies damped by about lambda / lambda_max) repairs them.
-    bad = _residuals(mass, evals, Phi, LPhi) > REFINE_TOL
+    residual, rnorm = _residuals(mass, evals, Phi, LPhi)
+    bad = residual > REFINE_TOL
     if bad.any():
         lu0, _ = _factor(L, mass, -4.0 * np.pi / float(mass.sum()), "refinement")
         X = lu0.solve(mass[:, None] * Phi[:, bad])
         good = ~bad
         X -= Phi[:, good] @ (Phi[:, good].T @ (mass[:, None] * X))
         ev_b, Phi_b, LPhi_b = _rayleigh_ritz(L, mass, X)
-        evals = np.concatenate([evals[good], ev_b])
-        Phi = np.concatenate([Phi[:, good], Phi_b], axis=1)
-        LPhi = np.concatenate([LPhi[:, good], LPhi_b], axis=1)
+        evals[bad], Phi[:, bad] = ev_b, Phi_b
+        residual[bad], rnorm[bad] = _residuals(mass, ev_b, Phi_b, LPhi_b)
         order = np.argsort(evals, kind="stable")
-        evals, Phi, LPhi = evals[order], Phi[:, order], LPhi[:, order]
+        evals, Phi, residual, rnorm = evals[order], Phi[:, order], residual[order], rnorm[order]
     count, tau = _cut(evals, k)
-    _certify(L, mass, evals[:count], Phi[:, :count], LPhi[:, :count], tau)
+    _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], rnorm[:count], tau)
     return evals[:k], np.ascontiguousarray(Phi[:, :k])
 
 
@@ -137,16 +116,19 @@ def _sym(A: np.ndarray) -> np.ndarray:
 
 def _rayleigh_ritz(L: sp.csc_matrix, mass: np.ndarray, B: np.ndarray):
     """Ritz pairs of the pencil (L, M) on span(B): ascending values, M-orthonormal vectors, L @ vectors."""
-    evals, Z = la.eigh(_sym(B.T @ (L @ B)), _sym(B.T @ (mass[:, None] * B)))
+    DB = np.sqrt(mass)[:, None] * B
+    evals, Z = la.eigh(_sym(B.T @ (L @ B)), DB.T @ DB)  # DB.T @ DB: symmetric rank-k update
     B = B @ Z
     return evals, B, L @ B
 
 
-def _residuals(mass, evals, Phi, LPhi) -> np.ndarray:
-    """SPEC's relative residual of each pair: ||L phi - lambda M phi|| / (max(|lambda|, 1) ||M phi||)."""
+def _residuals(mass, evals, Phi, LPhi) -> tuple[np.ndarray, np.ndarray]:
+    """Per pair: SPEC's ``||L phi - lambda M phi|| / (max(|lambda|, 1) ||M phi||)`` and ``||M^{-1/2} (L phi - lambda M phi)||``."""
     MPhi = Phi * mass[:, None]
     R = LPhi - MPhi * evals
-    return np.linalg.norm(R, axis=0) / (np.maximum(np.abs(evals), 1.0) * np.linalg.norm(MPhi, axis=0))
+    residual = np.linalg.norm(R, axis=0) / (np.maximum(np.abs(evals), 1.0) * np.linalg.norm(MPhi, axis=0))
+    R /= np.sqrt(mass)[:, None]
+    return residual, np.linalg.norm(R, axis=0)
 
 
 def _validated(L, mass, k) -> tuple[sp.csc_matrix, np.ndarray, int]:
@@ -187,27 +169,15 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
     return lu, int(np.count_nonzero(lu.U.diagonal() < 0))
 
 
-def _slices(top: float, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """Shifts of ``count`` slices covering [0, top], and the upper bounds of all slices but the last.
+def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Block Lanczos on the symmetric operator ``op`` until the wanted Ritz pairs have converged.
 
-    The first slice [0, b] has the spectrum's edge below it and its shift at ``SHIFT_FRACTION * b``; the
-    others are interior, ``INTERIOR_WIDTH * b`` wide, shift in the middle (equal reach above their shifts).
-    """
-    first = top / (1.0 + (count - 1) * INTERIOR_WIDTH)
-    bounds = first + INTERIOR_WIDTH * first * np.arange(count)
-    shifts = np.r_[SHIFT_FRACTION * first, bounds[:-1] + 0.5 * INTERIOR_WIDTH * first]
-    return shifts, bounds[:-1]
-
-
-def _lanczos(op, n, k, sigma, need_below, need_above, upto, expected, seed) -> tuple[np.ndarray, np.ndarray]:
-    """Block Lanczos on the symmetric operator ``op`` until this slice's Ritz pairs have converged.
-
-    Wanted (lambda = sigma + 1/theta): the ``need_below`` pairs just below sigma, and above sigma an unbroken
-    run of converged pairs, either ``need_above`` long or (``upto`` given) all of them below ``upto``.
+    Wanted: ``below_sigma`` converged pairs with lambda = sigma + 1/theta < sigma (all that exist) and,
+    above sigma, an unbroken run of converged pairs long enough to reach k + 1 in total.
 
     Returns
     -------
-    Y : (n, p) float array, orthonormal Ritz vectors of the wanted pairs
+    Y : (n, p) float array, orthonormal Ritz vectors of the converged pairs (p >= k + 1)
     theta : (p,) float array, their Ritz values of ``op``
     """
     b = BLOCK
@@ -217,7 +187,7 @@ def _lanczos(op, n, k, sigma, need_below, need_above, upto, expected, seed) -> t
     start = np.random.default_rng(seed).standard_normal((n, b))
     Q[:, :b] = np.linalg.qr(start)[0]
     j = 0
-    next_check = int(CHECK_START * expected)
+    next_check = int(CHECK_START * k)
     while j + b <= m_max:
         W = op(Q[:, j:j + b])
         # Three-term recurrence, then one full classical Gram-Schmidt pass: "twice is enough".
@@ -235,35 +205,32 @@ def _lanczos(op, n, k, sigma, need_below, need_above, upto, expected, seed) -> t
         if j >= next_check or j + b > m_max:
             theta, Z = la.eigh(_sym(T[:j, :j]))
             beta = np.linalg.norm(T[j:j + b, j - b:j] @ Z[j - b:j], axis=0)
-            converged = beta <= KRYLOV_TOL * np.abs(theta)
-            sel = _wanted(theta, converged, sigma, need_below, need_above, upto)
+            sel = _wanted(theta, beta <= KRYLOV_TOL * np.abs(theta), sigma, below_sigma, k)
             if sel is not None:
                 # Ericsson-Ruhe purification: S y / theta = y + Q_next B z_last / theta, one free
                 # inverse-iteration step that removes the high-frequency error L would amplify.
                 Zs = Z[:, sel]
                 Y = Q[:, :j] @ Zs + Q[:, j:j + b] @ ((T[j:j + b, j - b:j] @ Zs[j - b:]) / theta[sel])
                 return Y, theta[sel]
-            next_check = j + max(2 * b, j // CHECK_EVERY)
+            next_check = j + max(2 * b, j // 10)
     raise NumericalError(
         f"fast eigensolver: block Lanczos did not converge {k} pairs within a basis of {m_max} vectors"
     )
 
 
-def _wanted(theta, converged, sigma, need_below, need_above, upto):
+def _wanted(theta: np.ndarray, converged: np.ndarray, sigma: float, below_sigma: int, k: int):
     """Indices of the Ritz pairs to keep, or None while the wanted set is incomplete."""
     with np.errstate(divide="ignore"):
         lam = sigma + 1.0 / theta
     below = np.flatnonzero(theta < 0)
-    below = below[np.argsort(-lam[below], kind="stable")][:need_below]
-    if len(below) < need_below or not converged[below].all():
+    if np.count_nonzero(converged[below]) != below_sigma or not converged[below].all():
         return None
     above = np.flatnonzero(theta > 0)
-    above = above[np.argsort(lam[above], kind="stable")]
+    above = above[np.argsort(lam[above])]
     run = np.argmin(converged[above]) if not converged[above].all() else len(above)
-    if upto is None:
-        return np.concatenate([below, above[:run]]) if run >= need_above else None
-    inside = int(np.searchsorted(lam[above], upto))
-    return np.concatenate([below, above[:inside]]) if run > inside else None
+    if below_sigma + run < k + 1:
+        return None
+    return np.concatenate([below, above[:run]])
 
 
 def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
@@ -276,10 +243,10 @@ def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
     return count, 0.5 * (evals[count - 1] + evals[count])
 
 
-def _certify(L, mass, evals, Phi, LPhi, tau) -> None:
-    """Checks 2 and 3 of the module docstring; raises NumericalError on failure."""
-    residual = _residuals(mass, evals, Phi, LPhi)
-    G = Phi.T @ (Phi * mass[:, None])
+def _certify(L, mass, evals, Phi, residual, rnorm, tau) -> None:
+    """Checks 2 and 3 of the module docstring (``residual``, ``rnorm`` from :func:`_residuals`); raises NumericalError."""
+    DPhi = Phi * np.sqrt(mass)[:, None]
+    G = DPhi.T @ DPhi
     G[np.diag_indices_from(G)] -= 1.0
     ortho = float(np.abs(G).max())
     if not (residual.max() <= RESIDUAL_TOL and ortho <= ORTHO_TOL):
@@ -289,8 +256,7 @@ def _certify(L, mass, evals, Phi, LPhi, tau) -> None:
         )
     # Kahan: each Ritz value is within ||R||_2 <= ||R||_F (symmetric form) of a distinct eigenvalue, so
     # if that is below tau's distance to the last one, all matched eigenvalues lie below tau.
-    R = (LPhi - (Phi * mass[:, None]) * evals) / np.sqrt(mass)[:, None]
-    bound = float(np.linalg.norm(R))
+    bound = float(np.linalg.norm(rnorm))
     if not bound < tau - evals[-1]:
         raise NumericalError(
             f"fast eigensolver: residual norm {bound:.2e} not below the margin {tau - evals[-1]:.2e} at the cut"

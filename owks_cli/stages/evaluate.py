@@ -49,15 +49,20 @@ def evaluate(workdir: Path) -> Path:
     test = np.asarray(art["test"], dtype=int)
     D = art["D"]
     names = sorted(D, key=lambda n: (not n.startswith("owks"), n))
+    _, counts = np.unique(labels[test], return_counts=True)
+    # Queries need a class mate: with fewer than 2 test shapes in every class, score on all shapes instead.
+    scored = test if test.size and counts.max(initial=0) >= 2 else np.arange(len(ids))
+    scope = (f"the test split ({len(scored)} shapes, never seen by the optimiser)" if scored is test else
+             f"all {len(ids)} shapes (the test split has no class with 2 shapes)")
     on_test, on_all, curves = {}, {}, {}
     for name in names:
-        Dt = D[name][np.ix_(test, test)]
-        on_test[name] = retrieval_metrics(Dt, labels[test])
+        Dt = D[name][np.ix_(scored, scored)]
+        on_test[name] = retrieval_metrics(Dt, labels[scored])
         on_all[name] = retrieval_metrics(D[name], labels)
-        curves[name] = pr_curve(Dt, labels[test])
+        curves[name] = pr_curve(Dt, labels[scored])
     write_text(out / "metrics.json", json.dumps({n: {k: on_test[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
     write_text(out / "metrics_all.json", json.dumps({n: {k: on_all[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
-    figures.pr_curves(curves, out / "pr_curves.png", title=f"test split, {len(test)} shapes")
+    figures.pr_curves(curves, out / "pr_curves.png", title=f"{len(scored)} shapes scored")
 
     # Fig. 8: shapes embedded by their dissimilarities, standard WKS against the OWKS protocols.
     panels = {n: classical_mds(D[n]) for n in names if n == "wks" or n.startswith("owks-")}
@@ -76,10 +81,10 @@ def evaluate(workdir: Path) -> Path:
     opt_md = _optimize_tables(workdir, out)
     report = [
         "# owks evaluation report", "",
-        f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on the test split ({len(test)} shapes, "
-        "never seen by the optimiser) unless stated. `owks-paper` describes each shape with the alpha tuned for "
-        "its own class: it uses the query's label (leakage), as the paper does.", "",
-        "## Retrieval (test split)", "", _table(on_test, "descriptor"), "",
+        f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on {scope} unless stated. "
+        "`owks-paper` describes each shape with the alpha tuned for its own class: it uses the query's label "
+        "(leakage), as the paper does.", "",
+        "## Retrieval (scored shapes)", "", _table(on_test, "descriptor"), "",
         "## Retrieval (all shapes)", "", _table(on_all, "descriptor"), "",
         "## The paper's figures (SHREC'15, 1200 shapes; the paper's numbers, not ours)", "",
         _table({k: dict(zip(METRICS, v)) for k, v in PAPER.items()}, "method (paper)"), "",
