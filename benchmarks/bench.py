@@ -94,8 +94,10 @@ def hot_path(basis: ShapeBasis, repeat: int) -> None:
     print(f"| single energy (owks) | {t_single * 1e3:.3f} | {t_full / t_single:.0f}x faster |")
 
 
-def mpso_budget(basis: ShapeBasis, shapes: int, runs: int) -> None:
+def mpso_budget(basis64: ShapeBasis, shapes: int, runs: int) -> None:
     rng = np.random.default_rng(0)
+    # The optimiser's own precision (owks_cli/stages/optimize.py): float32 phi^2.
+    basis = ShapeBasis(basis64.phi2.astype(np.float32), basis64.log_E, basis64.energies, basis64.delta, basis64.mass)
     bases = [basis]
     for _ in range(shapes - 1):  # same cost as distinct shapes: permuted vertices
         p = rng.permutation(basis.phi2.shape[0])
@@ -115,7 +117,9 @@ def mpso_budget(basis: ShapeBasis, shapes: int, runs: int) -> None:
     print(f"\n## one MPSO class budget ({shapes} shapes x n = {basis.phi2.shape[0]}, 10 particles x 50 iterations x 10 runs)")
     print("| fitness evaluation | s (10 runs) | ratio |\n|---|---|---|")
     print(f"| one particle at a time (reference, extrapolated from one iteration) | {single:.1f} | 1.0 |")
-    print(f"| swarm-batched (measured on {runs} runs, scaled to 10) | {batched:.1f} | {single / batched:.1f}x faster |")
+    print(f"| swarm-batched, float32, exact tail quantiles (measured on {runs} runs, scaled to 10; one worker) "
+          f"| {batched:.1f} | {single / batched:.1f}x faster |")
+    print("(owks optimize runs the 10 seeds on `jobs` workers: divide by the number of workers.)")
 
 
 def main() -> None:

@@ -97,7 +97,9 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     bad = residual > REFINE_TOL
     if bad.any():
         lu0, _ = _factor(L, mass, -4.0 * np.pi / float(mass.sum()), "refinement")
-        X = lu0.solve(mass[:, None] * Phi[:, bad])
+        # Column blocks: SuperLU's multi-right-hand-side solve slows down per column beyond a few.
+        rhs = mass[:, None] * Phi[:, bad]
+        X = np.concatenate([lu0.solve(rhs[:, i:i + BLOCK]) for i in range(0, rhs.shape[1], BLOCK)], axis=1)
         good = ~bad
         X -= Phi[:, good] @ (Phi[:, good].T @ (mass[:, None] * X))
         ev_b, Phi_b, LPhi_b = _rayleigh_ritz(L, mass, X)
@@ -123,7 +125,7 @@ def _rayleigh_ritz(L: sp.csc_matrix, mass: np.ndarray, B: np.ndarray):
 
 
 def _residuals(mass, evals, Phi, LPhi) -> tuple[np.ndarray, np.ndarray]:
-    """Per pair: SPEC's ``||L phi - lambda M phi|| / (max(|lambda|, 1) ||M phi||)`` and ``||M^{-1/2} (L phi - lambda M phi)||``."""
+    """Per pair, with r = L phi - lambda M phi: SPEC's ``||r|| / (max(|lambda|, 1) ||M phi||)``, ``||M^{-1/2} r||``."""
     MPhi = Phi * mass[:, None]
     R = LPhi - MPhi * evals
     residual = np.linalg.norm(R, axis=0) / (np.maximum(np.abs(evals), 1.0) * np.linalg.norm(MPhi, axis=0))
@@ -244,7 +246,7 @@ def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
 
 
 def _certify(L, mass, evals, Phi, residual, rnorm, tau) -> None:
-    """Checks 2 and 3 of the module docstring (``residual``, ``rnorm`` from :func:`_residuals`); raises NumericalError."""
+    """Checks 2 and 3 of the module docstring (``residual``, ``rnorm``: :func:`_residuals`); raises NumericalError."""
     DPhi = Phi * np.sqrt(mass)[:, None]
     G = DPhi.T @ DPhi
     G[np.diag_indices_from(G)] -= 1.0

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ParameterError
-from .histogram import shared_ranges, weighted_histograms
+from .histogram import pooled_quantile_from_tails, shared_ranges, tail_length, top_values, weighted_histograms
 from .wks import energy_grid, spectral_basis, wks_at_energy_batch
 
 
@@ -37,10 +37,12 @@ class ShapeBasis:
         return float(self.energies[0])
 
     @classmethod
-    def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray, n_energies: int = 100) -> "ShapeBasis":
+    def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray, n_energies: int = 100,
+                   dtype=np.float64) -> "ShapeBasis":
+        """``dtype=np.float32`` halves the memory traffic of :meth:`owks` (the optimiser's choice)."""
         log_E, phi2 = spectral_basis(evals, evecs)
         energies, delta = energy_grid(log_E, n_energies)
-        return cls(phi2, log_E, energies, float(delta), np.asarray(mass, dtype=float))
+        return cls(phi2.astype(dtype, copy=False), log_E, energies, float(delta), np.asarray(mass, dtype=float))
 
     def owks(self, alphas: np.ndarray) -> np.ndarray:
         """WKS(., e_1) for each alpha: (n, S) for alphas of shape (S,)."""
@@ -52,12 +54,10 @@ def mse(h1: np.ndarray, h2: np.ndarray) -> float:
     return float(np.mean((np.asarray(h1) - np.asarray(h2)) ** 2))
 
 
-def _pair_mse(v1, w1, v2, w2, bins: int, quantile: float, weighted: bool) -> np.ndarray:
+def _histogram_mse(v1, w1, v2, w2, bins: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """MSE between two shapes' histograms for each of S alphas; v1 (n1, S), v2 (n2, S) -> (S,)."""
-    lo, hi = shared_ranges([v1, v2], quantile)
-    H1 = weighted_histograms(v1, w1 if weighted else None, bins, lo, hi)
-    H2 = weighted_histograms(v2, w2 if weighted else None, bins, lo, hi)
-    return np.mean((H1 - H2) ** 2, axis=1)
+    return np.mean((weighted_histograms(v1, w1, bins, lo, hi) - weighted_histograms(v2, w2, bins, lo, hi)) ** 2,
+                   axis=1)
 
 
 class ClassFitness:
@@ -79,10 +79,19 @@ class ClassFitness:
     def __call__(self, X: np.ndarray) -> np.ndarray:
         alphas = np.asarray(X, float).reshape(len(X), -1)[:, 0]
         values = [s.owks(alphas) for s in self.shapes]
-        r = self.reference
-        return np.mean([_pair_mse(values[r], self.shapes[r].mass, values[i], s.mass, self.bins, self.quantile,
-                                  self.weighted)
-                        for i, s in enumerate(self.shapes) if i != r], axis=0)
+        weights = [s.mass if self.weighted else None for s in self.shapes]
+        r, sizes = self.reference, [len(v) for v in values]
+        # Each pair's range [0, q-quantile of both] comes from the shapes' largest values, found once per call
+        # (an exact shortcut for np.quantile; WKS values are >= 0, so lo = 0).
+        t = tail_length(sizes[r] + max(sizes), self.quantile)
+        tails = [top_values(v, t) for v in values]
+        out = np.zeros(len(alphas))
+        for i in range(len(values)):
+            if i == r:
+                continue
+            hi = pooled_quantile_from_tails([tails[r], tails[i]], [sizes[r], sizes[i]], self.quantile)
+            out += _histogram_mse(values[r], weights[r], values[i], weights[i], self.bins, np.zeros_like(hi), hi)
+        return out / (len(values) - 1)
 
 
 class DiscriminativeFitness:

@@ -107,6 +107,45 @@ def weighted_histogram(values: np.ndarray, weights: np.ndarray | None, bins: int
     return weighted_histograms(values[:, None], weights, bins, np.array([lo]), np.array([hi]))[0]
 
 
+def top_values(values: np.ndarray, count: int) -> np.ndarray:
+    """The ``count`` largest values of each column, descending: (count, S) from (n, S)."""
+    n = values.shape[0]
+    count = min(count, n)
+    top = np.partition(values, n - count, axis=0)[n - count:]
+    return -np.sort(-top, axis=0)
+
+
+def tail_length(n_pooled: int, quantile: float) -> int:
+    """How many of the largest values of each pooled part determine its ``quantile`` (linear interpolation)."""
+    return int(np.ceil((n_pooled - 1) * (1.0 - quantile))) + 2
+
+
+def pooled_quantile_from_tails(tails: list[np.ndarray], sizes: list[int], quantile: float) -> np.ndarray:
+    """``np.quantile`` (linear method) of several value sets pooled, from their largest values only.
+
+    Parameters
+    ----------
+    tails : list of (t_i, S) float arrays, each part's largest values (:func:`top_values`) with
+        ``t_i >= min(n_i, tail_length(sum(sizes), quantile))``
+    sizes : list of int, the parts' full sizes n_i
+    quantile : float in (0.5, 1]
+
+    Returns
+    -------
+    (S,) float array, equal to ``np.quantile(concatenate(parts), quantile, axis=0)``
+    """
+    N = int(sum(sizes))
+    h = (N - 1) * float(quantile)
+    low = int(np.floor(h))
+    merged = -np.sort(-np.concatenate(tails, axis=0), axis=0)  # descending
+    r = N - 1 - low  # rank from the top of the order statistic at `low`
+    if r >= merged.shape[0]:
+        raise ParameterError(f"tails: need the {r + 1} largest values, got {merged.shape[0]}")
+    below = merged[r]
+    above = merged[r - 1] if r >= 1 else below
+    return below + (h - low) * (above - below)
+
+
 def weighted_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo: np.ndarray,
                         hi: np.ndarray) -> np.ndarray:
     """:func:`weighted_histogram` of each column over its own range: S histograms in one pass.

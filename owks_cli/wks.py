@@ -173,7 +173,8 @@ def wks_at_energy_batch(phi2: np.ndarray, log_E: np.ndarray, energy: float, sigm
     sigmas = check_array("sigmas", sigmas, ndim=1).astype(float, copy=False)
     if sigmas.size == 0 or not np.all(sigmas > 0):
         raise ParameterError("sigmas: expected a non-empty array of values > 0")
-    return phi2 @ _weights(log_E, _check_energy(energy), sigmas)
+    # Weights in phi2's precision: a float32 basis then streams half the memory (the product is memory-bound).
+    return phi2 @ _weights(log_E, _check_energy(energy), sigmas).astype(phi2.dtype, copy=False)
 
 
 def wks_at_energy(phi2: np.ndarray, log_E: np.ndarray, energy: float, sigma: float) -> np.ndarray:

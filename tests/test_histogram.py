@@ -88,3 +88,25 @@ def test_shared_range_rejects():
         shared_range([np.ones(4)], quantile=0.2)
     with pytest.raises(ParameterError, match="at least one"):
         shared_range([])
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from owks_cli.histogram import pooled_quantile_from_tails, tail_length, top_values  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 300), min_size=1, max_size=4), st.sampled_from([0.51, 0.9, 0.99, 0.999, 1.0]),
+       st.integers(0, 10_000), st.booleans())
+def test_quantile_from_tails_equals_numpy_quantile(sizes, q, seed, ties):
+    rng = np.random.default_rng(seed)
+    parts = [rng.integers(0, 5, (n, 3)).astype(float) if ties else rng.random((n, 3)) for n in sizes]
+    t = tail_length(sum(sizes), q)
+    got = pooled_quantile_from_tails([top_values(p, t) for p in parts], sizes, q)
+    np.testing.assert_allclose(got, np.quantile(np.concatenate(parts), q, axis=0), rtol=0, atol=1e-15)
+
+
+def test_top_values_descending():
+    v = np.array([[3.0, 1.0], [1.0, 5.0], [2.0, 4.0]])
+    np.testing.assert_array_equal(top_values(v, 2), [[3.0, 5.0], [2.0, 4.0]])

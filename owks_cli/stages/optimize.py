@@ -18,7 +18,8 @@ from ..atomic import write_text
 from ..dataset import Dataset
 from ..errors import ParameterError
 from ..fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
-from ..mpso import MPSOParams, mpso_runs, summarize_runs
+from ..mpso import MPSOParams, mpso, summarize_runs
+from ..parallel import run_tasks
 from .describe import STANDARD_ALPHA
 from .spectral import load_eigen
 
@@ -35,6 +36,11 @@ class MeanClassFitness:
         return np.mean([f(X) for f in self.parts], axis=0)
 
 
+def _one_run(fitness, params: MPSOParams, seed: int) -> tuple[int, object]:
+    """One seeded MPSO run (a picklable task, so the R runs can go to parallel workers)."""
+    return seed, mpso(fitness, params, dim=1, seed=seed, vectorized=True)
+
+
 def mpso_params(cfg: dict) -> MPSOParams:
     m = cfg["mpso"]
     return MPSOParams(swarm_size=m["swarm_size"], iterations=m["iterations"], w_max=m["w_max"], w_min=m["w_min"],
@@ -43,7 +49,10 @@ def mpso_params(cfg: dict) -> MPSOParams:
 
 def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> tuple[list[ShapeBasis], list[str]]:
     eigs = [load_eigen(workdir, ds.ids[i]) for i in idx]
-    return ([ShapeBasis.from_eigen(e["evals"], e["evecs"], e["mass"], cfg["wks"]["n_energies"]) for e in eigs],
+    # float32: the fitness streams phi^2 once per shape and swarm step; its rounding (1e-7) is far below the
+    # histogram bin widths, and the result stays bit-reproducible.
+    return ([ShapeBasis.from_eigen(e["evals"], e["evecs"], e["mass"], cfg["wks"]["n_energies"], np.float32)
+             for e in eigs],
             [e["eigen_key"] for e in eigs])
 
 
@@ -87,7 +96,10 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
     else:
         fitness = ClassFitness(bases, 0, **fit_opts)
     t0 = time.perf_counter()
-    runs = mpso_runs(fitness, mpso_params(cfg), seeds, dim=1, vectorized=True)
+    params_ = mpso_params(cfg)
+    done = run_tasks(_one_run, [(fitness, params_, seed) for seed in seeds], jobs=min(cfg["jobs"], len(seeds)),
+                     backend=cfg["backend"], scheduler=cfg["scheduler"], desc=f"optimize {target}")
+    runs = [res for _, res in sorted(done, key=lambda pair: pair[0])]
     seconds = time.perf_counter() - t0
     s = summarize_runs(runs)
     at_default = float(fitness(np.array([[STANDARD_ALPHA]]))[0])
