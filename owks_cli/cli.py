@@ -6,18 +6,19 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
+import numpy as np
 import typer
+from tqdm import tqdm
 
+from . import pipeline
 from .batch import Summary
 from .config import load_config
+from .dataset import Dataset
 from .errors import OwksError
+from .exports import export_keypoints, print_query
 from .mesh_io import discover
 from .parallel import run_tasks
-from .stages.describe import describe_task
 from .stages.spectral import spectral_task
-from .exports import export_keypoints, print_query
-from . import pipeline
-from tqdm import tqdm
 
 app = typer.Typer(
     add_completion=False,
@@ -125,18 +126,15 @@ def describe(
     if not alpha > 0:
         raise ConfigError(f"--alpha: expected > 0, got {alpha}")
     meshes = discover(paths)
-    summary = Summary()
     ids = [mid for mid, _ in meshes]
-    args = [(mid, str(p), str(cfg["workdir"]), cfg, alpha) for mid, p in meshes]
-    for outcomes in run_tasks(describe_task, args, jobs=cfg["jobs"], backend=cfg["backend"],
-                              scheduler=cfg["scheduler"], desc="describe"):
-        summary.add(outcomes)
-    failed = summary.failed_ids()
-    for mid in tqdm([m for m in ids if m not in failed], desc="keypoint files", unit="mesh"):
+    ds = Dataset(ids, [p for _, p in meshes], ids, "none", np.arange(0), np.arange(0))
+    summary = Summary()
+    ds = pipeline.describe(ds, cfg, summary, alpha)
+    for mid in tqdm(ds.ids, desc="keypoint files", unit="mesh"):
         export_keypoints(Path(cfg["workdir"]), mid)
     summary.print(_state["debug"])
     typer.echo(f"alpha = {alpha:g}; keypoints in {Path(cfg['workdir']) / 'keypoints'}", err=True)
-    if failed:
+    if summary.failed_ids():
         raise typer.Exit(1)
 
 
@@ -155,8 +153,9 @@ def optimize(
     sets: List[str] = SetOpt,
 ) -> None:
     """Tune the WKS variance alpha with the modified particle swarm (paper section 3, SPEC 5)."""
+    from .atomic import write_text
     from .errors import ConfigError
-    from .stages.optimize import GLOBAL
+    from .stages.optimize import GLOBAL, optimize_summary
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs, **{"mpso.runs": runs})
     ds = _dataset(dataset, cfg)
@@ -168,7 +167,10 @@ def optimize(
     ds = pipeline.spectral(ds, cfg, summary)
     pipeline.optimize(ds, cfg, summary, targets, "train" if train_split else "all")
     summary.print(_state["debug"])
-    typer.echo(f"results in {Path(cfg['workdir']) / 'optimize'}", err=True)
+    folder = Path(cfg["workdir"]) / "optimize"
+    if any(folder.glob("*.json")):
+        write_text(folder / "summary.md", optimize_summary(Path(cfg["workdir"]), folder))
+    typer.echo(f"results in {folder} (summary.md, <target>.json, traces mpso_<target>.png)", err=True)
     if summary.failed_ids():
         raise typer.Exit(1)
 

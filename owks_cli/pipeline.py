@@ -17,7 +17,7 @@ from .dataset import Dataset, load_dataset
 from .errors import ConfigError, OwksError
 from .parallel import run_tasks
 from .stages.common import Outcome
-from .stages.describe import STANDARD_ALPHA, describe_task
+from .stages.describe import STANDARD_ALPHA, attach_histograms, describe_task
 from .stages.evaluate import evaluate
 from .stages.optimize import GLOBAL, optimize_target
 from .stages.retrieve import build_retrieval
@@ -60,7 +60,11 @@ def spectral(ds: Dataset, cfg: dict, summary: Summary) -> Dataset:
 
 
 def describe(ds: Dataset, cfg: dict, summary: Summary, alpha: float) -> Dataset:
-    return _per_mesh(ds, cfg, summary, describe_task, (float(alpha),), "describe")
+    """describe.h5 of every mesh at ``alpha``, with the OWKS histogram over the dataset's shared range."""
+    ds = _per_mesh(ds, cfg, summary, describe_task, (float(alpha),), "describe")
+    if ds.ids:
+        attach_histograms(Path(cfg["workdir"]), ds.ids, cfg)
+    return ds
 
 
 def optimize(ds: Dataset, cfg: dict, summary: Summary, targets: list[str], subset: str) -> dict[str, dict]:

@@ -144,3 +144,55 @@ def test_dask_backend_gives_the_same_metrics(tiny, tmp_path):
                  "--set", f"scheduler={cl.scheduler_address}")
     assert r.returncode == 0, r.stderr
     assert metrics(tmp_path / "dask") == metrics(root / "work")
+
+
+def test_describe_command_exports_keypoints_and_histograms(tiny, tmp_path):
+    root, cfg, _ = tiny
+    w = root / "work"
+    r = owks("describe", root / "data" / "star0.off", root / "data" / "star1.off", "-c", cfg, "-w", tmp_path,
+             "--alpha-from", w / "optimize" / "star.json")
+    assert r.returncode == 0, r.stderr
+    alpha = json.loads((w / "optimize" / "star.json").read_text())["alpha_opt"]
+    for mid in ("star0", "star1"):
+        with h5py.File(tmp_path / "meshes" / mid / "describe.h5") as h5:
+            info = json.loads(h5.attrs["info"])
+            hist, owks_vals, mass = h5["hist"][()], h5["owks"][()], h5["mass"][()]
+            kp = h5["keypoints"][()]
+        assert info["alpha"] == pytest.approx(alpha) and info["sigma"] == pytest.approx(alpha * info["delta"])
+        assert hist.shape == (10,) and hist.sum() == pytest.approx(1.0) and len(info["bin_edges"]) == 11
+        assert (mass * owks_vals).sum() == pytest.approx(1.0, rel=1e-9)  # area-weighted mean of WKS is 1
+        ply = (tmp_path / "keypoints" / f"{mid}.ply").read_text().splitlines()
+        assert sum(line.endswith(" 220 20 20") for line in ply) == len(kp) > 0
+        assert (tmp_path / "keypoints" / f"{mid}.png").stat().st_size > 1000
+    r = owks("describe", root / "data" / "star0.off", "-w", tmp_path, "--alpha", "5", "--alpha-from", "x.json")
+    assert r.returncode == 2 and "give one of them" in r.stderr
+
+
+def test_optimize_is_bit_reproducible_and_writes_table_and_traces(tiny, tmp_path):
+    root, cfg, _ = tiny
+    runs = []
+    for w in ("a", "b"):
+        r = owks("optimize", root / "data", "-c", cfg, "-w", tmp_path / w, "--class", "snake", "--train-split")
+        assert r.returncode == 0, r.stderr
+        runs.append(json.loads((tmp_path / w / "optimize" / "snake.json").read_text()))
+    assert runs[0]["alpha_runs"] == runs[1]["alpha_runs"] and runs[0]["fitness_runs"] == runs[1]["fitness_runs"]
+    assert runs[0]["subset"] == "train" and len(runs[0]["members"]) == 2
+    summary = (tmp_path / "a" / "optimize" / "summary.md").read_text()
+    assert "| [snake](mpso_snake.png) |" in summary and (tmp_path / "a" / "optimize" / "mpso_snake.png").exists()
+
+
+def test_optimize_flat_fitness_and_single_shape_class(tmp_path):
+    from conftest import icosphere, write_off
+
+    V, F = icosphere(2)
+    write_off(tmp_path / "d" / "twin0.off", V, F)
+    write_off(tmp_path / "d" / "twin1.off", V, F)
+    write_off(tmp_path / "d" / "solo0.off", V * [1, 1, 2], F)
+    args = ["-w", tmp_path / "w", "--set", "eigen.k=20", "--set", "mpso.runs=2", "--set", "mpso.iterations=5"]
+    r = owks("optimize", tmp_path / "d", "--class", "twin", *args)
+    assert r.returncode == 0, r.stderr
+    assert "fitness constant over every evaluated alpha" in r.stderr
+    res = json.loads((tmp_path / "w" / "optimize" / "twin.json").read_text())
+    assert res["fitness"] == 0.0 and all(res["flat_fitness"]) and np.isfinite(res["alpha_opt"])
+    r = owks("optimize", tmp_path / "d", "--class", "solo", *args)
+    assert r.returncode == 1 and "class 'solo': needs at least 2 shapes in the all set, has 1" in r.stderr

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import figures
 from ..artefacts import read_artefact
 from ..atomic import write_text
 from ..embedding import classical_mds
@@ -19,6 +18,7 @@ from ..errors import ArtefactError
 from ..metrics import pr_curve, retrieval_metrics
 from ..retrieval import pairwise_distances, scatter
 from .common import mesh_dir
+from .optimize import optimize_summary
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")
 
@@ -29,7 +29,6 @@ PAPER = {
     "OWKS (paper)": (0.969, 0.732, 0.810, 0.656, 0.936),
     "SV-LSF (best SHREC'15 run)": (1.000, 0.997, 1.000, 0.836, 1.000),
 }
-PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15.93}
 
 
 def _table(rows: dict[str, dict], title: str) -> str:
@@ -41,6 +40,8 @@ def _table(rows: dict[str, dict], title: str) -> str:
 
 def evaluate(workdir: Path) -> Path:
     """Write ``W/evaluation/`` from the cached artefacts; returns the report's path."""
+    from .. import figures  # matplotlib: imported only when drawing, to keep the command line quick
+
     workdir = Path(workdir)
     art = read_artefact(workdir / "retrieval" / "distances.h5", "retrieve", require=("ids", "labels", "D", "test"))
     out = workdir / "evaluation"
@@ -78,7 +79,7 @@ def evaluate(workdir: Path) -> Path:
             scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
 
     kp_png = _keypoint_figures(workdir, ids, labels, out)
-    opt_md = _optimize_tables(workdir, out)
+    opt_md = optimize_summary(workdir, out)
     report = [
         "# owks evaluation report", "",
         f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on {scope} unless stated. "
@@ -100,6 +101,8 @@ def evaluate(workdir: Path) -> Path:
 
 def _keypoint_figures(workdir: Path, ids: list[str], labels: np.ndarray, out: Path) -> Path | None:
     """Fig. 7c/d: MDS of the keypoints of one class's shapes by their multi-scale WKS; Fig. 7 top."""
+    from .. import figures
+
     cls = sorted(set(labels.tolist()))[0]
     members = [ids[i] for i in range(len(ids)) if labels[i] == cls]
     vectors, owner = [], []
@@ -121,21 +124,3 @@ def _keypoint_figures(workdir: Path, ids: list[str], labels: np.ndarray, out: Pa
     figures.keypoint_picture(lap["V"], lap["F"], art["owks"], np.asarray(art["keypoints"], int),
                              out / "keypoints.png", f"{members[0]}: OWKS(s, e1), {len(art['keypoints'])} keypoints")
     return path
-
-
-def _optimize_tables(workdir: Path, out: Path) -> str:
-    """Table 3 (fitness at alpha = 7, mean fitness, mean alpha) and the traces of Fig. 7a/b."""
-    rows = ["## MPSO (like the paper's Table 3)", "",
-            "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | runs on a bound | paper alpha |",
-            "|---|---|---|---|---|---|---|"]
-    found = False
-    for f in sorted((workdir / "optimize").glob("*.json")):
-        s = json.loads(f.read_text())
-        found = True
-        trace = read_artefact(workdir / "optimize" / f"{f.stem}.h5", "optimize")
-        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], f.stem, out / f"mpso_{f.stem}.png")
-        paper = PAPER_ALPHA.get(f.stem)
-        rows.append(f"| [{f.stem}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
-                    f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
-                    f"{sum(s['on_bound'])}/{len(s['on_bound'])} | {paper if paper else '-'} |")
-    return "\n".join(rows) + "\n" if found else ""

@@ -150,3 +150,29 @@ def load_alphas(workdir: Path) -> dict[str, float]:
 
 def load_traces(workdir: Path, target: str) -> dict:
     return read_artefact(Path(workdir) / "optimize" / f"{target}.h5", "optimize", require=("gbest", "best_fitness"))
+
+
+#: The paper's Table 3 (mean alpha_opt), beside ours where a class has the same name.
+PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15.93}
+
+
+def optimize_summary(workdir: Path, out: Path) -> str:
+    """Table 3 (fitness at alpha = 7, mean fitness, mean alpha) as Markdown, and Fig. 7a/b per target in ``out``.
+
+    Returns the Markdown ("" when nothing was optimised); image links are relative to ``out``.
+    """
+    from .. import figures
+
+    rows = ["## MPSO (like the paper's Table 3)", "",
+            "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | runs on a bound | "
+            "paper alpha |", "|---|---|---|---|---|---|---|"]
+    found = sorted((Path(workdir) / "optimize").glob("*.json"))
+    for f in found:
+        s = json.loads(f.read_text())
+        trace = load_traces(workdir, f.stem)
+        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], f.stem, Path(out) / f"mpso_{f.stem}.png")
+        paper = PAPER_ALPHA.get(f.stem, "-")
+        rows.append(f"| [{f.stem}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
+                    f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
+                    f"{sum(s['on_bound'])}/{len(s['on_bound'])} | {paper} |")
+    return "\n".join(rows) + "\n" if found else ""
