@@ -168,9 +168,13 @@ class Artefact(dict):
 
 
 def read_artefact(
-    path: str | os.PathLike, stage: str, key: str | None = None, require: Iterable[str] = ()
+    path: str | os.PathLike, stage: str, key: str | None = None, require: Iterable[str] = (),
+    shapes: dict[str, tuple] | None = None,
 ) -> Artefact:
-    """Load and verify an artefact: stage, schema version, key, required datasets, finite floats.
+    """Load and verify an artefact: stage, schema version, key, required datasets, shapes, finite floats.
+
+    ``shapes`` maps dataset names to their expected shape, with ints for fixed axes and strings for axes
+    that must agree across datasets (``{"V": ("n", 3), "mass": ("n",)}``); those datasets are required.
 
     Raises
     ------
@@ -191,7 +195,7 @@ def read_artefact(
                 raise ArtefactError(f"{path}: schema version {schema}, expected {SCHEMA_VERSIONS[stage]}")
             if key is not None and h5.attrs.get("key") != key:
                 raise ArtefactError(f"{path}: stale (key does not match the current inputs)")
-            missing = [name for name in require if name not in h5]
+            missing = [name for name in (*require, *(shapes or {})) if name not in h5]
             if missing:
                 raise ArtefactError(f"{path}: missing datasets {', '.join(missing)}")
             out = Artefact({name: _get(h5[name]) for name in h5})
@@ -208,7 +212,22 @@ def read_artefact(
     for name, value in out.items():
         if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
             raise ArtefactError(f"{path}: dataset {name} has NaN or inf values")
+    _check_shapes(path, out, shapes or {})
     return out
+
+
+def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> None:
+    sizes: dict[str, int] = {}
+    for name, want in shapes.items():
+        got = tuple(getattr(art[name], "shape", ()))
+        ok = len(got) == len(want)
+        for w, g in zip(want, got) if ok else ():
+            if isinstance(w, str):
+                ok = ok and sizes.setdefault(w, g) == g
+            else:
+                ok = ok and w == g
+        if not ok:
+            raise ArtefactError(f"{path}: dataset {name} has shape {got}, expected {want} with {sizes}")
 
 
 def _get(node):

@@ -94,3 +94,17 @@ def test_tosca_meshes_load_and_solve(tmp_path):
 
         info = json.loads(h5.attrs["info"])
     assert abs(ev[0]) < 1e-8 and ev[1] > 1 and info["residual"] < 1e-8 and info["orthogonality"] < 1e-8
+
+
+@pytest.mark.parametrize("damage", ["nan", "shape"])
+def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, damage):
+    w = tmp_path / "w"
+    assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
+    with h5py.File(w / "meshes/ball0/eigen.h5", "a") as h5:
+        evecs = h5["evecs"][()]
+        del h5["evecs"]
+        h5["evecs"] = np.full_like(evecs, np.nan) if damage == "nan" else evecs[:, :5]
+    r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
+    assert r.returncode == 0 and "replaced a corrupt artefact" in r.stderr and "eigen: 1 built" in r.stderr
+    with h5py.File(w / "meshes/ball0/eigen.h5") as h5:
+        assert h5["evecs"].shape[1] == 10 and np.isfinite(h5["evecs"][()]).all()

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from ..artefacts import artefact_key, write_artefact
-from ..errors import OwksError
+from ..artefacts import artefact_key, read_artefact, write_artefact
+from ..errors import ArtefactError, OwksError
 
 
 @dataclass
@@ -38,16 +38,23 @@ def ensure(
     params: dict,
     outcomes: list[Outcome],
     mesh_id: str,
+    shapes: dict[str, tuple],
 ) -> bool:
-    """Reuse the artefact at ``path`` when its key matches, else build and write it.
+    """Reuse the artefact at ``path`` when its key matches and it reads back whole, else build and write it.
 
-    ``build`` returns (datasets, info). Appends an Outcome; returns True when the artefact was built.
+    ``build`` returns (datasets, info); ``shapes`` is the artefact's expected layout (see read_artefact),
+    checked on reuse so that a corrupt file is rebuilt, never used. Appends an Outcome; returns True when
+    the artefact was built.
     """
     found = artefact_key(path, stage)
-    unreadable = found is None and path.exists()
+    problem = "replaced an unreadable artefact" if found is None and path.exists() else ""
     if found == key:
-        outcomes.append(Outcome(mesh_id, stage, "reused"))
-        return False
+        try:
+            read_artefact(path, stage, key=key, shapes=shapes)
+            outcomes.append(Outcome(mesh_id, stage, "reused"))
+            return False
+        except ArtefactError as exc:
+            problem = f"replaced a corrupt artefact ({exc})"
     t0 = time.perf_counter()
     try:
         datasets, info = build()
@@ -57,8 +64,8 @@ def ensure(
     info = dict(info, seconds=round(time.perf_counter() - t0, 6))
     write_artefact(path, stage, key, datasets, params=params, info=info)
     out = Outcome(mesh_id, stage, "built", seconds=info["seconds"])
-    if unreadable:
-        out.notes.append("replaced an unreadable artefact")
+    if problem:
+        out.notes.append(problem)
     out.notes.extend(info.get("repairs", []) + info.get("warnings", []))
     outcomes.append(out)
     return True

@@ -20,7 +20,7 @@ from ..dataset import Dataset
 from ..fitness import ShapeBasis
 from ..histogram import shared_range, weighted_histogram
 from ..retrieval import pairwise_distances
-from .describe import DESCRIBE_DATA
+from .describe import DESCRIBE_SHAPES
 from .common import mesh_dir
 from .spectral import load_eigen
 
@@ -42,7 +42,7 @@ def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> dict[str, object]
 
 def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]) -> tuple[np.ndarray, list]:
     """Vertex areas (n,) and the (descriptor, values (n, c) or (p, 1), per-vertex?) triples of shape i."""
-    art = read_artefact(mesh_dir(workdir, ds.ids[i]) / "describe.h5", "describe", require=DESCRIBE_DATA)
+    art = read_artefact(mesh_dir(workdir, ds.ids[i]) / "describe.h5", "describe", shapes=DESCRIBE_SHAPES)
     cols = [("owks", art["owks"][:, None], True),
             ("wks", art["wks7"][:, None], True),
             ("wks-multiscale", art["wks_multiscale"], True),

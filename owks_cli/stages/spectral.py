@@ -8,14 +8,15 @@ from pathlib import Path
 import numpy as np
 
 from ..artefacts import file_hash, make_key, read_artefact
+from ..errors import ArtefactError
 from ..eigen import eigenpairs
 from ..laplacian import cotangent_laplacian, normalize_unit_area
 from ..mesh_io import read_mesh
 from ..validate import clean_mesh
 from .common import Outcome, ensure, guarded, mesh_dir
 
-LAPLACIAN_DATA = ("V", "F", "stiffness", "mass")
-EIGEN_DATA = ("evals", "evecs")
+LAPLACIAN_SHAPES = {"V": ("n", 3), "F": ("m", 3), "stiffness": ("n", "n"), "mass": ("n",)}
+EIGEN_SHAPES = {"evals": ("k",), "evecs": ("n", "k")}
 
 
 def laplacian_params(cfg: dict) -> dict:
@@ -67,13 +68,13 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
     digest = file_hash(mesh_path)
     lap_key = laplacian_key(digest, cfg)
     ensure(lap_path, "laplacian", lap_key, lambda: build_laplacian(mesh_path, digest, cfg), laplacian_params(cfg),
-           outcomes, mesh_id)
+           outcomes, mesh_id, LAPLACIAN_SHAPES)
     if upto == "laplacian":
         return
     key = eigen_key(lap_key, cfg)
 
     def build() -> tuple[dict, dict]:
-        lap = read_artefact(lap_path, "laplacian", key=lap_key, require=LAPLACIAN_DATA)
+        lap = read_artefact(lap_path, "laplacian", key=lap_key, shapes=LAPLACIAN_SHAPES)
         p = eigen_params(cfg)
         n = lap["mass"].shape[0]
         res = eigenpairs(lap["stiffness"], lap["mass"], k=p["k"], solver=p["solver"], seed=p["seed"], tol=p["tol"])
@@ -83,7 +84,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
             info["warnings"] = [f"k clamped to {res.evals.size} (mesh has {n} vertices)"]
         return {"evals": res.evals, "evecs": res.evecs}, info
 
-    ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id)
+    ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, EIGEN_SHAPES)
 
 
 def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: str = "eigen") -> list[Outcome]:
@@ -95,7 +96,9 @@ def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: s
 def load_eigen(workdir: Path, mesh_id: str) -> dict:
     """Verified eigen artefact of a mesh, with the laplacian's mass and faces attached."""
     folder = mesh_dir(workdir, mesh_id)
-    eig = read_artefact(folder / "eigen.h5", "eigen", require=EIGEN_DATA)
-    lap = read_artefact(folder / "laplacian.h5", "laplacian", require=LAPLACIAN_DATA)
+    eig = read_artefact(folder / "eigen.h5", "eigen", shapes=EIGEN_SHAPES)
+    lap = read_artefact(folder / "laplacian.h5", "laplacian", shapes=LAPLACIAN_SHAPES)
+    if eig["evecs"].shape[0] != lap["mass"].shape[0]:
+        raise ArtefactError(f"{folder / 'eigen.h5'}: {eig['evecs'].shape[0]} rows, the mesh has {lap['mass'].shape[0]} vertices")
     return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
             "F": lap["F"], "eigen_key": eig.attrs["key"]}
