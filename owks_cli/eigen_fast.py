@@ -41,8 +41,9 @@ from .errors import NumericalError, ParameterError, check_array
 BLOCK = 8
 #: Stop criterion of a Ritz pair of S: ||S y - theta y|| <= KRYLOV_TOL |theta|.
 KRYLOV_TOL = 1e-10
-#: First convergence check at this many basis vectors per wanted pair, then every ~10 %.
+#: First convergence check at this many basis vectors per wanted pair, later ones at most 1 / CHECK_EVERY apart.
 CHECK_START = 1.6
+CHECK_EVERY = 10
 #: Acceptance of the final pairs (SPEC's residual, see module docstring).
 RESIDUAL_TOL = 1e-9
 #: Pairs whose residual after the Lanczos Rayleigh-Ritz exceeds this get one step of refinement.
@@ -87,7 +88,8 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     d = np.sqrt(mass)
     sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
     lu, below_sigma = _factor(L, mass, sigma, "shift")
-    Y, theta = _lanczos(lambda X: d[:, None] * lu.solve(d[:, None] * X), n, k, sigma, below_sigma, seed)
+    Y, theta = _lanczos(lambda Xt: np.ascontiguousarray((d[:, None] * lu.solve((d[:, None] * Xt.T))).T),
+                        n, k, sigma, below_sigma, seed)
     # Rayleigh-Ritz on the pencil: near-equal theta far from sigma leave those Ritz vectors mixed.
     evals, Phi, LPhi = _rayleigh_ritz(L, mass, Y / d[:, None])
     # Pairs far from sigma have small |theta|, so solve errors and weakly damped high frequencies limit
@@ -126,11 +128,14 @@ def _rayleigh_ritz(L: sp.csc_matrix, mass: np.ndarray, B: np.ndarray):
 
 def _residuals(mass, evals, Phi, LPhi) -> tuple[np.ndarray, np.ndarray]:
     """Per pair, with r = L phi - lambda M phi: SPEC's ``||r|| / (max(|lambda|, 1) ||M phi||)``, ``||M^{-1/2} r||``."""
-    MPhi = Phi * mass[:, None]
-    R = LPhi - MPhi * evals
-    residual = np.linalg.norm(R, axis=0) / (np.maximum(np.abs(evals), 1.0) * np.linalg.norm(MPhi, axis=0))
-    R /= np.sqrt(mass)[:, None]
-    return residual, np.linalg.norm(R, axis=0)
+    # In place and with einsum: at n = 1e5 the temporaries of the plain expression cost a second per call.
+    R = Phi * evals
+    R *= mass[:, None]
+    np.subtract(LPhi, R, out=R)
+    r2 = np.einsum("ij,ij->j", R, R)
+    R *= (1.0 / np.sqrt(mass))[:, None]
+    mphi = np.sqrt(np.einsum("ij,ij,i->j", Phi, Phi, mass * mass))
+    return np.sqrt(r2) / (np.maximum(np.abs(evals), 1.0) * mphi), np.sqrt(np.einsum("ij,ij->j", R, R))
 
 
 def _validated(L, mass, k) -> tuple[sp.csc_matrix, np.ndarray, int]:
@@ -175,7 +180,8 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
     """Block Lanczos on the symmetric operator ``op`` until the wanted Ritz pairs have converged.
 
     Wanted: ``below_sigma`` converged pairs with lambda = sigma + 1/theta < sigma (all that exist) and,
-    above sigma, an unbroken run of converged pairs long enough to reach k + 1 in total.
+    above sigma, an unbroken run of converged pairs long enough to reach k + 1 in total. ``op`` maps a
+    (b, n) block of row vectors to the (b, n) block of their images.
 
     Returns
     -------
@@ -184,55 +190,63 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
     """
     b = BLOCK
     m_max = min(n - b, 4 * k + 12 * b)
-    Q = np.empty((n, m_max + b), order="F")
+    # Basis vectors as rows: OpenBLAS runs the (b, n) x (n, j) products about 1.5x faster than (j, n) x (n, b).
+    Qt = np.empty((m_max + b, n))
     T = np.zeros((m_max + b, m_max + b))
     start = np.random.default_rng(seed).standard_normal((n, b))
-    Q[:, :b] = np.linalg.qr(start)[0]
+    Qt[:b] = np.linalg.qr(start)[0].T
     j = 0
     next_check = int(CHECK_START * k)
+    last = None
     while j + b <= m_max:
-        W = op(Q[:, j:j + b])
+        W = op(Qt[j:j + b])
         # Three-term recurrence, then one full classical Gram-Schmidt pass: "twice is enough".
         lo = max(j - b, 0)
-        C = Q[:, lo:j + b].T @ W
-        W -= Q[:, lo:j + b] @ C
-        C2 = Q[:, :j + b].T @ W
-        W -= Q[:, :j + b] @ C2
-        T[j:j + b, j:j + b] = C[j - lo:] + C2[j:j + b]
-        Qn, R = np.linalg.qr(W)
-        Q[:, j + b:j + 2 * b] = Qn
+        C = W @ Qt[lo:j + b].T
+        W -= C @ Qt[lo:j + b]
+        C2 = W @ Qt[:j + b].T
+        W -= C2 @ Qt[:j + b]
+        T[j:j + b, j:j + b] = (C[:, j - lo:] + C2[:, j:j + b]).T
+        Qn, R = np.linalg.qr(W.T)
+        Qt[j + b:j + 2 * b] = Qn.T
         T[j + b:j + 2 * b, j:j + b] = R
         T[j:j + b, j + b:j + 2 * b] = R.T
         j += b
         if j >= next_check or j + b > m_max:
             theta, Z = la.eigh(_sym(T[:j, :j]))
             beta = np.linalg.norm(T[j:j + b, j - b:j] @ Z[j - b:j], axis=0)
-            sel = _wanted(theta, beta <= KRYLOV_TOL * np.abs(theta), sigma, below_sigma, k)
+            sel, done = _wanted(theta, beta <= KRYLOV_TOL * np.abs(theta), sigma, below_sigma, k)
             if sel is not None:
                 # Ericsson-Ruhe purification: S y / theta = y + Q_next B z_last / theta, one free
                 # inverse-iteration step that removes the high-frequency error L would amplify.
                 Zs = Z[:, sel]
-                Y = Q[:, :j] @ Zs + Q[:, j:j + b] @ ((T[j:j + b, j - b:j] @ Zs[j - b:]) / theta[sel])
+                Y = Qt[:j].T @ Zs + Qt[j:j + b].T @ ((T[j:j + b, j - b:j] @ Zs[j - b:]) / theta[sel])
                 return Y, theta[sel]
-            next_check = j + max(2 * b, j // 10)
+            # The converged count grows about linearly with j: check next where its trend reaches k + 1
+            # (a check costs a dense eigh, a step costs solves and Gram-Schmidt over n).
+            rate = (done - last[1]) / (j - last[0]) if last is not None else 0.0
+            ahead = (k + 1 - done) / rate if rate > 0 else j / CHECK_EVERY
+            last = (j, done)
+            next_check = j + int(np.clip(ahead, b, j / CHECK_EVERY))
     raise NumericalError(
         f"fast eigensolver: block Lanczos did not converge {k} pairs within a basis of {m_max} vectors"
     )
 
 
 def _wanted(theta: np.ndarray, converged: np.ndarray, sigma: float, below_sigma: int, k: int):
-    """Indices of the Ritz pairs to keep, or None while the wanted set is incomplete."""
+    """Indices of the Ritz pairs to keep (None while the wanted set is incomplete), and how many have converged."""
     with np.errstate(divide="ignore"):
         lam = sigma + 1.0 / theta
     below = np.flatnonzero(theta < 0)
-    if np.count_nonzero(converged[below]) != below_sigma or not converged[below].all():
-        return None
     above = np.flatnonzero(theta > 0)
     above = above[np.argsort(lam[above])]
     run = np.argmin(converged[above]) if not converged[above].all() else len(above)
+    done = min(int(np.count_nonzero(converged[below])), below_sigma) + int(run)
+    if np.count_nonzero(converged[below]) != below_sigma or not converged[below].all():
+        return None, done
     if below_sigma + run < k + 1:
-        return None
-    return np.concatenate([below, above[:run]])
+        return None, done
+    return np.concatenate([below, above[:run]]), done
 
 
 def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:

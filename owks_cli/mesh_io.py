@@ -331,7 +331,8 @@ def discover(paths: list[str | os.PathLike]) -> list[tuple[str, Path]]:
             items = [
                 (f.relative_to(p).with_suffix("").as_posix(), f)
                 for f in sorted(p.rglob("*"))
-                if f.is_file() and f.suffix.lower() in SUFFIXES
+                # A broken link is kept, so that reading it fails loudly instead of the mesh vanishing.
+                if (f.is_file() or f.is_symlink()) and f.suffix.lower() in SUFFIXES
                 and not any(part.startswith(".") for part in f.relative_to(p).parts)
             ]
             if not items:

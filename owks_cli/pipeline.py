@@ -101,7 +101,10 @@ def run(cfg: dict) -> Path:
     ds = spectral(ds, cfg, summary)
     times["laplacian+eigen"] = time.perf_counter() - t
     t = time.perf_counter()
-    results = optimize(ds, cfg, summary, ds.classes + list(GLOBAL), "train")
+    tunable = [c for c in ds.classes if len(ds.members(c, "train")) >= 2]
+    for c in sorted(set(ds.classes) - set(tunable)):
+        typer.echo(f"  {c}: fewer than 2 training shapes, not tuned (described with the global alpha)", err=True)
+    results = optimize(ds, cfg, summary, tunable + list(GLOBAL), "train")
     times["optimize"] = time.perf_counter() - t
     t = time.perf_counter()
     alpha = results.get("global", {}).get("alpha_opt", STANDARD_ALPHA)

@@ -160,3 +160,11 @@ def test_binary_ply_big_and_little_endian(tmp_path, sphere3):
         (tmp_path / "t.ply").write_bytes(head + verts.tobytes() + faces.tobytes()[:-5])
         with pytest.raises(MeshError, match="truncated PLY body"):
             read_mesh(tmp_path / "t.ply")
+
+
+def test_broken_link_is_reported_not_skipped(tmp_path):
+    (tmp_path / "gone.off").symlink_to(tmp_path / "nowhere.off")
+    (mid, path), = discover([tmp_path])
+    assert mid == "gone"
+    with pytest.raises(MeshError, match="gone.off: cannot read file"):
+        read_mesh(path)

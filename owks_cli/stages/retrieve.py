@@ -29,11 +29,15 @@ RANGE_SAMPLE = 4096
 
 
 def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> dict[str, object]:
-    """Per protocol, either one alpha for everyone, a per-shape list, or the list of every class's alpha."""
+    """Per protocol, either one alpha for everyone, a per-shape list, or the list of every class's alpha.
+
+    A class that could not be tuned (fewer than 2 training shapes) takes the ``global`` alpha.
+    """
     out: dict[str, object] = {}
-    if all(c in alphas for c in ds.classes):
-        out["owks-paper"] = [alphas[c] for c in ds.labels]
-        out["owks-multi-alpha"] = [alphas[c] for c in ds.classes]
+    per_class = {c: alphas.get(c, alphas.get("global")) for c in ds.classes}
+    if any(c in alphas for c in ds.classes) and None not in per_class.values():
+        out["owks-paper"] = [per_class[c] for c in ds.labels]
+        out["owks-multi-alpha"] = sorted(set(per_class[c] for c in ds.classes))
     for g in ("global", "global-discriminative"):
         if g in alphas:
             out[f"owks-{g}"] = alphas[g]
