@@ -21,11 +21,12 @@ test-all: install
 	$(BIN)/python -m pytest -q -m "slow or not slow"
 
 demo: install
-	$(BIN)/owks demo-data demo-data
+	$(BIN)/owks demo-data demo-data --poses 6
 	$(BIN)/owks run configs/demo.yaml
 
 bench: install
 	$(BIN)/python benchmarks/bench.py
+	$(BIN)/python benchmarks/bench_eigen.py
 
 tosca: install
 	$(BIN)/owks run configs/tosca.yaml

@@ -79,19 +79,20 @@ def keypoint_picture(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints
     face_val = values[F].mean(axis=1)
     norm = plt.Normalize(np.quantile(values, 0.01), np.quantile(values, 0.99))
     colours = plt.get_cmap("viridis")(norm(face_val))
-    # Principal axes, so the largest extent lies along x whatever the pose.
+    # Principal axes: the two largest extents span the picture, seen along the thinnest one from both sides.
     C = V - V.mean(0)
     _, _, Wt = np.linalg.svd(C, full_matrices=False)
     P = C @ Wt.T
-    fig = plt.figure(figsize=(9, 4.5))
-    for j, azim in enumerate((-60, 120)):
+    lo, hi = P.min(0), P.max(0)
+    fig = plt.figure(figsize=(10, 5))
+    for j, elev in enumerate((90, -90)):
         ax = fig.add_subplot(1, 2, j + 1, projection="3d")
         ax.add_collection3d(Poly3DCollection(P[F], facecolors=colours, edgecolor="none"))
         k = P[keypoints]
-        ax.scatter(k[:, 0], k[:, 1], k[:, 2], color="red", s=25, depthshade=False)
-        lim = np.abs(P).max()
-        ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(-lim, lim))
-        ax.view_init(elev=15, azim=azim)
+        ax.scatter(k[:, 0], k[:, 1], k[:, 2], color="red", s=30, depthshade=False)
+        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
+        ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-9)))
+        ax.view_init(elev=elev, azim=-90)
         ax.set_axis_off()
     fig.suptitle(title or f"{len(keypoints)} keypoints")
     return _save(fig, path)
