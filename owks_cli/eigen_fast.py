@@ -46,8 +46,9 @@ CHECK_START = 1.6
 CHECK_EVERY = 10
 #: Acceptance of the final pairs (SPEC's residual, see module docstring).
 RESIDUAL_TOL = 1e-9
-#: Pairs whose residual after the Lanczos Rayleigh-Ritz exceeds this get one step of refinement.
-REFINE_TOL = 1e-11
+#: Shift of the refinement factor, in units of -4 pi / area (Weyl's lambda_1): close to 0 for the null space,
+#: far enough for a well-conditioned positive-definite factor.
+REFINE_SHIFT = 0.05
 ORTHO_TOL = 1e-11
 #: A cut tau needs a relative gap of at least this between the Ritz values on either side.
 MIN_GAP = 1e-6
@@ -90,25 +91,18 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     lu, below_sigma = _factor(L, mass, sigma, "shift")
     Y, theta = _lanczos(lambda Xt: np.ascontiguousarray((d[:, None] * lu.solve((d[:, None] * Xt.T))).T),
                         n, k, sigma, below_sigma, seed)
-    # Rayleigh-Ritz on the pencil: near-equal theta far from sigma leave those Ritz vectors mixed.
-    evals, Phi, LPhi = _rayleigh_ritz(L, mass, Y / d[:, None])
-    # Pairs far from sigma have small |theta|, so solve errors and weakly damped high frequencies limit
-    # them; the SPEC residual (floor 1) is strictest for them. One step of inverse iteration with a
-    # positive-definite factor near 0 (high frequencies damped by about lambda / lambda_max) repairs them.
+    # The Ritz vectors span the wanted subspace, but pairs far from sigma (small |theta|) carry solve errors
+    # in high frequencies, which L amplifies in the residual (the SPEC residual, floor 1, is strictest for
+    # lambda ~ 0). One step of block inverse iteration with a positive-definite factor near 0 damps each
+    # high frequency lambda_j by |lambda - s| / lambda_j; Rayleigh-Ritz on the pencil then separates the pairs.
+    lu0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement")
+    rhs = d[:, None] * Y  # M (Y / d)
+    # Column blocks: SuperLU's multi-right-hand-side solve slows down per column beyond a few.
+    X = np.concatenate([lu0.solve(rhs[:, i:i + BLOCK]) for i in range(0, rhs.shape[1], BLOCK)], axis=1)
+    del rhs, Y
+    evals, Phi, LPhi = _rayleigh_ritz(L, mass, X)
+    del X
     residual, rnorm = _residuals(mass, evals, Phi, LPhi)
-    bad = residual > REFINE_TOL
-    if bad.any():
-        lu0, _ = _factor(L, mass, -4.0 * np.pi / float(mass.sum()), "refinement")
-        # Column blocks: SuperLU's multi-right-hand-side solve slows down per column beyond a few.
-        rhs = mass[:, None] * Phi[:, bad]
-        X = np.concatenate([lu0.solve(rhs[:, i:i + BLOCK]) for i in range(0, rhs.shape[1], BLOCK)], axis=1)
-        good = ~bad
-        X -= Phi[:, good] @ (Phi[:, good].T @ (mass[:, None] * X))
-        ev_b, Phi_b, LPhi_b = _rayleigh_ritz(L, mass, X)
-        evals[bad], Phi[:, bad] = ev_b, Phi_b
-        residual[bad], rnorm[bad] = _residuals(mass, ev_b, Phi_b, LPhi_b)
-        order = np.argsort(evals, kind="stable")
-        evals, Phi, residual, rnorm = evals[order], Phi[:, order], residual[order], rnorm[order]
     count, tau = _cut(evals, k)
     _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], rnorm[:count], tau)
     return evals[:k], np.ascontiguousarray(Phi[:, :k])

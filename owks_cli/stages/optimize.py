@@ -21,6 +21,7 @@ from ..fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
 from ..mpso import MPSOParams, mpso, summarize_runs
 from ..parallel import run_tasks
 from .describe import STANDARD_ALPHA
+from .common import mesh_dir
 from .spectral import load_eigen
 
 GLOBAL = ("global", "global-discriminative")
@@ -47,13 +48,12 @@ def mpso_params(cfg: dict) -> MPSOParams:
                       c1=m["c1"], c2=m["c2"], bounds=tuple(m["bounds"]), velocity_clamp=m["velocity_clamp"])
 
 
-def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> tuple[list[ShapeBasis], list[str]]:
+def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> list[ShapeBasis]:
     eigs = [load_eigen(workdir, ds.ids[i]) for i in idx]
     # float32: the fitness streams phi^2 once per shape and swarm step; its rounding (1e-7) is far below the
     # histogram bin widths, and the result stays bit-reproducible.
     return ([ShapeBasis.from_eigen(e["evals"], e["evecs"], e["mass"], cfg["wks"]["n_energies"], np.float32)
-             for e in eigs],
-            [e["eigen_key"] for e in eigs])
+             for e in eigs])
 
 
 def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str) -> dict:
@@ -77,13 +77,14 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
               "subset": subset, "members": [ds.ids[i] for i in idx], "seeds": seeds}
     folder = workdir / "optimize"
     h5_path, json_path = folder / f"{target}.h5", folder / f"{target}.json"
-    bases, eig_keys = _bases(ds, workdir, idx, cfg)
+    eig_keys = [artefact_key(mesh_dir(workdir, ds.ids[i]) / "eigen.h5", "eigen") or "missing" for i in idx]
     key = make_key("optimize", params, parents=eig_keys)
     if artefact_key(h5_path, "optimize") == key and json_path.exists():
         summary = json.loads(json_path.read_text())
         if summary.get("key") == key:
             summary["reused"] = True
             return summary
+    bases = _bases(ds, workdir, idx, cfg)
     if target == "global":
         parts = []
         for c in ds.classes:
