@@ -6,19 +6,14 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-import numpy as np
 import typer
 from tqdm import tqdm
 
 from . import pipeline
 from .batch import Summary
 from .config import load_config
-from .dataset import Dataset
 from .errors import OwksError
 from .exports import export_keypoints, print_query
-from .mesh_io import discover
-from .parallel import run_tasks
-from .stages.spectral import spectral_task
 
 app = typer.Typer(
     add_completion=False,
@@ -48,17 +43,17 @@ def _config(config: Optional[Path], sets: List[str], **options) -> dict:
     return load_config(config, list(sets) + extra)
 
 
-def _spectral(paths: List[Path], cfg: dict, upto: str) -> None:
-    meshes = discover(paths)
-    workdir = Path(cfg["workdir"])
-    summary = Summary()
-    args = [(mid, str(p), str(workdir), cfg, upto) for mid, p in meshes]
-    for outcomes in run_tasks(spectral_task, args, jobs=cfg["jobs"], backend=cfg["backend"],
-                              scheduler=cfg["scheduler"], desc=upto):
-        summary.add(outcomes)
+def _finish(summary: Summary) -> None:
+    """Print the batch summary; exit with status 1 when any mesh or target failed."""
     summary.print(_state["debug"])
     if summary.failed_ids():
         raise typer.Exit(1)
+
+
+def _spectral(paths: List[Path], cfg: dict, upto: str) -> None:
+    summary = Summary()
+    pipeline.spectral(pipeline.unlabelled(paths), cfg, summary, upto)
+    _finish(summary)
 
 
 @app.command()
@@ -125,17 +120,12 @@ def describe(
     alpha = cfg["wks"]["alpha"] if alpha is None else alpha
     if not alpha > 0:
         raise ConfigError(f"--alpha: expected > 0, got {alpha}")
-    meshes = discover(paths)
-    ids = [mid for mid, _ in meshes]
-    ds = Dataset(ids, [p for _, p in meshes], ids, "none", np.arange(0), np.arange(0))
     summary = Summary()
-    ds = pipeline.describe(ds, cfg, summary, alpha)
+    ds = pipeline.describe(pipeline.unlabelled(paths), cfg, summary, alpha)
     for mid in tqdm(ds.ids, desc="keypoint files", unit="mesh"):
         export_keypoints(Path(cfg["workdir"]), mid)
-    summary.print(_state["debug"])
     typer.echo(f"alpha = {alpha:g}; keypoints in {Path(cfg['workdir']) / 'keypoints'}", err=True)
-    if summary.failed_ids():
-        raise typer.Exit(1)
+    _finish(summary)
 
 
 @app.command()
@@ -166,13 +156,11 @@ def optimize(
     summary = Summary()
     ds = pipeline.spectral(ds, cfg, summary)
     pipeline.optimize(ds, cfg, summary, targets, "train" if train_split else "all")
-    summary.print(_state["debug"])
     folder = Path(cfg["workdir"]) / "optimize"
     if any(folder.glob("*.json")):
         write_text(folder / "summary.md", optimize_summary(Path(cfg["workdir"]), folder))
     typer.echo(f"results in {folder} (summary.md, <target>.json, traces mpso_<target>.png)", err=True)
-    if summary.failed_ids():
-        raise typer.Exit(1)
+    _finish(summary)
 
 
 @app.command()
@@ -199,12 +187,10 @@ def retrieve(
     alphas = load_alphas(Path(cfg["workdir"]))
     ds = pipeline.describe(ds, cfg, summary, alphas.get("global", cfg["wks"]["alpha"]))
     path = build_retrieval(ds, Path(cfg["workdir"]), cfg, alphas)
-    summary.print(_state["debug"])
     typer.echo(f"distances: {path}", err=True)
     if query:
         print_query(path, query, cfg["retrieval"]["top"])
-    if summary.failed_ids():
-        raise typer.Exit(1)
+    _finish(summary)
 
 
 @app.command()
@@ -233,7 +219,7 @@ def run(
     Every fresh artefact is reused; only what a changed parameter or input makes stale is rebuilt.
     """
     cfg = load_config(config, list(sets) + ([f"jobs={jobs}"] if jobs else []))
-    report = pipeline.run(cfg)
+    report = pipeline.run(cfg, _state["debug"])
     typer.echo(report.read_text().split("## Retrieval (all shapes)")[0])
 
 

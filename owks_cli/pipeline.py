@@ -15,6 +15,7 @@ import typer
 from .batch import Summary
 from .dataset import Dataset, load_dataset
 from .errors import ConfigError, OwksError
+from .mesh_io import discover
 from .parallel import run_tasks
 from .stages.common import Outcome
 from .stages.describe import STANDARD_ALPHA, attach_histograms, describe_task
@@ -32,6 +33,13 @@ def dataset_from(cfg: dict, paths: list | None = None) -> Dataset:
     if missing:
         raise ConfigError(f"dataset {missing[0]} does not exist: set dataset in the config or --set dataset=PATH")
     return load_dataset(paths, cfg["labels"]["cla"], cfg["split"]["train_fraction"], cfg["split"]["seed"])
+
+
+def unlabelled(paths: list) -> Dataset:
+    """The meshes under ``paths`` as a dataset without labels, for the per-mesh commands."""
+    meshes = discover(paths)
+    ids = [mid for mid, _ in meshes]
+    return Dataset(ids, [p for _, p in meshes], ids, "none", np.arange(0), np.arange(0))
 
 
 def without(ds: Dataset, failed: set[str]) -> Dataset:
@@ -55,8 +63,9 @@ def _per_mesh(ds: Dataset, cfg: dict, summary: Summary, func, extra: tuple, desc
     return without(ds, summary.failed_ids() - before)
 
 
-def spectral(ds: Dataset, cfg: dict, summary: Summary) -> Dataset:
-    return _per_mesh(ds, cfg, summary, spectral_task, ("eigen",), "eigen")
+def spectral(ds: Dataset, cfg: dict, summary: Summary, upto: str = "eigen") -> Dataset:
+    """laplacian.h5 (and with ``upto="eigen"`` eigen.h5) of every mesh, on the configured workers."""
+    return _per_mesh(ds, cfg, summary, spectral_task, (upto,), upto)
 
 
 def describe(ds: Dataset, cfg: dict, summary: Summary, alpha: float) -> Dataset:
@@ -90,7 +99,7 @@ def optimize(ds: Dataset, cfg: dict, summary: Summary, targets: list[str], subse
     return results
 
 
-def run(cfg: dict) -> Path:
+def run(cfg: dict, debug: bool = False) -> Path:
     """laplacian -> eigen -> optimize -> describe -> retrieve -> evaluate; returns the report's path."""
     summary = Summary()
     times: dict[str, float] = {}
@@ -116,7 +125,7 @@ def run(cfg: dict) -> Path:
     t = time.perf_counter()
     report = evaluate(Path(cfg["workdir"]))
     times["evaluate"] = time.perf_counter() - t
-    summary.print()
+    summary.print(debug)
     typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()), err=True)
     typer.echo(f"report: {report}", err=True)
     if summary.failed_ids():
