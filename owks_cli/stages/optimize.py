@@ -111,6 +111,10 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
         "alpha_opt": float(s["mean_position"][0]),
         "alpha_std": float(s["std_position"][0]),
         "alpha_runs": [float(r.best_position[0]) for r in runs],
+        # Runs can end in different basins of the jagged fitness, so the mean (SPEC 5, the paper's Table 3)
+        # may sit between them: the best run is reported beside it.
+        "alpha_best": float(min(runs, key=lambda r: r.best_fitness).best_position[0]),
+        "fitness_best": float(min(r.best_fitness for r in runs)),
         "fitness": float(s["mean_fitness"]),
         "fitness_std": float(s["std_fitness"]),
         "fitness_runs": [float(r.best_fitness) for r in runs],
@@ -165,8 +169,8 @@ def optimize_summary(workdir: Path, out: Path) -> str:
     from .. import figures
 
     rows = ["## MPSO (like the paper's Table 3)", "",
-            "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | runs on a bound | "
-            "paper alpha |", "|---|---|---|---|---|---|---|"]
+            "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | best run: alpha, "
+            "fitness | runs on a bound | paper alpha |", "|---|---|---|---|---|---|---|---|"]
     found = sorted((Path(workdir) / "optimize").glob("*.json"))
     for f in found:
         s = json.loads(f.read_text())
@@ -175,5 +179,6 @@ def optimize_summary(workdir: Path, out: Path) -> str:
         paper = PAPER_ALPHA.get(f.stem, "-")
         rows.append(f"| [{f.stem}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
                     f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
+                    f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
                     f"{sum(s['on_bound'])}/{len(s['on_bound'])} | {paper} |")
     return "\n".join(rows) + "\n" if found else ""
