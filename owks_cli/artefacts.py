@@ -28,7 +28,7 @@ from .atomic import replacing
 from .errors import ArtefactError
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 1, "optimize": 1, "retrieve": 1}
+SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 1, "optimize": 2, "retrieve": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
 
