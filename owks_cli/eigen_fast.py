@@ -5,9 +5,12 @@ Method: block Lanczos with full reorthogonalisation on the shift-inverted operat
 sparse LDL^T-type factorisation at an interior shift ``sigma = SHIFT_FRACTION * 4 pi k / area`` (Weyl's
 estimate of lambda_k). An interior shift maps both ends of [0, lambda_k] to the largest ``|theta|``, which
 converges in a smaller basis than the reference's shift near 0, where lambda_k's neighbours crowd at
-theta ~ 0. A Rayleigh-Ritz on the pencil follows; pairs far from sigma whose residual is still large get
-one inverse-iteration step with a second, positive-definite factor near 0; a third factorisation at the
-cut certifies completeness.
+theta ~ 0. All Ritz vectors then get one block inverse-iteration step with a second, positive-definite
+factor near 0 (it removes the high-frequency solve errors that dominate the residual of pairs far from
+sigma, at n = 1e5 nearly all of them), followed by a Rayleigh-Ritz on the pencil; a third factorisation
+at the cut certifies completeness. Spectrum slicing (two shifts, two half-size bases) was measured and
+rejected: each slice needed a basis of ~3x its pairs instead of ~1.9x (9.6k vertices, k = 300: 1000 basis
+vectors in all instead of 592, Lanczos 2.4 s instead of 1.6 s).
 
 Certification (the result is returned only if all of these hold, otherwise NumericalError):
 
@@ -46,14 +49,14 @@ CHECK_START = 1.6
 CHECK_EVERY = 10
 #: Acceptance of the final pairs (SPEC's residual, see module docstring).
 RESIDUAL_TOL = 1e-9
-#: Shift of the refinement factor, in units of -4 pi / area (Weyl's lambda_1): close to 0 for the null space,
-#: far enough for a well-conditioned positive-definite factor.
-REFINE_SHIFT = 0.05
 ORTHO_TOL = 1e-11
 #: A cut tau needs a relative gap of at least this between the Ritz values on either side.
 MIN_GAP = 1e-6
 #: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
 SHIFT_FRACTION = 0.6
+#: Shift of the refinement factor, in units of -4 pi / area (Weyl's lambda_1): close to 0 for the null space,
+#: far enough for a well-conditioned positive-definite factor.
+REFINE_SHIFT = 0.05
 
 
 def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -97,6 +97,24 @@ def test_deterministic_for_a_seed_and_seed_independent(op3):
     assert np.allclose(np.linalg.svd(overlap, compute_uv=False), 1.0, atol=1e-8)
 
 
+def test_eigenvalues_scale_with_the_inverse_area(sphere3):
+    """Scaling the mesh by c scales L by 1 and M by c^2: lambda -> lambda / c^2, M-orthonormal vectors by 1 / c.
+
+    The shifts are set from the area, so this also exercises them away from the unit-area convention.
+    """
+    V, F = sphere3
+    V, _, _ = normalize_unit_area(V, F)
+    L, mass = cotangent_laplacian(V, F)
+    c = 3.0
+    L3, mass3 = cotangent_laplacian(c * V, F)
+    e1, U1 = ef.fast_solver(L, mass, 60)
+    e3, U3 = ef.fast_solver(L3, mass3, 60)
+    assert _rel(e3 * c**2, e1) <= 1e-9
+    # Same subspace of the first 49 pairs (whole shells), vectors scaled by 1 / c.
+    overlap = (c * U3[:, :49]).T @ (mass[:, None] * U1[:, :49])
+    assert np.allclose(np.linalg.svd(overlap, compute_uv=False), 1.0, atol=1e-8)
+
+
 def test_two_disjoint_spheres_have_two_zero_eigenvalues():
     V1, F1 = icosphere(3)
     V2, F2 = icosphere(3)
