@@ -15,7 +15,8 @@ laplacian:
   mass: voronoi          # lumped mass: voronoi (SPEC 1) or barycentric
 eigen:
   k: 300                 # eigenpairs (clamped to n - 1 on tiny meshes)
-  solver: reference      # scipy eigsh shift-invert (SPEC 2)
+  solver: auto           # auto: certified block Lanczos (fast), falling back to reference (scipy eigsh
+                         # shift-invert, SPEC 2) when it cannot certify; or fast, or reference
   tol: 1.0e-8            # max relative residual and |Phi^T M Phi - I|; a mesh above it fails
   seed: 0                # start vector of the solver
 wks:

@@ -24,7 +24,7 @@ DEFAULTS: dict[str, Any] = {
     "labels": {"cla": None},
     "mesh": {"max_vertices": 500_000},
     "laplacian": {"mass": "voronoi"},
-    "eigen": {"k": 300, "solver": "reference", "tol": 1e-8, "seed": 0},
+    "eigen": {"k": 300, "solver": "auto", "tol": 1e-8, "seed": 0},
     "wks": {"n_energies": 100, "alpha": 7.0},
     "histogram": {"bins": 10, "quantile": 0.99, "weighted": True},
     "baselines": {"hks_times": 100, "sihks_frequencies": 6, "gps_components": 20, "gps_pairs": 20000,

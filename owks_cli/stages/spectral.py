@@ -80,8 +80,11 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
         res = eigenpairs(lap["stiffness"], lap["mass"], k=p["k"], solver=p["solver"], seed=p["seed"], tol=p["tol"])
         info = {"solver": res.solver, "residual": res.residual, "orthogonality": res.orthogonality,
                 "k_requested": p["k"], "k": int(res.evals.size), "n_vertices": int(n)}
+        info["warnings"] = []
         if res.evals.size < p["k"]:
-            info["warnings"] = [f"k clamped to {res.evals.size} (mesh has {n} vertices)"]
+            info["warnings"].append(f"k clamped to {res.evals.size} (mesh has {n} vertices)")
+        if res.solver.startswith("reference ("):
+            info["warnings"].append(f"eigen solver: {res.solver}")
         return {"evals": res.evals, "evecs": res.evecs}, info
 
     ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, EIGEN_SHAPES)
