@@ -12,16 +12,17 @@ optimisation results exist: ``owks-paper`` (each shape with its own class's alph
 from __future__ import annotations
 
 from pathlib import Path
+
 import numpy as np
 from tqdm import tqdm
 
 from ..artefacts import artefact_key, make_key, read_artefact, write_artefact
 from ..dataset import Dataset
 from ..fitness import ShapeBasis
-from ..histogram import shared_range, weighted_histogram
+from ..histogram import shared_ranges, weighted_histograms
 from ..retrieval import pairwise_distances
-from .describe import DESCRIBE_SHAPES
 from .common import mesh_dir
+from .describe import DESCRIBE_SHAPES
 from .spectral import load_eigen
 
 #: Values per shape and column pooled to find the shared bin range (a deterministic stride sample).
@@ -79,14 +80,12 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, flo
     h = cfg["histogram"]
     protocols = _protocol_alphas(ds, alphas)
     # Pass 1: pooled samples of every column, for the bin ranges shared by the collection.
-    samples: dict[str, list[list[np.ndarray]]] = {}
+    samples: dict[str, list[np.ndarray]] = {}
     for i in tqdm(range(len(ds.ids)), desc="ranges", unit="mesh", disable=not progress):
         for name, vals, _ in _columns(ds, workdir, i, protocols)[1]:
             step = max(1, len(vals) // RANGE_SAMPLE)
-            cols = samples.setdefault(name, [[] for _ in range(vals.shape[1])])
-            for c in range(vals.shape[1]):
-                cols[c].append(np.asarray(vals[::step, c], float))
-    ranges = {name: [shared_range(col, h["quantile"]) for col in cols] for name, cols in samples.items()}
+            samples.setdefault(name, []).append(np.asarray(vals[::step], float))
+    ranges = {name: shared_ranges(parts, h["quantile"]) for name, parts in samples.items()}  # (lo, hi), (c,) each
     # Pass 2: histograms over those ranges.
     rows: dict[str, list[np.ndarray]] = {name: [] for name in ranges}
     for i in tqdm(range(len(ds.ids)), desc="histograms", unit="mesh", disable=not progress):
@@ -94,14 +93,13 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, flo
         for name, vals, per_vertex in cols:
             bins = h["bins"] if per_vertex else cfg["baselines"]["gps_bins"]
             w = mass if (per_vertex and h["weighted"]) else None
-            rows[name].append(np.concatenate([weighted_histogram(vals[:, c], w, bins, ranges[name][c])
-                                              for c in range(vals.shape[1])]))
+            rows[name].append(weighted_histograms(np.asarray(vals, float), w, bins, *ranges[name]).ravel())
     datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
     for name, r in rows.items():
         X = np.stack(r)
         datasets[f"X/{name}"] = X
         datasets[f"D/{name}"] = pairwise_distances(X, cfg["retrieval"]["metric"])
-        datasets[f"range/{name}"] = np.array(ranges[name])
+        datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
     info = {"descriptors": sorted(rows), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols)}
     write_artefact(path, "retrieve", key, datasets, params={"histogram": h, "metric": cfg["retrieval"]["metric"]},
                    info=info)
