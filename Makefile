@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-all demo bench shrec15 tosca clean
+.PHONY: install install-cholmod test test-all demo bench shrec15 tosca clean
 
 install: $(STAMP)
 
@@ -13,6 +13,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[test,dask]'
 	touch $(STAMP)
+
+# Optional: CHOLMOD for the fast eigensolver (about 1.2x faster at 100k vertices); needs root for apt.
+install-cholmod: install
+	apt-get update -qq && apt-get install -y -qq libsuitesparse-dev
+	$(BIN)/pip install --quiet -e '.[cholmod]'
 
 test: install
 	$(BIN)/python -m pytest -q

@@ -10,6 +10,7 @@ Usage::
     .venv/bin/python benchmarks/bench_eigen.py                 # 9k, tosca20k (if data), 40k; 100k fast only
     .venv/bin/python benchmarks/bench_eigen.py --sizes 100k --ref-100k
     .venv/bin/python benchmarks/bench_eigen.py --quick         # CI smoke run, seconds
+    .venv/bin/python benchmarks/bench_eigen.py --backend superlu   # fast solver without scikit-sparse
 """
 
 from __future__ import annotations
@@ -66,23 +67,25 @@ def tosca_mesh() -> tuple[np.ndarray, np.ndarray]:
     return igl.loop(np.asarray(V, float), np.asarray(F, np.int64))
 
 
-def child(name: str, k: int, repeat: int, with_ref: bool) -> dict:
+def child(name: str, k: int, repeat: int, with_ref: bool, backend: str) -> dict:
     """Run in the subprocess: build the mesh, time both solvers, return the row as a dict."""
     from threadpoolctl import threadpool_limits
 
     from owks_cli.eigen import canonicalize, quality, reference_solver
-    from owks_cli.eigen_fast import fast_solver
+    import owks_cli.eigen_fast as ef
     from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
 
     V, F = tosca_mesh() if SIZES[name] == "tosca" else geodesic_sphere(SIZES[name])
     V, _, _ = normalize_unit_area(np.asarray(V, float), np.asarray(F, np.int64))
     L, mass = cotangent_laplacian(V, np.asarray(F, np.int64))
-    row = {"size": name, "n": L.shape[0], "k": k}
+    if backend != "auto":
+        ef.BACKEND = backend
+    row = {"size": name, "n": L.shape[0], "k": k, "backend": ef.BACKEND}
     with threadpool_limits(1):
         times = []
         for _ in range(repeat):
             t = time.perf_counter()
-            ev, U = fast_solver(L, mass, k)
+            ev, U = ef.fast_solver(L, mass, k)
             times.append(time.perf_counter() - t)
         row["t_fast"] = float(np.median(times))
         ev, U = canonicalize(ev, U)
@@ -110,23 +113,25 @@ def main() -> None:
     ap.add_argument("-k", type=int, default=300)
     ap.add_argument("--ref-100k", action="store_true", help="also time the reference at 100k (minutes)")
     ap.add_argument("--quick", action="store_true", help="one ~1.4k-vertex mesh, k=100, one repeat")
+    ap.add_argument("--backend", choices=["auto", "superlu"], default="auto",
+                    help="fast solver's factorisation: auto (CHOLMOD when scikit-sparse imports) or superlu")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
-        name, k, repeat, with_ref = a.child.split(",")
-        print(json.dumps(child(name, int(k), int(repeat), with_ref == "1")))
+        name, k, repeat, with_ref, backend = a.child.split(",")
+        print(json.dumps(child(name, int(k), int(repeat), with_ref == "1", backend)))
         return
     sizes, k = (["quick"], 100) if a.quick else (a.sizes, a.k)
     if "tosca20k" in sizes and not TOSCA.is_dir():
         sizes = [s for s in sizes if s != "tosca20k"]
     env = {**os.environ, **SINGLE, "PYTHONPATH": str(ROOT)}
-    cols = ["size", "n", "t_ref", "t_fast", "ratio", "max_rel_err", "res_fast", "res_ref", "rss_fast_MiB",
+    cols = ["size", "n", "backend", "t_ref", "t_fast", "ratio", "max_rel_err", "res_fast", "res_ref", "rss_fast_MiB",
             "rss_after_ref_MiB"]
     print(" ".join(f"{c:>13}" for c in cols), flush=True)
     for name in sizes:
         repeat = a.repeat or (1 if name in ("100k", "quick") else 3)
         with_ref = name != "100k" or a.ref_100k
-        out = subprocess.run([sys.executable, __file__, "--child", f"{name},{k},{repeat},{int(with_ref)}"],
+        out = subprocess.run([sys.executable, __file__, "--child", f"{name},{k},{repeat},{int(with_ref)},{a.backend}"],
                              env=env, capture_output=True, text=True)
         if out.returncode:
             print(f"{name}: child failed\n{out.stderr}", flush=True)

@@ -61,6 +61,15 @@ def _fast(L, mass, k, seed=0):
     return fast_solver(L, mass, k, seed=seed)
 
 
+def _solver_label(solver: str) -> str:
+    """The solver's name as recorded in artefacts; the fast one says which factorisation it used."""
+    if solver != "fast":
+        return solver
+    from . import eigen_fast
+
+    return f"fast ({eigen_fast.BACKEND})"
+
+
 #: ``auto`` is not a solver of its own: :func:`eigenpairs` tries ``fast`` and falls back to ``reference``.
 SOLVERS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {"reference": reference_solver, "fast": _fast}
 SOLVER_CHOICES = ("auto", *SOLVERS)
@@ -147,4 +156,4 @@ def _solve(L, mass, k: int, solver: str, seed: int, tol: float) -> EigenResult:
         raise NumericalError(
             f"eigenpairs ({solver}): residual {residual:.2e} / orthogonality {ortho:.2e} exceed tolerance {tol:.0e}"
         )
-    return EigenResult(evals, evecs, residual, ortho, solver)
+    return EigenResult(evals, evecs, residual, ortho, _solver_label(solver))

@@ -27,6 +27,11 @@ Certification (the result is returned only if all of these hold, otherwise Numer
    so (Kahan's theorem) the pairs below tau match the true eigenvalues below tau one to one, each within
    that norm.
 
+Factorisations (:data:`BACKEND`): CHOLMOD's simplicial LDL^T from scikit-sparse when it is importable, else
+SuperLU; both pivot only on the diagonal, which the inertia counts need. At n = 1e5, k = 300, on one core,
+CHOLMOD's solves take ~5.6 ms per column against SuperLU's ~8.4 ms (the factorisations take ~0.7 s either
+way): the whole solve takes ~15.9 s instead of ~19.3 s.
+
 A block method finds at most ``BLOCK`` copies of an exactly multiple eigenvalue; a larger multiplicity
 makes check 1 or 2 fail (NumericalError) rather than silently drop a pair.
 """
@@ -39,6 +44,15 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from .errors import NumericalError, ParameterError, check_array
+
+try:  # optional: scikit-sparse (CHOLMOD); its solves are ~1.5x faster than SuperLU's at n = 1e5
+    from sksparse.cholmod import CholmodError, cholesky as _cholmod_ldl
+except ImportError:
+    _cholmod_ldl = None
+
+#: Sparse factorisation used by :func:`fast_solver`: "cholmod" (simplicial LDL^T, when scikit-sparse is
+#: importable) or "superlu" (scipy); chosen at import, may be set to "superlu" to force that path.
+BACKEND = "cholmod" if _cholmod_ldl is not None else "superlu"
 
 #: Lanczos block size: a multiple of the cache line, at least the icosahedral irreps' largest dimension (5).
 BLOCK = 8
@@ -91,17 +105,20 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
         return _dense(L, mass, k)
     d = np.sqrt(mass)
     sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
-    lu, below_sigma = _factor(L, mass, sigma, "shift")
-    Y, theta = _lanczos(lambda Xt: np.ascontiguousarray((d[:, None] * lu.solve((d[:, None] * Xt.T))).T),
+    solve, below_sigma = _factor(L, mass, sigma, "shift")
+    Y, theta = _lanczos(lambda Xt: np.ascontiguousarray((d[:, None] * solve(d[:, None] * Xt.T)).T),
                         n, k, sigma, below_sigma, seed)
     # The Ritz vectors span the wanted subspace, but pairs far from sigma (small |theta|) carry solve errors
     # in high frequencies, which L amplifies in the residual (the SPEC residual, floor 1, is strictest for
     # lambda ~ 0). One step of block inverse iteration with a positive-definite factor near 0 damps each
     # high frequency lambda_j by |lambda - s| / lambda_j; Rayleigh-Ritz on the pencil then separates the pairs.
-    lu0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement")
-    rhs = d[:, None] * Y  # M (Y / d)
-    # Column blocks: SuperLU's multi-right-hand-side solve slows down per column beyond a few.
-    X = np.concatenate([lu0.solve(rhs[:, i:i + BLOCK]) for i in range(0, rhs.shape[1], BLOCK)], axis=1)
+    solve0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement")
+    rhs = d[:, None] * Y  # M (Y / d), column-major like Y: contiguous column blocks
+    # Column blocks: SuperLU's multi-right-hand-side solve slows down per column beyond a few. X row-major
+    # although CHOLMOD returns column-major blocks: scipy's L @ X is ~10x slower on those at n = 1e5.
+    X = np.empty(Y.shape)
+    for i in range(0, X.shape[1], BLOCK):
+        X[:, i:i + BLOCK] = solve0(rhs[:, i:i + BLOCK])
     del rhs, Y
     evals, Phi, LPhi = _rayleigh_ritz(L, mass, X)
     del X
@@ -157,20 +174,36 @@ def _dense(L: sp.csc_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.n
 
 
 def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
-    """Sparse factor of ``L - shift M`` without off-diagonal pivots, and its count of negative pivots.
+    """Solver for ``L - shift M`` from a sparse factor without off-diagonal pivots, and its count of negative pivots.
 
-    With a symmetric ordering and ``diag_pivot_thresh=0`` SuperLU computes ``P A P^T = L_u U`` with
-    ``U = D L_u^T``, so the signs of diag(U) are the inertia of A (Sylvester). If SuperLU had to pivot off
-    the diagonal (an exactly zero pivot) that no longer holds and we refuse to certify.
+    Both backends factor ``P A P^T`` with a symmetric fill-reducing ordering and only diagonal pivots, so by
+    Sylvester's law the signs of the pivots are the inertia of A. CHOLMOD's simplicial ``L D L^T`` never
+    pivots (a zero pivot is an error). SuperLU with ``diag_pivot_thresh=0`` computes ``L_u U``,
+    ``U = D L_u^T``; if it had to pivot off the diagonal (an exactly zero pivot) we refuse to certify.
+
+    Returns
+    -------
+    solve : callable, (n,) or (n, c) float array -> the solution of ``(L - shift M) x = b``
+    negatives : int
     """
     A = (L - shift * sp.diags(mass)).tocsc()
+    failed = f"fast eigensolver: {what} factorisation of L - {shift:.6g} M"
+    if BACKEND == "cholmod":
+        try:
+            f = _cholmod_ldl(A, mode="simplicial", ordering_method="amd")
+        except CholmodError as exc:  # a zero pivot
+            raise NumericalError(f"{failed} failed: {exc}") from exc
+        D = f.D()
+        if not np.all(np.isfinite(D)) or np.any(D == 0):
+            raise NumericalError(f"{failed} has a zero or non-finite pivot")
+        return f, int(np.count_nonzero(D < 0))
     try:
         lu = sla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     except RuntimeError as exc:  # exactly singular
-        raise NumericalError(f"fast eigensolver: {what} factorisation of L - {shift:.6g} M failed: {exc}") from exc
+        raise NumericalError(f"{failed} failed: {exc}") from exc
     if not np.array_equal(lu.perm_r, lu.perm_c):
-        raise NumericalError(f"fast eigensolver: {what} factorisation of L - {shift:.6g} M needed pivoting")
-    return lu, int(np.count_nonzero(lu.U.diagonal() < 0))
+        raise NumericalError(f"{failed} needed pivoting")
+    return lu.solve, int(np.count_nonzero(lu.U.diagonal() < 0))
 
 
 def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -217,8 +250,10 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
                 # Ericsson-Ruhe purification: S y / theta = y + Q_next B z_last / theta, one free
                 # inverse-iteration step that removes the high-frequency error L would amplify.
                 Zs = Z[:, sel]
-                Y = Qt[:j].T @ Zs + Qt[j:j + b].T @ ((T[j:j + b, j - b:j] @ Zs[j - b:]) / theta[sel])
-                return Y, theta[sel]
+                # As (p, n) rows: OpenBLAS forms Z^T Q about 1.25x faster than Q^T Z.
+                Yt = Zs.T @ Qt[:j]
+                Yt += ((T[j:j + b, j - b:j] @ Zs[j - b:]) / theta[sel]).T @ Qt[j:j + b]
+                return Yt.T, theta[sel]
             # The converged count grows about linearly with j: check next where its trend reaches k + 1
             # (a check costs a dense eigh, a step costs solves and Gram-Schmidt over n).
             rate = (done - last[1]) / (j - last[0]) if last is not None else 0.0
@@ -274,10 +309,10 @@ def _certify(L, mass, evals, Phi, residual, rnorm, tau) -> None:
         raise NumericalError(
             f"fast eigensolver: residual norm {bound:.2e} not below the margin {tau - evals[-1]:.2e} at the cut"
         )
-    lu, below_tau = _factor(L, mass, tau, "certification")
+    solve, below_tau = _factor(L, mass, tau, "certification")
     A = L - tau * sp.diags(mass)
     x = np.random.default_rng(0).standard_normal(L.shape[0])
-    xs = lu.solve(A @ x)
+    xs = solve(A @ x)
     err = np.linalg.norm(xs - x) / np.linalg.norm(x)
     if not err <= 1e-6:
         raise NumericalError(f"fast eigensolver: factor of L - {tau:.6g} M is inaccurate ({err:.1e})")

@@ -111,7 +111,7 @@ def test_auto_uses_fast_and_falls_back_to_reference(sphere_pairs, monkeypatch):
 
     *_, L, m, res = sphere_pairs
     auto = eigenpairs(L, m, k=36, solver="auto")
-    assert auto.solver == "fast"
+    assert auto.solver in ("fast (superlu)", "fast (cholmod)")
     np.testing.assert_allclose(auto.evals, res.evals, rtol=1e-9, atol=1e-9)
 
     def refuses(*args, **kwargs):

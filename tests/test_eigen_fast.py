@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as la
+import scipy.sparse as sp
 from conftest import icosphere
 from threadpoolctl import threadpool_limits
 
@@ -160,6 +161,43 @@ def test_unmet_tolerances_raise(op3, monkeypatch):
         m.setattr(ef, "KRYLOV_TOL", 1e-30)
         with pytest.raises(NumericalError, match="did not converge"):
             ef.fast_solver(*op3, 50)
+
+
+BACKENDS = ["superlu"] + (["cholmod"] if ef._cholmod_ldl is not None else [])
+
+
+def test_backend_is_cholmod_exactly_when_scikit_sparse_imports():
+    try:
+        import sksparse.cholmod  # noqa: F401
+    except ImportError:
+        assert ef.BACKEND == "superlu"
+    else:
+        assert ef.BACKEND == "cholmod"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_factor_inertia_matches_dense_eigenvalue_counts(op3, backend, monkeypatch):
+    """Sylvester: the negative pivots of L - s M count the dense eigenvalues below s, at interior shifts too."""
+    monkeypatch.setattr(ef, "BACKEND", backend)
+    L, mass = op3
+    dense = _dense_evals(L, mass, 200)
+    x = np.random.default_rng(1).standard_normal(L.shape[0])
+    # A negative shift like the refinement's (-0.63) and three in gaps of the spectrum, interior ones included.
+    for s in (-0.6, 0.5 * (dense[15] + dense[16]), 0.5 * (dense[120] + dense[121]), 1.3 * dense[77]):
+        solve, negatives = ef._factor(L, mass, s, "test")
+        assert negatives == np.count_nonzero(dense < s), s
+        A = L - s * sp.diags(mass)
+        assert np.linalg.norm(solve(A @ x) - x) <= 1e-8 * np.linalg.norm(x)
+
+
+def test_superlu_path_matches_dense_lapack(op3, monkeypatch):
+    """The fallback without scikit-sparse gives the same certified pairs."""
+    monkeypatch.setattr(ef, "BACKEND", "superlu")
+    L, mass = op3
+    evals, evecs = ef.fast_solver(L, mass, 100)
+    assert _rel(evals, _dense_evals(L, mass, 100)) <= 1e-9
+    residual, ortho = quality(L, mass, evals, evecs)
+    assert residual <= 1e-8 and ortho <= 1e-10
 
 
 def test_arguments_are_validated(op3):
