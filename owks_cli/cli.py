@@ -38,9 +38,8 @@ def _main(debug: bool = typer.Option(False, "--debug", help="Show tracebacks of 
 
 
 def _config(config: Optional[Path], sets: List[str], **options) -> dict:
-    """Load the config and apply explicit command-line options on top of ``--set`` overrides."""
-    extra = [f"{k}={v}" for k, v in options.items() if v is not None]
-    return load_config(config, list(sets) + extra)
+    """Load the config and apply explicit command-line options (already typed) on top of ``--set``."""
+    return load_config(config, list(sets), {k: v for k, v in options.items() if v is not None})
 
 
 def _finish(summary: Summary) -> None:
@@ -218,7 +217,7 @@ def run(
 
     Every fresh artefact is reused; only what a changed parameter or input makes stale is rebuilt.
     """
-    cfg = load_config(config, list(sets) + ([f"jobs={jobs}"] if jobs else []))
+    cfg = load_config(config, list(sets), {"jobs": jobs} if jobs else None)
     report = pipeline.run(cfg, _state["debug"])
     typer.echo(report.read_text().split("## Retrieval (all shapes)")[0])
 

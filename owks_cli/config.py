@@ -45,8 +45,10 @@ CHOICES = {
 _OPTIONAL = {("dataset",), ("scheduler",), ("labels", "cla")}
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> dict[str, Any]:
-    """Defaults, updated by the YAML file at ``path`` and by ``key.sub=value`` overrides, validated.
+def load_config(path: str | Path | None = None, overrides: list[str] = (),
+                values: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Defaults, updated by the YAML file at ``path``, ``key.sub=value`` overrides (values parsed as YAML)
+    and ``values`` (dotted key -> Python value, e.g. typed command-line options), validated.
 
     Relative paths inside the file (dataset, workdir, labels.cla) are taken relative to the file's folder.
     """
@@ -67,6 +69,9 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> di
     for item in overrides:
         keys, value = _parse_override(item)
         _merge(cfg, _nest(keys, value), DEFAULTS, (), "--set")
+    for key, value in (values or {}).items():
+        _merge(cfg, _nest(key.split("."), str(value) if isinstance(value, Path) else value), DEFAULTS, (),
+               "command line")
     _check_values(cfg)
     return cfg
 

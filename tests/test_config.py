@@ -58,3 +58,10 @@ def test_invalid_configs_give_one_clear_error(tmp_path, text, overrides, message
     (tmp_path / "c.yaml").write_text(text)
     with pytest.raises(ConfigError, match=message):
         load_config(tmp_path / "c.yaml", overrides)
+
+
+def test_typed_values_are_not_parsed_as_yaml(tmp_path):
+    cfg = load_config(None, ["eigen.k=50"], {"workdir": tmp_path / "runs#1", "eigen.k": 60, "labels.cla": "on"})
+    assert cfg["workdir"] == str(tmp_path / "runs#1") and cfg["eigen"]["k"] == 60 and cfg["labels"]["cla"] == "on"
+    with pytest.raises(ConfigError, match="command line: eigen.k expected int"):
+        load_config(None, [], {"eigen.k": "many"})
