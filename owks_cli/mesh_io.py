@@ -48,10 +48,8 @@ def read_mesh(path: str | os.PathLike, max_vertices: int | None = None) -> tuple
     if not raw.strip():
         raise MeshError(path, "empty file")
     parse = {".off": _parse_off, ".obj": _parse_obj, ".stl": _parse_stl, ".ply": _parse_ply}[suffix]
-    V, polygons = parse(path, raw, max_vertices)
-    if max_vertices is not None and len(V) > max_vertices:
-        raise MeshError(path, f"{len(V)} vertices exceed the configured limit of {max_vertices}")
-    return V, polygons
+    # Each parser enforces max_vertices itself, as early as its format allows.
+    return parse(path, raw, max_vertices)
 
 
 def _parse_off(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -91,13 +89,11 @@ def _parse_off(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
             path, f"truncated: header declares {nv} vertices and {nf} faces, file has {len(rest)} data lines"
         )
     try:
-        V = np.array([tok[:3] for _, tok in rest[:nv]], dtype=float)
+        V = np.array([tok[:3] for _, tok in rest[:nv]], dtype=float).reshape(nv, 3)
     except ValueError:
         bad = next(n for n, tok in rest[:nv] if len(tok) < 3 or not _all_float(tok[:3]))
         raise MeshError(path, f"line {bad}: expected 3 vertex coordinates") from None
     # Colour and normal columns after x y z (COFF, NOFF) are ignored.
-    if V.shape != (nv, 3):
-        raise MeshError(path, "malformed vertex block")
     groups: dict[int, list[list[int]]] = {}
     for no, tok in rest[nv : nv + nf]:
         try:
@@ -145,8 +141,8 @@ def _parse_obj(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
 
 def _parse_stl(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
     # Binary STL: 80-byte header, uint32 count, 50 bytes per triangle; anything else is read as ASCII.
-    if len(raw) >= 84 and 84 + 50 * int(np.frombuffer(raw, "<u4", 1, 80)[0]) == len(raw):
-        m = int(np.frombuffer(raw, "<u4", 1, 80)[0])
+    m = int(np.frombuffer(raw, "<u4", 1, 80)[0]) if len(raw) >= 84 else -1
+    if m >= 0 and 84 + 50 * m == len(raw):
         rec = np.frombuffer(raw, np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]), m, 84)
         corners = rec["v"].reshape(-1, 3).astype(float)
     else:
@@ -195,8 +191,7 @@ def _parse_ply(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
             if not tok or tok[0] in ("ply", "comment", "obj_info"):
                 continue
             if tok[0] == "format":
-                fmt = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}[tok[1]]
-                fmt = fmt or "ascii"
+                fmt = {"ascii": "ascii", "binary_little_endian": "<", "binary_big_endian": ">"}[tok[1]]
             elif tok[0] == "element":
                 elements.append([tok[1], int(tok[2]), []])
             elif tok[0] == "property" and tok[1] == "list":
