@@ -39,20 +39,20 @@ def ensure(
     outcomes: list[Outcome],
     mesh_id: str,
     shapes: dict[str, tuple],
-) -> bool:
+) -> dict[str, Any]:
     """Reuse the artefact at ``path`` when its key matches and it reads back whole, else build and write it.
 
     ``build`` returns (datasets, info); ``shapes`` is the artefact's expected layout (see read_artefact),
-    checked on reuse so that a corrupt file is rebuilt, never used. Appends an Outcome; returns True when
-    the artefact was built.
+    checked on reuse so that a corrupt file is rebuilt, never used. Appends an Outcome; returns the
+    artefact's datasets (as read back, or as built), so that callers need not read it again.
     """
     found = artefact_key(path, stage)
     problem = "replaced an unreadable artefact" if found is None and path.exists() else ""
     if found == key:
         try:
-            read_artefact(path, stage, key=key, shapes=shapes)
+            found_data = read_artefact(path, stage, key=key, shapes=shapes)
             outcomes.append(Outcome(mesh_id, stage, "reused"))
-            return False
+            return found_data
         except ArtefactError as exc:
             problem = f"replaced a corrupt artefact ({exc})"
     t0 = time.perf_counter()
@@ -68,7 +68,7 @@ def ensure(
         out.notes.append(problem)
     out.notes.extend(info.get("repairs", []) + info.get("warnings", []))
     outcomes.append(out)
-    return True
+    return datasets
 
 
 def guarded(stage: str, mesh_id: str, source: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:

@@ -21,7 +21,7 @@ from ..hks import hks, hks_times, sihks
 from ..keypoints import local_maxima
 from ..wks import wks
 from .common import Outcome, ensure, guarded, mesh_dir
-from .spectral import ensure_spectral, load_eigen
+from .spectral import ensure_spectral
 
 STANDARD_ALPHA = 7.0
 DESCRIBE_SHAPES = {"owks": ("n",), "keypoints": ("p",), "wks7": ("n",), "wks_multiscale": ("n", "M"), "hks": ("n", "T"),
@@ -60,8 +60,7 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
 
 def ensure_describe(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, alpha: float,
                     outcomes: list[Outcome]) -> None:
-    ensure_spectral(mesh_id, mesh_path, workdir, cfg, outcomes)
-    eig = load_eigen(workdir, mesh_id)
+    eig = ensure_spectral(mesh_id, mesh_path, workdir, cfg, outcomes)
     p = describe_params(cfg, alpha)
     key = make_key("describe", p, parents=[eig["eigen_key"]])
     ensure(mesh_dir(workdir, mesh_id) / "describe.h5", "describe", key, lambda: signatures(eig, p), p,

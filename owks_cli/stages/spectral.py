@@ -61,20 +61,21 @@ def build_laplacian(mesh_path: Path, digest: str, cfg: dict) -> tuple[dict, dict
 
 
 def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, outcomes: list[Outcome],
-                    upto: str = "eigen") -> None:
-    """Bring laplacian.h5 (and, with ``upto="eigen"``, eigen.h5) of one mesh up to date."""
+                    upto: str = "eigen") -> dict | None:
+    """Bring laplacian.h5 (and, with ``upto="eigen"``, eigen.h5) of one mesh up to date.
+
+    Returns what :func:`load_eigen` returns (None with ``upto="laplacian"``), without reading anything twice.
+    """
     folder = mesh_dir(workdir, mesh_id)
-    lap_path = folder / "laplacian.h5"
     digest = file_hash(mesh_path)
     lap_key = laplacian_key(digest, cfg)
-    ensure(lap_path, "laplacian", lap_key, lambda: build_laplacian(mesh_path, digest, cfg), laplacian_params(cfg),
-           outcomes, mesh_id, LAPLACIAN_SHAPES)
+    lap = ensure(folder / "laplacian.h5", "laplacian", lap_key, lambda: build_laplacian(mesh_path, digest, cfg),
+                 laplacian_params(cfg), outcomes, mesh_id, LAPLACIAN_SHAPES)
     if upto == "laplacian":
-        return
+        return None
     key = eigen_key(lap_key, cfg)
 
     def build() -> tuple[dict, dict]:
-        lap = read_artefact(lap_path, "laplacian", key=lap_key, shapes=LAPLACIAN_SHAPES)
         p = eigen_params(cfg)
         n = lap["mass"].shape[0]
         res = eigenpairs(lap["stiffness"], lap["mass"], k=p["k"], solver=p["solver"], seed=p["seed"], tol=p["tol"])
@@ -87,7 +88,8 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
             info["warnings"].append(f"eigen solver: {res.solver}")
         return {"evals": res.evals, "evecs": res.evecs}, info
 
-    ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, EIGEN_SHAPES)
+    eig = ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, EIGEN_SHAPES)
+    return _joined(folder, lap, eig, key)
 
 
 def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: str = "eigen") -> list[Outcome]:
@@ -101,7 +103,11 @@ def load_eigen(workdir: Path, mesh_id: str) -> dict:
     folder = mesh_dir(workdir, mesh_id)
     eig = read_artefact(folder / "eigen.h5", "eigen", shapes=EIGEN_SHAPES)
     lap = read_artefact(folder / "laplacian.h5", "laplacian", shapes=LAPLACIAN_SHAPES)
+    return _joined(folder, lap, eig, eig.attrs["key"])
+
+
+def _joined(folder: Path, lap: dict, eig: dict, eig_key: str) -> dict:
     if eig["evecs"].shape[0] != lap["mass"].shape[0]:
         raise ArtefactError(f"{folder / 'eigen.h5'}: {eig['evecs'].shape[0]} rows, the mesh has {lap['mass'].shape[0]} vertices")
     return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
-            "F": lap["F"], "eigen_key": eig.attrs["key"]}
+            "F": lap["F"], "eigen_key": eig_key}
