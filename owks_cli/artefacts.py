@@ -32,6 +32,20 @@ SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 1, "optimize": 2, "re
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
 
+#: Each stage's layout, verified on every read: dataset -> shape (ints fixed, strings named axes that must
+#: agree; ``G/*`` applies to every member of group G), and integer datasets -> the named axis they index.
+LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
+    "laplacian": ({"V": ("n", 3), "F": ("m", 3), "stiffness": ("n", "n"), "mass": ("n",)}, {"F": "n"}),
+    "eigen": ({"evals": ("k",), "evecs": ("n", "k")}, {}),
+    "describe": ({"owks": ("n",), "keypoints": ("p",), "wks7": ("n",), "wks_multiscale": ("n", "M"),
+                  "hks": ("n", "T"), "sihks": ("n", "F"), "gps_distances": ("g",), "mass": ("n",)},
+                 {"keypoints": "n"}),
+    "optimize": ({"gbest": ("r", "t"), "best_fitness": ("r", "t"), "positions": ("r", "t", "s"),
+                  "fitness": ("r", "t", "s"), "seeds": ("r",)}, {}),
+    "retrieve": ({"ids": ("N",), "labels": ("N",), "train": ("a",), "test": ("b",), "D/*": ("N", "N")},
+                 {"train": "N", "test": "N"}),
+}
+
 
 def canonical_json(obj: Any) -> str:
     """JSON with sorted keys, no spaces and floats in repr form: equal content gives equal text."""
@@ -169,20 +183,18 @@ class Artefact(dict):
 
 def read_artefact(
     path: str | os.PathLike, stage: str, key: str | None = None, require: Iterable[str] = (),
-    shapes: dict[str, tuple] | None = None,
 ) -> Artefact:
-    """Load and verify an artefact: stage, schema version, key, required datasets, shapes, finite floats.
-
-    ``shapes`` maps dataset names to their expected shape, with ints for fixed axes and strings for axes
-    that must agree across datasets (``{"V": ("n", 3), "mass": ("n",)}``); those datasets are required.
+    """Load and verify an artefact: stage, schema version, key, the stage's layout (:data:`LAYOUTS`: required
+    datasets, shapes, index ranges), ``require``'d extra datasets, finite floats.
 
     Raises
     ------
     ArtefactError
-        Missing, truncated or corrupt file, wrong stage or schema, key mismatch, missing dataset or
-        non-finite values; the message names the file and the defect.
+        Missing, truncated or corrupt file, wrong stage or schema, key mismatch, missing dataset, wrong
+        shape, index out of range or non-finite values; the message names the file and the defect.
     """
     path = Path(path)
+    shapes, indices = LAYOUTS[stage]
     if not path.exists():
         raise ArtefactError(f"{path}: artefact missing")
     try:
@@ -195,7 +207,7 @@ def read_artefact(
                 raise ArtefactError(f"{path}: schema version {schema}, expected {SCHEMA_VERSIONS[stage]}")
             if key is not None and h5.attrs.get("key") != key:
                 raise ArtefactError(f"{path}: stale (key does not match the current inputs)")
-            missing = [name for name in (*require, *(shapes or {})) if name not in h5]
+            missing = [name.removesuffix("/*") for name in (*require, *shapes) if name.removesuffix("/*") not in h5]
             if missing:
                 raise ArtefactError(f"{path}: missing datasets {', '.join(missing)}")
             out = Artefact({name: _get(h5[name]) for name in h5})
@@ -212,14 +224,27 @@ def read_artefact(
     for name, value in out.items():
         if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
             raise ArtefactError(f"{path}: dataset {name} has NaN or inf values")
-    _check_shapes(path, out, shapes or {})
+    sizes = _check_shapes(path, out, shapes)
+    for name, axis in indices.items():
+        values = np.asarray(out[name])
+        if values.size and (values.dtype.kind not in "iu" or values.min() < 0 or values.max() >= sizes[axis]):
+            raise ArtefactError(f"{path}: dataset {name} holds indices outside 0..{sizes[axis] - 1} "
+                                f"(or is not integer: {values.dtype})")
     return out
 
 
-def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> None:
+def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> dict[str, int]:
+    """Check the layout; return the size of each named axis."""
     sizes: dict[str, int] = {}
-    for name, want in shapes.items():
-        got = tuple(getattr(art[name], "shape", ()))
+    named = [(n, want, art[n]) for n, want in shapes.items() if not n.endswith("/*")]
+    for n, want in shapes.items():
+        if n.endswith("/*"):
+            group = art[n[:-2]]
+            if not isinstance(group, dict):
+                raise ArtefactError(f"{path}: {n[:-2]} is not a group")
+            named += [(f"{n[:-2]}/{member}", want, group[member]) for member in sorted(group)]
+    for name, want, value in named:
+        got = tuple(getattr(value, "shape", ()))
         ok = len(got) == len(want)
         for w, g in zip(want, got) if ok else ():
             if isinstance(w, str):
@@ -228,6 +253,7 @@ def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> None:
                 ok = ok and w == g
         if not ok:
             raise ArtefactError(f"{path}: dataset {name} has shape {got}, expected {want} with {sizes}")
+    return sizes
 
 
 def _get(node):

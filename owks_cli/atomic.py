@@ -25,9 +25,12 @@ def replacing(path: str | os.PathLike) -> Iterator[Path]:
         When the file cannot be written (disk full, file too large, permissions); the target is untouched.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
     try:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ArtefactError(f"{path}: cannot create its folder ({exc.strerror or exc})") from None
         yield tmp
         os.replace(tmp, path)
     except OSError as exc:

@@ -17,7 +17,9 @@ from .exports import export_keypoints, print_query
 
 app = typer.Typer(
     add_completion=False,
-    no_args_is_help=True,
+    # Plain usage errors: the usage line and one "Error:" line, not a framed panel.
+    rich_markup_mode=None,
+    pretty_exceptions_enable=False,
     help="Optimized wave kernel signature (OWKS) pipeline for deformable 3D shape retrieval.\n\n"
     "Stages read and write HDF5 artefacts under WORKDIR/meshes/<id>/; each stage computes its missing "
     "or stale parents, so any stage can be run directly on a dataset folder.",
@@ -29,11 +31,23 @@ ConfigOpt = typer.Option(None, "--config", "-c", help="YAML config (defaults: co
 SetOpt = typer.Option([], "--set", help="Override a config value, e.g. --set eigen.k=200 (repeatable).")
 WorkdirOpt = typer.Option(None, "--workdir", "-w", help="Artefact folder (default: the config's workdir).")
 JobsOpt = typer.Option(None, "--jobs", "-j", help="Parallel workers (joblib loky); one BLAS thread each.")
-PathsArg = typer.Argument(..., help="Mesh files (OFF/OBJ/PLY/STL) or folders searched recursively.")
+PathsArg = typer.Argument(..., metavar="PATH", help="Mesh files (OFF/OBJ/PLY/STL) or folders searched recursively.")
+
+
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        typer.echo(f"owks {__version__}")
+        raise typer.Exit(0)
 
 
 @app.callback()
-def _main(debug: bool = typer.Option(False, "--debug", help="Show tracebacks of failures.")) -> None:
+def _main(
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks of failures."),
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
     _state["debug"] = debug
 
 
@@ -104,21 +118,19 @@ def describe(
 
     Also writes W/keypoints/<id>.ply (keypoints in red) and <id>.png (OWKS as colour, keypoints marked).
     """
-    import json
+    import math
 
     from .errors import ConfigError
+    from .stages.optimize import read_result
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs)
     if alpha is not None and alpha_from is not None:
         raise ConfigError("--alpha and --alpha-from: give one of them")
     if alpha_from is not None:
-        try:
-            alpha = float(json.loads(Path(alpha_from).read_text())["alpha_opt"])
-        except (OSError, ValueError, KeyError) as exc:
-            raise ConfigError(f"{alpha_from}: not an optimize result with alpha_opt ({exc})") from None
+        alpha = float(read_result(alpha_from)["alpha_opt"])
     alpha = cfg["wks"]["alpha"] if alpha is None else alpha
-    if not alpha > 0:
-        raise ConfigError(f"--alpha: expected > 0, got {alpha}")
+    if not (math.isfinite(alpha) and alpha > 0):
+        raise ConfigError(f"--alpha: expected a finite number > 0, got {alpha}")
     summary = Summary()
     ds = pipeline.describe(pipeline.unlabelled(paths), cfg, summary, alpha)
     for mid in tqdm(ds.ids, desc="keypoint files", unit="mesh"):
@@ -129,7 +141,7 @@ def describe(
 
 @app.command()
 def optimize(
-    dataset: Optional[List[Path]] = typer.Argument(None, help="Dataset folder (default: the config's dataset)."),
+    dataset: Optional[List[Path]] = typer.Argument(None, metavar="DATASET", help="Dataset folder (default: the config's dataset)."),
     cls: Optional[List[str]] = typer.Option(None, "--class", help="Class to tune (repeatable)."),
     all_classes: bool = typer.Option(False, "--all-classes", help="Tune every class."),
     global_: bool = typer.Option(False, "--global", help="Tune one alpha for all classes jointly (mean class "
@@ -151,20 +163,22 @@ def optimize(
     targets = list(cls or []) + (ds.classes if all_classes else []) + (list(GLOBAL) if global_ else [])
     if not targets:
         raise ConfigError("optimize: name a --class, or give --all-classes or --global")
+    subset = "train" if train_split else "all"
     typer.echo(f"{len(ds.ids)} meshes, classes from {ds.rule}: {', '.join(ds.classes)}", err=True)
     summary = Summary()
-    ds = pipeline.spectral(ds, cfg, summary)
-    pipeline.optimize(ds, cfg, summary, targets, "train" if train_split else "all")
+    needed, targets = pipeline.check_targets(ds, targets, subset, summary)
+    needed = pipeline.spectral(needed, cfg, summary)
+    results = pipeline.optimize(needed, cfg, summary, targets, subset)
     folder = Path(cfg["workdir"]) / "optimize"
-    if any(folder.glob("*.json")):
-        write_text(folder / "summary.md", optimize_summary(Path(cfg["workdir"]), folder))
+    if results:
+        write_text(folder / "summary.md", optimize_summary(Path(cfg["workdir"]), folder, sorted(results)))
     typer.echo(f"results in {folder} (summary.md, <target>.json, traces mpso_<target>.png)", err=True)
     _finish(summary)
 
 
 @app.command()
 def retrieve(
-    dataset: Optional[List[Path]] = typer.Argument(None, help="Dataset folder (default: the config's dataset)."),
+    dataset: Optional[List[Path]] = typer.Argument(None, metavar="DATASET", help="Dataset folder (default: the config's dataset)."),
     query: Optional[str] = typer.Option(None, help="Mesh id (or file) whose ranked list to print."),
     top: Optional[int] = typer.Option(None, help="Length of the printed ranked list (default 6)."),
     workdir: Optional[Path] = WorkdirOpt,
@@ -183,7 +197,9 @@ def retrieve(
     ds = _dataset(dataset, cfg)
     summary = Summary()
     ds = pipeline.spectral(ds, cfg, summary)
-    alphas = load_alphas(Path(cfg["workdir"]))
+    alphas, notes = load_alphas(ds, Path(cfg["workdir"]), cfg)
+    for note in notes:
+        typer.echo(f"  note: {note}", err=True)
     ds = pipeline.describe(ds, cfg, summary, alphas.get("global", cfg["wks"]["alpha"]))
     path = build_retrieval(ds, Path(cfg["workdir"]), cfg, alphas)
     typer.echo(f"distances: {path}", err=True)
@@ -209,50 +225,52 @@ def evaluate(
 
 @app.command()
 def run(
-    config: Path = typer.Argument(..., help="YAML config, e.g. configs/demo.yaml."),
+    config: Path = typer.Argument(..., metavar="CONFIG", help="YAML config, e.g. configs/demo.yaml."),
     sets: List[str] = SetOpt,
+    workdir: Optional[Path] = WorkdirOpt,
     jobs: Optional[int] = JobsOpt,
 ) -> None:
     """The whole SHREC-style run: laplacian, eigen, optimize, describe, retrieve, evaluate.
 
     Every fresh artefact is reused; only what a changed parameter or input makes stale is rebuilt.
     """
-    cfg = load_config(config, list(sets), {"jobs": jobs} if jobs else None)
+    cfg = _config(config, sets, workdir=workdir, jobs=jobs)
     report = pipeline.run(cfg, _state["debug"])
     typer.echo(report.read_text().split("## Retrieval (all shapes)")[0])
 
 
 @app.command("demo-data")
 def demo_data(
-    out: Path = typer.Argument(..., help="Folder to write the meshes and demo.cla into."),
+    out: Path = typer.Argument(..., metavar="OUT", help="Folder to write the meshes and demo.cla into."),
     poses: int = typer.Option(4, help="Poses per class."),
     resolution: int = typer.Option(64, help="Marching-cubes grid size (vertex count grows as its square)."),
     seed: int = typer.Option(0, help="Seed of the poses."),
 ) -> None:
     """Generate the demo dataset: articulated watertight shapes of several classes in several poses."""
     from .demo_data import generate_dataset
+    from .errors import ConfigError
 
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: exists and is not a folder; give a folder to write the demo dataset into")
     files = generate_dataset(out, poses=poses, resolution=resolution, seed=seed)
     typer.echo(f"{len(files)} meshes in {out}", err=True)
 
 
 def main() -> None:
-    """Console entry point: expected errors become one line on stderr and exit status 2."""
+    """Console entry point.
+
+    Usage errors are the framework's (usage line, one error line, exit 2); expected errors (OwksError)
+    become one line and exit 2; an unexpected error is a bug: one line and exit 1, its traceback with
+    ``--debug``.
+    """
     try:
-        status = app(standalone_mode=False)
+        app()  # standalone: the framework prints usage errors and exits itself
     except OwksError as exc:
         typer.secho(f"owks: error: {exc}", err=True, fg="red")
         sys.exit(2)
-    except typer.Exit as exc:
-        sys.exit(exc.exit_code)
-    except typer.Abort:
-        typer.echo("owks: aborted", err=True)
-        sys.exit(130)
-    except Exception as exc:  # click usage errors arrive as ClickException subclasses
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
-    sys.exit(status if isinstance(status, int) else 0)
+    except Exception as exc:
+        if _state["debug"]:
+            raise
+        typer.secho(f"owks: internal error {type(exc).__name__}: {exc} (rerun with --debug for the traceback)",
+                    err=True, fg="red")
+        sys.exit(1)

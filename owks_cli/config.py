@@ -8,6 +8,8 @@ value of the same type (ints are accepted where floats are expected, ``None`` wh
 from __future__ import annotations
 
 import copy
+import math
+import reprlib
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +44,66 @@ CHOICES = {
     ("retrieval", "metric"): ("l1", "l2", "chi2"),
 }
 
+#: Numeric parameters and the values they accept.
+_AT_LEAST_1, _AT_LEAST_0 = ((lambda v: v >= 1), ">= 1"), ((lambda v: v >= 0), ">= 0")
+_POSITIVE, _FRACTION = ((lambda v: v > 0), "> 0"), ((lambda v: 0 < v <= 1), "> 0 and <= 1")
+RANGES = {
+    ("jobs",): _AT_LEAST_1,
+    ("mesh", "max_vertices"): ((lambda v: v >= 4), ">= 4"),
+    ("eigen", "k"): _AT_LEAST_1,
+    ("eigen", "tol"): _FRACTION,
+    ("eigen", "seed"): _AT_LEAST_0,
+    ("wks", "n_energies"): ((lambda v: v >= 2), ">= 2"),
+    ("wks", "alpha"): _POSITIVE,
+    ("histogram", "bins"): _AT_LEAST_1,
+    ("histogram", "quantile"): _FRACTION,
+    ("baselines", "hks_times"): _AT_LEAST_1,
+    ("baselines", "sihks_frequencies"): _AT_LEAST_1,
+    ("baselines", "gps_components"): _AT_LEAST_1,
+    ("baselines", "gps_pairs"): _AT_LEAST_1,
+    ("baselines", "gps_bins"): _AT_LEAST_1,
+    ("baselines", "seed"): _AT_LEAST_0,
+    ("mpso", "swarm_size"): _AT_LEAST_1,
+    ("mpso", "iterations"): _AT_LEAST_1,
+    ("mpso", "w_max"): _AT_LEAST_0,
+    ("mpso", "w_min"): _AT_LEAST_0,
+    ("mpso", "c1"): _AT_LEAST_0,
+    ("mpso", "c2"): _AT_LEAST_0,
+    ("mpso", "velocity_clamp"): _FRACTION,
+    ("mpso", "runs"): _AT_LEAST_1,
+    ("mpso", "seed"): _AT_LEAST_0,
+    ("split", "train_fraction"): ((lambda v: 0 < v < 1), "> 0 and < 1"),
+    ("split", "seed"): _AT_LEAST_0,
+    ("retrieval", "top"): _AT_LEAST_1,
+}
+
 _OPTIONAL = {("dataset",), ("scheduler",), ("labels", "cla")}
+
+#: A config is a few hundred bytes; anything this large is not one (and is refused before parsing).
+MAX_CONFIG_BYTES = 1 << 20
+
+# Messages quote a value briefly: a value may be huge (or self-similar) and must not be expanded whole.
+_repr = reprlib.Repr()
+_repr.maxlevel, _repr.maxlist, _repr.maxdict, _repr.maxstring, _repr.maxother = 2, 4, 4, 40, 40
+_short = _repr.repr
+
+
+class _Loader(yaml.SafeLoader):
+    """Safe YAML without anchors and aliases: a config needs none, and aliases can nest exponentially."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise yaml.YAMLError(f"line {mark.line + 1}: aliases (*name) are not allowed in a config")
+        return super().compose_node(parent, index)
+
+
+def _parse_yaml(text: str):
+    """Parse one YAML document with :class:`_Loader`; nesting beyond Python's recursion limit is an error."""
+    try:
+        return yaml.load(text, Loader=_Loader)
+    except RecursionError:
+        raise yaml.YAMLError("nested too deeply") from None
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = (),
@@ -56,9 +117,15 @@ def load_config(path: str | Path | None = None, overrides: list[str] = (),
     if path is not None:
         path = Path(path)
         try:
-            data = yaml.safe_load(path.read_text()) or {}
+            if path.is_dir():
+                raise ConfigError(f"{path}: is a folder, expected a YAML config file")
+            if path.stat().st_size > MAX_CONFIG_BYTES:
+                raise ConfigError(f"{path}: {path.stat().st_size} bytes, not a config (limit {MAX_CONFIG_BYTES})")
+            data = _parse_yaml(path.read_bytes().decode("utf-8-sig")) or {}
         except OSError as exc:
             raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
         except yaml.YAMLError as exc:
             raise ConfigError(f"{path}: invalid YAML ({str(exc).splitlines()[0]})") from None
         if not isinstance(data, dict):
@@ -81,7 +148,7 @@ def _parse_override(item: str) -> tuple[list[str], Any]:
         raise ConfigError(f"--set {item!r}: expected key.sub=value")
     key, raw = item.split("=", 1)
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = _parse_yaml(raw) if raw.strip() else None
     except yaml.YAMLError:
         raise ConfigError(f"--set {item!r}: value is not valid YAML") from None
     return key.strip().split("."), value
@@ -98,7 +165,7 @@ def _merge(cfg: dict, data: dict, schema: dict, where: tuple, source: str) -> No
         here = where + (k,)
         name = ".".join(here)
         if k not in schema:
-            raise ConfigError(f"{source}: unknown key {name!r} (known: {', '.join(sorted(schema))})")
+            raise ConfigError(f"{source}: unknown key {_short(name)} (known: {', '.join(sorted(schema))})")
         default = schema[k]
         if isinstance(default, dict):
             if not isinstance(v, dict):
@@ -114,25 +181,29 @@ def _coerce(v: Any, default: Any, here: tuple, source: str) -> Any:
         return None
     if default is None or here in _OPTIONAL:
         if not isinstance(v, str):
-            raise ConfigError(f"{source}: {name} expected a string or null, got {type(v).__name__} {v!r}")
+            raise ConfigError(f"{source}: {name} expected a string or null, got {type(v).__name__} {_short(v)}")
         return v
     if isinstance(default, bool):
         ok = isinstance(v, bool)
     elif isinstance(default, int):
         ok = isinstance(v, int) and not isinstance(v, bool)
     elif isinstance(default, float):
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+        ok = _finite_number(v)
         v = float(v) if ok else v
     elif isinstance(default, list):
-        ok = isinstance(v, list) and len(v) == len(default) and all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+        ok = isinstance(v, list) and len(v) == len(default) and all(_finite_number(x) for x in v)
         v = [float(x) for x in v] if ok else v
     else:
         ok = isinstance(v, type(default))
     if not ok:
-        want = f"a list of {len(default)} numbers" if isinstance(default, list) else type(default).__name__
-        raise ConfigError(f"{source}: {name} expected {want}, got {type(v).__name__} {v!r}")
+        want = {list: f"a list of {len(default) if isinstance(default, list) else 0} finite numbers",
+                float: "a finite number"}.get(type(default), type(default).__name__)
+        raise ConfigError(f"{source}: {name} expected {want}, got {type(v).__name__} {_short(v)}")
     return v
+
+
+def _finite_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _rebase(cfg: dict, keys: tuple, base: Path, data: dict) -> None:
@@ -148,24 +219,21 @@ def _rebase(cfg: dict, keys: tuple, base: Path, data: dict) -> None:
         target[keys[-1]] = str((base / node).resolve())
 
 
+def _value(cfg: dict, keys: tuple) -> Any:
+    for k in keys:
+        cfg = cfg[k]
+    return cfg
+
+
 def _check_values(cfg: dict) -> None:
     for keys, allowed in CHOICES.items():
-        v = cfg
-        for k in keys:
-            v = v[k]
-        if v not in allowed:
-            raise ConfigError(f"{'.'.join(keys)}: expected one of {', '.join(allowed)}, got {v!r}")
-    positive = [("jobs",), ("eigen", "k"), ("wks", "n_energies"), ("histogram", "bins"), ("mpso", "runs")]
-    for keys in positive:
-        v = cfg[keys[0]] if len(keys) == 1 else cfg[keys[0]][keys[1]]
-        if v < 1:
-            raise ConfigError(f"{'.'.join(keys)}: expected >= 1, got {v}")
-    if not 0 < cfg["histogram"]["quantile"] <= 1:
-        raise ConfigError(f"histogram.quantile: expected in (0, 1], got {cfg['histogram']['quantile']}")
-    if not 0 < cfg["split"]["train_fraction"] < 1:
-        raise ConfigError(f"split.train_fraction: expected in (0, 1), got {cfg['split']['train_fraction']}")
-    if cfg["wks"]["alpha"] <= 0:
-        raise ConfigError(f"wks.alpha: expected > 0, got {cfg['wks']['alpha']}")
+        if _value(cfg, keys) not in allowed:
+            raise ConfigError(f"{'.'.join(keys)}: expected one of {', '.join(allowed)}, got {_value(cfg, keys)!r}")
+    for keys, (ok, what) in RANGES.items():
+        if not ok(_value(cfg, keys)):
+            raise ConfigError(f"{'.'.join(keys)}: expected {what}, got {_value(cfg, keys)}")
+    if cfg["mpso"]["w_min"] > cfg["mpso"]["w_max"]:
+        raise ConfigError(f"mpso.w_min: expected <= w_max ({cfg['mpso']['w_max']}), got {cfg['mpso']['w_min']}")
     lo, hi = cfg["mpso"]["bounds"]
     if not 0 < lo < hi:
         raise ConfigError(f"mpso.bounds: expected 0 < low < high, got {[lo, hi]}")

@@ -10,6 +10,7 @@ import numpy as np
 from .errors import ConfigError
 from .labels import infer_labels, read_cla, train_test_split
 from .mesh_io import discover
+from .safe_names import check_class_name, check_mesh_id
 
 
 @dataclass(frozen=True)
@@ -22,6 +23,11 @@ class Dataset:
     rule: str
     train: np.ndarray
     test: np.ndarray
+
+    def __post_init__(self) -> None:
+        # Ids become folder names under W/meshes: refuse an unsafe one before any work.
+        for mid, path in zip(self.ids, self.paths):
+            check_mesh_id(mid, str(path))
 
     @property
     def classes(self) -> list[str]:
@@ -44,5 +50,8 @@ def load_dataset(paths: list[str | Path], cla: str | Path | None, train_fraction
         cla = found[0] if found else None
     ids = [mid for mid, _ in meshes]
     labels, rule = infer_labels(ids, read_cla(cla) if cla is not None else None)
+    source = str(cla) if cla is not None else f"labels from {rule}"
+    for name in sorted(set(labels)):
+        check_class_name(name, source)
     train, test = train_test_split(labels, train_fraction, seed)
     return Dataset(ids, [p for _, p in meshes], list(labels), rule if cla is None else f"cla ({cla})", train, test)

@@ -12,6 +12,7 @@ from .atomic import write_text
 from .errors import ParameterError
 from .mesh_io import write_ply
 from .retrieval import ranked_list
+from .safe_names import inside
 from .stages.common import mesh_dir
 
 
@@ -24,11 +25,10 @@ def export_keypoints(workdir: Path, mesh_id: str) -> tuple[Path, Path]:
     kp = np.asarray(art["keypoints"], dtype=int)
     colours = np.full((len(lap["V"]), 3), 190, dtype=np.uint8)
     colours[kp] = (220, 20, 20)
-    base = Path(workdir) / "keypoints" / mesh_id
-    base.parent.mkdir(parents=True, exist_ok=True)
-    ply = base.with_suffix(".ply")
+    *folder, name = mesh_id.split("/")
+    ply, png = inside(workdir, "keypoints", *folder, f"{name}.ply"), inside(workdir, "keypoints", *folder, f"{name}.png")
     write_ply(ply, lap["V"], lap["F"], colours)
-    png = figures.keypoint_picture(lap["V"], lap["F"], art["owks"], kp, base.with_suffix(".png"),
+    png = figures.keypoint_picture(lap["V"], lap["F"], art["owks"], kp, png,
                                    f"{mesh_id}: OWKS(s, e1), alpha {art.attrs['info']['alpha']:.3g}, {len(kp)} keypoints")
     return ply, png
 
@@ -50,7 +50,7 @@ def print_query(distances: Path, query: str, top: int) -> Path:
         typer.echo(f"{name:<{width}}  " + "  ".join(f"{c:<12}" for c in cells))
         lines += [f"{name}\t{r + 1}\t{ids[j]}\t{labels[j]}\t{d:.6g}\t{int(labels[j] == labels[i])}"
                   for r, (j, d) in enumerate(zip(idx, dist))]
-    out = distances.parent / f"query_{q.replace('/', '_')}.tsv"
+    out = inside(distances.parent, f"query_{q.replace('/', '_')}.tsv")
     write_text(out, "\n".join(lines) + "\n")
     typer.echo(f"ranked lists: {out}", err=True)
     return out

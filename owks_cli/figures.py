@@ -15,7 +15,6 @@ from .atomic import replacing  # noqa: E402
 
 def _save(fig, path: Path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     try:
         with replacing(path) as tmp:
             fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")

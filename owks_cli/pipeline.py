@@ -20,7 +20,7 @@ from .parallel import run_tasks
 from .stages.common import Outcome
 from .stages.describe import STANDARD_ALPHA, attach_histograms, describe_task
 from .stages.evaluate import evaluate
-from .stages.optimize import GLOBAL, optimize_target
+from .stages.optimize import GLOBAL, optimize_target, target_members
 from .stages.retrieve import build_retrieval
 from .stages.spectral import spectral_task
 
@@ -76,6 +76,34 @@ def describe(ds: Dataset, cfg: dict, summary: Summary, alpha: float) -> Dataset:
     return ds
 
 
+def check_targets(ds: Dataset, targets: list[str], subset: str, summary: Summary) -> tuple[Dataset, list[str]]:
+    """Refuse unknown classes (with the nearest names) before any work; fail targets with too few shapes.
+
+    Returns the shapes the remaining targets read and those targets; a target that cannot be tuned is
+    recorded in ``summary`` as failed, so the others still run.
+
+    Raises
+    ------
+    ConfigError
+        A class not in the dataset.
+    """
+    import difflib
+
+    for t in targets:
+        if t not in GLOBAL and t not in ds.classes:
+            near = difflib.get_close_matches(t, ds.classes, n=3, cutoff=0.6)
+            hint = f"; did you mean {', '.join(near)}?" if near else f" (classes: {', '.join(ds.classes)})"
+            raise ConfigError(f"--class: no class {t!r} in the dataset{hint}")
+    needed, runnable = set(), []
+    for t in targets:
+        try:
+            needed.update(ds.ids[i] for i in target_members(ds, t, subset))
+            runnable.append(t)
+        except OwksError as exc:
+            summary.add([Outcome(t, "optimize", "failed", 0.0, str(exc))])
+    return without(ds, set(ds.ids) - needed), runnable
+
+
 def optimize(ds: Dataset, cfg: dict, summary: Summary, targets: list[str], subset: str) -> dict[str, dict]:
     """Run MPSO for each target (class names, ``global``, ``global-discriminative``), reporting failures."""
     results = {}
@@ -88,6 +116,8 @@ def optimize(ds: Dataset, cfg: dict, summary: Summary, targets: list[str], subse
             continue
         results[target] = res
         out = Outcome(target, "optimize", "reused" if res["reused"] else "built", time.perf_counter() - t0)
+        if res["replaced"]:
+            out.notes.append(f"rebuilt: {res['replaced']}")
         if any(res["on_bound"]):
             out.notes.append(f"alpha_opt on a bound of {res['bounds']} in {sum(res['on_bound'])} of "
                              f"{len(res['on_bound'])} runs: the fitness prefers the edge of the search range")

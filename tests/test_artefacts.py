@@ -21,7 +21,8 @@ def test_key_depends_on_every_ingredient():
 def test_roundtrip_with_provenance(tmp_path):
     L = sp.random(20, 20, density=0.2, random_state=0, format="csc")
     path = write_artefact(tmp_path / "m" / "eigen.h5", "eigen", "k1",
-                          {"evals": np.arange(3.0), "L": L, "name": "x", "ids": np.array(["a", "b"])},
+                          {"evals": np.arange(3.0), "evecs": np.ones((20, 3)), "L": L, "name": "x",
+                           "ids": np.array(["a", "b"])},
                           params={"k": 3}, info={"residual": 1e-12})
     art = read_artefact(path, "eigen", key="k1", require=["evals"])
     np.testing.assert_array_equal(art["evals"], np.arange(3.0))
@@ -33,15 +34,18 @@ def test_roundtrip_with_provenance(tmp_path):
 
 
 def test_verified_read_rejects_every_defect(tmp_path):
-    path = write_artefact(tmp_path / "a.h5", "eigen", "k1", {"evals": np.array([1.0, np.nan])})
+    path = write_artefact(tmp_path / "a.h5", "eigen", "k1", {"evals": np.array([1.0, np.nan]),
+                                                           "evecs": np.ones((5, 2))})
     with pytest.raises(ArtefactError, match="NaN or inf"):
         read_artefact(path, "eigen")
     with pytest.raises(ArtefactError, match="stale"):
         read_artefact(path, "eigen", key="other")
     with pytest.raises(ArtefactError, match="expected a laplacian artefact"):
         read_artefact(path, "laplacian")
+    with pytest.raises(ArtefactError, match="missing datasets other"):
+        read_artefact(path, "eigen", require=["other"])
     with pytest.raises(ArtefactError, match="missing datasets evecs"):
-        read_artefact(path, "eigen", require=["evecs"])
+        read_artefact(write_artefact(tmp_path / "b.h5", "eigen", "k1", {"evals": np.arange(2.0)}), "eigen")
     with pytest.raises(ArtefactError, match="artefact missing"):
         read_artefact(tmp_path / "none.h5", "eigen")
     with h5py.File(path, "a") as h5:
@@ -66,3 +70,30 @@ def test_failed_write_leaves_previous_artefact(tmp_path):
         write_artefact(path, "eigen", "new", {"evals": object()})
     assert artefact_key(path, "eigen") == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["a.h5"]
+
+
+def _laplacian(F):
+    V = np.zeros((4, 3))
+    return {"V": V, "F": np.asarray(F), "stiffness": sp.eye(4, format="csc"), "mass": np.ones(4)}
+
+
+@pytest.mark.parametrize("F, ok", [([[0, 1, 2], [1, 2, 3]], True), ([[0, 1, 2], [1, 2, 4]], False),
+                                   ([[0, 1, 2], [-1, 2, 3]], False), ([[0.0, 1, 2], [1, 2, 3]], False)])
+def test_index_datasets_are_range_checked(tmp_path, F, ok):
+    path = write_artefact(tmp_path / "l.h5", "laplacian", "k", _laplacian(F))
+    if ok:
+        assert read_artefact(path, "laplacian")["F"].shape == (2, 3)
+    else:
+        with pytest.raises(ArtefactError, match="dataset F holds indices outside 0..3"):
+            read_artefact(path, "laplacian")
+
+
+def test_group_members_are_shape_checked(tmp_path):
+    good = {"ids": np.array(["a", "b", "c"]), "labels": np.array(["x", "x", "y"]), "train": np.array([0]),
+            "test": np.array([1, 2]), "D/wks": np.zeros((3, 3))}
+    read_artefact(write_artefact(tmp_path / "d.h5", "retrieve", "k", good), "retrieve")
+    bad = dict(good, **{"D/hks": np.zeros((3, 2))})
+    with pytest.raises(ArtefactError, match="dataset D/hks has shape"):
+        read_artefact(write_artefact(tmp_path / "e.h5", "retrieve", "k", bad), "retrieve")
+    with pytest.raises(ArtefactError, match="dataset test holds indices outside 0..2"):
+        read_artefact(write_artefact(tmp_path / "f.h5", "retrieve", "k", dict(good, test=np.array([3]))), "retrieve")

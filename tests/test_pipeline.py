@@ -107,8 +107,11 @@ def test_optimize_command_and_its_errors(tiny):
     r = owks("optimize", root / "data", "-c", cfg, "--class", "star", "--runs", "2")
     assert r.returncode == 0, r.stderr
     assert "star: alpha_opt" in r.stderr
-    r = owks("optimize", root / "data", "-c", cfg, "--class", "dragon")
-    assert r.returncode == 1 and "no class 'dragon'" in r.stderr
+    r = owks("optimize", root / "data", "-c", cfg, "--class", "dragon", "-w", root / "refused")
+    assert r.returncode == 2 and "no class 'dragon'" in r.stderr and "biped, snake, star" in r.stderr
+    r = owks("optimize", root / "data", "-c", cfg, "--class", "stra", "-w", root / "refused")
+    assert r.returncode == 2 and "did you mean star?" in r.stderr
+    assert not (root / "refused").exists()  # refused before any spectral work
     r = owks("optimize", root / "data", "-c", cfg)
     assert r.returncode == 2 and "name a --class" in r.stderr
 

@@ -10,6 +10,7 @@ from typing import Any, Callable
 
 from ..artefacts import artefact_key, read_artefact, write_artefact
 from ..errors import ArtefactError, OwksError
+from ..safe_names import inside
 
 
 @dataclass
@@ -27,7 +28,7 @@ class Outcome:
 
 def mesh_dir(workdir: str | Path, mesh_id: str) -> Path:
     """``W/meshes/<id>``: the folder of one mesh's artefacts."""
-    return Path(workdir) / "meshes" / mesh_id
+    return inside(workdir, "meshes", *mesh_id.split("/"))
 
 
 def ensure(
@@ -38,19 +39,18 @@ def ensure(
     params: dict,
     outcomes: list[Outcome],
     mesh_id: str,
-    shapes: dict[str, tuple],
 ) -> dict[str, Any]:
     """Reuse the artefact at ``path`` when its key matches and it reads back whole, else build and write it.
 
-    ``build`` returns (datasets, info); ``shapes`` is the artefact's expected layout (see read_artefact),
-    checked on reuse so that a corrupt file is rebuilt, never used. Appends an Outcome; returns the
-    artefact's datasets (as read back, or as built), so that callers need not read it again.
+    ``build`` returns (datasets, info); the artefact is verified on reuse (see read_artefact), so that a
+    corrupt file is rebuilt, never used. Appends an Outcome; returns the artefact's datasets (as read back,
+    or as built), so that callers need not read it again.
     """
     found = artefact_key(path, stage)
     problem = "replaced an unreadable artefact" if found is None and path.exists() else ""
     if found == key:
         try:
-            found_data = read_artefact(path, stage, key=key, shapes=shapes)
+            found_data = read_artefact(path, stage, key=key)
             outcomes.append(Outcome(mesh_id, stage, "reused"))
             return found_data
         except ArtefactError as exc:

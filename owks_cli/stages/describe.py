@@ -24,8 +24,6 @@ from .common import Outcome, ensure, guarded, mesh_dir
 from .spectral import ensure_spectral
 
 STANDARD_ALPHA = 7.0
-DESCRIBE_SHAPES = {"owks": ("n",), "keypoints": ("p",), "wks7": ("n",), "wks_multiscale": ("n", "M"), "hks": ("n", "T"),
-                   "sihks": ("n", "F"), "gps_distances": ("g",), "mass": ("n",)}
 
 
 def describe_params(cfg: dict, alpha: float) -> dict:
@@ -64,7 +62,7 @@ def ensure_describe(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, alp
     p = describe_params(cfg, alpha)
     key = make_key("describe", p, parents=[eig["eigen_key"]])
     ensure(mesh_dir(workdir, mesh_id) / "describe.h5", "describe", key, lambda: signatures(eig, p), p,
-           outcomes, mesh_id, DESCRIBE_SHAPES)
+           outcomes, mesh_id)
 
 
 def describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha: float) -> list[Outcome]:
@@ -81,7 +79,7 @@ def attach_histograms(workdir: Path, mesh_ids: list[str], cfg: dict) -> tuple[fl
     """
     h = cfg["histogram"]
     paths = [mesh_dir(workdir, mid) / "describe.h5" for mid in mesh_ids]
-    arts = [read_artefact(p, "describe", shapes=DESCRIBE_SHAPES) for p in paths]
+    arts = [read_artefact(p, "describe") for p in paths]
     lo, hi = shared_range([a["owks"] for a in arts], h["quantile"])
     setting = {"range": [lo, hi], "bins": h["bins"], "weighted": h["weighted"]}
     for path, art in zip(paths, arts):

@@ -45,7 +45,6 @@ def evaluate(workdir: Path) -> Path:
     workdir = Path(workdir)
     art = read_artefact(workdir / "retrieval" / "distances.h5", "retrieve", require=("ids", "labels", "D", "test"))
     out = workdir / "evaluation"
-    out.mkdir(parents=True, exist_ok=True)
     ids, labels = list(art["ids"]), np.asarray(art["labels"])
     test = np.asarray(art["test"], dtype=int)
     D = art["D"]
@@ -79,7 +78,7 @@ def evaluate(workdir: Path) -> Path:
             scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
 
     kp_png = _keypoint_figures(workdir, ids, labels, out)
-    opt_md = optimize_summary(workdir, out)
+    opt_md = optimize_summary(workdir, out, sorted(art.attrs["info"].get("alphas", {})))
     report = [
         "# owks evaluation report", "",
         f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on {scope} unless stated. "

@@ -8,6 +8,7 @@ ratio of within- to between-class MSE (``global-discriminative``).
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
@@ -16,15 +17,16 @@ import numpy as np
 from ..artefacts import artefact_key, make_key, read_artefact, write_artefact
 from ..atomic import write_text
 from ..dataset import Dataset
-from ..errors import ParameterError
+from ..errors import ArtefactError, ParameterError
 from ..fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
 from ..mpso import MPSOParams, mpso, summarize_runs
 from ..parallel import run_tasks
+from ..safe_names import RESERVED, inside
 from .describe import STANDARD_ALPHA
 from .common import mesh_dir
 from .spectral import load_eigen
 
-GLOBAL = ("global", "global-discriminative")
+GLOBAL = RESERVED
 
 
 class MeanClassFitness:
@@ -56,34 +58,84 @@ def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> list[ShapeB
              for e in eigs])
 
 
+def target_paths(workdir: Path, target: str) -> tuple[Path, Path]:
+    """``W/optimize/<target>.h5`` and ``.json`` (target names are checked class names or GLOBAL)."""
+    return inside(workdir, "optimize", f"{target}.h5"), inside(workdir, "optimize", f"{target}.json")
+
+
+def target_members(ds: Dataset, target: str, subset: str) -> list[int]:
+    """Indices of the shapes the objective of ``target`` reads, ascending within each class."""
+    if target in GLOBAL:
+        return [i for c in ds.classes for i in ds.members(c, subset)]
+    if target not in ds.classes:
+        raise ParameterError(f"--class: no class {target!r} in the dataset (classes: {', '.join(ds.classes)})")
+    idx = ds.members(target, subset)
+    if len(idx) < 2:
+        raise ParameterError(f"class {target!r}: needs at least 2 shapes in the {subset} set, has {len(idx)}")
+    return idx
+
+
+def _fitness_options(cfg: dict) -> dict:
+    h = cfg["histogram"]
+    return {"bins": h["bins"], "quantile": h["quantile"], "weighted": h["weighted"]}
+
+
+def optimize_key(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str) -> tuple[str, list[int], dict]:
+    """Content key of ``target``'s result (parameters, members, their eigen keys), its members and parameters."""
+    idx = target_members(ds, target, subset)
+    m = cfg["mpso"]
+    params = {"mpso": m, "fitness": _fitness_options(cfg), "n_energies": cfg["wks"]["n_energies"],
+              "target": target, "subset": subset, "members": [ds.ids[i] for i in idx],
+              "seeds": [m["seed"] + r for r in range(m["runs"])]}
+    eig_keys = [artefact_key(mesh_dir(workdir, ds.ids[i]) / "eigen.h5", "eigen") or "missing" for i in idx]
+    return make_key("optimize", params, parents=eig_keys), idx, params
+
+
+def read_result(json_path: Path, key: str | None = None) -> dict:
+    """A verified optimisation result: the JSON, equal to the provenance of its verified ``.h5`` trace.
+
+    Raises
+    ------
+    ArtefactError
+        Unreadable or malformed JSON, a trace that is missing, corrupt, of another schema or another run,
+        a JSON that differs from its trace (edited), ``alpha_opt`` not a finite number > 0, or (with
+        ``key``) a result made for other shapes or parameters.
+    """
+    json_path = Path(json_path)
+    try:
+        summary = json.loads(json_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ArtefactError(f"{json_path}: not a readable optimize result ({exc})") from None
+    if not isinstance(summary, dict):
+        raise ArtefactError(f"{json_path}: expected a JSON object, got {type(summary).__name__}")
+    trace = read_artefact(json_path.with_suffix(".h5"), "optimize", require=("gbest", "best_fitness"))
+    if key is not None and trace.attrs["key"] != key:
+        raise ArtefactError(f"{json_path}: stale (made for other shapes or parameters)")
+    if {k: v for k, v in summary.items() if k != "members"} != trace.attrs["info"] or \
+            summary.get("members") != trace.attrs["params"].get("members"):
+        raise ArtefactError(f"{json_path}: differs from its trace {json_path.with_suffix('.h5').name} "
+                            "(edited, or of another run)")
+    alpha = summary.get("alpha_opt")
+    if not isinstance(alpha, (int, float)) or isinstance(alpha, bool) or not math.isfinite(alpha) or alpha <= 0:
+        raise ArtefactError(f"{json_path}: alpha_opt expected a finite number > 0, got {str(alpha)[:40]}")
+    return summary
+
+
 def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str) -> dict:
     """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
 
-    Returns the JSON summary written to ``W/optimize/<target>.json``.
+    Returns the JSON summary written to ``W/optimize/<target>.json``; ``replaced`` says why an existing
+    result was not reused ("" when there was none).
     """
-    h = cfg["histogram"]
-    fit_opts = {"bins": h["bins"], "quantile": h["quantile"], "weighted": h["weighted"]}
-    if target in GLOBAL:
-        idx = [i for c in ds.classes for i in ds.members(c, subset)]
-    else:
-        if target not in ds.classes:
-            raise ParameterError(f"--class: no class {target!r} in the dataset (classes: {', '.join(ds.classes)})")
-        idx = ds.members(target, subset)
-        if len(idx) < 2:
-            raise ParameterError(f"class {target!r}: needs at least 2 shapes in the {subset} set, has {len(idx)}")
-    m = cfg["mpso"]
-    seeds = [m["seed"] + r for r in range(m["runs"])]
-    params = {"mpso": m, "fitness": fit_opts, "n_energies": cfg["wks"]["n_energies"], "target": target,
-              "subset": subset, "members": [ds.ids[i] for i in idx], "seeds": seeds}
-    folder = workdir / "optimize"
-    h5_path, json_path = folder / f"{target}.h5", folder / f"{target}.json"
-    eig_keys = [artefact_key(mesh_dir(workdir, ds.ids[i]) / "eigen.h5", "eigen") or "missing" for i in idx]
-    key = make_key("optimize", params, parents=eig_keys)
-    if artefact_key(h5_path, "optimize") == key and json_path.exists():
-        summary = json.loads(json_path.read_text())
-        if summary.get("key") == key:
-            summary["reused"] = True
-            return summary
+    key, idx, params = optimize_key(ds, workdir, cfg, target, subset)
+    fit_opts, m, seeds = params["fitness"], params["mpso"], params["seeds"]
+    h5_path, json_path = target_paths(workdir, target)
+    replaced = ""
+    if json_path.exists():
+        try:
+            return dict(read_result(json_path, key), reused=True, replaced="")
+        except ArtefactError as exc:
+            replaced = str(exc)
     bases = _bases(ds, workdir, idx, cfg)
     if target == "global":
         parts = []
@@ -141,44 +193,66 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
     write_artefact(h5_path, "optimize", key, datasets, params=params, info={k: v for k, v in summary.items()
                                                                               if k != "members"})
     write_text(json_path, json.dumps(summary, indent=2) + "\n")
-    summary["reused"] = False
-    return summary
+    return dict(summary, reused=False, replaced=replaced)
 
 
-def load_alphas(workdir: Path) -> dict[str, float]:
-    """alpha_opt of every optimisation result in ``W/optimize`` (class names and the global targets)."""
-    out = {}
-    for f in sorted((Path(workdir) / "optimize").glob("*.json")):
-        out[f.stem] = float(json.loads(f.read_text())["alpha_opt"])
-    return out
+def load_alphas(ds: Dataset, workdir: Path, cfg: dict) -> tuple[dict[str, float], list[str]]:
+    """alpha_opt of every result in ``W/optimize`` made for this dataset's shapes and these parameters.
+
+    A result of the training split is preferred to one of all shapes. Returns the alphas by target and a
+    note for each result that was found but not used (stale, or malformed).
+    """
+    alphas, notes = {}, []
+    for target in [*ds.classes, *GLOBAL]:
+        json_path = target_paths(workdir, target)[1]
+        if not json_path.exists():
+            continue
+        problem = ""
+        for subset in ("train", "all"):
+            try:
+                key = optimize_key(ds, workdir, cfg, target, subset)[0]
+                alphas[target] = float(read_result(json_path, key)["alpha_opt"])
+                break
+            except (ArtefactError, ParameterError) as exc:
+                problem = str(exc)
+        else:
+            notes.append(f"not used: {problem}")
+    return alphas, notes
 
 
 def load_traces(workdir: Path, target: str) -> dict:
-    return read_artefact(Path(workdir) / "optimize" / f"{target}.h5", "optimize", require=("gbest", "best_fitness"))
+    return read_artefact(target_paths(workdir, target)[0], "optimize", require=("gbest", "best_fitness"))
 
 
 #: The paper's Table 3 (mean alpha_opt), beside ours where a class has the same name.
 PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15.93}
 
 
-def optimize_summary(workdir: Path, out: Path) -> str:
+def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
     """Table 3 (fitness at alpha = 7, mean fitness, mean alpha) as Markdown, and Fig. 7a/b per target in ``out``.
 
-    Returns the Markdown ("" when nothing was optimised); image links are relative to ``out``.
+    Only verified results of ``targets`` are shown (a missing or inconsistent one is named below the
+    table). Returns the Markdown ("" when no target is given); image links are relative to ``out``.
     """
     from .. import figures
 
     rows = ["## MPSO (like the paper's Table 3)", "",
             "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | best run: alpha, "
             "fitness | runs on a bound | paper alpha |", "|---|---|---|---|---|---|---|---|"]
-    found = sorted((Path(workdir) / "optimize").glob("*.json"))
-    for f in found:
-        s = json.loads(f.read_text())
-        trace = load_traces(workdir, f.stem)
-        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], f.stem, Path(out) / f"mpso_{f.stem}.png")
-        paper = PAPER_ALPHA.get(f.stem, "-")
-        rows.append(f"| [{f.stem}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
+    skipped = []
+    for target in sorted(targets):
+        try:
+            s = read_result(target_paths(workdir, target)[1])
+            trace = load_traces(workdir, target)
+        except ArtefactError as exc:
+            skipped.append(f"- {target}: {exc}")
+            continue
+        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], target, inside(out, f"mpso_{target}.png"))
+        paper = PAPER_ALPHA.get(target, "-")
+        rows.append(f"| [{target}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
                     f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
                     f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
                     f"{sum(s['on_bound'])}/{len(s['on_bound'])} | {paper} |")
-    return "\n".join(rows) + "\n" if found else ""
+    if skipped:
+        rows += ["", "Results not shown (rerun `owks optimize`):", *skipped]
+    return "\n".join(rows) + "\n" if targets else ""

@@ -22,7 +22,6 @@ from ..fitness import ShapeBasis
 from ..histogram import shared_ranges, weighted_histograms
 from ..retrieval import pairwise_distances
 from .common import mesh_dir
-from .describe import DESCRIBE_SHAPES
 from .spectral import load_eigen
 
 #: Values per shape and column pooled to find the shared bin range (a deterministic stride sample).
@@ -47,7 +46,7 @@ def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> dict[str, object]
 
 def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]) -> tuple[np.ndarray, list]:
     """Vertex areas (n,) and the (descriptor, values (n, c) or (p, 1), per-vertex?) triples of shape i."""
-    art = read_artefact(mesh_dir(workdir, ds.ids[i]) / "describe.h5", "describe", shapes=DESCRIBE_SHAPES)
+    art = read_artefact(mesh_dir(workdir, ds.ids[i]) / "describe.h5", "describe")
     cols = [("owks", art["owks"][:, None], True),
             ("wks", art["wks7"][:, None], True),
             ("wks-multiscale", art["wks_multiscale"], True),

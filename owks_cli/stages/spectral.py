@@ -15,8 +15,6 @@ from ..mesh_io import read_mesh
 from ..validate import clean_mesh
 from .common import Outcome, ensure, guarded, mesh_dir
 
-LAPLACIAN_SHAPES = {"V": ("n", 3), "F": ("m", 3), "stiffness": ("n", "n"), "mass": ("n",)}
-EIGEN_SHAPES = {"evals": ("k",), "evecs": ("n", "k")}
 
 
 def laplacian_params(cfg: dict) -> dict:
@@ -70,7 +68,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
     digest = file_hash(mesh_path)
     lap_key = laplacian_key(digest, cfg)
     lap = ensure(folder / "laplacian.h5", "laplacian", lap_key, lambda: build_laplacian(mesh_path, digest, cfg),
-                 laplacian_params(cfg), outcomes, mesh_id, LAPLACIAN_SHAPES)
+                 laplacian_params(cfg), outcomes, mesh_id)
     if upto == "laplacian":
         return None
     key = eigen_key(lap_key, cfg)
@@ -88,7 +86,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
             info["warnings"].append(f"eigen solver: {res.solver}")
         return {"evals": res.evals, "evecs": res.evecs}, info
 
-    eig = ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, EIGEN_SHAPES)
+    eig = ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id)
     return _joined(folder, lap, eig, key)
 
 
@@ -101,8 +99,8 @@ def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: s
 def load_eigen(workdir: Path, mesh_id: str) -> dict:
     """Verified eigen artefact of a mesh, with the laplacian's mass and faces attached."""
     folder = mesh_dir(workdir, mesh_id)
-    eig = read_artefact(folder / "eigen.h5", "eigen", shapes=EIGEN_SHAPES)
-    lap = read_artefact(folder / "laplacian.h5", "laplacian", shapes=LAPLACIAN_SHAPES)
+    eig = read_artefact(folder / "eigen.h5", "eigen")
+    lap = read_artefact(folder / "laplacian.h5", "laplacian")
     return _joined(folder, lap, eig, eig.attrs["key"])
 
 
