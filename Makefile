@@ -3,21 +3,32 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The tested dependency versions (pyproject.toml has the compatible ranges); refreshed by `make pins`.
+PINS := constraints.txt
 
-.PHONY: install install-cholmod test test-all demo bench shrec15 tosca clean
+.PHONY: install install-cholmod pins test test-all demo bench shrec15 tosca clean
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(PINS)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,dask]'
+	$(BIN)/pip install --quiet -c $(PINS) --upgrade pip
+	$(BIN)/pip install --quiet -c $(PINS) -e '.[test,dask]'
 	touch $(STAMP)
+
+# Resolve the newest versions pyproject.toml allows in a scratch venv and write them to constraints.txt;
+# then run `make test` (the stamp depends on the pins, so the venv is reinstalled) and commit the file.
+pins:
+	rm -rf .pins-venv && $(PYTHON) -m venv .pins-venv
+	.pins-venv/bin/pip install --quiet --upgrade pip
+	.pins-venv/bin/pip install --quiet '.[test,dask]'
+	{ sed -n '/^#/p' $(PINS); .pins-venv/bin/pip freeze --all --exclude-editable | grep -v '^owks\|^setuptools=='; } > $(PINS).new
+	mv $(PINS).new $(PINS) && rm -rf .pins-venv
 
 # Optional: CHOLMOD for the fast eigensolver (about 1.2x faster at 100k vertices); needs root for apt.
 install-cholmod: install
 	apt-get update -qq && apt-get install -y -qq libsuitesparse-dev
-	$(BIN)/pip install --quiet -e '.[cholmod]'
+	$(BIN)/pip install --quiet -c $(PINS) -e '.[cholmod]'
 
 test: install
 	$(BIN)/python -m pytest -q

@@ -27,10 +27,10 @@ def replacing(path: str | os.PathLike) -> Iterator[Path]:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
     try:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ArtefactError(f"{path}: cannot create its folder ({exc.strerror or exc})") from None
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ArtefactError(f"{path}: cannot create its folder ({exc.strerror or exc})") from None
+    try:
         yield tmp
         os.replace(tmp, path)
     except OSError as exc:

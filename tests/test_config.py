@@ -65,3 +65,44 @@ def test_typed_values_are_not_parsed_as_yaml(tmp_path):
     assert cfg["workdir"] == str(tmp_path / "runs#1") and cfg["eigen"]["k"] == 60 and cfg["labels"]["cla"] == "on"
     with pytest.raises(ConfigError, match="command line: eigen.k expected int"):
         load_config(None, [], {"eigen.k": "many"})
+
+
+@pytest.mark.parametrize("text, error", [
+    ("dataset: [&b0 [x, x], &b1 [*b0, *b0], &b2 [*b1, *b1], &b3 [*b2, *b2]]\n", "aliases (*name) are not allowed"),
+    ("jobs: " + "[" * 20000 + "]" * 20000 + "\n", "nested too deeply"),
+    (b"workdir: caf\xe9\n", "not UTF-8 text (byte 12)"),
+    ("wks: {alpha: .nan}\n", "wks.alpha expected a finite number, got float nan"),
+    ("eigen: {tol: .inf}\n", "eigen.tol expected a finite number, got float inf"),
+    ("mpso: {bounds: [1, .nan]}\n", "mpso.bounds expected a list of 2 finite numbers"),
+    ("mpso: {swarm_size: 0}\n", "mpso.swarm_size: expected >= 1, got 0"),
+    ("mpso: {iterations: -3}\n", "mpso.iterations: expected >= 1, got -3"),
+    ("mpso: {velocity_clamp: 0}\n", "mpso.velocity_clamp: expected > 0 and <= 1, got 0.0"),
+    ("mpso: {w_min: 0.95}\n", "mpso.w_min: expected <= w_max (0.9), got 0.95"),
+    ("eigen: {tol: 0}\n", "eigen.tol: expected > 0 and <= 1, got 0.0"),
+    ("baselines: {gps_pairs: 0}\n", "baselines.gps_pairs: expected >= 1, got 0"),
+    ("retrieval: {top: 0}\n", "retrieval.top: expected >= 1, got 0"),
+    ("dataset: " + "x" * 5000 + "\nnosuch: " + "[1, " * 50 + "]" * 50 + "\n", "unknown key 'nosuch'"),
+])
+def test_hostile_configs_fail_fast_with_one_line(tmp_path, text, error):
+    path = tmp_path / "c.yaml"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    message = str(info.value)
+    assert error in message and "\n" not in message and len(message) < 400, message
+
+
+def test_a_utf8_bom_and_huge_files(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_bytes(b"\xef\xbb\xbfjobs: 1\n")
+    assert load_config(path)["jobs"] == 1
+    path.write_bytes(b"#" * (2 << 20))
+    with pytest.raises(ConfigError, match="not a config"):
+        load_config(path)
+
+
+def test_hostile_set_values(tmp_path):
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(None, ["dataset=[&a [1], *a]"])
+    with pytest.raises(ConfigError, match="wks.alpha expected a finite number"):
+        load_config(None, ["wks.alpha=.inf"])

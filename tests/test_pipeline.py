@@ -199,3 +199,33 @@ def test_optimize_flat_fitness_and_single_shape_class(tmp_path):
     assert res["fitness"] == 0.0 and all(res["flat_fitness"]) and np.isfinite(res["alpha_opt"])
     r = owks("optimize", tmp_path / "d", "--class", "solo", *args)
     assert r.returncode == 1 and "class 'solo': needs at least 2 shapes in the all set, has 1" in r.stderr
+
+
+def test_hostile_artefacts_are_verified_and_rebuilt(tiny, tmp_path):
+    import shutil
+
+    root, cfg, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    # keypoint indices out of range under a valid key: rebuilt on reuse, never used
+    with h5py.File(w / "meshes" / "star1" / "describe.h5", "a") as h5:
+        n = h5["owks"].shape[0]
+        del h5["keypoints"]
+        h5["keypoints"] = np.array([0, n + 5, -1])
+    # a malformed optimisation result and an edited one: rebuilt by run, refused by describe --alpha-from
+    (w / "optimize" / "star.json").write_text("{not json")
+    snake = json.loads((w / "optimize" / "snake.json").read_text())
+    (w / "optimize" / "snake.json").write_text(json.dumps(dict(snake, alpha_opt=None)))
+    for name in ("star", "snake"):
+        r = owks("describe", root / "data" / "star1.off", "-w", w, "--alpha-from", w / "optimize" / f"{name}.json")
+        assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1, r.stderr
+        assert f"{name}.json: " in r.stderr
+    assert "not a readable optimize result" in owks("describe", root / "data" / "star1.off", "-w", w,
+                                                    "--alpha-from", w / "optimize" / "star.json").stderr
+    r = owks("retrieve", root / "data", "-c", cfg, "-w", w)
+    assert r.returncode == 0 and "note: not used:" in r.stderr and "star.json" in r.stderr, r.stderr
+    assert "replaced a corrupt artefact" in r.stderr and "dataset keypoints holds indices outside" in r.stderr
+    r = owks("run", cfg, "-w", w)
+    assert r.returncode == 0, r.stderr
+    assert "optimize: 2 built, 3 reused" in r.stderr and "rebuilt: " in r.stderr
+    assert metrics(w) == metrics(root / "work")
