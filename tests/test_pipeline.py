@@ -112,6 +112,15 @@ def test_optimize_command_and_its_errors(tiny):
     r = owks("optimize", root / "data", "-c", cfg, "--class", "stra", "-w", root / "refused")
     assert r.returncode == 2 and "did you mean star?" in r.stderr
     assert not (root / "refused").exists()  # refused before any spectral work
+
+
+def test_optimize_computes_only_the_eigenpairs_its_objective_reads(tiny, tmp_path):
+    root, cfg, _ = tiny
+    r = owks("optimize", root / "data", "-c", cfg, "--class", "star", "--train-split", "--runs", "1", "-w", tmp_path)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "optimize" / "star.json").read_text())
+    assert len(res["members"]) == 2 and res["subset"] == "train"
+    assert sorted(p.parent.name for p in (tmp_path / "meshes").rglob("eigen.h5")) == sorted(res["members"])
     r = owks("optimize", root / "data", "-c", cfg)
     assert r.returncode == 2 and "name a --class" in r.stderr
 
