@@ -66,15 +66,6 @@ def _jsonable(obj: Any):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def file_hash(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    """sha256 of a file's bytes, as hex."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
-    return h.hexdigest()
-
-
 def make_key(stage: str, params: dict, parents: Iterable[str] = (), inputs: Iterable[str] = ()) -> str:
     """Content key of a stage's artefact from its parameters, parent keys and input hashes."""
     payload = {

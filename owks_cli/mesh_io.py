@@ -8,6 +8,7 @@ survive.
 from __future__ import annotations
 
 import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -16,15 +17,23 @@ from .atomic import write_text
 from .errors import MeshError
 
 SUFFIXES = (".off", ".obj", ".ply", ".stl")
+#: A UTF-8 byte-order mark, which Windows editors put before text; no mesh format uses it.
+_BOM = b"\xef\xbb\xbf"
+_NOT_REGULAR = {stat.S_IFIFO: "FIFO", stat.S_IFDIR: "directory", stat.S_IFSOCK: "socket",
+                stat.S_IFCHR: "character device", stat.S_IFBLK: "block device"}
+#: Face indices must fit int64; anything larger is out of range however many vertices a file has.
+_INDEX_LIMIT = 2**63
 
 
-def read_mesh(path: str | os.PathLike, max_vertices: int | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
+def read_mesh(path: str | os.PathLike, max_vertices: int | None = None,
+              raw: bytes | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
     """Read a mesh file into vertices and polygon faces (0-based indices, unchecked).
 
     Parameters
     ----------
     path : path to an OFF, OBJ, PLY or STL file
     max_vertices : refuse a mesh with more vertices (for OFF before parsing its body); None: no limit
+    raw : the file's bytes when the caller has read them already (with :func:`read_regular`)
 
     Returns
     -------
@@ -41,10 +50,7 @@ def read_mesh(path: str | os.PathLike, max_vertices: int | None = None) -> tuple
     suffix = path.suffix.lower()
     if suffix not in SUFFIXES:
         raise MeshError(path, f"unsupported suffix {path.suffix!r} (expected one of {', '.join(SUFFIXES)})")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise MeshError(path, f"cannot read file ({exc.strerror or exc})") from None
+    raw = read_regular(path) if raw is None else raw
     if not raw.strip():
         raise MeshError(path, "empty file")
     parse = {".off": _parse_off, ".obj": _parse_obj, ".stl": _parse_stl, ".ply": _parse_ply}[suffix]
@@ -52,9 +58,25 @@ def read_mesh(path: str | os.PathLike, max_vertices: int | None = None) -> tuple
     return parse(path, raw, max_vertices)
 
 
+def read_regular(path: str | os.PathLike) -> bytes:
+    """The bytes of a regular file, or a MeshError: a FIFO would block the read forever and a device never
+    end, so anything else is refused before it is opened. Whatever reads a mesh file should read it so."""
+    try:
+        mode = os.stat(path).st_mode
+        if stat.S_ISREG(mode):
+            # O_NONBLOCK and the fstat: a FIFO swapped in after the stat can neither block the open nor be read.
+            with open(os.open(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as fh:
+                mode = os.fstat(fh.fileno()).st_mode
+                if stat.S_ISREG(mode):
+                    return fh.read()
+    except OSError as exc:
+        raise MeshError(path, f"cannot read file ({exc.strerror or exc})") from None
+    raise MeshError(path, f"not a regular file ({_NOT_REGULAR.get(stat.S_IFMT(mode), 'special file')})")
+
+
 def _parse_off(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
     try:
-        text = raw.decode("ascii")
+        text = raw.removeprefix(_BOM).decode("ascii")
     except UnicodeDecodeError:
         raise MeshError(path, "not an ASCII OFF file (binary content)") from None
     # Keep original line numbers for messages; drop comments and blank lines.
@@ -103,6 +125,7 @@ def _parse_off(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
             raise MeshError(path, f"line {no}: expected integer face indices, got {' '.join(tok)[:40]!r}") from None
         if d < 3 or len(idx) != d:
             raise MeshError(path, f"line {no}: face declares {d} vertices, has {len(idx)} (need >= 3)")
+        _check_indices(path, f"line {no}", idx)
         groups.setdefault(d, []).append(idx)
     if len(rest) > nv + nf and nf > 0:
         extra = rest[nv + nf]
@@ -111,7 +134,7 @@ def _parse_off(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
 
 
 def _parse_obj(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
-    text = raw.decode("utf-8", "replace")
+    text = raw.decode("utf-8-sig", "replace")
     verts: list[list[str]] = []
     groups: dict[int, list[list[int]]] = {}
     for no, line in enumerate(text.splitlines(), start=1):
@@ -132,6 +155,7 @@ def _parse_obj(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
                 raise MeshError(path, f"line {no}: expected integer face indices") from None
             if len(idx) < 3 or 0 in idx:
                 raise MeshError(path, f"line {no}: a face needs >= 3 nonzero 1-based indices")
+            _check_indices(path, f"line {no}", idx)
             groups.setdefault(len(idx), []).append([i - 1 if i > 0 else len(verts) + i for i in idx])
     if not verts:
         raise MeshError(path, "no vertices ('v' lines)")
@@ -146,7 +170,7 @@ def _parse_stl(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
         rec = np.frombuffer(raw, np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]), m, 84)
         corners = rec["v"].reshape(-1, 3).astype(float)
     else:
-        text = raw.decode("ascii", "replace")
+        text = raw.removeprefix(_BOM).decode("ascii", "replace")
         if not text.lstrip().lower().startswith("solid"):
             raise MeshError(path, "not an STL file (no 'solid' header, size does not match binary STL)")
         rows = []
@@ -166,6 +190,13 @@ def _parse_stl(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
     return V, [inverse.reshape(-1, 3).astype(np.int64)]
 
 
+def _check_indices(path: Path, where: str, idx: list[int]) -> None:
+    # Only what int64 cannot hold stops here; indices past the vertex count are clean_mesh's to report.
+    if max(idx) >= _INDEX_LIMIT or min(idx) <= -_INDEX_LIMIT:
+        bad = str(next(i for i in idx if abs(i) >= _INDEX_LIMIT))
+        raise MeshError(path, f"{where}: face index {bad if len(bad) <= 24 else bad[:21] + '...'} out of range")
+
+
 def _all_float(tokens) -> bool:
     try:
         [float(t) for t in tokens]
@@ -180,6 +211,7 @@ _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short":
 
 
 def _parse_ply(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.ndarray, list[np.ndarray]]:
+    raw = raw.removeprefix(_BOM)
     end = raw.find(b"end_header")
     if not raw.startswith(b"ply") or end < 0:
         raise MeshError(path, "not a PLY file (no 'ply' ... 'end_header' header)")
@@ -193,8 +225,15 @@ def _parse_ply(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
             if tok[0] == "format":
                 fmt = {"ascii": "ascii", "binary_little_endian": "<", "binary_big_endian": ">"}[tok[1]]
             elif tok[0] == "element":
+                if int(tok[2]) < 0:
+                    raise MeshError(path, f"header line {no}: negative element count {tok[2][:20]}")
+                if any(e[0] == tok[1] for e in elements):
+                    raise MeshError(path, f"header line {no}: element {tok[1][:20]!r} declared twice")
                 elements.append([tok[1], int(tok[2]), []])
             elif tok[0] == "property" and tok[1] == "list":
+                if _PLY_TYPES[tok[2]][0] == "f":
+                    raise MeshError(path, f"header line {no}: PLY list count type must be an integer type, "
+                                          f"got {tok[2]!r}")
                 elements[-1][2].append((tok[4], _PLY_TYPES[tok[2]], _PLY_TYPES[tok[3]]))
             elif tok[0] == "property":
                 elements[-1][2].append((tok[2], _PLY_TYPES[tok[1]]))
@@ -213,21 +252,27 @@ def _parse_ply(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
     reader = _PlyAscii(path, body) if fmt == "ascii" else _PlyBinary(path, body, fmt)
     V, faces = None, []
     for name, n, props in elements:
-        rows = reader.element(n, props)
+        # Records without properties take no bytes: skipped, whatever their count, with no row built.
+        rows = reader.element(name, n, props) if props else []
         if name == "vertex":
             names = [p[0] for p in props]
             if not {"x", "y", "z"} <= set(names):
                 raise MeshError(path, "PLY vertex element lacks x, y or z")
             V = np.array([[r[names.index(c)] for c in "xyz"] for r in rows], dtype=float).reshape(-1, 3)
         elif name == "face":
-            lists = [i for i, p in enumerate(props) if len(p) == 3]
+            # The index list by its usual names, else the first list (a face may also carry texcoord lists).
+            lists = [(p[0] not in ("vertex_indices", "vertex_index"), i) for i, p in enumerate(props) if len(p) == 3]
             if not lists:
                 raise MeshError(path, "PLY face element has no index list")
-            faces = [r[lists[0]] for r in rows]
+            i = min(lists)[1]
+            if props[i][2][0] == "f":
+                raise MeshError(path, f"PLY face index list {props[i][0]!r} has float items (need an integer type)")
+            faces = [r[i] for r in rows]
     groups: dict[int, list] = {}
     for no, f in enumerate(faces):
         if len(f) < 3:
             raise MeshError(path, f"face {no} has {len(f)} vertices (need >= 3)")
+        _check_indices(path, f"PLY face {no}", f)
         groups.setdefault(len(f), []).append(f)
     return V, [np.array(g, dtype=np.int64) for _, g in sorted(groups.items())]
 
@@ -246,7 +291,12 @@ class _PlyAscii:
         except ValueError:
             raise MeshError(self.path, f"PLY body: expected a number, got {tok[:20]!r}") from None
 
-    def element(self, n: int, props) -> list:
+    def element(self, name: str, n: int, props) -> list:
+        # Each property takes at least one token, so the tokens left bound the count before any row is built.
+        left = len(self.tokens) - self.pos
+        if n * len(props) > left:
+            raise MeshError(self.path, f"truncated PLY body: {n} {name} records need at least {n * len(props)} "
+                                       f"numbers, {left} left")
         rows = []
         for _ in range(n):
             row = []
@@ -275,7 +325,12 @@ class _PlyBinary:
         self.pos = end
         return out
 
-    def element(self, n: int, props) -> list:
+    def element(self, name: str, n: int, props) -> list:
+        # A record holds at least its scalars and list counts, so the bytes left bound the count up front.
+        least, left = n * sum(np.dtype(p[1]).itemsize for p in props), len(self.body) - self.pos
+        if least > left:
+            raise MeshError(self.path, f"truncated PLY body: {n} {name} records need at least {least} bytes, "
+                                       f"{left} left")
         if all(len(p) == 2 for p in props):  # fixed-size records: one read
             dt = np.dtype([(f"p{i}", self.order + p[1]) for i, p in enumerate(props)])
             return [list(r) for r in self._take(dt, n).tolist()]
@@ -285,6 +340,8 @@ class _PlyBinary:
             for p in props:
                 if len(p) == 3:
                     m = int(self._take(p[1])[0])
+                    if m < 0:
+                        raise MeshError(self.path, f"PLY body: list length {m} out of range")
                     row.append(self._take(p[2], m).tolist())
                 else:
                     row.append(self._take(p[1])[0].item())
@@ -326,20 +383,22 @@ def discover(paths: list[str | os.PathLike]) -> list[tuple[str, Path]]:
             items = [
                 (f.relative_to(p).with_suffix("").as_posix(), f)
                 for f in sorted(p.rglob("*"))
-                # A broken link is kept, so that reading it fails loudly instead of the mesh vanishing.
-                if (f.is_file() or f.is_symlink()) and f.suffix.lower() in SUFFIXES
+                # Anything but a real folder is kept (a broken or looping link, a FIFO, a device), so that
+                # reading it fails loudly instead of the mesh vanishing.
+                if (f.is_symlink() or not f.is_dir()) and f.suffix.lower() in SUFFIXES
                 and not any(part.startswith(".") for part in f.relative_to(p).parts)
             ]
             if not items:
                 raise MeshError(p, f"folder contains no {'/'.join(s[1:].upper() for s in SUFFIXES)} meshes")
-        elif p.is_file():
+        elif os.path.lexists(p):
             if p.suffix.lower() not in SUFFIXES:
                 raise MeshError(p, f"unsupported suffix {p.suffix!r} (expected one of {', '.join(SUFFIXES)})")
             items = [(p.stem, p)]
         else:
             raise MeshError(p, "no such file or folder")
         for mesh_id, f in items:
-            if mesh_id in found and found[mesh_id].resolve() != f.resolve():
+            # realpath, not Path.resolve: a symlink loop raises there (RuntimeError) and is read_mesh's to report.
+            if mesh_id in found and os.path.realpath(found[mesh_id]) != os.path.realpath(f):
                 raise MeshError(f, f"mesh id {mesh_id!r} also used by {found[mesh_id]}")
             found[mesh_id] = f
     return sorted(found.items())

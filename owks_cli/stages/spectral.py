@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..artefacts import file_hash, make_key, read_artefact
+from ..artefacts import make_key, read_artefact
 from ..errors import ArtefactError
 from ..eigen import eigenpairs
 from ..laplacian import cotangent_laplacian, normalize_unit_area
-from ..mesh_io import read_mesh
+from ..mesh_io import read_mesh, read_regular
 from ..validate import clean_mesh
 from .common import Outcome, ensure, guarded, mesh_dir
 
@@ -35,11 +36,11 @@ def eigen_key(lap_key: str, cfg: dict) -> str:
     return make_key("eigen", eigen_params(cfg), parents=[lap_key])
 
 
-def build_laplacian(mesh_path: Path, digest: str, cfg: dict) -> tuple[dict, dict]:
-    """Read, validate, normalise to unit area and assemble the operator of one mesh file."""
+def build_laplacian(mesh_path: Path, raw: bytes, digest: str, cfg: dict) -> tuple[dict, dict]:
+    """Parse (``raw``: the file's bytes), validate, normalise to unit area and assemble one mesh's operator."""
     params = laplacian_params(cfg)
     t0 = time.perf_counter()
-    V, polygons = read_mesh(mesh_path, max_vertices=cfg["mesh"]["max_vertices"])
+    V, polygons = read_mesh(mesh_path, max_vertices=cfg["mesh"]["max_vertices"], raw=raw)
     mesh = clean_mesh(mesh_path, V, polygons)
     t1 = time.perf_counter()
     Vn, centroid, scale = normalize_unit_area(mesh.V, mesh.F)
@@ -65,9 +66,11 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
     Returns what :func:`load_eigen` returns (None with ``upto="laplacian"``), without reading anything twice.
     """
     folder = mesh_dir(workdir, mesh_id)
-    digest = file_hash(mesh_path)
+    # One read serves key and parse; read_regular refuses FIFOs and devices, which a plain open would block on.
+    raw = read_regular(mesh_path)
+    digest = hashlib.sha256(raw).hexdigest()
     lap_key = laplacian_key(digest, cfg)
-    lap = ensure(folder / "laplacian.h5", "laplacian", lap_key, lambda: build_laplacian(mesh_path, digest, cfg),
+    lap = ensure(folder / "laplacian.h5", "laplacian", lap_key, lambda: build_laplacian(mesh_path, raw, digest, cfg),
                  laplacian_params(cfg), outcomes, mesh_id)
     if upto == "laplacian":
         return None
