@@ -5,8 +5,6 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 from typing import Iterable
 
-import typer
-
 from .stages.common import Outcome
 
 
@@ -34,23 +32,25 @@ class Summary:
     def failed_ids(self) -> set[str]:
         return {o.mesh_id for o in self.outcomes if o.status == "failed"}
 
-    def print(self, debug: bool = False) -> None:
+    def lines(self, debug: bool = False) -> list[tuple[str, bool]]:
+        """The closing summary as (line, is_failure) pairs: counts per stage, notes, then the failures
+        (with their tracebacks when ``debug``)."""
         by_stage: dict[str, Counter] = defaultdict(Counter)
         seconds: dict[str, float] = defaultdict(float)
         for o in self.outcomes:
             by_stage[o.stage][o.status] += 1
             seconds[o.stage] += o.seconds
+        out = []
         for stage in sorted(by_stage, key=lambda s: STAGE_ORDER.index(s) if s in STAGE_ORDER else 99):
             c = by_stage[stage]
-            typer.echo(f"{stage:>10}: {c['built']} built, {c['reused']} reused, {c['failed']} failed"
-                       f" ({seconds[stage]:.1f} s of work)", err=True)
-        for o in self.outcomes:
-            for note in o.notes:
-                typer.echo(f"  note {o.mesh_id}: {note}", err=True)
+            out.append((f"{stage:>10}: {c['built']} built, {c['reused']} reused, {c['failed']} failed"
+                        f" ({seconds[stage]:.1f} s of work)", False))
+        out += [(f"  note {o.mesh_id}: {note}", False) for o in self.outcomes for note in o.notes]
         failed = [o for o in self.outcomes if o.status == "failed"]
         if failed:
-            typer.secho(f"{len(failed)} failed:", err=True, fg="red")
+            out.append((f"{len(failed)} failed:", True))
             for o in failed:
-                typer.echo(f"  {o.mesh_id}: {o.message}", err=True)
+                out.append((f"  {o.mesh_id}: {o.message}", False))
                 if debug and o.detail:
-                    typer.echo(o.detail, err=True)
+                    out.append((o.detail, False))
+        return out

@@ -13,7 +13,7 @@ from . import pipeline
 from .batch import Summary
 from .config import load_config
 from .errors import OwksError
-from .exports import export_keypoints, print_query
+from .exports import export_keypoints, query_lists
 
 app = typer.Typer(
     add_completion=False,
@@ -58,7 +58,8 @@ def _config(config: Optional[Path], sets: List[str], **options) -> dict:
 
 def _finish(summary: Summary) -> None:
     """Print the batch summary; exit with status 1 when any mesh or target failed."""
-    summary.print(_state["debug"])
+    for line, failure in summary.lines(_state["debug"]):
+        typer.secho(line, err=True, fg="red" if failure else None)
     if summary.failed_ids():
         raise typer.Exit(1)
 
@@ -204,7 +205,9 @@ def retrieve(
     path = build_retrieval(ds, Path(cfg["workdir"]), cfg, alphas)
     typer.echo(f"distances: {path}", err=True)
     if query:
-        print_query(path, query, cfg["retrieval"]["top"])
+        lines, tsv = query_lists(path, query, cfg["retrieval"]["top"])
+        typer.echo("\n".join(lines))
+        typer.echo(f"ranked lists: {tsv}", err=True)
     _finish(summary)
 
 
@@ -235,8 +238,16 @@ def run(
     Every fresh artefact is reused; only what a changed parameter or input makes stale is rebuilt.
     """
     cfg = _config(config, sets, workdir=workdir, jobs=jobs)
-    report = pipeline.run(cfg, _state["debug"])
-    typer.echo(report.read_text().split("## Retrieval (all shapes)")[0])
+    ds = pipeline.dataset_from(cfg)
+    typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}); "
+               f"train {len(ds.train)} / test {len(ds.test)}", err=True)
+    result = pipeline.run(ds, cfg)
+    for c in result.untuned:
+        typer.echo(f"  {c}: fewer than 2 training shapes, not tuned (described with the global alpha)", err=True)
+    typer.echo(result.report.read_text().split("## Retrieval (all shapes)")[0])
+    typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.times.items()), err=True)
+    typer.echo(f"report: {result.report}", err=True)
+    _finish(result.summary)
 
 
 @app.command("demo-data")

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import typer
 
 from .artefacts import read_artefact
 from .atomic import write_text
@@ -33,24 +32,24 @@ def export_keypoints(workdir: Path, mesh_id: str) -> tuple[Path, Path]:
     return ply, png
 
 
-def print_query(distances: Path, query: str, top: int) -> Path:
-    """Print the ranked list of ``query`` for every descriptor (like the paper's Table 5) and write a TSV."""
+def query_lists(distances: Path, query: str, top: int) -> tuple[list[str], Path]:
+    """The ranked list of ``query`` for every descriptor (like the paper's Table 5) as printable lines, and
+    the same lists written to ``query_<id>.tsv`` beside ``distances``; returns (lines, TSV path)."""
     art = read_artefact(distances, "retrieve", require=("ids", "labels", "D"))
     ids, labels = list(art["ids"]), list(art["labels"])
     q = query if query in ids else Path(query).with_suffix("").name
     if q not in ids:
         raise ParameterError(f"--query: {query!r} is not a mesh id of this dataset (e.g. {ids[0]!r})")
     i = ids.index(q)
-    lines = ["descriptor\trank\tid\tlabel\tdistance\trelevant"]
-    typer.echo(f"query {q} (class {labels[i]}); * = same class")
+    rows = ["descriptor\trank\tid\tlabel\tdistance\trelevant"]
+    lines = [f"query {q} (class {labels[i]}); * = same class"]
     width = max(len(n) for n in art["D"])
     for name in sorted(art["D"], key=lambda n: (not n.startswith("owks"), n)):
         idx, dist = ranked_list(art["D"][name], i, top)
         cells = [f"{ids[j]}{'*' if labels[j] == labels[i] else ''}" for j in idx]
-        typer.echo(f"{name:<{width}}  " + "  ".join(f"{c:<12}" for c in cells))
-        lines += [f"{name}\t{r + 1}\t{ids[j]}\t{labels[j]}\t{d:.6g}\t{int(labels[j] == labels[i])}"
-                  for r, (j, d) in enumerate(zip(idx, dist))]
+        lines.append(f"{name:<{width}}  " + "  ".join(f"{c:<12}" for c in cells))
+        rows += [f"{name}\t{r + 1}\t{ids[j]}\t{labels[j]}\t{d:.6g}\t{int(labels[j] == labels[i])}"
+                 for r, (j, d) in enumerate(zip(idx, dist))]
     out = inside(distances.parent, f"query_{q.replace('/', '_')}.tsv")
-    write_text(out, "\n".join(lines) + "\n")
-    typer.echo(f"ranked lists: {out}", err=True)
-    return out
+    write_text(out, "\n".join(rows) + "\n")
+    return lines, out

@@ -10,7 +10,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import typer
 
 from .batch import Summary
 from .dataset import Dataset, load_dataset
@@ -123,26 +122,35 @@ def optimize(ds: Dataset, cfg: dict, summary: Summary, targets: list[str], subse
                              f"{len(res['on_bound'])} runs: the fitness prefers the edge of the search range")
         if any(res["flat_fitness"]):
             out.notes.append("fitness constant over every evaluated alpha (identical shapes?): first best returned")
-        typer.echo(f"  {target}: alpha_opt {res['alpha_opt']:.3f} +- {res['alpha_std']:.3f}, fitness "
-                   f"{res['fitness']:.4g} (at alpha 7: {res['fitness_at_default_alpha']:.4g})", err=True)
+        out.notes.append(f"alpha_opt {res['alpha_opt']:.3f} +- {res['alpha_std']:.3f}, fitness {res['fitness']:.4g} "
+                         f"(at alpha 7: {res['fitness_at_default_alpha']:.4g})")
         summary.add([out])
     return results
 
 
-def run(cfg: dict, debug: bool = False) -> Path:
-    """laplacian -> eigen -> optimize -> describe -> retrieve -> evaluate; returns the report's path."""
+@dataclasses.dataclass
+class RunResult:
+    """What :func:`run` did: the report, the outcomes, seconds per stage, classes left untuned."""
+
+    report: Path
+    summary: Summary
+    times: dict[str, float]
+    untuned: list[str]
+
+
+def run(ds: Dataset, cfg: dict) -> RunResult:
+    """laplacian -> eigen -> optimize -> describe -> retrieve -> evaluate over ``ds``.
+
+    Classes with fewer than 2 training shapes are not tuned (listed in ``untuned``; their shapes take the
+    global alpha).
+    """
     summary = Summary()
     times: dict[str, float] = {}
     t = time.perf_counter()
-    ds = dataset_from(cfg)
-    typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}); "
-               f"train {len(ds.train)} / test {len(ds.test)}", err=True)
     ds = spectral(ds, cfg, summary)
     times["laplacian+eigen"] = time.perf_counter() - t
     t = time.perf_counter()
     tunable = [c for c in ds.classes if len(ds.members(c, "train")) >= 2]
-    for c in sorted(set(ds.classes) - set(tunable)):
-        typer.echo(f"  {c}: fewer than 2 training shapes, not tuned (described with the global alpha)", err=True)
     results = optimize(ds, cfg, summary, tunable + list(GLOBAL), "train")
     times["optimize"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -155,9 +163,4 @@ def run(cfg: dict, debug: bool = False) -> Path:
     t = time.perf_counter()
     report = evaluate(Path(cfg["workdir"]))
     times["evaluate"] = time.perf_counter() - t
-    summary.print(debug)
-    typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()), err=True)
-    typer.echo(f"report: {report}", err=True)
-    if summary.failed_ids():
-        raise typer.Exit(1)
-    return report
+    return RunResult(report, summary, times, sorted(set(ds.classes) - set(tunable)))
