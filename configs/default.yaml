@@ -12,11 +12,11 @@ mesh:
   max_vertices: 500000   # larger meshes are refused before parsing (k = 300 eigenvectors alone need
                          # 2.4 GB per million vertices); raise it deliberately for bigger meshes
 laplacian:
-  mass: voronoi          # lumped mass: voronoi (SPEC 1) or barycentric
+  mass: voronoi          # lumped mass: voronoi (docs/method.md §2) or barycentric
 eigen:
   k: 300                 # eigenpairs (clamped to n - 1 on tiny meshes)
   solver: auto           # auto: certified block Lanczos (fast), falling back to reference (scipy eigsh
-                         # shift-invert, SPEC 2) when it cannot certify; or fast, or reference
+                         # shift-invert, docs/method.md §3) when it cannot certify; or fast, or reference
   tol: 1.0e-8            # max relative residual and |Phi^T M Phi - I|; a mesh above it fails
   seed: 0                # start vector of the solver
 wks:

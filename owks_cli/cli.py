@@ -154,7 +154,7 @@ def optimize(
     config: Optional[Path] = ConfigOpt,
     sets: List[str] = SetOpt,
 ) -> None:
-    """Tune the WKS variance alpha with the modified particle swarm (paper section 3, SPEC 5)."""
+    """Tune the WKS variance alpha with the modified particle swarm (paper section 3, docs/method.md §8)."""
     from .atomic import write_text
     from .errors import ConfigError
     from .stages.optimize import GLOBAL, optimize_summary

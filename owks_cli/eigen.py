@@ -35,7 +35,7 @@ class EigenResult:
 
 
 def reference_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """SPEC's reference: scipy's ARPACK ``eigsh`` in shift-invert mode around a small negative shift.
+    """The reference solver (docs/method.md §3): scipy's ARPACK ``eigsh``, shift-invert around a small negative shift.
 
     Parameters
     ----------

@@ -63,7 +63,7 @@ def _histogram_mse(v1, w1, v2, w2, bins: int, lo: np.ndarray, hi: np.ndarray) ->
 class ClassFitness:
     """The paper's per-class fitness: mean MSE between the reference's histogram and each other member's.
 
-    Each pair's histograms share the bin range of the two shapes compared (SPEC 4). Callable on a swarm:
+    Each pair's histograms share the bin range of the two shapes compared (docs/method.md §7). Callable on a swarm:
     ``(S, 1)`` alphas in, ``(S,)`` fitness out.
     """
 
@@ -97,7 +97,7 @@ class ClassFitness:
 class DiscriminativeFitness:
     """Mean within-class MSE divided by mean between-class MSE over all pairs of the given shapes.
 
-    Histograms share the bin range of all shapes (SPEC 5). Lower is better; it cannot be won by flattening
+    Histograms share the bin range of all shapes (docs/method.md §8). Lower is better; it cannot be won by flattening
     every signature to a constant, unlike :class:`ClassFitness`.
     """
 

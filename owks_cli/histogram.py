@@ -8,7 +8,7 @@ from .errors import ParameterError, check_array
 
 
 def shared_range(values_list, quantile: float = 0.99) -> tuple[float, float]:
-    """Bin range common to several shapes: ``[0, q-quantile]`` of all their values pooled (SPEC 4).
+    """Bin range common to several shapes: ``[0, q-quantile]`` of all their values pooled (docs/method.md §7).
 
     Parameters
     ----------

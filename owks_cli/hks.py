@@ -3,7 +3,7 @@
 The heat kernel diagonal ``h(s, t) = sum_k exp(-lambda_k t) phi_k(s)^2`` runs over every eigenpair passed,
 lambda_0 included (as in both papers: the constant mode is what the heat tends to, and with it the
 tau-derivative of ``log h`` decays to 0 at large t, which SI-HKS's shift invariance needs). Only the time
-grid uses the nonzero eigenvalues E_1 <= ... <= E_K (SPEC 8).
+grid uses the nonzero eigenvalues E_1 <= ... <= E_K (docs/method.md §5).
 """
 
 from __future__ import annotations

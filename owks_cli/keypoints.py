@@ -1,4 +1,4 @@
-"""Keypoints (SPEC 7): vertices whose signature is strictly greater than everywhere in their two-ring."""
+"""Keypoints (docs/method.md §6): vertices whose signature is strictly greater than everywhere in their two-ring."""
 
 from __future__ import annotations
 

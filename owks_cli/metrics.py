@@ -1,4 +1,4 @@
-"""Retrieval metrics NN, FT, ST, E, DCG and the PR curve: Princeton Shape Benchmark definitions (SPEC 9).
+"""Retrieval metrics NN, FT, ST, E, DCG and the PR curve: Princeton Shape Benchmark definitions (docs/method.md §10).
 
 Every query ranks all *other* shapes by ascending dissimilarity (the query excluded by index, ties
 broken by the lower shape index: stable argsort). With ``C`` = size of the query's class minus 1 and

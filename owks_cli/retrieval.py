@@ -1,4 +1,4 @@
-"""Dissimilarity matrices between global descriptors, ranked lists and class scatter (SPEC 4, 9)."""
+"""Dissimilarity matrices between global descriptors, ranked lists and class scatter (docs/method.md §7, §10)."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def pairwise_distances(X, metric: str = "l1") -> np.ndarray:
     ----------
     X : (N, b) float array, one global descriptor (e.g. a histogram) per row
     metric : {"l1", "l2", "chi2"}
-        ``l1``: ``sum_i |a_i - b_i|`` (SPEC 4's default); ``l2``: ``sqrt(sum_i (a_i - b_i)^2)``;
+        ``l1``: ``sum_i |a_i - b_i|`` (the default, docs/method.md §7); ``l2``: ``sqrt(sum_i (a_i - b_i)^2)``;
         ``chi2``: ``0.5 sum_i (a_i - b_i)^2 / (a_i + b_i)`` with ``0/0 := 0``, defined for
         non-negative ``X`` only (histograms).
 

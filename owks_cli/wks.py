@@ -1,6 +1,6 @@
 """Wave kernel signature (Aubry et al. 2011) on the paper's energy grid, and OWKS = WKS at the first energy.
 
-Conventions (SPEC 3): eigenpairs of a unit-area mesh, ascending, M-orthonormal, lambda_0 ~ 0 included in
+Conventions (docs/method.md §4): eigenpairs of a unit-area mesh, ascending, M-orthonormal, lambda_0 ~ 0 included in
 the input and dropped here; ``delta = (e_max - e_min) / M`` (the paper's, not Aubry's ``/(M - 1)``);
 ``sigma = alpha * delta``.
 """
@@ -102,7 +102,7 @@ def energy_grid(log_E: np.ndarray, n_energies: int = 100) -> tuple[np.ndarray, f
     Raises
     ------
     ParameterError
-        When ``e_max <= e_min``: the ``/ 1.02`` of SPEC 3 assumes a unit-area mesh, on which the
+        When ``e_max <= e_min``: the ``/ 1.02`` of docs/method.md §4 assumes a unit-area mesh, on which the
         spectrum spans far more than 2 % in log scale.
     """
     log_E = check_array("log_E", log_E, ndim=1)

@@ -72,7 +72,7 @@ def describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha: 
 
 
 def attach_histograms(workdir: Path, mesh_ids: list[str], cfg: dict) -> tuple[float, float]:
-    """Add ``hist`` (b,) to each mesh's describe.h5: OWKS over the range shared by these meshes (SPEC 4).
+    """Add ``hist`` (b,) to each mesh's describe.h5: OWKS over the range shared by these meshes (docs/method.md §7).
 
     The artefact keeps its key (the histogram is derived from its own data plus the recorded range);
     a mesh whose stored histogram already has this range and binning is left as it is.

@@ -22,7 +22,7 @@ from .optimize import optimize_summary
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")
 
-#: SPEC 10: the paper's SHREC'15 figures, printed beside ours and labelled as the paper's.
+#: docs/method.md §11: the paper's SHREC'15 figures, printed beside ours and labelled as the paper's.
 PAPER = {
     "WKS (plain)": (0.134, 0.074, 0.137, 0.083, 0.408),
     "FVF-HKS": (0.960, 0.725, 0.809, 0.644, 0.913),

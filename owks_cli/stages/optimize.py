@@ -30,7 +30,7 @@ GLOBAL = RESERVED
 
 
 class MeanClassFitness:
-    """Mean of the class fitness over several classes (the ``global`` objective of SPEC 6)."""
+    """Mean of the class fitness over several classes (the ``global`` objective of docs/method.md §9)."""
 
     def __init__(self, parts: list[ClassFitness]):
         self.parts = parts
@@ -163,7 +163,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
         "alpha_opt": float(s["mean_position"][0]),
         "alpha_std": float(s["std_position"][0]),
         "alpha_runs": [float(r.best_position[0]) for r in runs],
-        # Runs can end in different basins of the jagged fitness, so the mean (SPEC 5, the paper's Table 3)
+        # Runs can end in different basins of the jagged fitness, so the mean (docs/method.md §8, the paper's Table 3)
         # may sit between them: the best run is reported beside it.
         "alpha_best": float(min(runs, key=lambda r: r.best_fitness).best_position[0]),
         "fitness_best": float(min(r.best_fitness for r in runs)),

@@ -4,7 +4,7 @@
 the dissimilarity matrix ``D/<name>`` (N, N), with ``ids``, ``labels``, ``train`` and ``test``.
 
 Descriptors: the baselines ``wks`` (alpha = 7 at e_1), ``wks-multiscale``, ``hks``, ``hks-multiscale``,
-``sihks``, ``gps``; ``owks`` at the alpha ``describe`` used; and the protocols of SPEC 6 when their
+``sihks``, ``gps``; ``owks`` at the alpha ``describe`` used; and the protocols of docs/method.md §9 when their
 optimisation results exist: ``owks-paper`` (each shape with its own class's alpha), ``owks-global``,
 ``owks-global-discriminative`` and ``owks-multi-alpha`` (every class's alpha, concatenated).
 """
