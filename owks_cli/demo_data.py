@@ -19,7 +19,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, shortest_path
 
 from .atomic import write_text
-from .errors import MeshError, NumericalError, ParameterError
+from .errors import MeshError, NumericalError, ParameterError, check_int
+from .labels import write_cla
 from .laplacian import face_areas
 
 CLASSES: tuple[str, ...] = ("biped", "quadruped", "centaur", "star", "snake", "hand")
@@ -277,10 +278,8 @@ def _closed_and_oriented(F: np.ndarray, n: int) -> bool:
 def _check_args(cls, pose, resolution) -> None:
     if cls not in _BUILDERS:
         raise ParameterError(f"cls: expected one of {', '.join(CLASSES)}, got {cls!r}")
-    if isinstance(pose, bool) or not isinstance(pose, (int, np.integer)) or pose < 0:
-        raise ParameterError(f"pose: expected an integer >= 0, got {pose!r}")
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < MIN_RESOLUTION:
-        raise ParameterError(f"resolution: expected an integer >= {MIN_RESOLUTION}, got {resolution!r}")
+    check_int("pose", pose, 0)
+    check_int("resolution", resolution, MIN_RESOLUTION)
 
 
 def generate_shape(cls: str, pose: int, resolution: int = 64, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -411,8 +410,7 @@ def generate_dataset(
     unknown = [c for c in classes if c not in _BUILDERS]
     if unknown or not classes or len(set(classes)) != len(classes):
         raise ParameterError(f"classes: expected distinct names from {', '.join(CLASSES)}, got {classes!r}")
-    if isinstance(poses, bool) or not isinstance(poses, (int, np.integer)) or poses < 1:
-        raise ParameterError(f"poses: expected an integer >= 1, got {poses!r}")
+    check_int("poses", poses)
     if fmt not in FORMATS:
         raise ParameterError(f"fmt: expected one of {', '.join(FORMATS)}, got {fmt!r}")
     _check_args(classes[0], 0, resolution)
@@ -428,8 +426,7 @@ def generate_dataset(
             paths.append(path)
             rows.append(f"{path.name} {len(V)} {len(F)}")
 
-    blocks = ["\n".join([f"{c} 0 {poses}"] + [f"{c}{p}" for p in range(poses)]) for c in classes]
-    write_text(out / "demo.cla", f"PSB 1\n{len(classes)} {len(paths)}\n\n" + "\n\n".join(blocks) + "\n")
+    write_cla(out / "demo.cla", {f"{c}{p}": c for c in classes for p in range(poses)})
     readme = [
         "owks demo dataset, written by owks_cli.demo_data.generate_dataset",
         "Articulated shapes: smooth unions of round cones posed by forward kinematics, meshed by marching cubes;",

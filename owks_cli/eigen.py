@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from .errors import NumericalError, ParameterError
+from .errors import NumericalError, ParameterError, check_int
 
 #: The reference call's shift: below 0 so that L - sigma M is positive definite, yet far below lambda_1 (> 1 on a
 #: unit-area mesh). Not closer to 0: with two components, -1e-8 gave null-space residuals of 4.4e-8 (the
@@ -133,8 +133,7 @@ def eigenpairs(
         When the pairs fail the tolerance.
     """
     n = L.shape[0]
-    if k < 1:
-        raise ParameterError(f"k: expected >= 1, got {k}")
+    check_int("k", k)
     if n < 3:
         raise ParameterError(f"L: expected at least 3 vertices, got {n}")
     if solver not in SOLVER_CHOICES:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from .errors import ParameterError
+from .errors import ParameterError, check_int
 from .retrieval import check_distance_matrix
 
 
@@ -30,8 +30,7 @@ def classical_mds(D, dim: int = 2) -> np.ndarray:
     """
     D, _ = check_distance_matrix(D)
     n = D.shape[0]
-    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or not 1 <= dim <= n:
-        raise ParameterError(f"dim: expected an integer in [1, {n}], got {dim!r}")
+    check_int("dim", dim, 1, n)
     asym = np.abs(D - D.T).max()
     if asym > 1e-8 * max(np.abs(D).max(), np.finfo(float).tiny):
         raise ParameterError(f"D: expected a symmetric matrix, got max |D - D^T| = {asym:.3g}")

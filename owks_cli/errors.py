@@ -54,3 +54,17 @@ def check_array(name: str, a, *, ndim: int | None = None, shape=None, finite: bo
     if finite and arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name}: expected finite values, got NaN or inf")
     return arr
+
+
+def check_int(name: str, value, minimum: int | None = 1, maximum: int | None = None) -> int:
+    """Return ``value`` as an int when it is an integer (not a bool) in ``[minimum, maximum]``, else raise
+    ParameterError naming ``name``, the range and the value. ``None`` leaves that side open."""
+    from numbers import Integral
+
+    ok = isinstance(value, Integral) and not isinstance(value, bool)
+    ok = ok and (minimum is None or value >= minimum) and (maximum is None or value <= maximum)
+    if not ok:
+        want = (f"in [{minimum}, {maximum}]" if minimum is not None and maximum is not None else
+                f">= {minimum}" if minimum is not None else f"<= {maximum}")
+        raise ParameterError(f"{name}: expected an integer {want}, got {value!r}")
+    return int(value)

@@ -49,11 +49,6 @@ class ShapeBasis:
         return wks_at_energy_batch(self.phi2, self.log_E, self.e1, np.asarray(alphas, float) * self.delta)
 
 
-def mse(h1: np.ndarray, h2: np.ndarray) -> float:
-    """The paper's eq. (12): (1/b) sum_i (H_1(i) - H_2(i))^2."""
-    return float(np.mean((np.asarray(h1) - np.asarray(h2)) ** 2))
-
-
 def _histogram_mse(v1, w1, v2, w2, bins: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """MSE between two shapes' histograms for each of S alphas; v1 (n1, S), v2 (n2, S) -> (S,)."""
     return np.mean((weighted_histograms(v1, w1, bins, lo, hi) - weighted_histograms(v2, w2, bins, lo, hi)) ** 2,

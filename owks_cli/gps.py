@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, check_array
-from .histogram import weighted_histogram
+from .errors import ParameterError, check_array, check_int
 from .wks import nonzero_spectrum
 
 #: Pairs whose difference vectors are formed at once: bounds memory to about 10 MB at K = 300.
@@ -36,8 +35,7 @@ def gps_embedding(evals: np.ndarray, evecs: np.ndarray, n_components: int | None
         raise ParameterError(f"evecs: expected {keep.size} columns (one per eigenvalue), got {evecs.shape[1]}")
     idx = np.flatnonzero(keep)
     if n_components is not None:
-        if isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer)) or n_components < 1:
-            raise ParameterError(f"n_components: expected an integer >= 1 or None, got {n_components!r}")
+        check_int("n_components", n_components)
         idx = idx[:n_components]
     E = np.asarray(evals, dtype=float)[idx]
     return np.asarray(evecs, dtype=float)[:, idx] / np.sqrt(E)
@@ -49,7 +47,7 @@ def gps_pair_distances(embedding: np.ndarray, mass: np.ndarray, n_pairs: int = 1
     Both ends of a pair are drawn independently, so the pairs sample the surface, not the mesh, and
     their distribution does not depend on the resolution. Pairs that draw the same vertex twice are
     discarded (a zero-measure event on the surface). Pool these over a collection with
-    :func:`~owks_cli.histogram.shared_range` to get the range that :func:`gps_distance_histogram` needs.
+    :func:`~owks_cli.histogram.shared_range` to get the range that a histogram of these distances needs.
 
     Parameters
     ----------
@@ -70,8 +68,7 @@ def gps_pair_distances(embedding: np.ndarray, mass: np.ndarray, n_pairs: int = 1
     mass = check_array("mass", mass, shape=(n,)).astype(float, copy=False)
     if np.any(mass <= 0):
         raise ParameterError(f"mass: expected values > 0, got {int(np.sum(mass <= 0))} that are not")
-    if isinstance(n_pairs, bool) or not isinstance(n_pairs, (int, np.integer)) or n_pairs < 1:
-        raise ParameterError(f"n_pairs: expected an integer >= 1, got {n_pairs!r}")
+    check_int("n_pairs", n_pairs)
     rng = np.random.default_rng(seed)
     p = mass / mass.sum()
     i = rng.choice(n, size=n_pairs, p=p)
@@ -83,32 +80,3 @@ def gps_pair_distances(embedding: np.ndarray, mass: np.ndarray, n_pairs: int = 1
     return np.concatenate(
         [np.linalg.norm(embedding[i[s : s + _CHUNK]] - embedding[j[s : s + _CHUNK]], axis=1) for s in range(0, i.size, _CHUNK)]
     )
-
-
-def gps_distance_histogram(
-    embedding: np.ndarray,
-    mass: np.ndarray,
-    n_pairs: int = 100_000,
-    bins: int = 10,
-    seed=0,
-    range_=None,
-) -> np.ndarray:
-    """Rustamov's global descriptor: normalised histogram of :func:`gps_pair_distances` (unweighted counts).
-
-    Parameters
-    ----------
-    embedding : (n, K) float array, from :func:`gps_embedding`
-    mass : (n,) float array, > 0, vertex areas (mass diagonal)
-    n_pairs : int, >= 1
-    bins : int, >= 1
-    seed : int or numpy.random.Generator
-    range_ : (lo, hi) or None
-        Shared distance range of the shapes compared; None: this shape's own ``[0, 99 % quantile]``.
-        Distances outside are clipped into the end bins (see :func:`~owks_cli.histogram.weighted_histogram`).
-
-    Returns
-    -------
-    (bins,) float array, summing to 1
-    """
-    d = gps_pair_distances(embedding, mass, n_pairs=n_pairs, seed=seed)
-    return weighted_histogram(d, None, bins=bins, range_=range_)

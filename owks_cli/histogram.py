@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, check_array
+from .errors import ParameterError, check_array, check_int
 
 
 def shared_range(values_list, quantile: float = 0.99) -> tuple[float, float]:
@@ -101,8 +101,7 @@ def weighted_histogram(values: np.ndarray, weights: np.ndarray | None, bins: int
         weights = check_array("weights", weights, shape=(values.size,)).astype(float, copy=False)
         if np.any(weights <= 0):
             raise ParameterError(f"weights: expected values > 0, got {int(np.sum(weights <= 0))} that are not")
-    if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 1:
-        raise ParameterError(f"bins: expected an integer >= 1, got {bins!r}")
+    check_int("bins", bins)
     lo, hi = shared_range([values]) if range_ is None else _check_range(range_)
     return weighted_histograms(values[:, None], weights, bins, np.array([lo]), np.array([hi]))[0]
 

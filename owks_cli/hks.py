@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import NumericalError, ParameterError, check_array
+from .errors import NumericalError, ParameterError, check_array, check_int
 from .wks import nonzero_spectrum
 
 LN10 = float(np.log(10.0))
@@ -44,8 +44,7 @@ def hks_times(evals: np.ndarray, n_times: int = 100) -> np.ndarray:
     -------
     (T,) float array, ascending, > 0
     """
-    if isinstance(n_times, bool) or not isinstance(n_times, (int, np.integer)) or n_times < 1:
-        raise ParameterError(f"n_times: expected an integer >= 1, got {n_times!r}")
+    check_int("n_times", n_times)
     keep = nonzero_spectrum(evals)
     E = np.asarray(evals, dtype=float)[keep]
     return np.geomspace(4 * LN10 / E[-1], 4 * LN10 / E[0], n_times)
@@ -130,8 +129,7 @@ def sihks(
     if taus.size < 3:
         raise ParameterError(f"tau_step: expected at most (tau_max - tau_min) / 2 = {(hi - lo) / 2}, got {tau_step}")
     n_avail = (taus.size - 1) // 2 + 1
-    if isinstance(n_freqs, bool) or not isinstance(n_freqs, (int, np.integer)) or not 1 <= n_freqs <= n_avail:
-        raise ParameterError(f"n_freqs: expected an integer in [1, {n_avail}], got {n_freqs!r}")
+    check_int("n_freqs", n_freqs, 1, n_avail)
     # With lambda_0 ~ 0 present h >= phi_0(s)^2 at every t, so only a vertex where all modes vanish gives 0.
     H = hks(evals, evecs, base**taus, scaled=False)
     if not np.all(H > 0):

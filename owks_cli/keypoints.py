@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import ParameterError, check_array
+from .errors import ParameterError, check_array, check_int
 
 
 def two_ring(F: np.ndarray, n: int) -> sp.csr_matrix:
@@ -20,8 +20,7 @@ def two_ring(F: np.ndarray, n: int) -> sp.csr_matrix:
     -------
     (n, n) sparse bool csr matrix, symmetric, zero diagonal, sorted column indices
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ParameterError(f"n: expected an integer >= 1, got {n!r}")
+    check_int("n", n)
     F = check_array("F", F, shape=(None, 3))
     if F.dtype.kind not in "iu":
         raise ParameterError(f"F: expected an integer array, got dtype {F.dtype}")

@@ -21,6 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .atomic import write_text
 from .errors import ConfigError, ParameterError
 
 _NAME_RULE = re.compile(r"[^A-Za-z]*([A-Za-z]+)")
@@ -86,7 +87,7 @@ def read_cla(path) -> dict[str, str]:
 
 
 def write_cla(path, labels: dict[str, str]) -> Path:
-    """Write ``{model id: class name}`` as a flat PSB ``.cla`` file (parent 0).
+    """Write ``{model id: class name}`` as a flat PSB ``.cla`` file (parent 0), atomically.
 
     Classes appear in order of first appearance in ``labels``, models in ``labels``' order.
     """
@@ -99,9 +100,7 @@ def write_cla(path, labels: dict[str, str]) -> Path:
     out = [f"PSB 1\n{len(by_class)} {len(labels)}\n"]
     for name, ids in by_class.items():
         out.append(f"\n{name} 0 {len(ids)}\n" + "".join(f"{i}\n" for i in ids))
-    path = Path(path)
-    path.write_text("".join(out))
-    return path
+    return write_text(path, "".join(out))
 
 
 def _stem(mesh_id: str) -> str:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import ParameterError, check_int
 from .retrieval import check_distance_matrix, rank_order
 
 #: Keys of :func:`retrieval_metrics`' scores, in the order of the paper's tables.
@@ -116,8 +116,7 @@ def pr_curve(D, labels, n_levels: int = 20) -> tuple[np.ndarray, np.ndarray]:
     recall : (n_levels,) float array, j / n_levels
     precision : (n_levels,) float array, mean over queries of the interpolated precision
     """
-    if isinstance(n_levels, bool) or not isinstance(n_levels, (int, np.integer)) or n_levels < 1:
-        raise ParameterError(f"n_levels: expected a positive integer, got {n_levels!r}")
+    check_int("n_levels", n_levels)
     G, C = _relevance(D, labels)
     recall = np.arange(1, n_levels + 1) / n_levels
     curves = []

@@ -10,20 +10,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from numbers import Integral, Real
+from numbers import Real
 from typing import Callable, Iterable
 
 import numpy as np
 
-from .errors import NumericalError, ParameterError
+from .errors import NumericalError, ParameterError, check_int
 
 #: A best position within this fraction of the range from a bound counts as "on the bound".
 ON_BOUND_RTOL = 1e-6
-
-
-def _check_int(name: str, value, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, Integral) or value < minimum:
-        raise ParameterError(f"{name}: expected an integer >= {minimum}, got {value!r}")
 
 
 def _check_real(name: str, value) -> None:
@@ -53,8 +48,8 @@ class MPSOParams:
     velocity_clamp: float = 0.2
 
     def __post_init__(self):
-        _check_int("swarm_size", self.swarm_size, 1)
-        _check_int("iterations", self.iterations, 1)
+        check_int("swarm_size", self.swarm_size, 1)
+        check_int("iterations", self.iterations, 1)
         for name in ("w_max", "w_min", "c1", "c2", "velocity_clamp"):
             _check_real(name, getattr(self, name))
         for name in ("c1", "c2"):
@@ -166,7 +161,7 @@ def mpso(
     """
     if not isinstance(params, MPSOParams):
         raise ParameterError(f"params: expected MPSOParams, got {type(params).__name__}")
-    _check_int("dim", dim, 1)
+    check_int("dim", dim, 1)
     rng = np.random.default_rng(seed)
     S, T, d = params.swarm_size, params.iterations, int(dim)
     lo, hi = float(params.bounds[0]), float(params.bounds[1])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.distance import pdist, squareform
 
-from .errors import ParameterError, check_array
+from .errors import ParameterError, check_array, check_int
 
 #: Metrics accepted by :func:`pairwise_distances`.
 METRICS = ("l1", "l2", "chi2")
@@ -68,14 +68,6 @@ def pairwise_distances(X, metric: str = "l1") -> np.ndarray:
     return squareform(condensed, checks=False)
 
 
-def l1_distances(X) -> np.ndarray:
-    """Pairwise l1 distances ``D[i, j] = sum_k |X[i, k] - X[j, k]|``, (N, N), exactly symmetric, zero diagonal.
-
-    See :func:`pairwise_distances` (``metric="l1"``).
-    """
-    return pairwise_distances(X, "l1")
-
-
 def check_distance_matrix(D, labels=None) -> tuple[np.ndarray, np.ndarray | None]:
     """Validate a dissimilarity matrix (square, finite, N >= 2) and optional labels of length N.
 
@@ -133,10 +125,9 @@ def ranked_list(D, query: int, top: int | None = None) -> tuple[np.ndarray, np.n
     """
     D, _ = check_distance_matrix(D)
     n = D.shape[0]
-    if isinstance(query, bool) or not isinstance(query, (int, np.integer)) or not 0 <= query < n:
-        raise ParameterError(f"query: expected an integer in [0, {n}), got {query!r}")
-    if top is not None and (isinstance(top, bool) or not isinstance(top, (int, np.integer)) or top < 1):
-        raise ParameterError(f"top: expected a positive integer or None, got {top!r}")
+    check_int("query", query, 0, n - 1)
+    if top is not None:
+        check_int("top", top)
     idx = _others_by_distance(D[query:query + 1], np.array([query]))[0][:top]
     return idx, D[query, idx]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, check_array
+from .errors import ParameterError, check_array, check_int
 
 
 def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
@@ -108,8 +108,7 @@ def energy_grid(log_E: np.ndarray, n_energies: int = 100) -> tuple[np.ndarray, f
     log_E = check_array("log_E", log_E, ndim=1)
     if log_E.size < 2:
         raise ParameterError(f"log_E: expected at least 2 values, got {log_E.size}")
-    if isinstance(n_energies, bool) or not isinstance(n_energies, (int, np.integer)) or n_energies < 1:
-        raise ParameterError(f"n_energies: expected an integer >= 1, got {n_energies!r}")
+    check_int("n_energies", n_energies)
     e_min = float(log_E.min())
     e_max = float(log_E.max()) / 1.02
     if not e_max > e_min:

@@ -4,7 +4,7 @@ import pytest
 from conftest import icosphere
 from owks_cli.eigen import eigenpairs
 from owks_cli.errors import ParameterError
-from owks_cli.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis, mse
+from owks_cli.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
 from owks_cli.histogram import shared_range, weighted_histogram
 from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.wks import owks
@@ -25,10 +25,6 @@ def shapes():
         W = V * (1 + a * V[:, [0]] ** 2 + b * V[:, [1]])
         out.append((basis(W, F), W, F))
     return out
-
-
-def test_mse_is_the_papers_eq_12():
-    assert mse([0.5, 0.5, 0.0, 0.0], [0.25, 0.25, 0.25, 0.25]) == pytest.approx((4 * 0.0625) / 4)
 
 
 def test_basis_owks_matches_the_direct_formula(shapes):

@@ -7,7 +7,8 @@ import pytest
 
 from owks_cli.eigen import eigenpairs
 from owks_cli.errors import ParameterError
-from owks_cli.gps import gps_distance_histogram, gps_embedding, gps_pair_distances
+from owks_cli.gps import gps_embedding, gps_pair_distances
+from owks_cli.histogram import weighted_histogram
 from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
 
 
@@ -59,16 +60,19 @@ def test_sampling_follows_mass():
     d = gps_pair_distances(emb, mass, n_pairs=2000, seed=0)
     assert np.all(d > 0)  # self-pairs discarded
     assert np.mean(d == 1.0) > 0.999
-    h = gps_distance_histogram(emb, mass, n_pairs=2000, bins=4, range_=(0.0, 4.0))
+    h = weighted_histogram(d, None, bins=4, range_=(0.0, 4.0))
     assert h[1] > 0.999 and h.sum() == pytest.approx(1.0)
 
 
 def test_histogram_is_seeded(sphere_spectrum):
     evals, evecs, mass = sphere_spectrum
     emb = gps_embedding(evals, evecs)
-    a = gps_distance_histogram(emb, mass, n_pairs=3000, seed=7, range_=(0.0, 0.5))
-    np.testing.assert_array_equal(a, gps_distance_histogram(emb, mass, n_pairs=3000, seed=7, range_=(0.0, 0.5)))
-    assert not np.array_equal(a, gps_distance_histogram(emb, mass, n_pairs=3000, seed=8, range_=(0.0, 0.5)))
+    def hist(seed):
+        return weighted_histogram(gps_pair_distances(emb, mass, n_pairs=3000, seed=seed), None, range_=(0.0, 0.5))
+
+    a = hist(7)
+    np.testing.assert_array_equal(a, hist(7))
+    assert not np.array_equal(a, hist(8))
     assert a.shape == (10,) and a.sum() == pytest.approx(1.0)
 
 

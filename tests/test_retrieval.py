@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from owks_cli.errors import ParameterError
-from owks_cli.retrieval import l1_distances, pairwise_distances, rank_order, ranked_list, scatter
+from owks_cli.retrieval import pairwise_distances, rank_order, ranked_list, scatter
 
 
 def brute(X, f):
@@ -18,7 +18,7 @@ def brute(X, f):
 
 def test_l1_against_brute_force_loop():
     X = np.random.default_rng(0).standard_normal((9, 7))
-    D = l1_distances(X)
+    D = pairwise_distances(X, "l1")
     np.testing.assert_allclose(D, brute(X, lambda a, b: sum(abs(a[k] - b[k]) for k in range(len(a)))),
                                rtol=1e-13, atol=1e-13)
     assert np.array_equal(D, D.T)
@@ -57,7 +57,7 @@ def test_l1_memory_stays_small_at_shrec_size():
     # N = 1200, b = 1000: an (N, N, b) temporary would be 11 GB; D itself is 11 MB.
     X = np.random.default_rng(2).random((1200, 1000))
     tracemalloc.start()
-    D = l1_distances(X)
+    D = pairwise_distances(X, "l1")
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert D.shape == (1200, 1200)
@@ -81,9 +81,9 @@ def test_distance_validation():
     with pytest.raises(ParameterError, match="non-negative"):
         pairwise_distances(np.array([[1.0, -1.0], [0.0, 1.0]]), "chi2")
     with pytest.raises(ParameterError, match="finite"):
-        l1_distances(np.array([[np.inf, 0.0]]))
+        pairwise_distances(np.array([[np.inf, 0.0]]), "l1")
     with pytest.raises(ParameterError, match="2-D"):
-        l1_distances(np.ones(3))
+        pairwise_distances(np.ones(3), "l1")
 
 
 D5 = np.array([
