@@ -17,7 +17,7 @@ from .errors import ConfigError, OwksError
 from .mesh_io import discover
 from .parallel import run_tasks
 from .stages.common import Outcome
-from .stages.describe import STANDARD_ALPHA, attach_histograms, describe_task
+from .stages.describe import STANDARD_ALPHA, describe_task
 from .stages.evaluate import evaluate
 from .stages.optimize import GLOBAL, optimize_target, target_members
 from .stages.retrieve import build_retrieval
@@ -68,11 +68,8 @@ def spectral(ds: Dataset, cfg: dict, summary: Summary, upto: str = "eigen") -> D
 
 
 def describe(ds: Dataset, cfg: dict, summary: Summary, alpha: float) -> Dataset:
-    """describe.h5 of every mesh at ``alpha``, with the OWKS histogram over the dataset's shared range."""
-    ds = _per_mesh(ds, cfg, summary, describe_task, (float(alpha),), "describe")
-    if ds.ids:
-        attach_histograms(Path(cfg["workdir"]), ds.ids, cfg)
-    return ds
+    """describe.h5 of every mesh at ``alpha``."""
+    return _per_mesh(ds, cfg, summary, describe_task, (float(alpha),), "describe")
 
 
 def check_targets(ds: Dataset, targets: list[str], subset: str, summary: Summary) -> tuple[Dataset, list[str]]:

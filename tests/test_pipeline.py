@@ -158,7 +158,7 @@ def test_dask_backend_gives_the_same_metrics(tiny, tmp_path):
     assert metrics(tmp_path / "dask") == metrics(root / "work")
 
 
-def test_describe_command_exports_keypoints_and_histograms(tiny, tmp_path):
+def test_describe_command_exports_keypoints(tiny, tmp_path):
     root, cfg, _ = tiny
     w = root / "work"
     r = owks("describe", root / "data" / "star0.off", root / "data" / "star1.off", "-c", cfg, "-w", tmp_path,
@@ -168,10 +168,10 @@ def test_describe_command_exports_keypoints_and_histograms(tiny, tmp_path):
     for mid in ("star0", "star1"):
         with h5py.File(tmp_path / "meshes" / mid / "describe.h5") as h5:
             info = json.loads(h5.attrs["info"])
-            hist, owks_vals, mass = h5["hist"][()], h5["owks"][()], h5["mass"][()]
+            owks_vals, mass = h5["owks"][()], h5["mass"][()]
+            assert "hist" not in h5  # histograms depend on the collection: retrieve builds them
             kp = h5["keypoints"][()]
         assert info["alpha"] == pytest.approx(alpha) and info["sigma"] == pytest.approx(alpha * info["delta"])
-        assert hist.shape == (10,) and hist.sum() == pytest.approx(1.0) and len(info["bin_edges"]) == 11
         assert (mass * owks_vals).sum() == pytest.approx(1.0, rel=1e-9)  # area-weighted mean of WKS is 1
         ply = (tmp_path / "keypoints" / f"{mid}.ply").read_text().splitlines()
         assert sum(line.endswith(" 220 20 20") for line in ply) == len(kp) > 0

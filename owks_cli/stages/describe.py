@@ -1,10 +1,8 @@
 """The describe stage of one mesh: ``W/meshes/<id>/describe.h5``.
 
 Holds the per-vertex signatures every retrieval descriptor is built from: OWKS at the alpha used, WKS at
-alpha = 7 (first energy and all M energies), HKS, SI-HKS, the GPS pair distances, and the OWKS keypoints;
-then ``hist``, the OWKS histogram over the bin range shared by the meshes described together
-(:func:`attach_histograms`; its range and edges are in the artefact's info). The retrieve stage builds
-every descriptor's histograms over the whole dataset's ranges itself.
+alpha = 7 (first energy and all M energies), HKS, SI-HKS, the GPS pair distances, and the OWKS keypoints.
+Histograms depend on the collection (their bin ranges are shared), so the retrieve stage builds them.
 """
 
 from __future__ import annotations
@@ -13,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefacts import make_key, read_artefact, write_artefact
-from ..histogram import shared_range, weighted_histogram
+from ..artefacts import make_key
 from ..fitness import ShapeBasis
 from ..gps import gps_embedding, gps_pair_distances
 from ..hks import hks, hks_times, sihks
@@ -69,25 +66,3 @@ def describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha: 
     """Picklable per-mesh entry point for the batch runner."""
     return guarded("describe", mesh_id, mesh_path,
                    lambda out: ensure_describe(mesh_id, Path(mesh_path), Path(workdir), cfg, alpha, out))
-
-
-def attach_histograms(workdir: Path, mesh_ids: list[str], cfg: dict) -> tuple[float, float]:
-    """Add ``hist`` (b,) to each mesh's describe.h5: OWKS over the range shared by these meshes (docs/method.md §7).
-
-    The artefact keeps its key (the histogram is derived from its own data plus the recorded range);
-    a mesh whose stored histogram already has this range and binning is left as it is.
-    """
-    h = cfg["histogram"]
-    paths = [mesh_dir(workdir, mid) / "describe.h5" for mid in mesh_ids]
-    arts = [read_artefact(p, "describe") for p in paths]
-    lo, hi = shared_range([a["owks"] for a in arts], h["quantile"])
-    setting = {"range": [lo, hi], "bins": h["bins"], "weighted": h["weighted"]}
-    for path, art in zip(paths, arts):
-        info = art.attrs["info"]
-        if info.get("hist") == setting and "hist" in art:
-            continue
-        data = {k: v for k, v in art.items() if k != "hist"}
-        data["hist"] = weighted_histogram(art["owks"], art["mass"] if h["weighted"] else None, h["bins"], (lo, hi))
-        info = dict(info, hist=setting, bin_edges=np.linspace(lo, hi, h["bins"] + 1).tolist())
-        write_artefact(path, "describe", art.attrs["key"], data, params=art.attrs["params"], info=info)
-    return lo, hi
