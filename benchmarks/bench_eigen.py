@@ -1,16 +1,23 @@
-"""Benchmark: reference ARPACK solver vs owks_cli.eigen_fast.fast_solver on one core.
+"""Benchmark: reference ARPACK solver vs owks_cli.eigen_fast.fast_solver on one core, in several vertex orders.
 
-Each size runs in its own subprocess (BLAS limited to one thread by environment and threadpoolctl), fast
-solver first, then the reference, in the same process. Peak memory is the child's ``ru_maxrss``: read
-after the fast solver (mesh + fast) and again after the reference (the max of both), so the second value
-only differs when the reference needed more.
+Each mesh and vertex order runs in its own subprocess (BLAS limited to one thread by environment and
+threadpoolctl), fast solver first, then the reference, in the same process. Vertex orders: ``subdivision``
+(as the mesh is built: face patch by face patch for the geodesic spheres, loop subdivision's for the
+icospheres and TOSCA; SuperLU's MMD ordering took 41 s per factor on ``ico41k`` in it), ``sorted-x`` (by the
+x coordinate) and ``random`` (a seeded permutation). Peak memory is the child's ``ru_maxrss``: read after
+the fast solver (mesh + fast) and again after the reference (the max of both), so the second value only
+differs when the reference needed more.
+
+``--throughput`` instead solves 4 meshes with the fast solver in one worker, then 2 + 2 in two concurrent
+workers (one BLAS thread each), and prints meshes per second and the ratio (memory bandwidth is shared).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_eigen.py                 # 9k, tosca20k (if data), 40k; 100k fast only
-    .venv/bin/python benchmarks/bench_eigen.py --sizes 100k --ref-100k
+    .venv/bin/python benchmarks/bench_eigen.py                 # all sizes and orders; 100k fast only
+    .venv/bin/python benchmarks/bench_eigen.py --sizes 100k --orders random --ref-100k
     .venv/bin/python benchmarks/bench_eigen.py --quick         # CI smoke run, seconds
     .venv/bin/python benchmarks/bench_eigen.py --backend superlu   # fast solver without scikit-sparse
+    .venv/bin/python benchmarks/bench_eigen.py --throughput --sizes 9k
 """
 
 from __future__ import annotations
@@ -28,13 +35,27 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 TOSCA = ROOT.parent / "shared" / "data" / "tosca_5k"
-#: name -> geodesic frequency f of a bumpy icosahedral sphere with 10 f^2 + 2 vertices, or "tosca"
-SIZES = {"quick": 12, "9k": 31, "tosca20k": "tosca", "40k": 63, "100k": 100}
+#: name -> ("geodesic", f): bumpy geodesic sphere with 10 f^2 + 2 vertices; ("ico", l): bumpy icosphere loop-
+#: subdivided l times (10 4^l + 2 vertices); ("tosca", 1): the first TOSCA mesh loop-subdivided once
+SIZES = {"quick": ("geodesic", 12), "9k": ("geodesic", 31), "ico10k": ("ico", 5), "tosca20k": ("tosca", 1),
+         "40k": ("geodesic", 63), "ico41k": ("ico", 6), "100k": ("geodesic", 100)}
+ORDERS = ("subdivision", "sorted-x", "random")
 SINGLE = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
+def _bumped(V: np.ndarray) -> np.ndarray:
+    """Projected to the unit sphere, then radially bumped (no symmetry left: simple eigenvalues)."""
+    V = V / np.linalg.norm(V, axis=1, keepdims=True)
+    x, y, z = V.T
+    r = 1 + 0.08 * np.sin(5 * x) * np.cos(4 * y) + 0.05 * np.sin(7 * z + 1.0) + 0.03 * np.cos(9 * x * y)
+    return V * r[:, None]
+
+
 def geodesic_sphere(freq: int) -> tuple[np.ndarray, np.ndarray]:
-    """Icosahedron with each face split into freq^2 triangles, projected to the sphere, radially bumped."""
+    """Icosahedron with each face split into freq^2 triangles, projected to the sphere, radially bumped.
+
+    Vertices come face patch by face patch, in the order they are first generated.
+    """
     import igl
 
     V0, F0 = igl.icosahedron()
@@ -50,13 +71,23 @@ def geodesic_sphere(freq: int) -> tuple[np.ndarray, np.ndarray]:
     tri, IJ = np.array(tri), np.array(ij, float) / freq
     P = np.concatenate([V0[a] + IJ[:, :1] * (V0[b] - V0[a]) + IJ[:, 1:] * (V0[c] - V0[a]) for a, b, c in F0])
     Fa = np.concatenate([tri + t * len(ij) for t in range(len(F0))])
-    # Shared edge points are computed once per face: merge them by rounded position.
+    # Shared edge points are computed once per face: merge them by rounded position, in first-seen order.
     _, first, inv = np.unique(np.round(P * 1e7).astype(np.int64), axis=0, return_index=True, return_inverse=True)
-    V, F = P[first], inv.ravel()[Fa]
-    V /= np.linalg.norm(V, axis=1, keepdims=True)
-    x, y, z = V.T
-    r = 1 + 0.08 * np.sin(5 * x) * np.cos(4 * y) + 0.05 * np.sin(7 * z + 1.0) + 0.03 * np.cos(9 * x * y)
-    return V * r[:, None], F
+    seen = np.argsort(first)
+    rank = np.empty_like(seen)
+    rank[seen] = np.arange(len(seen))
+    return _bumped(P[first[seen]]), rank[inv.ravel()][Fa]
+
+
+def icosphere(levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """Icosahedron loop-subdivided ``levels`` times (new vertices after old ones), radially bumped."""
+    import igl
+
+    V, F = igl.icosahedron()
+    V, F = np.asarray(V, float), np.asarray(F, np.int64)
+    for _ in range(levels):
+        V, F = igl.loop(V, F)
+    return _bumped(np.asarray(V, float)), np.asarray(F, np.int64)
 
 
 def tosca_mesh() -> tuple[np.ndarray, np.ndarray]:
@@ -67,20 +98,38 @@ def tosca_mesh() -> tuple[np.ndarray, np.ndarray]:
     return igl.loop(np.asarray(V, float), np.asarray(F, np.int64))
 
 
-def child(name: str, k: int, repeat: int, with_ref: bool, backend: str) -> dict:
+def mesh(name: str, order: str) -> tuple[np.ndarray, np.ndarray]:
+    """The named mesh with its vertices in the named order."""
+    kind, param = SIZES[name]
+    V, F = {"geodesic": geodesic_sphere, "ico": icosphere, "tosca": lambda _: tosca_mesh()}[kind](param)
+    V, F = np.asarray(V, float), np.asarray(F, np.int64)
+    perm = {"subdivision": np.arange(len(V)), "sorted-x": np.argsort(V[:, 0], kind="stable"),
+            "random": np.random.default_rng(0).permutation(len(V))}[order]
+    new = np.empty_like(perm)
+    new[perm] = np.arange(len(perm))
+    return V[perm], new[F]
+
+
+def operator(name: str, order: str):
+    """Cotangent Laplacian and lumped mass of the unit-area mesh."""
+    from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
+
+    V, F = mesh(name, order)
+    V, _, _ = normalize_unit_area(V, F)
+    return cotangent_laplacian(V, F)
+
+
+def child(name: str, order: str, k: int, repeat: int, with_ref: bool, backend: str) -> dict:
     """Run in the subprocess: build the mesh, time both solvers, return the row as a dict."""
     from threadpoolctl import threadpool_limits
 
     from owks_cli.eigen import canonicalize, quality, reference_solver
     import owks_cli.eigen_fast as ef
-    from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
 
-    V, F = tosca_mesh() if SIZES[name] == "tosca" else geodesic_sphere(SIZES[name])
-    V, _, _ = normalize_unit_area(np.asarray(V, float), np.asarray(F, np.int64))
-    L, mass = cotangent_laplacian(V, np.asarray(F, np.int64))
+    L, mass = operator(name, order)
     if backend != "auto":
         ef.BACKEND = backend
-    row = {"size": name, "n": L.shape[0], "k": k, "backend": ef.BACKEND}
+    row = {"size": name, "order": order, "n": L.shape[0], "k": k, "backend": ef.BACKEND}
     with threadpool_limits(1):
         times = []
         for _ in range(repeat):
@@ -105,41 +154,91 @@ def child(name: str, k: int, repeat: int, with_ref: bool, backend: str) -> dict:
     return row
 
 
+def worker(name: str, orders: list[str], k: int) -> None:
+    """Run in a throughput subprocess: build the meshes, say "ready", wait for a line, solve, print the time."""
+    from threadpoolctl import threadpool_limits
+
+    import owks_cli.eigen_fast as ef
+
+    problems = [operator(name, order) for order in orders]
+    print("ready", flush=True)
+    sys.stdin.readline()
+    with threadpool_limits(1):
+        t = time.perf_counter()
+        for L, mass in problems:
+            ef.fast_solver(L, mass, k)
+    print(json.dumps({"seconds": time.perf_counter() - t}), flush=True)
+
+
+def throughput(name: str, k: int, env: dict) -> None:
+    """Meshes per second of 4 solves in one worker and of 2 + 2 in two concurrent workers, and the ratio."""
+    orders = ["subdivision", "sorted-x", "random", "subdivision"]
+    rates = {}
+    for workers in (1, 2):
+        procs = [subprocess.Popen([sys.executable, __file__, "--worker", f"{name},{k}," + "+".join(orders[w::workers])],
+                                  env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                 for w in range(workers)]
+        for p in procs:  # meshes built: start the solves together
+            assert p.stdout.readline().strip() == "ready"
+        for p in procs:
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        each = [json.loads(p.communicate()[0].strip().splitlines()[-1])["seconds"] for p in procs]
+        rates[workers] = len(orders) / max(each)
+        print(f"{name} k={k}: {workers} worker(s), {len(orders)} meshes in {max(each):.2f} s "
+              f"(each worker: {', '.join(f'{t:.2f}' for t in each)} s): {rates[workers]:.3f} meshes/s", flush=True)
+    print(f"throughput 2 workers / 1 worker: {rates[2] / rates[1]:.2f}x", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", nargs="+", choices=[s for s in SIZES if s != "quick"],
-                    default=["9k", "tosca20k", "40k", "100k"])
-    ap.add_argument("--repeat", type=int, default=None, help="runs per solver (default 3, 1 for 100k)")
+                    default=["9k", "ico10k", "tosca20k", "40k", "ico41k", "100k"])
+    ap.add_argument("--orders", nargs="+", choices=ORDERS, default=list(ORDERS))
+    ap.add_argument("--repeat", type=int, default=None,
+                    help="runs per solver (default 3 for 9k and ico10k, else 1)")
     ap.add_argument("-k", type=int, default=300)
     ap.add_argument("--ref-100k", action="store_true", help="also time the reference at 100k (minutes)")
     ap.add_argument("--quick", action="store_true", help="one ~1.4k-vertex mesh, k=100, one repeat")
     ap.add_argument("--backend", choices=["auto", "superlu"], default="auto",
                     help="fast solver's factorisation: auto (CHOLMOD when scikit-sparse imports) or superlu")
+    ap.add_argument("--throughput", action="store_true", help="1 vs 2 concurrent workers, fast solver only")
     ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
-        name, k, repeat, with_ref, backend = a.child.split(",")
-        print(json.dumps(child(name, int(k), int(repeat), with_ref == "1", backend)))
+        name, order, k, repeat, with_ref, backend = a.child.split(",")
+        print(json.dumps(child(name, order, int(k), int(repeat), with_ref == "1", backend)))
+        return
+    if a.worker:
+        name, k, orders = a.worker.split(",")
+        worker(name, orders.split("+"), int(k))
         return
     sizes, k = (["quick"], 100) if a.quick else (a.sizes, a.k)
     if "tosca20k" in sizes and not TOSCA.is_dir():
         sizes = [s for s in sizes if s != "tosca20k"]
     env = {**os.environ, **SINGLE, "PYTHONPATH": str(ROOT)}
-    cols = ["size", "n", "backend", "t_ref", "t_fast", "ratio", "max_rel_err", "res_fast", "res_ref", "rss_fast_MiB",
-            "rss_after_ref_MiB"]
+    if a.throughput:
+        for name in sizes:
+            throughput(name, k, env)
+        return
+    cols = ["size", "order", "n", "backend", "t_ref", "t_fast", "ratio", "max_rel_err", "res_fast", "res_ref",
+            "rss_fast_MiB", "rss_after_ref_MiB"]
     print(" ".join(f"{c:>13}" for c in cols), flush=True)
     for name in sizes:
-        repeat = a.repeat or (1 if name in ("100k", "quick") else 3)
         with_ref = name != "100k" or a.ref_100k
-        out = subprocess.run([sys.executable, __file__, "--child", f"{name},{k},{repeat},{int(with_ref)},{a.backend}"],
-                             env=env, capture_output=True, text=True)
-        if out.returncode:
-            print(f"{name}: child failed\n{out.stderr}", flush=True)
-            continue
-        row = json.loads(out.stdout.strip().splitlines()[-1])
-        if "t_ref" in row:
-            row["ratio"] = row["t_ref"] / row["t_fast"]
-        print(" ".join(_fmt(row.get(c)) for c in cols), flush=True)
+        repeat = a.repeat or (3 if name in ("9k", "ico10k") else 1)
+        for order in a.orders:
+            out = subprocess.run([sys.executable, __file__, "--child",
+                                  f"{name},{order},{k},{repeat},{int(with_ref)},{a.backend}"],
+                                 env=env, capture_output=True, text=True)
+            if out.returncode:
+                print(f"{name} {order}: child failed\n{out.stderr}", flush=True)
+                continue
+            row = json.loads(out.stdout.strip().splitlines()[-1])
+            if "t_ref" in row:
+                row["ratio"] = row["t_ref"] / row["t_fast"]
+            print(" ".join(_fmt(row.get(c)) for c in cols), flush=True)
 
 
 def _fmt(v) -> str:

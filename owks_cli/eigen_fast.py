@@ -1,4 +1,4 @@
-"""Fast certified solver for the k smallest pairs of ``L phi = lambda M phi`` (SPEC section 2).
+"""Fast certified solver for the k smallest pairs of ``L phi = lambda M phi`` (docs/method.md §3).
 
 Method: block Lanczos with full reorthogonalisation on the shift-inverted operator
 ``S = M^{1/2} (L - sigma M)^{-1} M^{1/2}`` (symmetric, so Euclidean BLAS-3 Gram-Schmidt suffices), using one
@@ -8,9 +8,11 @@ converges in a smaller basis than the reference's shift near 0, where lambda_k's
 theta ~ 0. All Ritz vectors then get one block inverse-iteration step with a second, positive-definite
 factor near 0 (it removes the high-frequency solve errors that dominate the residual of pairs far from
 sigma, at n = 1e5 nearly all of them), followed by a Rayleigh-Ritz on the pencil; a third factorisation
-at the cut certifies completeness. Spectrum slicing (two shifts, two half-size bases) was measured and
-rejected: each slice needed a basis of ~3x its pairs instead of ~1.9x (9.6k vertices, k = 300: 1000 basis
-vectors in all instead of 592, Lanczos 2.4 s instead of 1.6 s).
+at the cut certifies completeness. Should some pairs still miss the residual bound, a Rayleigh-Ritz on the
+basis enlarged by their inverse-iteration corrections refines them before the certification. Spectrum
+slicing (two shifts, two half-size bases) was measured and rejected: each slice needed a basis of ~3x its
+pairs instead of ~1.9x (9.6k vertices, k = 300: 1000 basis vectors in all instead of 592, Lanczos 2.4 s
+instead of 1.6 s).
 
 Certification (the result is returned only if all of these hold, otherwise NumericalError):
 
@@ -30,7 +32,10 @@ Certification (the result is returned only if all of these hold, otherwise Numer
 Factorisations (:data:`BACKEND`): CHOLMOD's simplicial LDL^T from scikit-sparse when it is importable, else
 SuperLU; both pivot only on the diagonal, which the inertia counts need. At n = 1e5, k = 300, on one core,
 CHOLMOD's solves take ~5.6 ms per column against SuperLU's ~8.4 ms (the factorisations take ~0.7 s either
-way): the whole solve takes ~15.9 s instead of ~19.3 s.
+way): the whole solve takes ~15.9 s instead of ~19.3 s. For SuperLU the problem is first permuted, once,
+into a nested-dissection order computed here (:func:`_nested_dissection`), which all three factors keep:
+SuperLU's own orderings are slow or fill-heavy on some vertex orders, and a symmetric permutation changes
+neither the eigenvalues nor the inertia.
 
 A block method finds at most ``BLOCK`` copies of an exactly multiple eigenvalue; a larger multiplicity
 makes check 1 or 2 fail (NumericalError) rather than silently drop a pair.
@@ -42,6 +47,7 @@ import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+from scipy.sparse import csgraph
 
 from .errors import NumericalError, ParameterError, check_array
 
@@ -61,13 +67,17 @@ KRYLOV_TOL = 1e-10
 #: First convergence check at this many basis vectors per wanted pair, later ones at most 1 / CHECK_EVERY apart.
 CHECK_START = 1.6
 CHECK_EVERY = 10
-#: Acceptance of the final pairs (SPEC's residual, see module docstring).
+#: Acceptance of the final pairs (the residual of docs/method.md §3, see module docstring).
 RESIDUAL_TOL = 1e-9
 ORTHO_TOL = 1e-11
 #: A cut tau needs a relative gap of at least this between the Ritz values on either side.
 MIN_GAP = 1e-6
 #: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
 SHIFT_FRACTION = 0.6
+#: Nested dissection stops at parts of at most this many vertices. Smaller leaves cut a little fill but cost
+#: more graph searches (41k-vertex sphere: 3.8M, 4.0M, 4.3M, 4.6M entries in L + U and 0.78, 0.43, 0.26,
+#: 0.20 s at 16, 32, 64, 128), and the solves do not follow the fill closely at that scale.
+ND_LEAF = 64
 #: Shift of the refinement factor, in units of -4 pi / area (Weyl's lambda_1): close to 0 for the null space,
 #: far enough for a well-conditioned positive-definite factor.
 REFINE_SHIFT = 0.05
@@ -100,32 +110,60 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
         When the pairs cannot be certified (the caller may fall back to the reference solver).
     """
     L, mass, k = _validated(L, mass, k)
-    n = L.shape[0]
-    if 3 * k + 2 * BLOCK >= n:
+    if 3 * k + 2 * BLOCK >= L.shape[0]:
         return _dense(L, mass, k)
+    if BACKEND == "cholmod":  # CHOLMOD orders each factor itself (AMD), whatever the vertex order
+        return _certified_pairs(L, mass, k, seed)
+    # SuperLU's orderings depend on the vertex order (MMD_AT_PLUS_A: 41 s per factor on a 41k-vertex
+    # loop-subdivided sphere in subdivision order, 0.8 s after a random permutation), so the problem is
+    # permuted once into an order of owks's own; the factors keep it (permc_spec NATURAL).
+    order = _nested_dissection(L)
+    evals, Phi = _certified_pairs(L[order][:, order].tocsc(), mass[order], k, seed)
+    evecs = np.empty_like(Phi)
+    evecs[order] = Phi
+    return evals, evecs
+
+
+def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`fast_solver` on validated arguments, in the vertex order the factors get (see :func:`_factor`)."""
+    n = L.shape[0]
     d = np.sqrt(mass)
     sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
     solve, below_sigma = _factor(L, mass, sigma, "shift")
     Y, theta = _lanczos(lambda Xt: np.ascontiguousarray((d[:, None] * solve(d[:, None] * Xt.T)).T),
                         n, k, sigma, below_sigma, seed)
     # The Ritz vectors span the wanted subspace, but pairs far from sigma (small |theta|) carry solve errors
-    # in high frequencies, which L amplifies in the residual (the SPEC residual, floor 1, is strictest for
+    # in high frequencies, which L amplifies in the residual (docs/method.md §3's, floor 1, is strictest for
     # lambda ~ 0). One step of block inverse iteration with a positive-definite factor near 0 damps each
     # high frequency lambda_j by |lambda - s| / lambda_j; Rayleigh-Ritz on the pencil then separates the pairs.
     solve0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement")
-    rhs = d[:, None] * Y  # M (Y / d), column-major like Y: contiguous column blocks
-    # Column blocks: SuperLU's multi-right-hand-side solve slows down per column beyond a few. X row-major
-    # although CHOLMOD returns column-major blocks: scipy's L @ X is ~10x slower on those at n = 1e5.
-    X = np.empty(Y.shape)
-    for i in range(0, X.shape[1], BLOCK):
-        X[:, i:i + BLOCK] = solve0(rhs[:, i:i + BLOCK])
-    del rhs, Y
+    X = _block_solve(solve0, d[:, None] * Y)  # M (Y / d): column-major like Y, contiguous column blocks
+    del Y
     evals, Phi, LPhi = _rayleigh_ritz(L, mass, X)
     del X
     residual, rnorm = _residuals(mass, evals, Phi, LPhi)
+    miss = np.flatnonzero(residual > RESIDUAL_TOL)
+    if len(miss):
+        # On some real meshes pairs miss the bound by up to 20x (2 of 100 FAUST meshes, 1 of 154 others;
+        # 179 pairs of TOSCA's 8_gorilla_03 by up to 7x): their errors lie in frequencies one step barely
+        # damps. This costs a fraction of the reference the caller would fall back to.
+        evals, Phi, LPhi = _expanded_rayleigh_ritz(L, mass, solve0, evals, Phi, LPhi, miss)
+        residual, rnorm = _residuals(mass, evals, Phi, LPhi)
     count, tau = _cut(evals, k)
     _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], rnorm[:count], tau)
     return evals[:k], np.ascontiguousarray(Phi[:, :k])
+
+
+def _block_solve(solve, R: np.ndarray) -> np.ndarray:
+    """``solve`` applied to R by blocks of BLOCK columns.
+
+    SuperLU's multi-right-hand-side solve slows down per column beyond a few. The result is row-major
+    although CHOLMOD returns column-major blocks: scipy's ``L @ X`` is ~10x slower on those at n = 1e5.
+    """
+    X = np.empty(R.shape)
+    for i in range(0, R.shape[1], BLOCK):
+        X[:, i:i + BLOCK] = solve(R[:, i:i + BLOCK])
+    return X
 
 
 def _sym(A: np.ndarray) -> np.ndarray:
@@ -140,8 +178,33 @@ def _rayleigh_ritz(L: sp.csc_matrix, mass: np.ndarray, B: np.ndarray):
     return evals, B, L @ B
 
 
+def _expanded_rayleigh_ritz(L, mass, solve0, evals, Phi, LPhi, miss):
+    """The len(evals) lowest Ritz pairs on span(Phi) enlarged by the corrections ``solve0(r_i)``, i in ``miss``.
+
+    ``r_i = L phi_i - lambda_i M phi_i``; span(phi_i, solve0(r_i)) = span(phi_i, solve0(M phi_i)), so the
+    enlarged space holds another inverse-iteration step of those pairs, and Rayleigh-Ritz picks the best
+    combination (TOSCA's 8_gorilla_03, k = 300: residual 7.0e-9 -> 2.5e-10; a step replacing each phi_i by
+    ``solve0(M phi_i)`` only reaches 8.7e-10, three of them 2.7e-10).
+
+    Returns
+    -------
+    evals, Phi, LPhi : as :func:`_rayleigh_ritz`, len(evals) pairs
+    """
+    d = np.sqrt(mass)
+    W = _block_solve(solve0, LPhi[:, miss] - mass[:, None] * Phi[:, miss] * evals[miss])
+    for _ in range(2):  # M-orthogonal to Phi: classical Gram-Schmidt, twice is enough
+        W -= Phi @ (Phi.T @ (mass[:, None] * W))
+    # An M-orthonormal basis of what W adds, without directions it (nearly) lacks: a well-conditioned pencil.
+    U, s, _ = la.svd(d[:, None] * W, full_matrices=False)
+    W = U[:, s > 1e-8 * s[0]] / d[:, None]
+    p = len(evals)
+    evals, Phi, LPhi = _rayleigh_ritz(L, mass, np.hstack([Phi, W]))
+    return evals[:p], Phi[:, :p], LPhi[:, :p]
+
+
 def _residuals(mass, evals, Phi, LPhi) -> tuple[np.ndarray, np.ndarray]:
-    """Per pair, with r = L phi - lambda M phi: SPEC's ``||r|| / (max(|lambda|, 1) ||M phi||)``, ``||M^{-1/2} r||``."""
+    """Per pair, with r = L phi - lambda M phi: ``||r|| / (max(|lambda|, 1) ||M phi||)`` (docs/method.md §3)
+    and ``||M^{-1/2} r||``."""
     # In place and with einsum: at n = 1e5 the temporaries of the plain expression cost a second per call.
     R = Phi * evals
     R *= mass[:, None]
@@ -176,10 +239,12 @@ def _dense(L: sp.csc_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.n
 def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
     """Solver for ``L - shift M`` from a sparse factor without off-diagonal pivots, and its count of negative pivots.
 
-    Both backends factor ``P A P^T`` with a symmetric fill-reducing ordering and only diagonal pivots, so by
-    Sylvester's law the signs of the pivots are the inertia of A. CHOLMOD's simplicial ``L D L^T`` never
-    pivots (a zero pivot is an error). SuperLU with ``diag_pivot_thresh=0`` computes ``L_u U``,
-    ``U = D L_u^T``; if it had to pivot off the diagonal (an exactly zero pivot) we refuse to certify.
+    Both backends factor ``P A P^T`` with a symmetric ordering and only diagonal pivots, so by Sylvester's law
+    the signs of the pivots are the inertia of A. CHOLMOD's simplicial ``L D L^T`` never pivots (a zero pivot
+    is an error) and chooses P (AMD). SuperLU takes A's own order (P is the postorder of its elimination
+    tree; :func:`fast_solver` has permuted the problem into a fill-reducing order) and, with
+    ``diag_pivot_thresh=0``, computes ``L_u U``, ``U = D L_u^T``; if it had to pivot off the diagonal (an
+    exactly zero pivot) we refuse to certify.
 
     Returns
     -------
@@ -198,12 +263,88 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
             raise NumericalError(f"{failed} has a zero or non-finite pivot")
         return f, int(np.count_nonzero(D < 0))
     try:
-        lu = sla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        lu = sla.splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     except RuntimeError as exc:  # exactly singular
         raise NumericalError(f"{failed} failed: {exc}") from exc
     if not np.array_equal(lu.perm_r, lu.perm_c):
         raise NumericalError(f"{failed} needed pivoting")
     return lu.solve, int(np.count_nonzero(lu.U.diagonal() < 0))
+
+
+def _nested_dissection(L: sp.csc_matrix) -> np.ndarray:
+    """A fill-reducing symmetric ordering of the graph of L: George's nested dissection by level structures.
+
+    Each part is split by the middle level of a breadth-first level structure rooted at a pseudo-peripheral
+    vertex (George-Liu), keeping of that level only the vertices adjacent to the next one; the separator is
+    numbered after both halves. Parts of at most ND_LEAF vertices are leaves, kept in their parent's level
+    order. On loop-subdivided icospheres of 2.5k-41k vertices, in subdivision, sorted and random vertex
+    orders, SuperLU's factor in this order has 0.8-1.1x the fill it gets with MMD_AT_PLUS_A (and the same
+    fill in every vertex order); the ordering takes O(m log n) time, 0.26 s at 41k vertices.
+
+    Parameters
+    ----------
+    L : (n, n) sparse matrix with a symmetric pattern
+
+    Returns
+    -------
+    order : (n,) int array, a permutation: new position i holds old vertex ``order[i]``
+    """
+    G = sp.csr_matrix((np.ones(L.nnz), L.indices, L.indptr), shape=L.shape)  # the pattern; symmetric
+    parts, backwards = [np.arange(L.shape[0])], []
+    # Depth first, each part's vertices collected backwards: separator, then the upper half, then the lower.
+    while parts:
+        idx = parts.pop()
+        if len(idx) <= ND_LEAF:
+            backwards.append(idx[::-1])
+            continue
+        H = G[idx][:, idx]
+        level = _pseudo_peripheral_levels(H)
+        if level.min() < 0:  # not connected: the reached component, and the rest
+            parts += [idx[level < 0], idx[level >= 0]]
+            continue
+        last = int(level.max())
+        if last < 2:  # (nearly) complete: nothing to dissect
+            backwards.append(idx[::-1])
+            continue
+        mid = int(np.clip(np.searchsorted(np.cumsum(np.bincount(level)), 0.5 * len(idx)), 1, last - 1))
+        rows = np.repeat(np.arange(len(idx)), np.diff(H.indptr))
+        sep = np.zeros(len(idx), bool)
+        sep[rows[(level[rows] == mid) & (level[H.indices] == mid + 1)]] = True
+        backwards.append(idx[sep][::-1])
+        # By level: the leaves end up in a banded order, whatever the vertex order was.
+        by_level = np.argsort(level, kind="stable")
+        idx, level, sep = idx[by_level], level[by_level], sep[by_level]
+        parts += [idx[(level < mid) | ((level == mid) & ~sep)], idx[level > mid]]
+    return np.concatenate(backwards)[::-1]
+
+
+def _pseudo_peripheral_levels(H: sp.csr_matrix) -> np.ndarray:
+    """Breadth-first levels from a pseudo-peripheral vertex (George-Liu search), -1 where H is not connected to it."""
+    degree = np.diff(H.indptr)
+    level = _levels(H, int(np.argmin(degree)))
+    while level.min() >= 0:
+        far = np.flatnonzero(level == level.max())
+        candidate = _levels(H, int(far[np.argmin(degree[far])]))
+        if candidate.max() <= level.max():
+            break
+        level = candidate
+    return level
+
+
+def _levels(H: sp.csr_matrix, root: int) -> np.ndarray:
+    """Breadth-first distances from ``root`` in H (-1: unreached)."""
+    order, pred = csgraph.breadth_first_order(H, root, directed=True, return_predecessors=True)
+    # Depth in the breadth-first tree by pointer jumping on the positions in the order: log2(depth) passes.
+    position = np.empty(H.shape[0], np.int64)
+    position[order] = np.arange(len(order))
+    up = np.r_[0, position[pred[order[1:]]]]
+    depth = np.r_[0, np.ones(len(order) - 1, np.int64)]
+    while up.any():
+        depth += depth[up]
+        up = up[up]
+    level = np.full(H.shape[0], -1)
+    level[order] = depth
+    return level
 
 
 def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

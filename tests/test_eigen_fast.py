@@ -1,4 +1,4 @@
-"""owks_cli.eigen_fast: accuracy against independent solvers, sphere structure, certification failures."""
+"""owks_cli.eigen_fast: accuracy against independent solvers, sphere structure, vertex orders, certification."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import scipy.linalg as la
 import scipy.sparse as sp
-from conftest import icosphere
+import scipy.sparse.linalg as sla
+from conftest import TOSCA, icosphere, needs_tosca
 from threadpoolctl import threadpool_limits
 
 import owks_cli.eigen_fast as ef
@@ -34,6 +35,28 @@ def _dense_evals(L, mass, k):
 
 def _rel(a, b):
     return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1.0)))
+
+
+def _bumped(V):
+    """Radial bumps: the icosahedral symmetry broken, so the eigenvalues are simple, as on real meshes."""
+    V = V / np.linalg.norm(V, axis=1, keepdims=True)
+    x, y, z = V.T
+    return V * (1 + 0.08 * np.sin(5 * x) * np.cos(4 * y) + 0.05 * np.sin(7 * z + 1.0))[:, None]
+
+
+def _reordered(V, F, order):
+    """The same mesh with new vertex i = old vertex ``order[i]``."""
+    new = np.empty_like(order)
+    new[order] = np.arange(len(order))
+    return V[order], new[F]
+
+
+#: icosphere()'s own order (loop subdivision's, on which SuperLU's MMD ordering is slowest) and two others.
+VERTEX_ORDERS = {
+    "subdivision": lambda V: np.arange(len(V)),
+    "sorted-x": lambda V: np.argsort(V[:, 0], kind="stable"),
+    "random": lambda V: np.random.default_rng(5).permutation(len(V)),
+}
 
 
 @pytest.fixture(scope="module")
@@ -211,3 +234,91 @@ def test_arguments_are_validated(op3):
         ef.fast_solver(L, -mass, 10)
     with pytest.raises(ParameterError, match="L"):
         ef.fast_solver(L.toarray(), mass, 10)
+
+
+@pytest.mark.parametrize("name", ["sorted-x", "random"])
+def test_vertex_order_permutes_the_eigenvectors_and_nothing_else(sphere4, name):
+    V, F = sphere4
+    V = _bumped(V)
+    L, mass = _operator(V, F)
+    order = VERTEX_ORDERS[name](V)
+    evals, evecs = ef.fast_solver(L, mass, 100)
+    evals_p, evecs_p = ef.fast_solver(*_operator(*_reordered(V, F, order)), 100)
+    assert _rel(evals_p, evals) <= 1e-9
+    back = np.empty_like(evecs_p)
+    back[order] = evecs_p
+    # Each eigenvector of an isolated eigenvalue is the same up to sign (error <~ residual / gap).
+    overlap = np.abs(np.einsum("ij,ij,i->j", evecs, back, mass))
+    gap = np.minimum(np.diff(evals, prepend=-np.inf), np.diff(evals, append=np.inf)) / np.maximum(evals, 1.0)
+    isolated = gap > 1e-3
+    assert isolated.sum() >= 50
+    assert np.all(np.abs(overlap[isolated] - 1) <= 1e-8)
+    assert quality(L, mass, evals, back)[0] <= 1e-9
+
+
+@pytest.mark.parametrize("name", VERTEX_ORDERS)
+def test_nested_dissection_fills_like_mmd_in_every_vertex_order(sphere4, name):
+    """The ordering is a permutation; SuperLU's factor in it has about the fill MMD_AT_PLUS_A gets."""
+    V, F = sphere4
+    L, mass = _operator(*_reordered(V, F, VERTEX_ORDERS[name](V)))
+    order = ef._nested_dissection(L)
+    assert np.array_equal(np.sort(order), np.arange(L.shape[0]))
+    A = (L - 100.0 * sp.diags(mass)).tocsc()
+
+    def fill(A, permc_spec):
+        lu = sla.splu(A, permc_spec=permc_spec, diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        return lu.L.nnz + lu.U.nnz
+
+    assert fill(A[order][:, order].tocsc(), "NATURAL") <= 1.15 * fill(A, "MMD_AT_PLUS_A")
+
+
+def _count_expansions(monkeypatch):
+    calls = []
+    expand = ef._expanded_rayleigh_ritz
+
+    def spy(*args):
+        calls.append(len(args[-1]))
+        return expand(*args)
+
+    monkeypatch.setattr(ef, "_expanded_rayleigh_ritz", spy)
+    return calls
+
+
+def test_pairs_missing_the_residual_bound_are_refined_not_rejected(sphere3, monkeypatch):
+    """A refinement factor far below 0 damps less, leaving pairs 3x outside the bound, as on real meshes.
+
+    Pairs then miss from REFINE_SHIFT ~100 on, and the expansion brings them inside up to ~5000.
+    """
+    V, F = sphere3
+    L, mass = _operator(_bumped(V), F)
+    monkeypatch.setattr(ef, "REFINE_SHIFT", 1000.0)
+
+    def no_expansion(L, mass, solve0, evals, Phi, LPhi, miss):
+        return evals, Phi, LPhi
+
+    with monkeypatch.context() as m:  # the case is forced: without the expansion the pairs are rejected
+        m.setattr(ef, "_expanded_rayleigh_ritz", no_expansion)
+        with pytest.raises(NumericalError, match="residual"):
+            ef.fast_solver(L, mass, 100)
+    calls = _count_expansions(monkeypatch)
+    evals, evecs = ef.fast_solver(L, mass, 100)
+    assert len(calls) == 1 and calls[0] > 0
+    assert _rel(evals, _dense_evals(L, mass, 100)) <= 1e-9
+    residual, ortho = quality(L, mass, evals, evecs)
+    assert residual <= 1e-9 and ortho <= 1e-10
+
+
+@pytest.mark.slow
+@needs_tosca
+def test_the_tosca_mesh_that_misses_the_residual_bound_is_certified(monkeypatch):
+    """Without the expansion, the one of TOSCA's 81 meshes with pairs outside the bound (7.0e-9) falls back."""
+    import igl
+
+    V, F = igl.read_triangle_mesh(str(TOSCA / "8_gorilla_03.off"))
+    L, mass = _operator(np.asarray(V, float), np.asarray(F, np.int64))
+    calls = _count_expansions(monkeypatch)
+    evals, evecs = ef.fast_solver(L, mass, 300)
+    assert len(calls) == 1 and calls[0] > 0
+    residual, ortho = quality(L, mass, evals, evecs)
+    assert residual <= 1e-9 and ortho <= 1e-10
+    assert _rel(evals, np.sort(reference_solver(L, mass, 300)[0])) <= 1e-9
