@@ -238,6 +238,7 @@ def test_arguments_are_validated(op3):
 
 @pytest.mark.parametrize("name", ["sorted-x", "random"])
 def test_vertex_order_permutes_the_eigenvectors_and_nothing_else(sphere4, name):
+    """Same certified eigenvalues; the eigenvectors, put back in the first order, are the same ones."""
     V, F = sphere4
     V = _bumped(V)
     L, mass = _operator(V, F)
