@@ -25,15 +25,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 TOSCA = ROOT.parent / "shared" / "data" / "tosca_5k"
 
-from owks_cli.eigen import eigenpairs  # noqa: E402
-from owks_cli.fitness import ClassFitness, ShapeBasis  # noqa: E402
-from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
-from owks_cli.mesh_io import read_mesh  # noqa: E402
-from owks_cli.mpso import MPSOParams, mpso_runs  # noqa: E402
-from owks_cli.stages.describe import describe_params, signatures  # noqa: E402
 from owks_cli.config import DEFAULTS  # noqa: E402
-from owks_cli.validate import clean_mesh  # noqa: E402
-from owks_cli.wks import wks  # noqa: E402
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
+from owks_cli.core.mesh.validate import clean_mesh  # noqa: E402
+from owks_cli.core.optimise.fitness import ClassFitness, ShapeBasis  # noqa: E402
+from owks_cli.core.optimise.mpso import MPSOParams, mpso_runs  # noqa: E402
+from owks_cli.core.signatures.wks import wks  # noqa: E402
+from owks_cli.core.spectral.eigen import eigenpairs  # noqa: E402
+from owks_cli.io.mesh_io import read_mesh  # noqa: E402
+from owks_cli.stages.describe import describe_params, signatures  # noqa: E402
 
 
 def median_time(fn, repeat: int) -> float:

@@ -1,4 +1,4 @@
-"""Benchmark: reference ARPACK solver vs owks_cli.eigen_fast.fast_solver on one core, in several vertex orders.
+"""Benchmark: reference ARPACK solver vs owks_cli.core.spectral.eigen_fast.fast_solver on one core, in several vertex orders.
 
 Each mesh and vertex order runs in its own subprocess (BLAS limited to one thread by environment and
 threadpoolctl), fast solver first, then the reference, in the same process. Vertex orders: ``subdivision``
@@ -112,7 +112,7 @@ def mesh(name: str, order: str) -> tuple[np.ndarray, np.ndarray]:
 
 def operator(name: str, order: str):
     """Cotangent Laplacian and lumped mass of the unit-area mesh."""
-    from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
+    from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 
     V, F = mesh(name, order)
     V, _, _ = normalize_unit_area(V, F)
@@ -123,8 +123,8 @@ def child(name: str, order: str, k: int, repeat: int, with_ref: bool, backend: s
     """Run in the subprocess: build the mesh, time both solvers, return the row as a dict."""
     from threadpoolctl import threadpool_limits
 
-    from owks_cli.eigen import canonicalize, quality, reference_solver
-    import owks_cli.eigen_fast as ef
+    from owks_cli.core.spectral.eigen import canonicalize, quality, reference_solver
+    import owks_cli.core.spectral.eigen_fast as ef
 
     L, mass = operator(name, order)
     if backend != "auto":
@@ -158,7 +158,7 @@ def worker(name: str, orders: list[str], k: int) -> None:
     """Run in a throughput subprocess: build the meshes, say "ready", wait for a line, solve, print the time."""
     from threadpoolctl import threadpool_limits
 
-    import owks_cli.eigen_fast as ef
+    import owks_cli.core.spectral.eigen_fast as ef
 
     problems = [operator(name, order) for order in orders]
     print("ready", flush=True)

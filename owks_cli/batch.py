@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 from typing import Iterable
 
-from .stages.common import Outcome
+from owks_cli.stages.common import Outcome
 
 
 STAGE_ORDER = ("laplacian", "eigen", "describe", "optimize", "retrieve", "evaluate")

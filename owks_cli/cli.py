@@ -9,11 +9,11 @@ from typing import List, Optional
 import typer
 from tqdm import tqdm
 
-from . import pipeline
-from .batch import Summary
-from .config import load_config
-from .errors import OwksError
-from .exports import export_keypoints, query_lists
+from owks_cli import pipeline
+from owks_cli.batch import Summary
+from owks_cli.config import load_config
+from owks_cli.errors import OwksError
+from owks_cli.io.exports import export_keypoints, query_lists
 
 app = typer.Typer(
     add_completion=False,
@@ -36,7 +36,7 @@ PathsArg = typer.Argument(..., metavar="PATH", help="Mesh files (OFF/OBJ/PLY/STL
 
 def _version(value: bool) -> None:
     if value:
-        from . import __version__
+        from owks_cli import __version__
 
         typer.echo(f"owks {__version__}")
         raise typer.Exit(0)
@@ -121,8 +121,8 @@ def describe(
     """
     import math
 
-    from .errors import ConfigError
-    from .stages.optimize import read_result
+    from owks_cli.errors import ConfigError
+    from owks_cli.stages.optimize import read_result
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs)
     if alpha is not None and alpha_from is not None:
@@ -155,9 +155,9 @@ def optimize(
     sets: List[str] = SetOpt,
 ) -> None:
     """Tune the WKS variance alpha with the modified particle swarm (paper section 3, docs/method.md §8)."""
-    from .atomic import write_text
-    from .errors import ConfigError
-    from .stages.optimize import GLOBAL, optimize_summary
+    from owks_cli.io.atomic import write_text
+    from owks_cli.errors import ConfigError
+    from owks_cli.stages.optimize import GLOBAL, optimize_summary
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs, **{"mpso.runs": runs})
     ds = _dataset(dataset, cfg)
@@ -191,8 +191,8 @@ def retrieve(
 
     Uses the optimize results found in WORKDIR/optimize for the OWKS protocols (paper, global, multi-alpha).
     """
-    from .stages.optimize import load_alphas
-    from .stages.retrieve import build_retrieval
+    from owks_cli.stages.optimize import load_alphas
+    from owks_cli.stages.retrieve import build_retrieval
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs, **{"retrieval.top": top})
     ds = _dataset(dataset, cfg)
@@ -218,7 +218,7 @@ def evaluate(
     sets: List[str] = SetOpt,
 ) -> None:
     """SHREC metrics (NN, FT, ST, E, DCG), PR curves, embeddings and the report, from cached artefacts."""
-    from .stages.evaluate import evaluate as run_evaluate
+    from owks_cli.stages.evaluate import evaluate as run_evaluate
 
     cfg = _config(config, sets, workdir=workdir)
     report = run_evaluate(Path(cfg["workdir"]))
@@ -258,8 +258,8 @@ def demo_data(
     seed: int = typer.Option(0, help="Seed of the poses."),
 ) -> None:
     """Generate the demo dataset: articulated watertight shapes of several classes in several poses."""
-    from .demo_data import generate_dataset
-    from .errors import ConfigError
+    from owks_cli.demo.generator import generate_dataset
+    from owks_cli.errors import ConfigError
 
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out}: exists and is not a folder; give a folder to write the demo dataset into")

@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from .errors import ConfigError
+from owks_cli.errors import ConfigError
 
 DEFAULTS: dict[str, Any] = {
     "dataset": None,

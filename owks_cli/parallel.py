@@ -9,7 +9,7 @@ from joblib import Parallel, delayed, parallel_config
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from .errors import ConfigError
+from owks_cli.errors import ConfigError
 
 
 def run_tasks(

@@ -11,17 +11,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .batch import Summary
-from .dataset import Dataset, load_dataset
-from .errors import ConfigError, OwksError
-from .mesh_io import discover
-from .parallel import run_tasks
-from .stages.common import Outcome
-from .stages.describe import STANDARD_ALPHA, describe_task
-from .stages.evaluate import evaluate
-from .stages.optimize import GLOBAL, optimize_target, target_members
-from .stages.retrieve import build_retrieval
-from .stages.spectral import spectral_task
+from owks_cli.batch import Summary
+from owks_cli.errors import ConfigError, OwksError
+from owks_cli.io.dataset import Dataset, load_dataset
+from owks_cli.io.mesh_io import discover
+from owks_cli.parallel import run_tasks
+from owks_cli.stages.common import Outcome
+from owks_cli.stages.describe import STANDARD_ALPHA, describe_task
+from owks_cli.stages.evaluate import evaluate
+from owks_cli.stages.optimize import GLOBAL, optimize_target, target_members
+from owks_cli.stages.retrieve import build_retrieval
+from owks_cli.stages.spectral import spectral_task
 
 
 def dataset_from(cfg: dict, paths: list | None = None) -> Dataset:

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from owks_cli.artefacts import artefact_key, canonical_json, make_key, read_artefact, write_artefact
 from owks_cli.errors import ArtefactError
+from owks_cli.io.artefacts import artefact_key, canonical_json, make_key, read_artefact, write_artefact
 
 
 def test_canonical_json_is_order_independent():

@@ -9,10 +9,10 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from owks_cli.demo_data import CLASSES, _round_cone_sdf, generate_dataset, generate_shape
-from owks_cli.eigen import eigenpairs
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.spectral.eigen import eigenpairs
+from owks_cli.demo.generator import CLASSES, _round_cone_sdf, generate_dataset, generate_shape
 from owks_cli.errors import ParameterError
-from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
 
 RES = 32
 POSES = (0, 1, 2)

@@ -3,9 +3,9 @@ import pytest
 import scipy.sparse as sp
 
 from conftest import icosphere, random_rotation
-from owks_cli.eigen import eigenpairs, quality
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.spectral.eigen import eigenpairs, quality
 from owks_cli.errors import NumericalError, ParameterError
-from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
 
 
 def operator(V, F):
@@ -107,7 +107,7 @@ def test_bad_arguments(sphere_pairs):
 
 
 def test_auto_uses_fast_and_falls_back_to_reference(sphere_pairs, monkeypatch):
-    from owks_cli import eigen
+    from owks_cli.core.spectral import eigen
 
     *_, L, m, res = sphere_pairs
     auto = eigenpairs(L, m, k=36, solver="auto")

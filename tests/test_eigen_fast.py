@@ -1,4 +1,4 @@
-"""owks_cli.eigen_fast: accuracy against independent solvers, sphere structure, vertex orders, certification."""
+"""owks_cli.core.spectral.eigen_fast: accuracy against independent solvers, sphere structure, vertex orders, certification."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import scipy.sparse.linalg as sla
 from conftest import TOSCA, icosphere, needs_tosca
 from threadpoolctl import threadpool_limits
 
-import owks_cli.eigen_fast as ef
-from owks_cli.eigen import quality, reference_solver
+import owks_cli.core.spectral.eigen_fast as ef
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.spectral.eigen import quality, reference_solver
 from owks_cli.errors import NumericalError, ParameterError
-from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from owks_cli.embedding import classical_mds
+from owks_cli.core.retrieval.embedding import classical_mds
 from owks_cli.errors import ParameterError
 
 

@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 
 from conftest import icosphere
-from owks_cli.eigen import eigenpairs
+from owks_cli.core.histogram import shared_range, weighted_histogram
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
+from owks_cli.core.signatures.wks import owks
+from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
-from owks_cli.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
-from owks_cli.histogram import shared_range, weighted_histogram
-from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.wks import owks
 
 
 def basis(V, F, k=40):

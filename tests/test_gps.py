@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from owks_cli.eigen import eigenpairs
+from owks_cli.core.histogram import weighted_histogram
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.signatures.gps import gps_embedding, gps_pair_distances
+from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
-from owks_cli.gps import gps_embedding, gps_pair_distances
-from owks_cli.histogram import weighted_histogram
-from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
 
 
 @pytest.fixture(scope="module")

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from conftest import icosphere, random_rotation
 
-from owks_cli.eigen import eigenpairs
+from owks_cli.core.histogram import shared_range, weighted_histogram
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.signatures.wks import owks
+from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
-from owks_cli.histogram import shared_range, weighted_histogram
-from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.wks import owks
 
 
 def owks_and_mass(V, F):
@@ -93,7 +93,7 @@ def test_shared_range_rejects():
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from owks_cli.histogram import pooled_quantile_from_tails, tail_length, top_values  # noqa: E402
+from owks_cli.core.histogram import pooled_quantile_from_tails, tail_length, top_values  # noqa: E402
 
 
 @settings(max_examples=60, deadline=None)

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from owks_cli import mesh_io
 from owks_cli.errors import MeshError
-from owks_cli.mesh_io import discover, read_mesh
+from owks_cli.io import mesh_io
+from owks_cli.io.mesh_io import discover, read_mesh
 
 TETRA_V = "0 0 0\n1 0 0\n0 1 0\n0 0 1\n"
 TETRA_F = [(0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)]

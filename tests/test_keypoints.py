@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from owks_cli.core.signatures.keypoints import local_maxima, two_ring
 from owks_cli.errors import ParameterError
-from owks_cli.keypoints import local_maxima, two_ring
 
 # A closed hexagonal fan around vertex 0 (rim 1..6), vertex 7 glued onto rim edge (1, 2), vertex 8 unused.
 FAN = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5], [0, 5, 6], [0, 6, 1], [1, 7, 2]])

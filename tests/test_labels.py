@@ -10,7 +10,7 @@ import pytest
 from conftest import TOSCA, needs_tosca
 
 from owks_cli.errors import ConfigError, ParameterError
-from owks_cli.labels import infer_labels, label_from_name, read_cla, train_test_split, write_cla
+from owks_cli.io.labels import infer_labels, label_from_name, read_cla, train_test_split, write_cla
 
 # A hand-written file in the PSB layout: blank lines, a parent class with no models, a child class.
 PSB_TEXT = """PSB 1

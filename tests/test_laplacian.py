@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from conftest import random_rotation
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, face_areas, normalize_unit_area
 from owks_cli.errors import ParameterError
-from owks_cli.laplacian import cotangent_laplacian, face_areas, normalize_unit_area
 
 
 def test_unit_area_and_centroid(sphere3):

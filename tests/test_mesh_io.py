@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from conftest import icosphere, write_off
+from owks_cli.core.mesh.validate import triangulate
 from owks_cli.errors import MeshError
-from owks_cli.mesh_io import discover, read_mesh, write_ply
-from owks_cli.validate import triangulate
+from owks_cli.io.mesh_io import discover, read_mesh, write_ply
 
 
 def test_off_roundtrip_matches_written_arrays(tmp_path, sphere3):

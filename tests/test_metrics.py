@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from owks_cli.core.retrieval.metrics import METRIC_NAMES, per_query_metrics, pr_curve, retrieval_metrics
 from owks_cli.errors import ParameterError
-from owks_cli.metrics import METRIC_NAMES, per_query_metrics, pr_curve, retrieval_metrics
 
 
 def sym(n, upper):

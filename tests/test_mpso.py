@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from owks_cli.core.optimise.mpso import MPSOParams, inertia_schedule, mpso, mpso_runs, summarize_runs
 from owks_cli.errors import NumericalError, ParameterError
-from owks_cli.mpso import MPSOParams, inertia_schedule, mpso, mpso_runs, summarize_runs
 
 
 def sphere(c):

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from owks_cli.demo_data import generate_dataset
+from owks_cli.demo.generator import generate_dataset
 
 DESCRIPTORS = {"owks", "owks-paper", "owks-global", "owks-global-discriminative", "owks-multi-alpha", "wks",
                "wks-multiscale", "hks", "hks-multiscale", "sihks", "gps"}
@@ -140,7 +140,7 @@ def test_sigkill_at_random_moments_resumes_to_the_same_metrics(tiny, tmp_path):
     r = owks("run", cfg, "--set", f"workdir={w}")
     assert r.returncode == 0, r.stderr
     assert metrics(w) == metrics(root / "work")
-    from owks_cli.artefacts import artefact_key
+    from owks_cli.io.artefacts import artefact_key
 
     for f in w.rglob("*.h5"):  # a kill mid-write may leave a hidden temporary, never a corrupt artefact
         with h5py.File(f) as h5:

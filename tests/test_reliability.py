@@ -10,8 +10,8 @@ import h5py
 import numpy as np
 import pytest
 
-from owks_cli.artefacts import artefact_key
-from owks_cli.demo_data import generate_dataset
+from owks_cli.demo.generator import generate_dataset
+from owks_cli.io.artefacts import artefact_key
 
 CMD = [sys.executable, "-c", "from owks_cli.cli import main; main()"]
 

@@ -7,8 +7,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from owks_cli.core.retrieval.distances import pairwise_distances, rank_order, ranked_list, scatter
 from owks_cli.errors import ParameterError
-from owks_cli.retrieval import pairwise_distances, rank_order, ranked_list, scatter
 
 
 def brute(X, f):

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from conftest import icosphere
+from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.errors import MeshError
-from owks_cli.validate import clean_mesh
 
 
 def tet():

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from conftest import icosphere
 
-from owks_cli.eigen import eigenpairs
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
-from owks_cli.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.wks import (
+from owks_cli.core.signatures.wks import (
     energy_grid,
     nonzero_spectrum,
     owks,

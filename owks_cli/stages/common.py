@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from ..artefacts import artefact_key, read_artefact, write_artefact
-from ..errors import ArtefactError, OwksError
-from ..safe_names import inside
+from owks_cli.errors import ArtefactError, OwksError
+from owks_cli.io.artefacts import artefact_key, read_artefact, write_artefact
+from owks_cli.io.safe_names import inside
 
 
 @dataclass

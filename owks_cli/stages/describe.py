@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefacts import make_key
-from ..fitness import ShapeBasis
-from ..gps import gps_embedding, gps_pair_distances
-from ..hks import hks, hks_times, sihks
-from ..keypoints import local_maxima
-from ..wks import wks
-from .common import Outcome, ensure, guarded, mesh_dir
-from .spectral import ensure_spectral
+from owks_cli.core.optimise.fitness import ShapeBasis
+from owks_cli.core.signatures.gps import gps_embedding, gps_pair_distances
+from owks_cli.core.signatures.hks import hks, hks_times, sihks
+from owks_cli.core.signatures.keypoints import local_maxima
+from owks_cli.core.signatures.wks import wks
+from owks_cli.io.artefacts import make_key
+from owks_cli.stages.common import Outcome, ensure, guarded, mesh_dir
+from owks_cli.stages.spectral import ensure_spectral
 
 STANDARD_ALPHA = 7.0
 

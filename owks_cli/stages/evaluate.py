@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefacts import read_artefact
-from ..atomic import write_text
-from ..embedding import classical_mds
-from ..errors import ArtefactError
-from ..metrics import pr_curve, retrieval_metrics
-from ..retrieval import pairwise_distances, scatter
-from .common import mesh_dir
-from .optimize import optimize_summary
+from owks_cli.core.retrieval.distances import pairwise_distances, scatter
+from owks_cli.core.retrieval.embedding import classical_mds
+from owks_cli.core.retrieval.metrics import pr_curve, retrieval_metrics
+from owks_cli.errors import ArtefactError
+from owks_cli.io.artefacts import read_artefact
+from owks_cli.io.atomic import write_text
+from owks_cli.stages.common import mesh_dir
+from owks_cli.stages.optimize import optimize_summary
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")
 
@@ -40,7 +40,7 @@ def _table(rows: dict[str, dict], title: str) -> str:
 
 def evaluate(workdir: Path) -> Path:
     """Write ``W/evaluation/`` from the cached artefacts; returns the report's path."""
-    from .. import figures  # matplotlib: imported only when drawing, to keep the command line quick
+    from owks_cli.io import figures  # matplotlib: imported only when drawing, to keep the command line quick
 
     workdir = Path(workdir)
     art = read_artefact(workdir / "retrieval" / "distances.h5", "retrieve", require=("ids", "labels", "D", "test"))
@@ -100,7 +100,7 @@ def evaluate(workdir: Path) -> Path:
 
 def _keypoint_figures(workdir: Path, ids: list[str], labels: np.ndarray, out: Path) -> Path | None:
     """Fig. 7c/d: MDS of the keypoints of one class's shapes by their multi-scale WKS; Fig. 7 top."""
-    from .. import figures
+    from owks_cli.io import figures
 
     cls = sorted(set(labels.tolist()))[0]
     members = [ids[i] for i in range(len(ids)) if labels[i] == cls]

@@ -14,17 +14,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefacts import artefact_key, make_key, read_artefact, write_artefact
-from ..atomic import write_text
-from ..dataset import Dataset
-from ..errors import ArtefactError, ParameterError
-from ..fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
-from ..mpso import MPSOParams, mpso, summarize_runs
-from ..parallel import run_tasks
-from ..safe_names import RESERVED, inside
-from .describe import STANDARD_ALPHA
-from .common import mesh_dir
-from .spectral import load_eigen
+from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
+from owks_cli.core.optimise.mpso import MPSOParams, mpso, summarize_runs
+from owks_cli.errors import ArtefactError, ParameterError
+from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
+from owks_cli.io.atomic import write_text
+from owks_cli.io.dataset import Dataset
+from owks_cli.io.safe_names import RESERVED, inside
+from owks_cli.parallel import run_tasks
+from owks_cli.stages.common import mesh_dir
+from owks_cli.stages.describe import STANDARD_ALPHA
+from owks_cli.stages.spectral import load_eigen
 
 GLOBAL = RESERVED
 
@@ -234,7 +234,7 @@ def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
     Only verified results of ``targets`` are shown (a missing or inconsistent one is named below the
     table). Returns the Markdown ("" when no target is given); image links are relative to ``out``.
     """
-    from .. import figures
+    from owks_cli.io import figures
 
     rows = ["## MPSO (like the paper's Table 3)", "",
             "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | best run: alpha, "

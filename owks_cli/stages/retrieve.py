@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..artefacts import artefact_key, make_key, read_artefact, write_artefact
-from ..dataset import Dataset
-from ..fitness import ShapeBasis
-from ..histogram import shared_ranges, weighted_histograms
-from ..retrieval import pairwise_distances
-from .common import mesh_dir
-from .spectral import load_eigen
+from owks_cli.core.histogram import shared_ranges, weighted_histograms
+from owks_cli.core.optimise.fitness import ShapeBasis
+from owks_cli.core.retrieval.distances import pairwise_distances
+from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
+from owks_cli.io.dataset import Dataset
+from owks_cli.stages.common import mesh_dir
+from owks_cli.stages.spectral import load_eigen
 
 #: Values per shape and column pooled to find the shared bin range (a deterministic stride sample).
 RANGE_SAMPLE = 4096

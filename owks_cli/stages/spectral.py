@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefacts import make_key, read_artefact
-from ..errors import ArtefactError
-from ..eigen import eigenpairs
-from ..laplacian import cotangent_laplacian, normalize_unit_area
-from ..mesh_io import read_mesh, read_regular
-from ..validate import clean_mesh
-from .common import Outcome, ensure, guarded, mesh_dir
+from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.mesh.validate import clean_mesh
+from owks_cli.core.spectral.eigen import eigenpairs
+from owks_cli.errors import ArtefactError
+from owks_cli.io.artefacts import make_key, read_artefact
+from owks_cli.io.mesh_io import read_mesh, read_regular
+from owks_cli.stages.common import Outcome, ensure, guarded, mesh_dir
 
 
 

@@ -18,10 +18,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, shortest_path
 
-from .atomic import write_text
-from .errors import MeshError, NumericalError, ParameterError, check_int
-from .labels import write_cla
-from .laplacian import face_areas
+from owks_cli.core.mesh.laplacian import face_areas
+from owks_cli.errors import MeshError, NumericalError, ParameterError, check_int
+from owks_cli.io.atomic import write_text
+from owks_cli.io.labels import write_cla
 
 CLASSES: tuple[str, ...] = ("biped", "quadruped", "centaur", "star", "snake", "hand")
 
@@ -428,7 +428,7 @@ def generate_dataset(
 
     write_cla(out / "demo.cla", {f"{c}{p}": c for c in classes for p in range(poses)})
     readme = [
-        "owks demo dataset, written by owks_cli.demo_data.generate_dataset",
+        "owks demo dataset, written by owks_cli.demo.generator.generate_dataset",
         "Articulated shapes: smooth unions of round cones posed by forward kinematics, meshed by marching cubes;",
         "poses of a class are near-isometric and meshed independently. Pose 0 is the rest pose.",
         f"classes: {' '.join(classes)}",

@@ -21,8 +21,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .atomic import write_text
-from .errors import ConfigError, ParameterError
+from owks_cli.errors import ConfigError, ParameterError
+from owks_cli.io.atomic import write_text
 
 _NAME_RULE = re.compile(r"[^A-Za-z]*([A-Za-z]+)")
 _TRAILING_INT = re.compile(r"[A-Za-z_\-]*(\d+)")

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import NumericalError, ParameterError, check_array, check_int
-from .wks import nonzero_spectrum
+from owks_cli.core.signatures.wks import nonzero_spectrum
+from owks_cli.errors import NumericalError, ParameterError, check_array, check_int
 
 LN10 = float(np.log(10.0))
 

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError
-from .labels import infer_labels, read_cla, train_test_split
-from .mesh_io import discover
-from .safe_names import check_class_name, check_mesh_id
+from owks_cli.errors import ConfigError
+from owks_cli.io.labels import infer_labels, read_cla, train_test_split
+from owks_cli.io.mesh_io import discover
+from owks_cli.io.safe_names import check_class_name, check_mesh_id
 
 
 @dataclass(frozen=True)

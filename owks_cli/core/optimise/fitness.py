@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ParameterError
-from .histogram import pooled_quantile_from_tails, shared_ranges, tail_length, top_values, weighted_histograms
-from .wks import energy_grid, spectral_basis, wks_at_energy_batch
+from owks_cli.core.histogram import pooled_quantile_from_tails, shared_ranges, tail_length, top_values, weighted_histograms
+from owks_cli.core.signatures.wks import energy_grid, spectral_basis, wks_at_energy_batch
+from owks_cli.errors import ParameterError
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import write_text
-from .errors import MeshError
+from owks_cli.errors import MeshError
+from owks_cli.io.atomic import write_text
 
 SUFFIXES = (".off", ".obj", ".ply", ".stl")
 #: A UTF-8 byte-order mark, which Windows editors put before text; no mesh format uses it.

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from .errors import NumericalError, ParameterError, check_int
+from owks_cli.errors import NumericalError, ParameterError, check_int
 
 #: The reference call's shift: below 0 so that L - sigma M is positive definite, yet far below lambda_1 (> 1 on a
 #: unit-area mesh). Not closer to 0: with two components, -1e-8 gave null-space residuals of 4.4e-8 (the
@@ -56,7 +56,7 @@ def reference_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) ->
 
 
 def _fast(L, mass, k, seed=0):
-    from .eigen_fast import fast_solver
+    from owks_cli.core.spectral.eigen_fast import fast_solver
 
     return fast_solver(L, mass, k, seed=seed)
 
@@ -65,7 +65,7 @@ def _solver_label(solver: str) -> str:
     """The solver's name as recorded in artefacts; the fast one says which factorisation it used."""
     if solver != "fast":
         return solver
-    from . import eigen_fast
+    from owks_cli.core.spectral import eigen_fast
 
     return f"fast ({eigen_fast.BACKEND})"
 

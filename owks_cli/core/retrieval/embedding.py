@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from .errors import ParameterError, check_int
-from .retrieval import check_distance_matrix
+from owks_cli.core.retrieval.distances import check_distance_matrix
+from owks_cli.errors import ParameterError, check_int
 
 
 def classical_mds(D, dim: int = 2) -> np.ndarray:

@@ -6,7 +6,7 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import NumericalError, ParameterError, check_array
+from owks_cli.errors import NumericalError, ParameterError, check_array
 
 MASS_TYPES = {"voronoi": igl.MASSMATRIX_TYPE_VORONOI, "barycentric": igl.MASSMATRIX_TYPE_BARYCENTRIC}
 

@@ -23,9 +23,9 @@ import h5py
 import numpy as np
 import scipy.sparse as sp
 
-from . import __version__
-from .atomic import replacing
-from .errors import ArtefactError
+from owks_cli import __version__
+from owks_cli.errors import ArtefactError
+from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
 SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 1, "optimize": 2, "retrieve": 1}

@@ -14,8 +14,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
-from .errors import MeshError
-from .laplacian import face_areas
+from owks_cli.core.mesh.laplacian import face_areas
+from owks_cli.errors import MeshError
 
 #: Faces with less than this fraction of the mean face area count as zero-area.
 ZERO_AREA_RTOL = 1e-12

@@ -6,18 +6,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .artefacts import read_artefact
-from .atomic import write_text
-from .errors import ParameterError
-from .mesh_io import write_ply
-from .retrieval import ranked_list
-from .safe_names import inside
-from .stages.common import mesh_dir
+from owks_cli.core.retrieval.distances import ranked_list
+from owks_cli.errors import ParameterError
+from owks_cli.io.artefacts import read_artefact
+from owks_cli.io.atomic import write_text
+from owks_cli.io.mesh_io import write_ply
+from owks_cli.io.safe_names import inside
+from owks_cli.stages.common import mesh_dir
 
 
 def export_keypoints(workdir: Path, mesh_id: str) -> tuple[Path, Path]:
     """``W/keypoints/<id>.ply`` (grey mesh, keypoints red) and ``<id>.png`` (OWKS colours, keypoints)."""
-    from . import figures
+    from owks_cli.io import figures
 
     lap = read_artefact(mesh_dir(workdir, mesh_id) / "laplacian.h5", "laplacian")
     art = read_artefact(mesh_dir(workdir, mesh_id) / "describe.h5", "describe")

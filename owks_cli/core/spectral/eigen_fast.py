@@ -49,7 +49,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.sparse import csgraph
 
-from .errors import NumericalError, ParameterError, check_array
+from owks_cli.errors import NumericalError, ParameterError, check_array
 
 try:  # optional: scikit-sparse (CHOLMOD); its solves are ~1.5x faster than SuperLU's at n = 1e5
     from sksparse.cholmod import CholmodError, cholesky as _cholmod_ldl
@@ -86,7 +86,7 @@ REFINE_SHIFT = 0.05
 def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The k smallest pairs of ``L phi = lambda M phi``, ascending, M-orthonormal and certified complete.
 
-    Same contract as :func:`owks_cli.eigen.reference_solver`; see the module docstring for the method
+    Same contract as :func:`owks_cli.core.spectral.eigen.reference_solver`; see the module docstring for the method
     and the certification.
 
     Parameters

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, check_array, check_int
-from .wks import nonzero_spectrum
+from owks_cli.core.signatures.wks import nonzero_spectrum
+from owks_cli.errors import ParameterError, check_array, check_int
 
 #: Pairs whose difference vectors are formed at once: bounds memory to about 10 MB at K = 300.
 _CHUNK = 4096
@@ -47,7 +47,7 @@ def gps_pair_distances(embedding: np.ndarray, mass: np.ndarray, n_pairs: int = 1
     Both ends of a pair are drawn independently, so the pairs sample the surface, not the mesh, and
     their distribution does not depend on the resolution. Pairs that draw the same vertex twice are
     discarded (a zero-measure event on the surface). Pool these over a collection with
-    :func:`~owks_cli.histogram.shared_range` to get the range that a histogram of these distances needs.
+    :func:`~owks_cli.core.histogram.shared_range` to get the range that a histogram of these distances needs.
 
     Parameters
     ----------

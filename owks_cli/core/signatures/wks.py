@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, check_array, check_int
+from owks_cli.errors import ParameterError, check_array, check_int
 
 
 def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
@@ -30,7 +30,7 @@ def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
     ------
     ParameterError
         When evals is not ascending, has a clearly negative entry, or ``evals[0]`` is not ~0 (the input
-        must be the spectrum as :func:`owks_cli.eigen.eigenpairs` returns it, lambda_0 included).
+        must be the spectrum as :func:`owks_cli.core.spectral.eigen.eigenpairs` returns it, lambda_0 included).
     """
     evals = check_array("evals", evals, ndim=1).astype(float, copy=False)
     if not 0 < rel_eps < 1:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, check_array, check_int
+from owks_cli.errors import ParameterError, check_array, check_int
 
 
 def shared_range(values_list, quantile: float = 0.99) -> tuple[float, float]:

@@ -15,7 +15,7 @@ import os
 import unicodedata
 from pathlib import Path
 
-from .errors import ArtefactError, ConfigError
+from owks_cli.errors import ArtefactError, ConfigError
 
 #: Optimisation targets owks names itself; a class may not take these names.
 RESERVED = ("global", "global-discriminative")

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, check_int
-from .retrieval import check_distance_matrix, rank_order
+from owks_cli.core.retrieval.distances import check_distance_matrix, rank_order
+from owks_cli.errors import ParameterError, check_int
 
 #: Keys of :func:`retrieval_metrics`' scores, in the order of the paper's tables.
 METRIC_NAMES = ("NN", "FT", "ST", "E", "DCG")

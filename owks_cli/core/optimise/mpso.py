@@ -15,7 +15,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .errors import NumericalError, ParameterError, check_int
+from owks_cli.errors import NumericalError, ParameterError, check_int
 
 #: A best position within this fraction of the range from a bound counts as "on the bound".
 ON_BOUND_RTOL = 1e-6

@@ -12,7 +12,7 @@ import uuid
 from pathlib import Path
 from typing import Iterator
 
-from .errors import ArtefactError
+from owks_cli.errors import ArtefactError
 
 
 @contextlib.contextmanager

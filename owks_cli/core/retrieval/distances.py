@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.distance import pdist, squareform
 
-from .errors import ParameterError, check_array, check_int
+from owks_cli.errors import ParameterError, check_array, check_int
 
 #: Metrics accepted by :func:`pairwise_distances`.
 METRICS = ("l1", "l2", "chi2")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import ParameterError, check_array, check_int
+from owks_cli.errors import ParameterError, check_array, check_int
 
 
 def two_ring(F: np.ndarray, n: int) -> sp.csr_matrix:

@@ -1,0 +1,1 @@
+"""Pure numerics: numpy in, numpy out; no files, no config, no command line."""

@@ -1,0 +1,1 @@
+"""MPSO (the paper's modified particle swarm) and the fitness functions it minimises."""

@@ -1,0 +1,1 @@
+"""Dissimilarities between global descriptors, PSB retrieval metrics, classical MDS."""

@@ -1,0 +1,1 @@
+"""Per-vertex signatures from eigenpairs: WKS/OWKS, HKS, SI-HKS, GPS, and keypoints."""

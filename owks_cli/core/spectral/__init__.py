@@ -1,0 +1,1 @@
+"""Generalized eigenpairs L phi = lambda M phi: reference solver and certified block Lanczos."""

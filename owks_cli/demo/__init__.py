@@ -1,0 +1,1 @@
+"""The generated demo dataset: articulated shapes in several poses."""

@@ -1,0 +1,1 @@
+"""Files: mesh readers, labels, datasets, atomic writes, verified artefacts, safe names, figures."""
