@@ -122,13 +122,13 @@ def describe(
     import math
 
     from owks_cli.errors import ConfigError
-    from owks_cli.stages.optimize import read_result
+    from owks_cli.io.artefacts import read_optimize_result
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs)
     if alpha is not None and alpha_from is not None:
         raise ConfigError("--alpha and --alpha-from: give one of them")
     if alpha_from is not None:
-        alpha = float(read_result(alpha_from)["alpha_opt"])
+        alpha = float(read_optimize_result(alpha_from)["alpha_opt"])
     alpha = cfg["wks"]["alpha"] if alpha is None else alpha
     if not (math.isfinite(alpha) and alpha > 0):
         raise ConfigError(f"--alpha: expected a finite number > 0, got {alpha}")
@@ -157,7 +157,8 @@ def optimize(
     """Tune the WKS variance alpha with the modified particle swarm (paper section 3, docs/method.md §8)."""
     from owks_cli.io.atomic import write_text
     from owks_cli.errors import ConfigError
-    from owks_cli.stages.optimize import GLOBAL, optimize_summary
+    from owks_cli.stages.optimize import GLOBAL
+    from owks_cli.stages.report import optimize_summary
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs, **{"mpso.runs": runs})
     ds = _dataset(dataset, cfg)

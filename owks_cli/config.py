@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ConfigError
 
 DEFAULTS: dict[str, Any] = {
@@ -27,7 +28,7 @@ DEFAULTS: dict[str, Any] = {
     "mesh": {"max_vertices": 500_000},
     "laplacian": {"mass": "voronoi"},
     "eigen": {"k": 300, "solver": "auto", "tol": 1e-8, "seed": 0},
-    "wks": {"n_energies": 100, "alpha": 7.0},
+    "wks": {"n_energies": 100, "alpha": STANDARD_ALPHA},
     "histogram": {"bins": 10, "quantile": 0.99, "weighted": True},
     "baselines": {"hks_times": 100, "sihks_frequencies": 6, "gps_components": 20, "gps_pairs": 20000,
                   "gps_bins": 32, "seed": 0},

@@ -16,12 +16,12 @@ from owks_cli.errors import ConfigError, OwksError
 from owks_cli.io.dataset import Dataset, load_dataset
 from owks_cli.io.mesh_io import discover
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.common import Outcome
-from owks_cli.stages.describe import STANDARD_ALPHA, describe_task
+from owks_cli.stages.common import Outcome, guarded
+from owks_cli.stages.describe import ensure_describe
 from owks_cli.stages.evaluate import evaluate
 from owks_cli.stages.optimize import GLOBAL, optimize_target, target_members
 from owks_cli.stages.retrieve import build_retrieval
-from owks_cli.stages.spectral import spectral_task
+from owks_cli.stages.spectral import ensure_spectral, spectral_task
 
 
 def dataset_from(cfg: dict, paths: list | None = None) -> Dataset:
@@ -67,9 +67,18 @@ def spectral(ds: Dataset, cfg: dict, summary: Summary, upto: str = "eigen") -> D
     return _per_mesh(ds, cfg, summary, spectral_task, (upto,), upto)
 
 
+def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha: float) -> list[Outcome]:
+    """One mesh's eigenpairs (built when missing or stale) and describe.h5; picklable for the workers."""
+    def work(out: list[Outcome]) -> None:
+        eig = ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out)
+        ensure_describe(mesh_id, eig, Path(workdir), cfg, alpha, out)
+
+    return guarded("describe", mesh_id, mesh_path, work)
+
+
 def describe(ds: Dataset, cfg: dict, summary: Summary, alpha: float) -> Dataset:
     """describe.h5 of every mesh at ``alpha``."""
-    return _per_mesh(ds, cfg, summary, describe_task, (float(alpha),), "describe")
+    return _per_mesh(ds, cfg, summary, _describe_task, (float(alpha),), "describe")
 
 
 def check_targets(ds: Dataset, targets: list[str], subset: str, summary: Summary) -> tuple[Dataset, list[str]]:
@@ -151,7 +160,7 @@ def run(ds: Dataset, cfg: dict) -> RunResult:
     results = optimize(ds, cfg, summary, tunable + list(GLOBAL), "train")
     times["optimize"] = time.perf_counter() - t
     t = time.perf_counter()
-    alpha = results.get("global", {}).get("alpha_opt", STANDARD_ALPHA)
+    alpha = results.get("global", {}).get("alpha_opt", cfg["wks"]["alpha"])
     ds = describe(ds, cfg, summary, alpha)
     times["describe"] = time.perf_counter() - t
     t = time.perf_counter()

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import artefact_key, read_artefact, write_artefact
 from owks_cli.io.safe_names import inside
@@ -69,6 +71,23 @@ def ensure(
     out.notes.extend(info.get("repairs", []) + info.get("warnings", []))
     outcomes.append(out)
     return datasets
+
+
+def load_eigen(workdir: Path, mesh_id: str) -> dict:
+    """A mesh's verified eigen artefact, with its laplacian's mass, vertices and faces attached."""
+    folder = mesh_dir(workdir, mesh_id)
+    eig = read_artefact(folder / "eigen.h5", "eigen")
+    lap = read_artefact(folder / "laplacian.h5", "laplacian")
+    return joined_eigen(folder, lap, eig, eig.attrs["key"])
+
+
+def joined_eigen(folder: Path, lap: dict, eig: dict, eig_key: str) -> dict:
+    """Eigenpairs with the laplacian's ``mass``, ``V``, ``F`` and the eigen key (what describe and optimize read)."""
+    if eig["evecs"].shape[0] != lap["mass"].shape[0]:
+        raise ArtefactError(f"{folder / 'eigen.h5'}: {eig['evecs'].shape[0]} rows, the mesh has "
+                            f"{lap['mass'].shape[0]} vertices")
+    return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
+            "F": lap["F"], "eigen_key": eig_key}
 
 
 def guarded(stage: str, mesh_id: str, source: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:

@@ -15,13 +15,9 @@ from owks_cli.core.optimise.fitness import ShapeBasis
 from owks_cli.core.signatures.gps import gps_embedding, gps_pair_distances
 from owks_cli.core.signatures.hks import hks, hks_times, sihks
 from owks_cli.core.signatures.keypoints import local_maxima
-from owks_cli.core.signatures.wks import wks
+from owks_cli.core.signatures.wks import STANDARD_ALPHA, wks
 from owks_cli.io.artefacts import make_key
-from owks_cli.stages.common import Outcome, ensure, guarded, mesh_dir
-from owks_cli.stages.spectral import ensure_spectral
-
-STANDARD_ALPHA = 7.0
-
+from owks_cli.stages.common import Outcome, ensure, mesh_dir
 
 def describe_params(cfg: dict, alpha: float) -> dict:
     b = cfg["baselines"]
@@ -53,16 +49,10 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
     return data, info
 
 
-def ensure_describe(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, alpha: float,
+def ensure_describe(mesh_id: str, eig: dict, workdir: Path, cfg: dict, alpha: float,
                     outcomes: list[Outcome]) -> None:
-    eig = ensure_spectral(mesh_id, mesh_path, workdir, cfg, outcomes)
+    """Bring describe.h5 of one mesh up to date from its eigenpairs (see :func:`joined_eigen`)."""
     p = describe_params(cfg, alpha)
     key = make_key("describe", p, parents=[eig["eigen_key"]])
     ensure(mesh_dir(workdir, mesh_id) / "describe.h5", "describe", key, lambda: signatures(eig, p), p,
            outcomes, mesh_id)
-
-
-def describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha: float) -> list[Outcome]:
-    """Picklable per-mesh entry point for the batch runner."""
-    return guarded("describe", mesh_id, mesh_path,
-                   lambda out: ensure_describe(mesh_id, Path(mesh_path), Path(workdir), cfg, alpha, out))

@@ -18,7 +18,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact
 from owks_cli.io.atomic import write_text
 from owks_cli.stages.common import mesh_dir
-from owks_cli.stages.optimize import optimize_summary
+from owks_cli.stages.report import optimize_summary
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")
 

@@ -8,7 +8,6 @@ ratio of within- to between-class MSE (``global-discriminative``).
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
@@ -16,15 +15,14 @@ import numpy as np
 
 from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
 from owks_cli.core.optimise.mpso import MPSOParams, mpso, summarize_runs
+from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ArtefactError, ParameterError
-from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
+from owks_cli.io.artefacts import artefact_key, make_key, optimize_paths, read_optimize_result, write_artefact
 from owks_cli.io.atomic import write_text
 from owks_cli.io.dataset import Dataset
-from owks_cli.io.safe_names import RESERVED, inside
+from owks_cli.io.safe_names import RESERVED
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.common import mesh_dir
-from owks_cli.stages.describe import STANDARD_ALPHA
-from owks_cli.stages.spectral import load_eigen
+from owks_cli.stages.common import load_eigen, mesh_dir
 
 GLOBAL = RESERVED
 
@@ -58,11 +56,6 @@ def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> list[ShapeB
              for e in eigs])
 
 
-def target_paths(workdir: Path, target: str) -> tuple[Path, Path]:
-    """``W/optimize/<target>.h5`` and ``.json`` (target names are checked class names or GLOBAL)."""
-    return inside(workdir, "optimize", f"{target}.h5"), inside(workdir, "optimize", f"{target}.json")
-
-
 def target_members(ds: Dataset, target: str, subset: str) -> list[int]:
     """Indices of the shapes the objective of ``target`` reads, ascending within each class."""
     if target in GLOBAL:
@@ -91,36 +84,6 @@ def optimize_key(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str
     return make_key("optimize", params, parents=eig_keys), idx, params
 
 
-def read_result(json_path: Path, key: str | None = None) -> dict:
-    """A verified optimisation result: the JSON, equal to the provenance of its verified ``.h5`` trace.
-
-    Raises
-    ------
-    ArtefactError
-        Unreadable or malformed JSON, a trace that is missing, corrupt, of another schema or another run,
-        a JSON that differs from its trace (edited), ``alpha_opt`` not a finite number > 0, or (with
-        ``key``) a result made for other shapes or parameters.
-    """
-    json_path = Path(json_path)
-    try:
-        summary = json.loads(json_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ArtefactError(f"{json_path}: not a readable optimize result ({exc})") from None
-    if not isinstance(summary, dict):
-        raise ArtefactError(f"{json_path}: expected a JSON object, got {type(summary).__name__}")
-    trace = read_artefact(json_path.with_suffix(".h5"), "optimize", require=("gbest", "best_fitness"))
-    if key is not None and trace.attrs["key"] != key:
-        raise ArtefactError(f"{json_path}: stale (made for other shapes or parameters)")
-    if {k: v for k, v in summary.items() if k != "members"} != trace.attrs["info"] or \
-            summary.get("members") != trace.attrs["params"].get("members"):
-        raise ArtefactError(f"{json_path}: differs from its trace {json_path.with_suffix('.h5').name} "
-                            "(edited, or of another run)")
-    alpha = summary.get("alpha_opt")
-    if not isinstance(alpha, (int, float)) or isinstance(alpha, bool) or not math.isfinite(alpha) or alpha <= 0:
-        raise ArtefactError(f"{json_path}: alpha_opt expected a finite number > 0, got {str(alpha)[:40]}")
-    return summary
-
-
 def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str) -> dict:
     """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
 
@@ -129,11 +92,11 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
     """
     key, idx, params = optimize_key(ds, workdir, cfg, target, subset)
     fit_opts, m, seeds = params["fitness"], params["mpso"], params["seeds"]
-    h5_path, json_path = target_paths(workdir, target)
+    h5_path, json_path = optimize_paths(workdir, target)
     replaced = ""
     if json_path.exists():
         try:
-            return dict(read_result(json_path, key), reused=True, replaced="")
+            return dict(read_optimize_result(json_path, key), reused=True, replaced="")
         except ArtefactError as exc:
             replaced = str(exc)
     bases = _bases(ds, workdir, idx, cfg)
@@ -204,55 +167,17 @@ def load_alphas(ds: Dataset, workdir: Path, cfg: dict) -> tuple[dict[str, float]
     """
     alphas, notes = {}, []
     for target in [*ds.classes, *GLOBAL]:
-        json_path = target_paths(workdir, target)[1]
+        json_path = optimize_paths(workdir, target)[1]
         if not json_path.exists():
             continue
         problem = ""
         for subset in ("train", "all"):
             try:
                 key = optimize_key(ds, workdir, cfg, target, subset)[0]
-                alphas[target] = float(read_result(json_path, key)["alpha_opt"])
+                alphas[target] = float(read_optimize_result(json_path, key)["alpha_opt"])
                 break
             except (ArtefactError, ParameterError) as exc:
                 problem = str(exc)
         else:
             notes.append(f"not used: {problem}")
     return alphas, notes
-
-
-def load_traces(workdir: Path, target: str) -> dict:
-    return read_artefact(target_paths(workdir, target)[0], "optimize", require=("gbest", "best_fitness"))
-
-
-#: The paper's Table 3 (mean alpha_opt), beside ours where a class has the same name.
-PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15.93}
-
-
-def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
-    """Table 3 (fitness at alpha = 7, mean fitness, mean alpha) as Markdown, and Fig. 7a/b per target in ``out``.
-
-    Only verified results of ``targets`` are shown (a missing or inconsistent one is named below the
-    table). Returns the Markdown ("" when no target is given); image links are relative to ``out``.
-    """
-    from owks_cli.io import figures
-
-    rows = ["## MPSO (like the paper's Table 3)", "",
-            "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | best run: alpha, "
-            "fitness | runs on a bound | paper alpha |", "|---|---|---|---|---|---|---|---|"]
-    skipped = []
-    for target in sorted(targets):
-        try:
-            s = read_result(target_paths(workdir, target)[1])
-            trace = load_traces(workdir, target)
-        except ArtefactError as exc:
-            skipped.append(f"- {target}: {exc}")
-            continue
-        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], target, inside(out, f"mpso_{target}.png"))
-        paper = PAPER_ALPHA.get(target, "-")
-        rows.append(f"| [{target}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
-                    f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
-                    f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
-                    f"{sum(s['on_bound'])}/{len(s['on_bound'])} | {paper} |")
-    if skipped:
-        rows += ["", "Results not shown (rerun `owks optimize`):", *skipped]
-    return "\n".join(rows) + "\n" if targets else ""

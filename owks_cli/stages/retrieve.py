@@ -21,8 +21,7 @@ from owks_cli.core.optimise.fitness import ShapeBasis
 from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
-from owks_cli.stages.common import mesh_dir
-from owks_cli.stages.spectral import load_eigen
+from owks_cli.stages.common import load_eigen, mesh_dir
 
 #: Values per shape and column pooled to find the shared bin range (a deterministic stride sample).
 RANGE_SAMPLE = 4096

@@ -6,15 +6,12 @@ import hashlib
 import time
 from pathlib import Path
 
-import numpy as np
-
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.core.spectral.eigen import eigenpairs
-from owks_cli.errors import ArtefactError
-from owks_cli.io.artefacts import make_key, read_artefact
+from owks_cli.io.artefacts import make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
-from owks_cli.stages.common import Outcome, ensure, guarded, mesh_dir
+from owks_cli.stages.common import Outcome, ensure, guarded, joined_eigen, mesh_dir
 
 
 
@@ -90,25 +87,10 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
         return {"evals": res.evals, "evecs": res.evecs}, info
 
     eig = ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id)
-    return _joined(folder, lap, eig, key)
+    return joined_eigen(folder, lap, eig, key)
 
 
 def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: str = "eigen") -> list[Outcome]:
     """Picklable per-mesh entry point for the batch runner."""
     return guarded(upto, mesh_id, mesh_path,
                    lambda out: ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out, upto))
-
-
-def load_eigen(workdir: Path, mesh_id: str) -> dict:
-    """Verified eigen artefact of a mesh, with the laplacian's mass and faces attached."""
-    folder = mesh_dir(workdir, mesh_id)
-    eig = read_artefact(folder / "eigen.h5", "eigen")
-    lap = read_artefact(folder / "laplacian.h5", "laplacian")
-    return _joined(folder, lap, eig, eig.attrs["key"])
-
-
-def _joined(folder: Path, lap: dict, eig: dict, eig_key: str) -> dict:
-    if eig["evecs"].shape[0] != lap["mass"].shape[0]:
-        raise ArtefactError(f"{folder / 'eigen.h5'}: {eig['evecs'].shape[0]} rows, the mesh has {lap['mass'].shape[0]} vertices")
-    return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
-            "F": lap["F"], "eigen_key": eig_key}

@@ -12,6 +12,10 @@ import numpy as np
 from owks_cli.errors import ParameterError, check_array, check_int
 
 
+#: The paper's "standard WKS" variance factor (sigma = 7 delta): the WKS baseline and the default alpha.
+STANDARD_ALPHA = 7.0
+
+
 def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
     """Mask of the eigenvalues kept by every spectral descriptor: ``lambda > rel_eps * lambda_max``.
 

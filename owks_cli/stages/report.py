@@ -1,0 +1,47 @@
+"""The parts of the report that several stages' results feed: the MPSO table (the paper's Table 3) and traces."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from owks_cli.errors import ArtefactError
+from owks_cli.io.artefacts import optimize_paths, read_artefact, read_optimize_result
+from owks_cli.io.safe_names import inside
+
+
+def load_traces(workdir: Path, target: str) -> dict:
+    return read_artefact(optimize_paths(workdir, target)[0], "optimize", require=("gbest", "best_fitness"))
+
+
+#: The paper's Table 3 (mean alpha_opt), beside ours where a class has the same name.
+PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15.93}
+
+
+def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
+    """Table 3 (fitness at alpha = 7, mean fitness, mean alpha) as Markdown, and Fig. 7a/b per target in ``out``.
+
+    Only verified results of ``targets`` are shown (a missing or inconsistent one is named below the
+    table). Returns the Markdown ("" when no target is given); image links are relative to ``out``.
+    """
+    from owks_cli.io import figures
+
+    rows = ["## MPSO (like the paper's Table 3)", "",
+            "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | best run: alpha, "
+            "fitness | runs on a bound | paper alpha |", "|---|---|---|---|---|---|---|---|"]
+    skipped = []
+    for target in sorted(targets):
+        try:
+            s = read_optimize_result(optimize_paths(workdir, target)[1])
+            trace = load_traces(workdir, target)
+        except ArtefactError as exc:
+            skipped.append(f"- {target}: {exc}")
+            continue
+        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], target, inside(out, f"mpso_{target}.png"))
+        paper = PAPER_ALPHA.get(target, "-")
+        rows.append(f"| [{target}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
+                    f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
+                    f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
+                    f"{sum(s['on_bound'])}/{len(s['on_bound'])} | {paper} |")
+    if skipped:
+        rows += ["", "Results not shown (rerun `owks optimize`):", *skipped]
+    return "\n".join(rows) + "\n" if targets else ""
