@@ -14,6 +14,7 @@ from owks_cli.batch import Summary
 from owks_cli.config import load_config
 from owks_cli.errors import OwksError
 from owks_cli.io.exports import export_keypoints, query_lists
+from owks_cli.io.store import Store
 
 app = typer.Typer(
     add_completion=False,
@@ -54,6 +55,13 @@ def _main(
 def _config(config: Optional[Path], sets: List[str], **options) -> dict:
     """Load the config and apply explicit command-line options (already typed) on top of ``--set``."""
     return load_config(config, list(sets), {k: v for k, v in options.items() if v is not None})
+
+
+def _legacy_note(cfg: dict) -> None:
+    old = Store(cfg["workdir"]).legacy_optimize_results()
+    if old:
+        typer.echo(f"  note: {len(old)} optimize results of an older owks in {old[0].parent} are not read (results "
+                   "now live in optimize/train/ and optimize/all/); the missing ones are recomputed", err=True)
 
 
 def _finish(summary: Summary) -> None:
@@ -111,7 +119,7 @@ def describe(
     jobs: Optional[int] = JobsOpt,
     alpha: Optional[float] = typer.Option(None, help="WKS variance factor for OWKS (sigma = alpha * delta)."),
     alpha_from: Optional[Path] = typer.Option(None, help="Take alpha_opt from an optimize result "
-                                              "(W/optimize/<class>.json)."),
+                                              "(W/optimize/<train|all>/<class>.json)."),
     config: Optional[Path] = ConfigOpt,
     sets: List[str] = SetOpt,
 ) -> None:
@@ -167,11 +175,12 @@ def optimize(
         raise ConfigError("optimize: name a --class, or give --all-classes or --global")
     subset = "train" if train_split else "all"
     typer.echo(f"{len(ds.ids)} meshes, classes from {ds.rule}: {', '.join(ds.classes)}", err=True)
+    _legacy_note(cfg)
     summary = Summary()
     needed, targets = pipeline.check_targets(ds, targets, subset, summary)
     needed = pipeline.spectral(needed, cfg, summary)
     results = pipeline.optimize(needed, cfg, summary, targets, subset)
-    folder = Path(cfg["workdir"]) / "optimize"
+    folder = Store(cfg["workdir"]).optimize_folder(subset)
     if results:
         write_text(folder / "summary.md", optimize_summary(Path(cfg["workdir"]), folder, sorted(results)))
     typer.echo(f"results in {folder} (summary.md, <target>.json, traces mpso_<target>.png)", err=True)
@@ -199,6 +208,7 @@ def retrieve(
     ds = _dataset(dataset, cfg)
     summary = Summary()
     ds = pipeline.spectral(ds, cfg, summary)
+    _legacy_note(cfg)
     alphas, notes = load_alphas(ds, Path(cfg["workdir"]), cfg)
     for note in notes:
         typer.echo(f"  note: {note}", err=True)
@@ -206,7 +216,7 @@ def retrieve(
     path = build_retrieval(ds, Path(cfg["workdir"]), cfg, alphas)
     typer.echo(f"distances: {path}", err=True)
     if query:
-        lines, tsv = query_lists(path, query, cfg["retrieval"]["top"])
+        lines, tsv = query_lists(Path(cfg["workdir"]), query, cfg["retrieval"]["top"])
         typer.echo("\n".join(lines))
         typer.echo(f"ranked lists: {tsv}", err=True)
     _finish(summary)
@@ -242,6 +252,7 @@ def run(
     ds = pipeline.dataset_from(cfg)
     typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}); "
                f"train {len(ds.train)} / test {len(ds.test)}", err=True)
+    _legacy_note(cfg)
     result = pipeline.run(ds, cfg)
     for c in result.untuned:
         typer.echo(f"  {c}: fewer than 2 training shapes, not tuned (described with the global alpha)", err=True)

@@ -47,7 +47,7 @@ def test_run_writes_every_result(tiny):
         assert set(row) == {"NN", "FT", "ST", "E", "DCG"}
         assert all(0 <= v <= 1 for v in row.values()), name
     for target in ["biped", "star", "snake", "global", "global-discriminative"]:
-        res = json.loads((w / "optimize" / f"{target}.json").read_text())
+        res = json.loads((w / "optimize" / "train" / f"{target}.json").read_text())
         assert 1.0 <= res["alpha_opt"] <= 30.0 and len(res["alpha_runs"]) == 2
         assert res["fitness"] <= res["fitness_at_default_alpha"] + 1e-15
     with h5py.File(w / "retrieval" / "distances.h5") as h5:
@@ -104,8 +104,12 @@ def test_query_prints_ranked_lists_and_writes_tsv(tiny):
 
 def test_optimize_command_and_its_errors(tiny):
     root, cfg, _ = tiny
+    train = (root / "work" / "optimize" / "train" / "star.json").read_bytes()
     r = owks("optimize", root / "data", "-c", cfg, "--class", "star", "--runs", "2")
     assert r.returncode == 0, r.stderr
+    # all shapes' result lives beside the run's training-split result and does not replace it
+    assert json.loads((root / "work" / "optimize" / "all" / "star.json").read_text())["subset"] == "all"
+    assert (root / "work" / "optimize" / "train" / "star.json").read_bytes() == train
     assert "star: alpha_opt" in r.stderr
     r = owks("optimize", root / "data", "-c", cfg, "--class", "dragon", "-w", root / "refused")
     assert r.returncode == 2 and "no class 'dragon'" in r.stderr and "biped, snake, star" in r.stderr
@@ -118,7 +122,7 @@ def test_optimize_computes_only_the_eigenpairs_its_objective_reads(tiny, tmp_pat
     root, cfg, _ = tiny
     r = owks("optimize", root / "data", "-c", cfg, "--class", "star", "--train-split", "--runs", "1", "-w", tmp_path)
     assert r.returncode == 0, r.stderr
-    res = json.loads((tmp_path / "optimize" / "star.json").read_text())
+    res = json.loads((tmp_path / "optimize" / "train" / "star.json").read_text())
     assert len(res["members"]) == 2 and res["subset"] == "train"
     assert sorted(p.parent.name for p in (tmp_path / "meshes").rglob("eigen.h5")) == sorted(res["members"])
     r = owks("optimize", root / "data", "-c", cfg)
@@ -162,9 +166,9 @@ def test_describe_command_exports_keypoints(tiny, tmp_path):
     root, cfg, _ = tiny
     w = root / "work"
     r = owks("describe", root / "data" / "star0.off", root / "data" / "star1.off", "-c", cfg, "-w", tmp_path,
-             "--alpha-from", w / "optimize" / "star.json")
+             "--alpha-from", w / "optimize" / "train" / "star.json")
     assert r.returncode == 0, r.stderr
-    alpha = json.loads((w / "optimize" / "star.json").read_text())["alpha_opt"]
+    alpha = json.loads((w / "optimize" / "train" / "star.json").read_text())["alpha_opt"]
     for mid in ("star0", "star1"):
         with h5py.File(tmp_path / "meshes" / mid / "describe.h5") as h5:
             info = json.loads(h5.attrs["info"])
@@ -186,11 +190,11 @@ def test_optimize_is_bit_reproducible_and_writes_table_and_traces(tiny, tmp_path
     for w in ("a", "b"):
         r = owks("optimize", root / "data", "-c", cfg, "-w", tmp_path / w, "--class", "snake", "--train-split")
         assert r.returncode == 0, r.stderr
-        runs.append(json.loads((tmp_path / w / "optimize" / "snake.json").read_text()))
+        runs.append(json.loads((tmp_path / w / "optimize" / "train" / "snake.json").read_text()))
     assert runs[0]["alpha_runs"] == runs[1]["alpha_runs"] and runs[0]["fitness_runs"] == runs[1]["fitness_runs"]
     assert runs[0]["subset"] == "train" and len(runs[0]["members"]) == 2
-    summary = (tmp_path / "a" / "optimize" / "summary.md").read_text()
-    assert "| [snake](mpso_snake.png) |" in summary and (tmp_path / "a" / "optimize" / "mpso_snake.png").exists()
+    folder = tmp_path / "a" / "optimize" / "train"
+    assert "| [snake](mpso_snake.png) |" in (folder / "summary.md").read_text() and (folder / "mpso_snake.png").exists()
 
 
 def test_optimize_flat_fitness_and_single_shape_class(tmp_path):
@@ -204,7 +208,7 @@ def test_optimize_flat_fitness_and_single_shape_class(tmp_path):
     r = owks("optimize", tmp_path / "d", "--class", "twin", *args)
     assert r.returncode == 0, r.stderr
     assert "fitness constant over every evaluated alpha" in r.stderr
-    res = json.loads((tmp_path / "w" / "optimize" / "twin.json").read_text())
+    res = json.loads((tmp_path / "w" / "optimize" / "all" / "twin.json").read_text())
     assert res["fitness"] == 0.0 and all(res["flat_fitness"]) and np.isfinite(res["alpha_opt"])
     r = owks("optimize", tmp_path / "d", "--class", "solo", *args)
     assert r.returncode == 1 and "class 'solo': needs at least 2 shapes in the all set, has 1" in r.stderr
@@ -216,25 +220,41 @@ def test_hostile_artefacts_are_verified_and_rebuilt(tiny, tmp_path):
     root, cfg, _ = tiny
     w = tmp_path / "w"
     shutil.copytree(root / "work", w)
+    shutil.rmtree(w / "optimize" / "all", ignore_errors=True)  # other tests' all-shapes results would stand in
     # keypoint indices out of range under a valid key: rebuilt on reuse, never used
     with h5py.File(w / "meshes" / "star1" / "describe.h5", "a") as h5:
         n = h5["owks"].shape[0]
         del h5["keypoints"]
         h5["keypoints"] = np.array([0, n + 5, -1])
     # a malformed optimisation result and an edited one: rebuilt by run, refused by describe --alpha-from
-    (w / "optimize" / "star.json").write_text("{not json")
-    snake = json.loads((w / "optimize" / "snake.json").read_text())
-    (w / "optimize" / "snake.json").write_text(json.dumps(dict(snake, alpha_opt=None)))
+    (w / "optimize" / "train" / "star.json").write_text("{not json")
+    snake = json.loads((w / "optimize" / "train" / "snake.json").read_text())
+    (w / "optimize" / "train" / "snake.json").write_text(json.dumps(dict(snake, alpha_opt=None)))
     for name in ("star", "snake"):
-        r = owks("describe", root / "data" / "star1.off", "-w", w, "--alpha-from", w / "optimize" / f"{name}.json")
+        r = owks("describe", root / "data" / "star1.off", "-w", w, "--alpha-from", w / "optimize" / "train" / f"{name}.json")
         assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1, r.stderr
         assert f"{name}.json: " in r.stderr
     assert "not a readable optimize result" in owks("describe", root / "data" / "star1.off", "-w", w,
-                                                    "--alpha-from", w / "optimize" / "star.json").stderr
+                                                    "--alpha-from", w / "optimize" / "train" / "star.json").stderr
     r = owks("retrieve", root / "data", "-c", cfg, "-w", w)
     assert r.returncode == 0 and "note: not used:" in r.stderr and "star.json" in r.stderr, r.stderr
     assert "replaced a corrupt artefact" in r.stderr and "dataset keypoints holds indices outside" in r.stderr
     r = owks("run", cfg, "-w", w)
     assert r.returncode == 0, r.stderr
     assert "optimize: 2 built, 3 reused" in r.stderr and "rebuilt: " in r.stderr
+    assert metrics(w) == metrics(root / "work")
+
+
+def test_a_work_folder_of_the_old_optimize_layout_is_named_and_recomputed(tiny, tmp_path):
+    import shutil
+
+    root, cfg, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    for f in (w / "optimize" / "train").iterdir():
+        f.rename(w / "optimize" / f.name)  # where owks 0.1 wrote them
+    shutil.rmtree(w / "optimize" / "all", ignore_errors=True)
+    r = owks("run", cfg, "-w", w)
+    assert r.returncode == 0, r.stderr
+    assert "optimize results of an older owks" in r.stderr and "optimize: 5 built, 0 reused" in r.stderr
     assert metrics(w) == metrics(root / "work")

@@ -33,7 +33,7 @@ def test_poses_of_a_class_are_closer_than_other_classes(tmp_path):
             D = h5[f"D/{name}"][()]
             assert D[same & off].mean() < D[~same].mean(), name
     for cls in ["cat", "horse"]:
-        res = json.loads((tmp_path / f"w/optimize/{cls}.json").read_text())
+        res = json.loads((tmp_path / f"w/optimize/train/{cls}.json").read_text())
         assert res["fitness"] <= res["fitness_at_default_alpha"]
 
 

@@ -27,7 +27,6 @@ import scipy.sparse as sp
 from owks_cli import __version__
 from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
-from owks_cli.io.safe_names import inside
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
 SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 1, "optimize": 2, "retrieve": 1}
@@ -260,11 +259,6 @@ def _get(node):
     if isinstance(value, np.ndarray) and value.dtype.kind == "O":
         return np.array([v.decode() if isinstance(v, bytes) else v for v in value.ravel()]).reshape(value.shape)
     return value
-
-
-def optimize_paths(workdir: str | os.PathLike, target: str) -> tuple[Path, Path]:
-    """``W/optimize/<target>.h5`` and ``.json`` (target names are checked class names or GLOBAL)."""
-    return inside(workdir, "optimize", f"{target}.h5"), inside(workdir, "optimize", f"{target}.json")
 
 
 def read_optimize_result(json_path: str | os.PathLike, key: str | None = None) -> dict:

@@ -11,31 +11,31 @@ from owks_cli.errors import ParameterError
 from owks_cli.io.artefacts import read_artefact
 from owks_cli.io.atomic import write_text
 from owks_cli.io.mesh_io import write_ply
-from owks_cli.io.safe_names import inside
-from owks_cli.stages.common import mesh_dir
+from owks_cli.io.store import Store
 
 
 def export_keypoints(workdir: Path, mesh_id: str) -> tuple[Path, Path]:
     """``W/keypoints/<id>.ply`` (grey mesh, keypoints red) and ``<id>.png`` (OWKS colours, keypoints)."""
     from owks_cli.io import figures
 
-    lap = read_artefact(mesh_dir(workdir, mesh_id) / "laplacian.h5", "laplacian")
-    art = read_artefact(mesh_dir(workdir, mesh_id) / "describe.h5", "describe")
+    store = Store(workdir)
+    lap = read_artefact(store.mesh(mesh_id, "laplacian"), "laplacian")
+    art = read_artefact(store.mesh(mesh_id, "describe"), "describe")
     kp = np.asarray(art["keypoints"], dtype=int)
     colours = np.full((len(lap["V"]), 3), 190, dtype=np.uint8)
     colours[kp] = (220, 20, 20)
-    *folder, name = mesh_id.split("/")
-    ply, png = inside(workdir, "keypoints", *folder, f"{name}.ply"), inside(workdir, "keypoints", *folder, f"{name}.png")
+    ply, png = store.keypoints(mesh_id, ".ply"), store.keypoints(mesh_id, ".png")
     write_ply(ply, lap["V"], lap["F"], colours)
     png = figures.keypoint_picture(lap["V"], lap["F"], art["owks"], kp, png,
                                    f"{mesh_id}: OWKS(s, e1), alpha {art.attrs['info']['alpha']:.3g}, {len(kp)} keypoints")
     return ply, png
 
 
-def query_lists(distances: Path, query: str, top: int) -> tuple[list[str], Path]:
+def query_lists(workdir: Path, query: str, top: int) -> tuple[list[str], Path]:
     """The ranked list of ``query`` for every descriptor (like the paper's Table 5) as printable lines, and
-    the same lists written to ``query_<id>.tsv`` beside ``distances``; returns (lines, TSV path)."""
-    art = read_artefact(distances, "retrieve", require=("ids", "labels", "D"))
+    the same lists written to ``W/retrieval/query_<id>.tsv``; returns (lines, TSV path)."""
+    store = Store(workdir)
+    art = read_artefact(store.retrieval(), "retrieve", require=("ids", "labels", "D"))
     ids, labels = list(art["ids"]), list(art["labels"])
     q = query if query in ids else Path(query).with_suffix("").name
     if q not in ids:
@@ -50,6 +50,6 @@ def query_lists(distances: Path, query: str, top: int) -> tuple[list[str], Path]
         lines.append(f"{name:<{width}}  " + "  ".join(f"{c:<12}" for c in cells))
         rows += [f"{name}\t{r + 1}\t{ids[j]}\t{labels[j]}\t{d:.6g}\t{int(labels[j] == labels[i])}"
                  for r, (j, d) in enumerate(zip(idx, dist))]
-    out = inside(distances.parent, f"query_{q.replace('/', '_')}.tsv")
+    out = store.query(q)
     write_text(out, "\n".join(rows) + "\n")
     return lines, out

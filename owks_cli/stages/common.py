@@ -12,7 +12,7 @@ import numpy as np
 
 from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import artefact_key, read_artefact, write_artefact
-from owks_cli.io.safe_names import inside
+from owks_cli.io.store import Store
 
 
 @dataclass
@@ -26,11 +26,6 @@ class Outcome:
     message: str = ""
     notes: list[str] = field(default_factory=list)
     detail: str = ""  # traceback of an unexpected error, shown with --debug
-
-
-def mesh_dir(workdir: str | Path, mesh_id: str) -> Path:
-    """``W/meshes/<id>``: the folder of one mesh's artefacts."""
-    return inside(workdir, "meshes", *mesh_id.split("/"))
 
 
 def ensure(
@@ -75,16 +70,16 @@ def ensure(
 
 def load_eigen(workdir: Path, mesh_id: str) -> dict:
     """A mesh's verified eigen artefact, with its laplacian's mass, vertices and faces attached."""
-    folder = mesh_dir(workdir, mesh_id)
-    eig = read_artefact(folder / "eigen.h5", "eigen")
-    lap = read_artefact(folder / "laplacian.h5", "laplacian")
-    return joined_eigen(folder, lap, eig, eig.attrs["key"])
+    store = Store(workdir)
+    eig = read_artefact(store.mesh(mesh_id, "eigen"), "eigen")
+    lap = read_artefact(store.mesh(mesh_id, "laplacian"), "laplacian")
+    return joined_eigen(store.mesh(mesh_id, "eigen"), lap, eig, eig.attrs["key"])
 
 
-def joined_eigen(folder: Path, lap: dict, eig: dict, eig_key: str) -> dict:
+def joined_eigen(path: Path, lap: dict, eig: dict, eig_key: str) -> dict:
     """Eigenpairs with the laplacian's ``mass``, ``V``, ``F`` and the eigen key (what describe and optimize read)."""
     if eig["evecs"].shape[0] != lap["mass"].shape[0]:
-        raise ArtefactError(f"{folder / 'eigen.h5'}: {eig['evecs'].shape[0]} rows, the mesh has "
+        raise ArtefactError(f"{path}: {eig['evecs'].shape[0]} rows, the mesh has "
                             f"{lap['mass'].shape[0]} vertices")
     return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
             "F": lap["F"], "eigen_key": eig_key}

@@ -17,7 +17,8 @@ from owks_cli.core.signatures.hks import hks, hks_times, sihks
 from owks_cli.core.signatures.keypoints import local_maxima
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, wks
 from owks_cli.io.artefacts import make_key
-from owks_cli.stages.common import Outcome, ensure, mesh_dir
+from owks_cli.io.store import Store
+from owks_cli.stages.common import Outcome, ensure
 
 def describe_params(cfg: dict, alpha: float) -> dict:
     b = cfg["baselines"]
@@ -54,5 +55,5 @@ def ensure_describe(mesh_id: str, eig: dict, workdir: Path, cfg: dict, alpha: fl
     """Bring describe.h5 of one mesh up to date from its eigenpairs (see :func:`joined_eigen`)."""
     p = describe_params(cfg, alpha)
     key = make_key("describe", p, parents=[eig["eigen_key"]])
-    ensure(mesh_dir(workdir, mesh_id) / "describe.h5", "describe", key, lambda: signatures(eig, p), p,
+    ensure(Store(workdir).mesh(mesh_id, "describe"), "describe", key, lambda: signatures(eig, p), p,
            outcomes, mesh_id)

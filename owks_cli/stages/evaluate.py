@@ -17,7 +17,7 @@ from owks_cli.core.retrieval.metrics import pr_curve, retrieval_metrics
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact
 from owks_cli.io.atomic import write_text
-from owks_cli.stages.common import mesh_dir
+from owks_cli.io.store import Store
 from owks_cli.stages.report import optimize_summary
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")
@@ -43,8 +43,9 @@ def evaluate(workdir: Path) -> Path:
     from owks_cli.io import figures  # matplotlib: imported only when drawing, to keep the command line quick
 
     workdir = Path(workdir)
-    art = read_artefact(workdir / "retrieval" / "distances.h5", "retrieve", require=("ids", "labels", "D", "test"))
-    out = workdir / "evaluation"
+    store = Store(workdir)
+    art = read_artefact(store.retrieval(), "retrieve", require=("ids", "labels", "D", "test"))
+    out = store.evaluation()
     ids, labels = list(art["ids"]), np.asarray(art["labels"])
     test = np.asarray(art["test"], dtype=int)
     D = art["D"]
@@ -60,13 +61,13 @@ def evaluate(workdir: Path) -> Path:
         on_test[name] = retrieval_metrics(Dt, labels[scored])
         on_all[name] = retrieval_metrics(D[name], labels)
         curves[name] = pr_curve(Dt, labels[scored])
-    write_text(out / "metrics.json", json.dumps({n: {k: on_test[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
-    write_text(out / "metrics_all.json", json.dumps({n: {k: on_all[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
-    figures.pr_curves(curves, out / "pr_curves.png", title=f"{len(scored)} shapes scored")
+    for name, rows in (("metrics.json", on_test), ("metrics_all.json", on_all)):
+        write_text(store.evaluation(name), json.dumps({n: {k: rows[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
+    figures.pr_curves(curves, store.evaluation("pr_curves.png"), title=f"{len(scored)} shapes scored")
 
     # Fig. 8: shapes embedded by their dissimilarities, standard WKS against the OWKS protocols.
     panels = {n: classical_mds(D[n]) for n in names if n == "wks" or n.startswith("owks-")}
-    figures.embedding_plot(panels, labels, out / "mds_shapes.png", "classical MDS of shape dissimilarities")
+    figures.embedding_plot(panels, labels, store.evaluation("mds_shapes.png"), "classical MDS of shape dissimilarities")
 
     # Table 4: extra- and intra-class scatter of every class.
     scatter_rows = ["| class | descriptor | extra-class | intra-class | ratio |", "|---|---|---|---|---|"]
@@ -77,7 +78,7 @@ def evaluate(workdir: Path) -> Path:
             extra, intra = scatter(D[n], labels, c)
             scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
 
-    kp_png = _keypoint_figures(workdir, ids, labels, out)
+    kp_png = _keypoint_figures(store, ids, labels)
     opt_md = optimize_summary(workdir, out, sorted(art.attrs["info"].get("alphas", {})))
     report = [
         "# owks evaluation report", "",
@@ -94,11 +95,11 @@ def evaluate(workdir: Path) -> Path:
         "## Intra- and extra-class scatter (like the paper's Table 4)", "", "\n".join(scatter_rows), "",
         opt_md,
     ]
-    write_text(out / "report.md", "\n".join(report) + "\n")
-    return out / "report.md"
+    write_text(store.evaluation("report.md"), "\n".join(report) + "\n")
+    return store.evaluation("report.md")
 
 
-def _keypoint_figures(workdir: Path, ids: list[str], labels: np.ndarray, out: Path) -> Path | None:
+def _keypoint_figures(store: Store, ids: list[str], labels: np.ndarray) -> Path | None:
     """Fig. 7c/d: MDS of the keypoints of one class's shapes by their multi-scale WKS; Fig. 7 top."""
     from owks_cli.io import figures
 
@@ -107,7 +108,7 @@ def _keypoint_figures(workdir: Path, ids: list[str], labels: np.ndarray, out: Pa
     vectors, owner = [], []
     for mid in members:
         try:
-            art = read_artefact(mesh_dir(workdir, mid) / "describe.h5", "describe")
+            art = read_artefact(store.mesh(mid, "describe"), "describe")
         except ArtefactError:
             continue
         kp = np.asarray(art["keypoints"], dtype=int)
@@ -117,9 +118,11 @@ def _keypoint_figures(workdir: Path, ids: list[str], labels: np.ndarray, out: Pa
         return None
     X = np.concatenate(vectors)
     Y = classical_mds(pairwise_distances(X, "l1"))
-    path = figures.embedding_plot({f"{cls}: keypoints by multi-scale WKS": Y}, owner, out / "mds_keypoints.png")
-    lap = read_artefact(mesh_dir(workdir, members[0]) / "laplacian.h5", "laplacian")
-    art = read_artefact(mesh_dir(workdir, members[0]) / "describe.h5", "describe")
+    path = figures.embedding_plot({f"{cls}: keypoints by multi-scale WKS": Y}, owner,
+                                  store.evaluation("mds_keypoints.png"))
+    lap = read_artefact(store.mesh(members[0], "laplacian"), "laplacian")
+    art = read_artefact(store.mesh(members[0], "describe"), "describe")
     figures.keypoint_picture(lap["V"], lap["F"], art["owks"], np.asarray(art["keypoints"], int),
-                             out / "keypoints.png", f"{members[0]}: OWKS(s, e1), {len(art['keypoints'])} keypoints")
+                             store.evaluation("keypoints.png"),
+                             f"{members[0]}: OWKS(s, e1), {len(art['keypoints'])} keypoints")
     return path

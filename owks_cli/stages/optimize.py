@@ -1,4 +1,4 @@
-"""The optimize stage: MPSO over alpha per class and globally, ``W/optimize/<name>.h5`` and ``.json``.
+"""The optimize stage: MPSO over alpha per class and globally, ``W/optimize/<subset>/<name>.h5`` and ``.json``.
 
 Per class (the paper): the class fitness of the reference shape against the other members. Globally: one
 alpha for all training shapes, with either the mean class fitness (``global``) or the discriminative
@@ -17,12 +17,13 @@ from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, 
 from owks_cli.core.optimise.mpso import MPSOParams, mpso, summarize_runs
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ArtefactError, ParameterError
-from owks_cli.io.artefacts import artefact_key, make_key, optimize_paths, read_optimize_result, write_artefact
+from owks_cli.io.artefacts import artefact_key, make_key, read_optimize_result, write_artefact
 from owks_cli.io.atomic import write_text
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.common import load_eigen, mesh_dir
+from owks_cli.io.store import SUBSETS, Store
+from owks_cli.stages.common import load_eigen
 
 GLOBAL = RESERVED
 
@@ -80,19 +81,19 @@ def optimize_key(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str
     params = {"mpso": m, "fitness": _fitness_options(cfg), "n_energies": cfg["wks"]["n_energies"],
               "target": target, "subset": subset, "members": [ds.ids[i] for i in idx],
               "seeds": [m["seed"] + r for r in range(m["runs"])]}
-    eig_keys = [artefact_key(mesh_dir(workdir, ds.ids[i]) / "eigen.h5", "eigen") or "missing" for i in idx]
+    eig_keys = [artefact_key(Store(workdir).mesh(ds.ids[i], "eigen"), "eigen") or "missing" for i in idx]
     return make_key("optimize", params, parents=eig_keys), idx, params
 
 
 def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str) -> dict:
     """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
 
-    Returns the JSON summary written to ``W/optimize/<target>.json``; ``replaced`` says why an existing
+    Returns the JSON summary written to ``W/optimize/<subset>/<target>.json``; ``replaced`` says why an existing
     result was not reused ("" when there was none).
     """
     key, idx, params = optimize_key(ds, workdir, cfg, target, subset)
     fit_opts, m, seeds = params["fitness"], params["mpso"], params["seeds"]
-    h5_path, json_path = optimize_paths(workdir, target)
+    h5_path, json_path = Store(workdir).optimize(target, subset)
     replaced = ""
     if json_path.exists():
         try:
@@ -167,17 +168,17 @@ def load_alphas(ds: Dataset, workdir: Path, cfg: dict) -> tuple[dict[str, float]
     """
     alphas, notes = {}, []
     for target in [*ds.classes, *GLOBAL]:
-        json_path = optimize_paths(workdir, target)[1]
-        if not json_path.exists():
-            continue
-        problem = ""
-        for subset in ("train", "all"):
+        problems = []
+        for subset in SUBSETS:
+            json_path = Store(workdir).optimize(target, subset)[1]
+            if not json_path.exists():
+                continue
             try:
                 key = optimize_key(ds, workdir, cfg, target, subset)[0]
                 alphas[target] = float(read_optimize_result(json_path, key)["alpha_opt"])
                 break
             except (ArtefactError, ParameterError) as exc:
-                problem = str(exc)
+                problems.append(str(exc))
         else:
-            notes.append(f"not used: {problem}")
+            notes += [f"not used: {p}" for p in problems]
     return alphas, notes

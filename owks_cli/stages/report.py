@@ -5,12 +5,22 @@ from __future__ import annotations
 from pathlib import Path
 
 from owks_cli.errors import ArtefactError
-from owks_cli.io.artefacts import optimize_paths, read_artefact, read_optimize_result
+from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.safe_names import inside
+from owks_cli.io.store import SUBSETS, Store
 
 
-def load_traces(workdir: Path, target: str) -> dict:
-    return read_artefact(optimize_paths(workdir, target)[0], "optimize", require=("gbest", "best_fitness"))
+def _verified(workdir: Path, target: str) -> tuple[dict, dict]:
+    """The summary and traces of ``target``: of the training split when verified, else of all shapes."""
+    problem = None
+    for subset in SUBSETS:
+        h5, json_path = Store(workdir).optimize(target, subset)
+        try:
+            summary = read_optimize_result(json_path)
+            return summary, read_artefact(h5, "optimize", require=("gbest", "best_fitness"))
+        except ArtefactError as exc:
+            problem = problem or exc
+    raise problem
 
 
 #: The paper's Table 3 (mean alpha_opt), beside ours where a class has the same name.
@@ -20,7 +30,7 @@ PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15
 def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
     """Table 3 (fitness at alpha = 7, mean fitness, mean alpha) as Markdown, and Fig. 7a/b per target in ``out``.
 
-    Only verified results of ``targets`` are shown (a missing or inconsistent one is named below the
+    Only verified results of ``targets`` are shown, of the training split where there is one (a missing or inconsistent one is named below the
     table). Returns the Markdown ("" when no target is given); image links are relative to ``out``.
     """
     from owks_cli.io import figures
@@ -31,8 +41,7 @@ def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
     skipped = []
     for target in sorted(targets):
         try:
-            s = read_optimize_result(optimize_paths(workdir, target)[1])
-            trace = load_traces(workdir, target)
+            s, trace = _verified(workdir, target)
         except ArtefactError as exc:
             skipped.append(f"- {target}: {exc}")
             continue

@@ -21,7 +21,8 @@ from owks_cli.core.optimise.fitness import ShapeBasis
 from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
-from owks_cli.stages.common import load_eigen, mesh_dir
+from owks_cli.io.store import Store
+from owks_cli.stages.common import load_eigen
 
 #: Values per shape and column pooled to find the shared bin range (a deterministic stride sample).
 RANGE_SAMPLE = 4096
@@ -45,7 +46,7 @@ def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> dict[str, object]
 
 def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]) -> tuple[np.ndarray, list]:
     """Vertex areas (n,) and the (descriptor, values (n, c) or (p, 1), per-vertex?) triples of shape i."""
-    art = read_artefact(mesh_dir(workdir, ds.ids[i]) / "describe.h5", "describe")
+    art = read_artefact(Store(workdir).mesh(ds.ids[i], "describe"), "describe")
     cols = [("owks", art["owks"][:, None], True),
             ("wks", art["wks7"][:, None], True),
             ("wks-multiscale", art["wks_multiscale"], True),
@@ -63,7 +64,7 @@ def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]) -
 
 
 def retrieval_key(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float]) -> str:
-    parents = [artefact_key(mesh_dir(workdir, mid) / "describe.h5", "describe") or "missing" for mid in ds.ids]
+    parents = [artefact_key(Store(workdir).mesh(mid, "describe"), "describe") or "missing" for mid in ds.ids]
     params = {"histogram": cfg["histogram"], "metric": cfg["retrieval"]["metric"], "ids": ds.ids,
               "labels": ds.labels, "alphas": alphas, "split": cfg["split"], "gps_bins": cfg["baselines"]["gps_bins"]}
     return make_key("retrieve", params, parents=parents)
@@ -71,7 +72,7 @@ def retrieval_key(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float
 
 def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float], progress: bool = True) -> Path:
     """Compute every descriptor's histograms and distances; reuse ``distances.h5`` when its key matches."""
-    path = Path(workdir) / "retrieval" / "distances.h5"
+    path = Store(workdir).retrieval()
     key = retrieval_key(ds, workdir, cfg, alphas)
     if artefact_key(path, "retrieve") == key:
         return path

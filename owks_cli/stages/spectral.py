@@ -11,7 +11,8 @@ from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.io.artefacts import make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
-from owks_cli.stages.common import Outcome, ensure, guarded, joined_eigen, mesh_dir
+from owks_cli.io.store import Store
+from owks_cli.stages.common import Outcome, ensure, guarded, joined_eigen
 
 
 
@@ -62,12 +63,12 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
 
     Returns what :func:`load_eigen` returns (None with ``upto="laplacian"``), without reading anything twice.
     """
-    folder = mesh_dir(workdir, mesh_id)
+    store = Store(workdir)
     # One read serves key and parse; read_regular refuses FIFOs and devices, which a plain open would block on.
     raw = read_regular(mesh_path)
     digest = hashlib.sha256(raw).hexdigest()
     lap_key = laplacian_key(digest, cfg)
-    lap = ensure(folder / "laplacian.h5", "laplacian", lap_key, lambda: build_laplacian(mesh_path, raw, digest, cfg),
+    lap = ensure(store.mesh(mesh_id, "laplacian"), "laplacian", lap_key, lambda: build_laplacian(mesh_path, raw, digest, cfg),
                  laplacian_params(cfg), outcomes, mesh_id)
     if upto == "laplacian":
         return None
@@ -86,8 +87,8 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
             info["warnings"].append(f"eigen solver: {res.solver}")
         return {"evals": res.evals, "evecs": res.evecs}, info
 
-    eig = ensure(folder / "eigen.h5", "eigen", key, build, eigen_params(cfg), outcomes, mesh_id)
-    return joined_eigen(folder, lap, eig, key)
+    eig = ensure(store.mesh(mesh_id, "eigen"), "eigen", key, build, eigen_params(cfg), outcomes, mesh_id)
+    return joined_eigen(store.mesh(mesh_id, "eigen"), lap, eig, key)
 
 
 def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: str = "eigen") -> list[Outcome]:

@@ -1,0 +1,69 @@
+"""The work folder's layout: every file name owks writes under ``W``, in one place.
+
+::
+
+    W/meshes/<id>/laplacian.h5 | eigen.h5 | describe.h5     per-mesh artefacts
+    W/optimize/<subset>/<target>.h5 | .json                   MPSO results; subset "train" or "all"
+    W/optimize/<subset>/summary.md, mpso_<target>.png         Table 3 and traces of an optimize command
+    W/retrieval/distances.h5, query_<id>.tsv                   descriptors, distances, ranked lists
+    W/evaluation/<name>                                        metrics, figures, report.md
+    W/keypoints/<id>.ply | .png                                keypoint exports
+
+Results of the training split (what ``owks run`` tunes) and of all shapes (``owks optimize`` without
+``--train-split``) live side by side, so neither replaces the other. Every path goes through
+:func:`~owks_cli.io.safe_names.inside`: none can leave ``W``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from owks_cli.io.safe_names import inside
+
+MESH_STAGES = ("laplacian", "eigen", "describe")
+SUBSETS = ("train", "all")
+
+
+class Store:
+    """Paths of the artefacts and reports under one work folder."""
+
+    def __init__(self, workdir: str | os.PathLike):
+        self.root = Path(workdir)
+
+    def mesh_folder(self, mesh_id: str) -> Path:
+        return inside(self.root, "meshes", *mesh_id.split("/"))
+
+    def mesh(self, mesh_id: str, stage: str) -> Path:
+        """``W/meshes/<id>/<stage>.h5`` for stage laplacian, eigen or describe."""
+        if stage not in MESH_STAGES:
+            raise ValueError(f"stage: expected one of {', '.join(MESH_STAGES)}, got {stage!r}")
+        return self.mesh_folder(mesh_id) / f"{stage}.h5"
+
+    def optimize_folder(self, subset: str) -> Path:
+        if subset not in SUBSETS:
+            raise ValueError(f"subset: expected one of {', '.join(SUBSETS)}, got {subset!r}")
+        return inside(self.root, "optimize", subset)
+
+    def optimize(self, target: str, subset: str) -> tuple[Path, Path]:
+        """The ``.h5`` trace and ``.json`` summary of ``target`` tuned on ``subset``."""
+        folder = self.optimize_folder(subset)
+        return inside(folder, f"{target}.h5"), inside(folder, f"{target}.json")
+
+    def legacy_optimize_results(self) -> list[Path]:
+        """Results written by owks before 0.2 directly in ``W/optimize``: not read (their split is unknown)."""
+        folder = self.root / "optimize"
+        return sorted(folder.glob("*.json")) if folder.is_dir() else []
+
+    def retrieval(self) -> Path:
+        return inside(self.root, "retrieval", "distances.h5")
+
+    def query(self, mesh_id: str) -> Path:
+        return inside(self.root, "retrieval", f"query_{mesh_id.replace('/', '_')}.tsv")
+
+    def evaluation(self, name: str = "") -> Path:
+        return inside(self.root, "evaluation", name) if name else inside(self.root, "evaluation")
+
+    def keypoints(self, mesh_id: str, suffix: str) -> Path:
+        *folder, name = mesh_id.split("/")
+        return inside(self.root, "keypoints", *folder, f"{name}{suffix}")
