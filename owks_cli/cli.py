@@ -212,8 +212,9 @@ def retrieve(
     alphas, notes = load_alphas(ds, Path(cfg["workdir"]), cfg)
     for note in notes:
         typer.echo(f"  note: {note}", err=True)
-    ds = pipeline.describe(ds, cfg, summary, alphas.get("global", cfg["wks"]["alpha"]))
-    path = build_retrieval(ds, Path(cfg["workdir"]), cfg, alphas)
+    alpha = alphas.get("global", cfg["wks"]["alpha"])
+    ds = pipeline.describe(ds, cfg, summary, alpha)
+    path = build_retrieval(ds, Path(cfg["workdir"]), cfg, alphas, alpha)
     typer.echo(f"distances: {path}", err=True)
     if query:
         lines, tsv = query_lists(Path(cfg["workdir"]), query, cfg["retrieval"]["top"])

@@ -164,7 +164,7 @@ def run(ds: Dataset, cfg: dict) -> RunResult:
     ds = describe(ds, cfg, summary, alpha)
     times["describe"] = time.perf_counter() - t
     t = time.perf_counter()
-    build_retrieval(ds, Path(cfg["workdir"]), cfg, {k: v["alpha_opt"] for k, v in results.items()})
+    build_retrieval(ds, Path(cfg["workdir"]), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
     times["retrieve"] = time.perf_counter() - t
     t = time.perf_counter()
     report = evaluate(Path(cfg["workdir"]))

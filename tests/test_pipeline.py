@@ -13,7 +13,8 @@ import pytest
 
 from owks_cli.demo.generator import generate_dataset
 
-DESCRIPTORS = {"owks", "owks-paper", "owks-global", "owks-global-discriminative", "owks-multi-alpha", "wks",
+# owks-global is owks in a run (owks is described at the global alpha): computed once, named in the report
+DESCRIPTORS = {"owks", "owks-paper", "owks-global-discriminative", "owks-multi-alpha", "wks",
                "wks-multiscale", "hks", "hks-multiscale", "sihks", "gps"}
 
 
@@ -57,6 +58,7 @@ def test_run_writes_every_result(tiny):
     for png in ["pr_curves.png", "mds_shapes.png", "mds_keypoints.png", "keypoints.png", "mpso_star.png"]:
         assert (w / "evaluation" / png).stat().st_size > 1000 and png in report
     assert "OWKS (paper)" in report and "time per stage" in first.stderr
+    assert "| owks (= owks-global) |" in report
     assert "labels from cla" in first.stderr  # demo.cla found in the dataset folder
 
 
@@ -258,3 +260,12 @@ def test_a_work_folder_of_the_old_optimize_layout_is_named_and_recomputed(tiny, 
     assert r.returncode == 0, r.stderr
     assert "optimize results of an older owks" in r.stderr and "optimize: 5 built, 0 reused" in r.stderr
     assert metrics(w) == metrics(root / "work")
+
+
+def test_descriptors_that_repeat_another_are_computed_once():
+    from owks_cli.stages.retrieve import _aliases
+
+    protocols = {"owks-paper": [3.0, 7.0], "owks-global": 12.5, "owks-global-discriminative": 20.0}
+    assert _aliases(12.5, protocols) == {"owks-global": "owks"}
+    assert _aliases(7.0, dict(protocols, **{"owks-global": 7.0})) == {"owks-global": "wks", "owks": "wks"}
+    assert _aliases(9.0, protocols) == {}

@@ -29,7 +29,7 @@ def test_poses_of_a_class_are_closer_than_other_classes(tmp_path):
         labels = np.array([x.decode() if isinstance(x, bytes) else x for x in h5["labels"][()]])
         same = labels[:, None] == labels[None, :]
         off = ~np.eye(len(labels), dtype=bool)
-        for name in ["owks", "wks", "owks-paper", "owks-global"]:
+        for name in ["owks", "wks", "owks-paper", "owks-global-discriminative"]:
             D = h5[f"D/{name}"][()]
             assert D[same & off].mean() < D[~same].mean(), name
     for cls in ["cat", "horse"]:

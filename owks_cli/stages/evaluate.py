@@ -31,6 +31,12 @@ PAPER = {
 }
 
 
+def _labelled(rows: dict[str, dict], aliases: dict[str, str]) -> dict[str, dict]:
+    """Rows keyed ``name (= alias, ...)`` where other descriptors are the same one (computed once)."""
+    same = {name: sorted(a for a, b in aliases.items() if b == name) for name in rows}
+    return {(f"{n} (= {', '.join(same[n])})" if same[n] else n): m for n, m in rows.items()}
+
+
 def _table(rows: dict[str, dict], title: str) -> str:
     out = [f"| {title} | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
     for name, m in rows.items():
@@ -50,6 +56,7 @@ def evaluate(workdir: Path) -> Path:
     test = np.asarray(art["test"], dtype=int)
     D = art["D"]
     names = sorted(D, key=lambda n: (not n.startswith("owks"), n))
+    aliases = art.attrs["info"].get("aliases", {})
     _, counts = np.unique(labels[test], return_counts=True)
     # Queries need a class mate: with fewer than 2 test shapes in every class, score on all shapes instead.
     scored = test if test.size and counts.max(initial=0) >= 2 else np.arange(len(ids))
@@ -66,7 +73,7 @@ def evaluate(workdir: Path) -> Path:
     figures.pr_curves(curves, store.evaluation("pr_curves.png"), title=f"{len(scored)} shapes scored")
 
     # Fig. 8: shapes embedded by their dissimilarities, standard WKS against the OWKS protocols.
-    panels = {n: classical_mds(D[n]) for n in names if n == "wks" or n.startswith("owks-")}
+    panels = {n: classical_mds(D[n]) for n in names if n in ("wks", "owks") or n.startswith("owks-")}
     figures.embedding_plot(panels, labels, store.evaluation("mds_shapes.png"), "classical MDS of shape dissimilarities")
 
     # Table 4: extra- and intra-class scatter of every class.
@@ -85,8 +92,8 @@ def evaluate(workdir: Path) -> Path:
         f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on {scope} unless stated. "
         "`owks-paper` describes each shape with the alpha tuned for its own class: it uses the query's label "
         "(leakage), as the paper does.", "",
-        "## Retrieval (scored shapes)", "", _table(on_test, "descriptor"), "",
-        "## Retrieval (all shapes)", "", _table(on_all, "descriptor"), "",
+        "## Retrieval (scored shapes)", "", _table(_labelled(on_test, aliases), "descriptor"), "",
+        "## Retrieval (all shapes)", "", _table(_labelled(on_all, aliases), "descriptor"), "",
         "## The paper's figures (SHREC'15, 1200 shapes; the paper's numbers, not ours)", "",
         _table({k: dict(zip(METRICS, v)) for k, v in PAPER.items()}, "method (paper)"), "",
         "![precision-recall](pr_curves.png)", "",

@@ -19,6 +19,8 @@ from tqdm import tqdm
 from owks_cli.core.histogram import shared_ranges, weighted_histograms
 from owks_cli.core.optimise.fitness import ShapeBasis
 from owks_cli.core.retrieval.distances import pairwise_distances
+from owks_cli.core.signatures.wks import STANDARD_ALPHA
+from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
@@ -44,9 +46,24 @@ def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> dict[str, object]
     return out
 
 
-def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]) -> tuple[np.ndarray, list]:
-    """Vertex areas (n,) and the (descriptor, values (n, c) or (p, 1), per-vertex?) triples of shape i."""
+def _aliases(describe_alpha: float, protocols: dict[str, object]) -> dict[str, str]:
+    """Descriptors that would repeat another one bit for bit, each mapped to the one computed: a protocol whose
+    alpha is the one ``describe`` used is ``owks``; ``owks`` at alpha 7 is ``wks``."""
+    out = {name: "owks" for name, a in protocols.items()
+           if not isinstance(a, list) and float(a) == describe_alpha}
+    if describe_alpha == STANDARD_ALPHA:
+        out = {name: "wks" for name in out} | {"owks": "wks"}
+    return out
+
+
+def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], aliases: dict[str, str],
+             describe_alpha: float) -> tuple[np.ndarray, list]:
+    """Vertex areas (n,) and the (descriptor, values (n, c) or (p, 1), per-vertex?) triples of shape i; no
+    column for the ``aliases``."""
     art = read_artefact(Store(workdir).mesh(ds.ids[i], "describe"), "describe")
+    if art.attrs["params"]["alpha"] != describe_alpha:
+        raise ArtefactError(f"{ds.ids[i]}: described at alpha {art.attrs['params']['alpha']}, the others at "
+                            f"{describe_alpha}")
     cols = [("owks", art["owks"][:, None], True),
             ("wks", art["wks7"][:, None], True),
             ("wks-multiscale", art["wks_multiscale"], True),
@@ -54,6 +71,8 @@ def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]) -
             ("hks-multiscale", art["hks"], True),
             ("sihks", art["sihks"], True),
             ("gps", art["gps_distances"][:, None], False)]
+    cols = [c for c in cols if c[0] not in aliases]
+    protocols = {name: a for name, a in protocols.items() if name not in aliases}
     if protocols:
         eig = load_eigen(workdir, ds.ids[i])
         basis = ShapeBasis.from_eigen(eig["evals"], eig["evecs"], eig["mass"], art.attrs["params"]["n_energies"])
@@ -63,32 +82,38 @@ def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]) -
     return art["mass"], cols
 
 
-def retrieval_key(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float]) -> str:
+def retrieval_key(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float], describe_alpha: float) -> str:
     parents = [artefact_key(Store(workdir).mesh(mid, "describe"), "describe") or "missing" for mid in ds.ids]
     params = {"histogram": cfg["histogram"], "metric": cfg["retrieval"]["metric"], "ids": ds.ids,
-              "labels": ds.labels, "alphas": alphas, "split": cfg["split"], "gps_bins": cfg["baselines"]["gps_bins"]}
+              "labels": ds.labels, "alphas": alphas, "describe_alpha": describe_alpha, "split": cfg["split"], "gps_bins": cfg["baselines"]["gps_bins"]}
     return make_key("retrieve", params, parents=parents)
 
 
-def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float], progress: bool = True) -> Path:
-    """Compute every descriptor's histograms and distances; reuse ``distances.h5`` when its key matches."""
+def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float], describe_alpha: float,
+                    progress: bool = True) -> Path:
+    """Compute every descriptor's histograms and distances; reuse ``distances.h5`` when its key matches.
+
+    ``describe_alpha`` is the alpha every mesh was described at (its ``owks``); a descriptor that would
+    repeat another is not computed again but named in the info's ``aliases``.
+    """
     path = Store(workdir).retrieval()
-    key = retrieval_key(ds, workdir, cfg, alphas)
+    key = retrieval_key(ds, workdir, cfg, alphas, describe_alpha)
     if artefact_key(path, "retrieve") == key:
         return path
     h = cfg["histogram"]
     protocols = _protocol_alphas(ds, alphas)
+    aliases = _aliases(float(describe_alpha), protocols)
     # Pass 1: pooled samples of every column, for the bin ranges shared by the collection.
     samples: dict[str, list[np.ndarray]] = {}
     for i in tqdm(range(len(ds.ids)), desc="ranges", unit="mesh", disable=not progress):
-        for name, vals, _ in _columns(ds, workdir, i, protocols)[1]:
+        for name, vals, _ in _columns(ds, workdir, i, protocols, aliases, describe_alpha)[1]:
             step = max(1, len(vals) // RANGE_SAMPLE)
             samples.setdefault(name, []).append(np.asarray(vals[::step], float))
     ranges = {name: shared_ranges(parts, h["quantile"]) for name, parts in samples.items()}  # (lo, hi), (c,) each
     # Pass 2: histograms over those ranges.
     rows: dict[str, list[np.ndarray]] = {name: [] for name in ranges}
     for i in tqdm(range(len(ds.ids)), desc="histograms", unit="mesh", disable=not progress):
-        mass, cols = _columns(ds, workdir, i, protocols)
+        mass, cols = _columns(ds, workdir, i, protocols, aliases, describe_alpha)
         for name, vals, per_vertex in cols:
             bins = h["bins"] if per_vertex else cfg["baselines"]["gps_bins"]
             w = mass if (per_vertex and h["weighted"]) else None
@@ -99,7 +124,8 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, flo
         datasets[f"X/{name}"] = X
         datasets[f"D/{name}"] = pairwise_distances(X, cfg["retrieval"]["metric"])
         datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
-    info = {"descriptors": sorted(rows), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols)}
+    info = {"descriptors": sorted(rows), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols),
+            "aliases": aliases, "describe_alpha": describe_alpha}
     write_artefact(path, "retrieve", key, datasets, params={"histogram": h, "metric": cfg["retrieval"]["metric"]},
                    info=info)
     return path
