@@ -28,9 +28,9 @@ TOSCA = ROOT.parent / "shared" / "data" / "tosca_5k"
 from owks_cli.config import DEFAULTS  # noqa: E402
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
 from owks_cli.core.mesh.validate import clean_mesh  # noqa: E402
-from owks_cli.core.optimise.fitness import ClassFitness, ShapeBasis  # noqa: E402
+from owks_cli.core.optimise.fitness import ClassFitness  # noqa: E402
 from owks_cli.core.optimise.mpso import MPSOParams, mpso_runs  # noqa: E402
-from owks_cli.core.signatures.wks import wks  # noqa: E402
+from owks_cli.core.signatures.wks import Spectrum  # noqa: E402
 from owks_cli.core.spectral.eigen import eigenpairs  # noqa: E402
 from owks_cli.io.mesh_io import read_mesh  # noqa: E402
 from owks_cli.stages.describe import describe_params, signatures  # noqa: E402
@@ -75,33 +75,33 @@ def bumpy_sphere(freq: int):
     return geodesic_sphere(freq)
 
 
-def basis_of(V, F, k: int) -> ShapeBasis:
+def basis_of(V, F, k: int) -> Spectrum:
     Vn, _, _ = normalize_unit_area(V, F)
     L, m = cotangent_laplacian(Vn, F)
     r = eigenpairs(L, m, k=k)
-    return ShapeBasis.from_eigen(r.evals, r.evecs, m)
+    return Spectrum.from_eigen(r.evals, r.evecs, m)
 
 
-def hot_path(basis: ShapeBasis, repeat: int) -> None:
+def hot_path(basis: Spectrum, repeat: int) -> None:
     n, K = basis.phi2.shape
     print(f"\n## OWKS for a new alpha (n = {n}, K = {K}, M = 100, median of {repeat})")
     t_single = median_time(lambda: basis.owks(np.array([9.0])), repeat)
-    t_full = median_time(lambda: wks(basis.phi2, basis.log_E, basis.energies, 9.0 * basis.delta)[:, 0], max(3, repeat // 10))
+    t_full = median_time(lambda: basis.multiscale(9.0)[:, 0], max(3, repeat // 10))
     np.testing.assert_allclose(basis.owks(np.array([9.0]))[:, 0],
-                               wks(basis.phi2, basis.log_E, basis.energies, 9.0 * basis.delta)[:, 0], rtol=1e-10)
+                               basis.multiscale(9.0)[:, 0], rtol=1e-10)
     print("| path | ms | ratio |\n|---|---|---|")
     print(f"| full n x M matrix, column 0 (reference) | {t_full * 1e3:.2f} | 1.0 |")
     print(f"| single energy (owks) | {t_single * 1e3:.3f} | {t_full / t_single:.0f}x faster |")
 
 
-def mpso_budget(basis64: ShapeBasis, shapes: int, runs: int) -> None:
+def mpso_budget(basis64: Spectrum, shapes: int, runs: int) -> None:
     rng = np.random.default_rng(0)
     # The optimiser's own precision (owks_cli/stages/optimize.py): float32 phi^2.
-    basis = ShapeBasis(basis64.phi2.astype(np.float32), basis64.log_E, basis64.energies, basis64.delta, basis64.mass)
+    basis = Spectrum(basis64.phi2.astype(np.float32), basis64.log_E, basis64.energies, basis64.delta, basis64.mass)
     bases = [basis]
     for _ in range(shapes - 1):  # same cost as distinct shapes: permuted vertices
         p = rng.permutation(basis.phi2.shape[0])
-        bases.append(ShapeBasis(basis.phi2[p], basis.log_E, basis.energies, basis.delta, basis.mass[p]))
+        bases.append(Spectrum(basis.phi2[p], basis.log_E, basis.energies, basis.delta, basis.mass[p]))
     f = ClassFitness(bases)
     params = MPSOParams()
     t0 = time.perf_counter()

@@ -4,8 +4,8 @@ import pytest
 from conftest import icosphere
 from owks_cli.core.histogram import shared_range, weighted_histogram
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
-from owks_cli.core.signatures.wks import owks
+from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness
+from owks_cli.core.signatures.wks import Spectrum, energy_grid, spectral_basis
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
 
@@ -14,7 +14,7 @@ def basis(V, F, k=40):
     Vn, _, _ = normalize_unit_area(V, F)
     L, m = cotangent_laplacian(Vn, F)
     r = eigenpairs(L, m, k=k)
-    return ShapeBasis.from_eigen(r.evals, r.evecs, m), r, m
+    return Spectrum.from_eigen(r.evals, r.evecs, m), r, m
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +30,11 @@ def shapes():
 def test_basis_owks_matches_the_direct_formula(shapes):
     (b, r, _), _, _ = shapes[2]
     got = b.owks(np.array([3.0, 7.0]))
-    np.testing.assert_allclose(got[:, 1], owks(r.evals, r.evecs, alpha=7.0), rtol=1e-12)
-    np.testing.assert_allclose(got[:, 0], owks(r.evals, r.evecs, alpha=3.0), rtol=1e-12)
+    log_E, phi2 = spectral_basis(r.evals, r.evecs)
+    energies, delta = energy_grid(log_E, 100)
+    for j, alpha in enumerate([3.0, 7.0]):
+        g = np.exp(-((energies[0] - log_E) ** 2) / (2 * (alpha * delta) ** 2))
+        np.testing.assert_allclose(got[:, j], phi2 @ g / g.sum(), rtol=1e-12)
 
 
 def test_class_fitness_is_mean_pair_mse_over_pair_ranges(shapes):

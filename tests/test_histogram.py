@@ -8,7 +8,7 @@ from conftest import icosphere, random_rotation
 
 from owks_cli.core.histogram import shared_range, weighted_histogram
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.core.signatures.wks import owks
+from owks_cli.core.signatures.wks import Spectrum
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
 
@@ -17,7 +17,7 @@ def owks_and_mass(V, F):
     Vn, _, _ = normalize_unit_area(V, F)
     L, mass = cotangent_laplacian(Vn, F)
     r = eigenpairs(L, mass, 60)
-    return owks(r.evals, r.evecs), mass
+    return Spectrum.from_eigen(r.evals, r.evecs).owks(7.0)[:, 0], mass
 
 
 def test_hand_computed_with_clipping():

@@ -9,15 +9,11 @@ from conftest import icosphere
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
-from owks_cli.core.signatures.wks import (
-    energy_grid,
-    nonzero_spectrum,
-    owks,
-    spectral_basis,
-    wks,
-    wks_at_energy,
-    wks_at_energy_batch,
-)
+from owks_cli.core.signatures.wks import Spectrum, energy_grid, nonzero_spectrum, spectral_basis, wks
+
+
+def owks(evals, evecs, alpha, n_energies=100):
+    return Spectrum.from_eigen(evals, evecs, n_energies=n_energies).owks(alpha)[:, 0]
 
 
 def unit_spectrum(V, F, k):
@@ -51,13 +47,14 @@ def test_area_weighted_mean_is_one_at_every_energy(spectra, name, alpha):
     np.testing.assert_allclose(mass @ W, 1.0, atol=1e-9)
 
 
-def test_wks_at_energy_is_column_zero_and_owks(spectra):
+def test_one_energy_is_column_zero_and_owks(spectra):
     evals, evecs, _ = spectra["bumpy"]
     log_E, phi2 = spectral_basis(evals, evecs)
     energies, delta = energy_grid(log_E)
     W = wks(phi2, log_E, energies, 7 * delta)
-    np.testing.assert_allclose(wks_at_energy(phi2, log_E, energies[0], 7 * delta), W[:, 0], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(wks(phi2, log_E, energies[0], 7 * delta)[:, 0], W[:, 0], rtol=1e-12, atol=0)
     np.testing.assert_allclose(owks(evals, evecs, alpha=7.0), W[:, 0], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(Spectrum.from_eigen(evals, evecs).multiscale(7.0), W, rtol=1e-12, atol=0)
 
 
 def test_batch_columns_are_single_sigma_calls(spectra):
@@ -66,10 +63,10 @@ def test_batch_columns_are_single_sigma_calls(spectra):
     energies, delta = energy_grid(log_E)
     e1 = energies[0]
     sigmas = np.array([1e-7, 1.0, 7.0, 30.0]) * delta
-    batch = wks_at_energy_batch(phi2, log_E, e1, sigmas)
+    batch = wks(phi2, log_E, e1, sigmas)
     assert batch.shape == (len(phi2), 4) and np.all(np.isfinite(batch))
     for j, s in enumerate(sigmas):
-        np.testing.assert_allclose(batch[:, j], wks_at_energy(phi2, log_E, e1, s), rtol=1e-12)
+        np.testing.assert_allclose(batch[:, j], wks(phi2, log_E, e1, s)[:, 0], rtol=1e-12)
 
 
 def test_owks_matches_the_formula_written_out(spectra):
@@ -91,19 +88,19 @@ def test_tiny_sigma_selects_the_nearest_eigenvector_without_nan():
     log_E = np.log([3.0, 5.0, 11.0, 40.0])
     phi2 = rng.random((7, 4))
     # exp(-(0.5)^2 / (2 * 1e-6^2)) underflows to 0 for every k: only the shifted form survives.
-    out = wks_at_energy(phi2, log_E, np.log(11.0) + 1e-7, 1e-6)
+    out = wks(phi2, log_E, np.log(11.0) + 1e-7, 1e-6)[:, 0]
     assert np.all(np.isfinite(out))
     np.testing.assert_allclose(out, phi2[:, 2], rtol=1e-12)
     # Halfway between two log-eigenvalues both weigh the same.
     mid = 0.5 * (np.log(3.0) + np.log(5.0))
-    np.testing.assert_allclose(wks_at_energy(phi2, log_E, mid, 1e-6), 0.5 * (phi2[:, 0] + phi2[:, 1]), rtol=1e-12)
+    np.testing.assert_allclose(wks(phi2, log_E, mid, 1e-6)[:, 0], 0.5 * (phi2[:, 0] + phi2[:, 1]), rtol=1e-12)
 
 
 def test_huge_sigma_is_the_plain_average():
     rng = np.random.default_rng(0)
     log_E = np.log([3.0, 5.0, 11.0, 40.0])
     phi2 = rng.random((7, 4))
-    np.testing.assert_allclose(wks_at_energy(phi2, log_E, 1.0, 1e6), phi2.mean(axis=1), rtol=1e-9)
+    np.testing.assert_allclose(wks(phi2, log_E, 1.0, 1e6)[:, 0], phi2.mean(axis=1), rtol=1e-9)
 
 
 def test_invariant_to_the_basis_of_a_repeated_eigenspace(spectra):
@@ -157,14 +154,18 @@ def test_spectral_basis_rejects(evals):
 def test_argument_checks():
     log_E, phi2 = np.log([2.0, 3.0]), np.ones((4, 2))
     with pytest.raises(ParameterError, match="sigma"):
-        wks_at_energy(phi2, log_E, 1.0, 0.0)
+        wks(phi2, log_E, 1.0, 0.0)
     with pytest.raises(ParameterError, match="phi2"):
-        wks_at_energy(np.ones((4, 3)), log_E, 1.0, 0.1)
+        wks(np.ones((4, 3)), log_E, 1.0, 0.1)
     with pytest.raises(ParameterError, match="evecs"):
         spectral_basis(np.array([0.0, 2.0, 3.0]), np.ones((4, 2)))
     with pytest.raises(ParameterError, match="sigmas"):
-        wks_at_energy_batch(phi2, log_E, 1.0, np.array([0.1, -0.1]))
-    with pytest.raises(ParameterError, match="energy"):
-        wks_at_energy(phi2, log_E, np.nan, 0.1)
+        wks(phi2, log_E, 1.0, np.array([0.1, -0.1]))
+    with pytest.raises(ParameterError, match="energies"):
+        wks(phi2, log_E, np.nan, 0.1)
+    with pytest.raises(ParameterError, match="energies, sigmas"):
+        wks(phi2, log_E, [1.0, 2.0], [0.1, 0.2, 0.3])
     with pytest.raises(ParameterError, match="alpha"):
         owks(np.array([0.0, 2.0, 3.0]), np.ones((4, 3)), alpha=-1.0)
+    with pytest.raises(ParameterError, match="alpha"):
+        Spectrum.from_eigen(np.array([0.0, 2.0, 3.0]), np.ones((4, 3))).sigma(np.nan)

@@ -11,11 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from owks_cli.core.optimise.fitness import ShapeBasis
 from owks_cli.core.signatures.gps import gps_embedding, gps_pair_distances
 from owks_cli.core.signatures.hks import hks, hks_times, sihks
 from owks_cli.core.signatures.keypoints import local_maxima
-from owks_cli.core.signatures.wks import STANDARD_ALPHA, wks
+from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
 from owks_cli.io.artefacts import make_key
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome, ensure
@@ -30,7 +29,7 @@ def describe_params(cfg: dict, alpha: float) -> dict:
 def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
     """Every per-vertex signature of one shape from its eigenpairs (see the module docstring)."""
     evals, evecs, mass = eig["evals"], eig["evecs"], eig["mass"]
-    basis = ShapeBasis.from_eigen(evals, evecs, mass, p["n_energies"])
+    basis = Spectrum.from_eigen(evals, evecs, mass, p["n_energies"])
     first = basis.owks(np.array([p["alpha"], STANDARD_ALPHA]))
     energies = basis.energies
     owks = first[:, 0]
@@ -38,14 +37,14 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
         "owks": owks,
         "keypoints": local_maxima(owks, eig["F"]),
         "wks7": first[:, 1],
-        "wks_multiscale": wks(basis.phi2, basis.log_E, energies, STANDARD_ALPHA * basis.delta).astype(np.float32),
+        "wks_multiscale": basis.multiscale(STANDARD_ALPHA).astype(np.float32),
         "hks": hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32),
         "sihks": sihks(evals, evecs, n_freqs=p["sihks_frequencies"]).astype(np.float32),
         "gps_distances": gps_pair_distances(gps_embedding(evals, evecs, p["gps_components"]), mass,
                                             p["gps_pairs"], seed=p["seed"]).astype(np.float32),
         "mass": mass,
     }
-    info = {"alpha": p["alpha"], "sigma": p["alpha"] * basis.delta, "delta": basis.delta, "e1": basis.e1,
+    info = {"alpha": p["alpha"], "sigma": float(basis.sigma(p["alpha"])[0]), "delta": basis.delta, "e1": basis.e1,
             "energies": [float(energies[0]), float(energies[-1])], "n_keypoints": int(data["keypoints"].size)}
     return data, info
 

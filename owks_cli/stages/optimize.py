@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, ShapeBasis
+from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness
 from owks_cli.core.optimise.mpso import MPSOParams, mpso, summarize_runs
-from owks_cli.core.signatures.wks import STANDARD_ALPHA
+from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
 from owks_cli.errors import ArtefactError, ParameterError
 from owks_cli.io.artefacts import artefact_key, make_key, read_optimize_result, write_artefact
 from owks_cli.io.atomic import write_text
@@ -49,11 +49,11 @@ def mpso_params(cfg: dict) -> MPSOParams:
                       c1=m["c1"], c2=m["c2"], bounds=tuple(m["bounds"]), velocity_clamp=m["velocity_clamp"])
 
 
-def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> list[ShapeBasis]:
+def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> list[Spectrum]:
     eigs = [load_eigen(workdir, ds.ids[i]) for i in idx]
     # float32: the fitness streams phi^2 once per shape and swarm step; its rounding (1e-7) is far below the
     # histogram bin widths, and the result stays bit-reproducible.
-    return ([ShapeBasis.from_eigen(e["evals"], e["evecs"], e["mass"], cfg["wks"]["n_energies"], np.float32)
+    return ([Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg["wks"]["n_energies"], np.float32)
              for e in eigs])
 
 

@@ -17,9 +17,8 @@ import numpy as np
 from tqdm import tqdm
 
 from owks_cli.core.histogram import shared_ranges, weighted_histograms
-from owks_cli.core.optimise.fitness import ShapeBasis
 from owks_cli.core.retrieval.distances import pairwise_distances
-from owks_cli.core.signatures.wks import STANDARD_ALPHA
+from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
@@ -75,7 +74,7 @@ def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], a
     protocols = {name: a for name, a in protocols.items() if name not in aliases}
     if protocols:
         eig = load_eigen(workdir, ds.ids[i])
-        basis = ShapeBasis.from_eigen(eig["evals"], eig["evecs"], eig["mass"], art.attrs["params"]["n_energies"])
+        basis = Spectrum.from_eigen(eig["evals"], eig["evecs"], eig["mass"], art.attrs["params"]["n_energies"])
         for name, a in protocols.items():
             alpha = a[i] if name == "owks-paper" else a
             cols.append((name, basis.owks(np.atleast_1d(np.asarray(alpha, float))), True))

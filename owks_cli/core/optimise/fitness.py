@@ -6,47 +6,11 @@ one (n, K) @ (K, S) product per shape and iteration.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from owks_cli.core.histogram import pooled_quantile_from_tails, shared_ranges, tail_length, top_values, weighted_histograms
-from owks_cli.core.signatures.wks import energy_grid, spectral_basis, wks_at_energy_batch
+from owks_cli.core.signatures.wks import Spectrum
 from owks_cli.errors import ParameterError
-
-
-@dataclass(frozen=True)
-class ShapeBasis:
-    """What the fitness needs of one shape.
-
-    phi2 : (n, K) float array, squared M-orthonormal eigenvectors without the null space
-    log_E : (K,) float array, log of the kept eigenvalues
-    energies : (M,) float array, the shape's energy grid (energies[0] = e_1)
-    delta : float, energy step, so sigma = alpha * delta
-    mass : (n,) float array, vertex areas (histogram weights)
-    """
-
-    phi2: np.ndarray
-    log_E: np.ndarray
-    energies: np.ndarray
-    delta: float
-    mass: np.ndarray
-
-    @property
-    def e1(self) -> float:
-        return float(self.energies[0])
-
-    @classmethod
-    def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray, n_energies: int = 100,
-                   dtype=np.float64) -> "ShapeBasis":
-        """``dtype=np.float32`` halves the memory traffic of :meth:`owks` (the optimiser's choice)."""
-        log_E, phi2 = spectral_basis(evals, evecs)
-        energies, delta = energy_grid(log_E, n_energies)
-        return cls(phi2.astype(dtype, copy=False), log_E, energies, float(delta), np.asarray(mass, dtype=float))
-
-    def owks(self, alphas: np.ndarray) -> np.ndarray:
-        """WKS(., e_1) for each alpha: (n, S) for alphas of shape (S,)."""
-        return wks_at_energy_batch(self.phi2, self.log_E, self.e1, np.asarray(alphas, float) * self.delta)
 
 
 def _histogram_mse(v1, w1, v2, w2, bins: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -62,7 +26,7 @@ class ClassFitness:
     ``(S, 1)`` alphas in, ``(S,)`` fitness out.
     """
 
-    def __init__(self, shapes: list[ShapeBasis], reference: int = 0, bins: int = 10, quantile: float = 0.99,
+    def __init__(self, shapes: list[Spectrum], reference: int = 0, bins: int = 10, quantile: float = 0.99,
                  weighted: bool = True):
         if len(shapes) < 2:
             raise ParameterError(f"shapes: the class fitness needs at least 2 shapes, got {len(shapes)}")
@@ -96,7 +60,7 @@ class DiscriminativeFitness:
     every signature to a constant, unlike :class:`ClassFitness`.
     """
 
-    def __init__(self, shapes: list[ShapeBasis], labels, bins: int = 10, quantile: float = 0.99,
+    def __init__(self, shapes: list[Spectrum], labels, bins: int = 10, quantile: float = 0.99,
                  weighted: bool = True):
         labels = np.asarray(labels)
         if len(labels) != len(shapes):

@@ -7,6 +7,8 @@ the input and dropped here; ``delta = (e_max - e_min) / M`` (the paper's, not Au
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from owks_cli.errors import ParameterError, check_array, check_int
@@ -123,120 +125,97 @@ def energy_grid(log_E: np.ndarray, n_energies: int = 100) -> tuple[np.ndarray, f
     return np.linspace(e_min, e_max, n_energies), (e_max - e_min) / n_energies
 
 
-def _check_sigma(sigma) -> float:
-    sigma = float(sigma)
-    if not (np.isfinite(sigma) and sigma > 0):
-        raise ParameterError(f"sigma: expected a finite value > 0, got {sigma}")
-    return sigma
+def _positive(name: str, values) -> np.ndarray:
+    values = np.atleast_1d(np.asarray(values, dtype=float))
+    if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values) & (values > 0)):
+        raise ParameterError(f"{name}: expected finite values > 0, got {values}")
+    return values
 
 
-def _check_energy(energy) -> float:
-    energy = float(energy)
-    if not np.isfinite(energy):
-        raise ParameterError(f"energy: expected a finite value, got {energy}")
-    return energy
-
-
-def _weights(log_E: np.ndarray, energies, sigmas) -> np.ndarray:
+def _weights(log_E: np.ndarray, energies: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
     """Normalised band-pass weights ``g_k / sum_k g_k``, (K, P) for energies and sigmas broadcast to (P,).
 
     The largest exponent of each column is subtracted before ``exp``, so a tiny sigma gives weight 1 to
     the nearest log-eigenvalue instead of 0 / 0.
     """
-    e, s = np.broadcast_arrays(np.atleast_1d(energies), np.atleast_1d(sigmas))
+    e, s = np.broadcast_arrays(energies, sigmas)
     a = -((e[None, :] - log_E[:, None]) ** 2) / (2.0 * s[None, :] ** 2)
     g = np.exp(a - a.max(axis=0, keepdims=True))
     return g / g.sum(axis=0, keepdims=True)
 
 
-def _check_basis(phi2: np.ndarray, log_E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def wks(phi2: np.ndarray, log_E: np.ndarray, energies, sigmas) -> np.ndarray:
+    """WKS, ``sum_k phi_k^2 g_k / sum_k g_k`` with ``g_k = exp(-(e - log E_k)^2 / (2 sigma^2))``, divided by C_e.
+
+    The one WKS function: ``energies`` and ``sigmas`` (scalars or 1-D) broadcast to P columns, computed in
+    one (n, K) @ (K, P) product: all M energies at one sigma (the multi-scale signature), or one energy at
+    a whole swarm's sigmas (the optimiser). The weights take phi2's precision: a float32 basis streams half
+    the memory (the product is memory-bound).
+
+    Parameters
+    ----------
+    phi2 : (n, K) float array, from :func:`spectral_basis`
+    log_E : (K,) float array, from :func:`spectral_basis`
+    energies : float or (P,) float array, finite
+    sigmas : float or (P,) float array, > 0
+
+    Returns
+    -------
+    (n, P) float array, >= 0
+    """
     # phi2 is not scanned for NaN here: this is the optimiser's hot path and spectral_basis already checked it.
     phi2 = np.asarray(phi2)
     log_E = check_array("log_E", log_E, ndim=1)
     if phi2.ndim != 2 or phi2.shape[1] != log_E.size:
         raise ParameterError(f"phi2: expected shape (n, {log_E.size}), got {phi2.shape}")
-    return phi2, log_E
+    energies = np.atleast_1d(np.asarray(energies, dtype=float))
+    if energies.ndim != 1 or not np.all(np.isfinite(energies)):
+        raise ParameterError(f"energies: expected finite values, got {energies}")
+    sigmas = _positive("sigmas", sigmas)
+    if not (energies.size == sigmas.size or 1 in (energies.size, sigmas.size)):
+        raise ParameterError(f"energies, sigmas: expected equal lengths or one of length 1, got {energies.size} "
+                             f"and {sigmas.size}")
+    return phi2 @ _weights(log_E, energies, sigmas).astype(phi2.dtype, copy=False)
 
 
-def wks_at_energy_batch(phi2: np.ndarray, log_E: np.ndarray, energy: float, sigmas: np.ndarray) -> np.ndarray:
-    """WKS at one energy for several sigmas at once (a whole swarm): one (n, K) @ (K, S) product.
+@dataclass(frozen=True)
+class Spectrum:
+    """What the signatures need of one shape; the one place where alpha becomes sigma (``alpha * delta``).
 
-    Parameters
-    ----------
-    phi2 : (n, K) float array, from :func:`spectral_basis`
-    log_E : (K,) float array, from :func:`spectral_basis`
-    energy : float
-    sigmas : (S,) float array, > 0
-
-    Returns
-    -------
-    (n, S) float array, >= 0; column j is :func:`wks_at_energy` with ``sigmas[j]``
+    phi2 : (n, K) float array, squared M-orthonormal eigenvectors without the null space
+    log_E : (K,) float array, log of the kept eigenvalues
+    energies : (M,) float array, the energy grid (energies[0] = e_1)
+    delta : float, energy step
+    mass : (n,) float array or None, vertex areas (histogram weights)
     """
-    phi2, log_E = _check_basis(phi2, log_E)
-    sigmas = check_array("sigmas", sigmas, ndim=1).astype(float, copy=False)
-    if sigmas.size == 0 or not np.all(sigmas > 0):
-        raise ParameterError("sigmas: expected a non-empty array of values > 0")
-    # Weights in phi2's precision: a float32 basis then streams half the memory (the product is memory-bound).
-    return phi2 @ _weights(log_E, _check_energy(energy), sigmas).astype(phi2.dtype, copy=False)
 
+    phi2: np.ndarray
+    log_E: np.ndarray
+    energies: np.ndarray
+    delta: float
+    mass: np.ndarray | None = None
 
-def wks_at_energy(phi2: np.ndarray, log_E: np.ndarray, energy: float, sigma: float) -> np.ndarray:
-    """WKS at one energy, ``sum_k phi_k^2 g_k / sum_k g_k`` with ``g_k = exp(-(e - log E_k)^2 / (2 sigma^2))``.
+    @classmethod
+    def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray | None = None,
+                   n_energies: int = 100, dtype=np.float64) -> "Spectrum":
+        """``dtype=np.float32`` halves the memory traffic of :meth:`owks` (the optimiser's choice)."""
+        log_E, phi2 = spectral_basis(evals, evecs)
+        energies, delta = energy_grid(log_E, n_energies)
+        return cls(phi2.astype(dtype, copy=False), log_E, energies, float(delta),
+                   None if mass is None else np.asarray(mass, dtype=float))
 
-    One (n, K) @ (K,) product. The largest exponent is subtracted before ``exp`` so that a tiny sigma
-    gives the nearest eigenvector's ``phi^2`` instead of 0 / 0.
+    @property
+    def e1(self) -> float:
+        return float(self.energies[0])
 
-    Parameters
-    ----------
-    phi2 : (n, K) float array, from :func:`spectral_basis`
-    log_E : (K,) float array, from :func:`spectral_basis`
-    energy : float
-    sigma : float, > 0
+    def sigma(self, alphas) -> np.ndarray:
+        """``sigma = alpha * delta`` for each alpha (> 0, finite), (S,)."""
+        return _positive("alpha", alphas) * self.delta
 
-    Returns
-    -------
-    (n,) float array, >= 0
-    """
-    phi2, log_E = _check_basis(phi2, log_E)
-    return phi2 @ _weights(log_E, _check_energy(energy), _check_sigma(sigma))[:, 0]
+    def owks(self, alphas) -> np.ndarray:
+        """OWKS = WKS(., e_1) for each alpha: (n, S) (alpha = 7: the paper's standard WKS)."""
+        return wks(self.phi2, self.log_E, self.e1, self.sigma(alphas))
 
-
-def wks(phi2: np.ndarray, log_E: np.ndarray, energies: np.ndarray, sigma: float) -> np.ndarray:
-    """Full WKS matrix, column j = :func:`wks_at_energy` at ``energies[j]``.
-
-    Parameters
-    ----------
-    phi2 : (n, K) float array
-    log_E : (K,) float array
-    energies : (M,) float array
-    sigma : float, > 0
-
-    Returns
-    -------
-    (n, M) float array, >= 0
-    """
-    phi2, log_E = _check_basis(phi2, log_E)
-    energies = check_array("energies", energies, ndim=1)
-    return phi2 @ _weights(log_E, energies, _check_sigma(sigma))
-
-
-def owks(evals: np.ndarray, evecs: np.ndarray, alpha: float = 7.0, n_energies: int = 100) -> np.ndarray:
-    """OWKS(s) = WKS(s, e_1) with ``sigma = alpha * delta`` (alpha = 7: the paper's standard WKS).
-
-    Parameters
-    ----------
-    evals : (k,) float array, ascending, lambda_0 included, of a unit-area mesh
-    evecs : (n, k) float array, M-orthonormal
-    alpha : float, > 0
-    n_energies : int, M of the energy grid (fixes delta)
-
-    Returns
-    -------
-    (n,) float array, >= 0; its area-weighted mean is 1
-    """
-    alpha = float(alpha)
-    if not (np.isfinite(alpha) and alpha > 0):
-        raise ParameterError(f"alpha: expected a finite value > 0, got {alpha}")
-    log_E, phi2 = spectral_basis(evals, evecs)
-    energies, delta = energy_grid(log_E, n_energies)
-    return wks_at_energy(phi2, log_E, energies[0], alpha * delta)
+    def multiscale(self, alpha: float = STANDARD_ALPHA) -> np.ndarray:
+        """WKS at every energy of the grid, one alpha: (n, M)."""
+        return wks(self.phi2, self.log_E, self.energies, self.sigma(alpha))
