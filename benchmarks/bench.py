@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 TOSCA = ROOT.parent / "shared" / "data" / "tosca_5k"
 
-from owks_cli.config import DEFAULTS  # noqa: E402
+from owks_cli.config import Config  # noqa: E402
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
 from owks_cli.core.mesh.validate import clean_mesh  # noqa: E402
 from owks_cli.core.optimise.fitness import ClassFitness  # noqa: E402
@@ -48,7 +48,7 @@ def median_time(fn, repeat: int) -> float:
 def stage_table(files: list[Path], k: int) -> None:
     print(f"\n## stages per mesh (k = {k}, reference solver, median over {len(files)} meshes)")
     rows = {"read+validate": [], "laplacian": [], "eigen": [], "describe": []}
-    cfg = {**DEFAULTS}
+    cfg = Config()
     for f in files:
         t0 = time.perf_counter()
         V, polys = read_mesh(f)

@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 from owks_cli import pipeline
 from owks_cli.batch import Summary
-from owks_cli.config import load_config
+from owks_cli.config import Config, load_config
 from owks_cli.errors import OwksError
 from owks_cli.io.exports import export_keypoints, query_lists
 from owks_cli.io.store import Store
@@ -52,13 +52,13 @@ def _main(
     _state["debug"] = debug
 
 
-def _config(config: Optional[Path], sets: List[str], **options) -> dict:
+def _config(config: Optional[Path], sets: List[str], **options) -> Config:
     """Load the config and apply explicit command-line options (already typed) on top of ``--set``."""
     return load_config(config, list(sets), {k: v for k, v in options.items() if v is not None})
 
 
-def _legacy_note(cfg: dict) -> None:
-    old = Store(cfg["workdir"]).legacy_optimize_results()
+def _legacy_note(cfg: Config) -> None:
+    old = Store(cfg.workdir).legacy_optimize_results()
     if old:
         typer.echo(f"  note: {len(old)} optimize results of an older owks in {old[0].parent} are not read (results "
                    "now live in optimize/train/ and optimize/all/); the missing ones are recomputed", err=True)
@@ -72,7 +72,7 @@ def _finish(summary: Summary) -> None:
         raise typer.Exit(1)
 
 
-def _spectral(paths: List[Path], cfg: dict, upto: str) -> None:
+def _spectral(paths: List[Path], cfg: Config, upto: str) -> None:
     summary = Summary()
     pipeline.spectral(pipeline.unlabelled(paths), cfg, summary, upto)
     _finish(summary)
@@ -108,7 +108,7 @@ def eigen(
     _spectral(paths, cfg, "eigen")
 
 
-def _dataset(paths: List[Path] | None, cfg: dict):
+def _dataset(paths: List[Path] | None, cfg: Config):
     return pipeline.dataset_from(cfg, [str(p) for p in paths] if paths else None)
 
 
@@ -137,14 +137,14 @@ def describe(
         raise ConfigError("--alpha and --alpha-from: give one of them")
     if alpha_from is not None:
         alpha = float(read_optimize_result(alpha_from)["alpha_opt"])
-    alpha = cfg["wks"]["alpha"] if alpha is None else alpha
+    alpha = cfg.wks.alpha if alpha is None else alpha
     if not (math.isfinite(alpha) and alpha > 0):
         raise ConfigError(f"--alpha: expected a finite number > 0, got {alpha}")
     summary = Summary()
     ds = pipeline.describe(pipeline.unlabelled(paths), cfg, summary, alpha)
     for mid in tqdm(ds.ids, desc="keypoint files", unit="mesh"):
-        export_keypoints(Path(cfg["workdir"]), mid)
-    typer.echo(f"alpha = {alpha:g}; keypoints in {Path(cfg['workdir']) / 'keypoints'}", err=True)
+        export_keypoints(Path(cfg.workdir), mid)
+    typer.echo(f"alpha = {alpha:g}; keypoints in {Path(cfg.workdir) / 'keypoints'}", err=True)
     _finish(summary)
 
 
@@ -180,9 +180,9 @@ def optimize(
     needed, targets = pipeline.check_targets(ds, targets, subset, summary)
     needed = pipeline.spectral(needed, cfg, summary)
     results = pipeline.optimize(needed, cfg, summary, targets, subset)
-    folder = Store(cfg["workdir"]).optimize_folder(subset)
+    folder = Store(cfg.workdir).optimize_folder(subset)
     if results:
-        write_text(folder / "summary.md", optimize_summary(Path(cfg["workdir"]), folder, sorted(results)))
+        write_text(folder / "summary.md", optimize_summary(Path(cfg.workdir), folder, sorted(results)))
     typer.echo(f"results in {folder} (summary.md, <target>.json, traces mpso_<target>.png)", err=True)
     _finish(summary)
 
@@ -209,15 +209,15 @@ def retrieve(
     summary = Summary()
     ds = pipeline.spectral(ds, cfg, summary)
     _legacy_note(cfg)
-    alphas, notes = load_alphas(ds, Path(cfg["workdir"]), cfg)
+    alphas, notes = load_alphas(ds, Path(cfg.workdir), cfg)
     for note in notes:
         typer.echo(f"  note: {note}", err=True)
-    alpha = alphas.get("global", cfg["wks"]["alpha"])
+    alpha = alphas.get("global", cfg.wks.alpha)
     ds = pipeline.describe(ds, cfg, summary, alpha)
-    path = build_retrieval(ds, Path(cfg["workdir"]), cfg, alphas, alpha)
+    path = build_retrieval(ds, Path(cfg.workdir), cfg, alphas, alpha)
     typer.echo(f"distances: {path}", err=True)
     if query:
-        lines, tsv = query_lists(Path(cfg["workdir"]), query, cfg["retrieval"]["top"])
+        lines, tsv = query_lists(Path(cfg.workdir), query, cfg.retrieval.top)
         typer.echo("\n".join(lines))
         typer.echo(f"ranked lists: {tsv}", err=True)
     _finish(summary)
@@ -233,7 +233,7 @@ def evaluate(
     from owks_cli.stages.evaluate import evaluate as run_evaluate
 
     cfg = _config(config, sets, workdir=workdir)
-    report = run_evaluate(Path(cfg["workdir"]))
+    report = run_evaluate(Path(cfg.workdir))
     typer.echo(report.read_text().split("## Retrieval (all shapes)")[0])
     typer.echo(f"report: {report}", err=True)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import math
 import reprlib
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,25 +19,122 @@ import yaml
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ConfigError
 
-DEFAULTS: dict[str, Any] = {
-    "dataset": None,
-    "workdir": "runs/default",
-    "jobs": 2,
-    "backend": "loky",
-    "scheduler": None,
-    "labels": {"cla": None},
-    "mesh": {"max_vertices": 500_000},
-    "laplacian": {"mass": "voronoi"},
-    "eigen": {"k": 300, "solver": "auto", "tol": 1e-8, "seed": 0},
-    "wks": {"n_energies": 100, "alpha": STANDARD_ALPHA},
-    "histogram": {"bins": 10, "quantile": 0.99, "weighted": True},
-    "baselines": {"hks_times": 100, "sihks_frequencies": 6, "gps_components": 20, "gps_pairs": 20000,
-                  "gps_bins": 32, "seed": 0},
-    "mpso": {"swarm_size": 10, "iterations": 50, "w_max": 0.9, "w_min": 0.4, "c1": 2.0, "c2": 2.0,
-             "bounds": [1.0, 30.0], "velocity_clamp": 0.2, "runs": 10, "seed": 0},
-    "split": {"train_fraction": 0.5, "seed": 0},
-    "retrieval": {"metric": "l1", "top": 6},
-}
+@dataclass(frozen=True)
+class LabelsConfig:
+    cla: str | None = None
+
+
+@dataclass(frozen=True)
+class MeshConfig:
+    max_vertices: int = 500_000
+
+
+@dataclass(frozen=True)
+class LaplacianConfig:
+    mass: str = "voronoi"
+
+
+@dataclass(frozen=True)
+class EigenConfig:
+    k: int = 300
+    solver: str = "auto"
+    tol: float = 1e-8
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class WksConfig:
+    n_energies: int = 100
+    alpha: float = STANDARD_ALPHA
+
+
+@dataclass(frozen=True)
+class HistogramConfig:
+    bins: int = 10
+    quantile: float = 0.99
+    weighted: bool = True
+
+
+@dataclass(frozen=True)
+class BaselinesConfig:
+    hks_times: int = 100
+    sihks_frequencies: int = 6
+    gps_components: int = 20
+    gps_pairs: int = 20000
+    gps_bins: int = 32
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class MpsoConfig:
+    swarm_size: int = 10
+    iterations: int = 50
+    w_max: float = 0.9
+    w_min: float = 0.4
+    c1: float = 2.0
+    c2: float = 2.0
+    bounds: tuple[float, float] = (1.0, 30.0)
+    velocity_clamp: float = 0.2
+    runs: int = 10
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    train_fraction: float = 0.5
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RetrievalConfig:
+    metric: str = "l1"
+    top: int = 6
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated, frozen configuration: the one place every default is written.
+
+    Each section is a frozen dataclass; :meth:`view` is a section as the plain dict that goes into a
+    stage's key (canonical JSON of it), so a key depends on exactly the parameters of its stage.
+    """
+
+    dataset: str | None = None
+    workdir: str = "runs/default"
+    jobs: int = 2
+    backend: str = "loky"
+    scheduler: str | None = None
+    labels: LabelsConfig = field(default_factory=LabelsConfig)
+    mesh: MeshConfig = field(default_factory=MeshConfig)
+    laplacian: LaplacianConfig = field(default_factory=LaplacianConfig)
+    eigen: EigenConfig = field(default_factory=EigenConfig)
+    wks: WksConfig = field(default_factory=WksConfig)
+    histogram: HistogramConfig = field(default_factory=HistogramConfig)
+    baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
+    mpso: MpsoConfig = field(default_factory=MpsoConfig)
+    split: SplitConfig = field(default_factory=SplitConfig)
+    retrieval: RetrievalConfig = field(default_factory=RetrievalConfig)
+
+    def view(self, section: str) -> dict[str, Any]:
+        """A section as a plain dict (tuples as lists), e.g. ``cfg.view("eigen")``."""
+        return _plain(getattr(self, section))
+
+
+def _plain(obj) -> Any:
+    if is_dataclass(obj):
+        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
+    return list(obj) if isinstance(obj, tuple) else obj
+
+
+def _typed(cfg: dict[str, Any]) -> Config:
+    """The validated plain dict as a frozen :class:`Config` (lists become tuples)."""
+    sections = {f.name: f.default_factory for f in fields(Config) if f.default_factory is not MISSING}
+    return Config(**{k: sections[k](**{n: tuple(x) if isinstance(x, list) else x for n, x in v.items()})
+                     if k in sections else v for k, v in cfg.items()})
+
+
+#: The defaults as a plain nested dict: the schema YAML files and ``--set`` overrides are checked against.
+DEFAULTS: dict[str, Any] = _plain(Config())
 
 CHOICES = {
     ("backend",): ("loky", "dask", "sequential"),
@@ -108,7 +206,7 @@ def _parse_yaml(text: str):
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = (),
-                values: dict[str, Any] | None = None) -> dict[str, Any]:
+                values: dict[str, Any] | None = None) -> Config:
     """Defaults, updated by the YAML file at ``path``, ``key.sub=value`` overrides (values parsed as YAML)
     and ``values`` (dotted key -> Python value, e.g. typed command-line options), validated.
 
@@ -141,7 +239,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] = (),
         _merge(cfg, _nest(key.split("."), str(value) if isinstance(value, Path) else value), DEFAULTS, (),
                "command line")
     _check_values(cfg)
-    return cfg
+    return _typed(cfg)
 
 
 def _parse_override(item: str) -> tuple[list[str], Any]:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from owks_cli.batch import Summary
+from owks_cli.config import Config
 from owks_cli.errors import ConfigError, OwksError
 from owks_cli.io.dataset import Dataset, load_dataset
 from owks_cli.io.mesh_io import discover
@@ -24,14 +25,14 @@ from owks_cli.stages.retrieve import build_retrieval
 from owks_cli.stages.spectral import ensure_spectral, spectral_task
 
 
-def dataset_from(cfg: dict, paths: list | None = None) -> Dataset:
-    paths = paths or ([cfg["dataset"]] if cfg["dataset"] else None)
+def dataset_from(cfg: Config, paths: list | None = None) -> Dataset:
+    paths = paths or ([cfg.dataset] if cfg.dataset else None)
     if not paths:
         raise ConfigError("dataset: no dataset given (set dataset in the config or pass a folder)")
     missing = [p for p in paths if not Path(p).exists()]
     if missing:
         raise ConfigError(f"dataset {missing[0]} does not exist: set dataset in the config or --set dataset=PATH")
-    return load_dataset(paths, cfg["labels"]["cla"], cfg["split"]["train_fraction"], cfg["split"]["seed"])
+    return load_dataset(paths, cfg.labels.cla, cfg.split.train_fraction, cfg.split.seed)
 
 
 def unlabelled(paths: list) -> Dataset:
@@ -53,21 +54,21 @@ def without(ds: Dataset, failed: set[str]) -> Dataset:
         test=np.array([remap[i] for i in ds.test if i in remap], dtype=int))
 
 
-def _per_mesh(ds: Dataset, cfg: dict, summary: Summary, func, extra: tuple, desc: str) -> Dataset:
-    args = [(mid, str(p), cfg["workdir"], cfg, *extra) for mid, p in zip(ds.ids, ds.paths)]
+def _per_mesh(ds: Dataset, cfg: Config, summary: Summary, func, extra: tuple, desc: str) -> Dataset:
+    args = [(mid, str(p), cfg.workdir, cfg, *extra) for mid, p in zip(ds.ids, ds.paths)]
     before = summary.failed_ids()
-    for outcomes in run_tasks(func, args, jobs=cfg["jobs"], backend=cfg["backend"], scheduler=cfg["scheduler"],
+    for outcomes in run_tasks(func, args, jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler,
                               desc=desc):
         summary.add(outcomes)
     return without(ds, summary.failed_ids() - before)
 
 
-def spectral(ds: Dataset, cfg: dict, summary: Summary, upto: str = "eigen") -> Dataset:
+def spectral(ds: Dataset, cfg: Config, summary: Summary, upto: str = "eigen") -> Dataset:
     """laplacian.h5 (and with ``upto="eigen"`` eigen.h5) of every mesh, on the configured workers."""
     return _per_mesh(ds, cfg, summary, spectral_task, (upto,), upto)
 
 
-def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha: float) -> list[Outcome]:
+def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, alpha: float) -> list[Outcome]:
     """One mesh's eigenpairs (built when missing or stale) and describe.h5; picklable for the workers."""
     def work(out: list[Outcome]) -> None:
         eig = ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out)
@@ -76,7 +77,7 @@ def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, alpha:
     return guarded("describe", mesh_id, mesh_path, work)
 
 
-def describe(ds: Dataset, cfg: dict, summary: Summary, alpha: float) -> Dataset:
+def describe(ds: Dataset, cfg: Config, summary: Summary, alpha: float) -> Dataset:
     """describe.h5 of every mesh at ``alpha``."""
     return _per_mesh(ds, cfg, summary, _describe_task, (float(alpha),), "describe")
 
@@ -109,13 +110,13 @@ def check_targets(ds: Dataset, targets: list[str], subset: str, summary: Summary
     return without(ds, set(ds.ids) - needed), runnable
 
 
-def optimize(ds: Dataset, cfg: dict, summary: Summary, targets: list[str], subset: str) -> dict[str, dict]:
+def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], subset: str) -> dict[str, dict]:
     """Run MPSO for each target (class names, ``global``, ``global-discriminative``), reporting failures."""
     results = {}
     for target in targets:
         t0 = time.perf_counter()
         try:
-            res = optimize_target(ds, Path(cfg["workdir"]), cfg, target, subset)
+            res = optimize_target(ds, Path(cfg.workdir), cfg, target, subset)
         except OwksError as exc:
             summary.add([Outcome(target, "optimize", "failed", time.perf_counter() - t0, str(exc))])
             continue
@@ -144,7 +145,7 @@ class RunResult:
     untuned: list[str]
 
 
-def run(ds: Dataset, cfg: dict) -> RunResult:
+def run(ds: Dataset, cfg: Config) -> RunResult:
     """laplacian -> eigen -> optimize -> describe -> retrieve -> evaluate over ``ds``.
 
     Classes with fewer than 2 training shapes are not tuned (listed in ``untuned``; their shapes take the
@@ -160,13 +161,13 @@ def run(ds: Dataset, cfg: dict) -> RunResult:
     results = optimize(ds, cfg, summary, tunable + list(GLOBAL), "train")
     times["optimize"] = time.perf_counter() - t
     t = time.perf_counter()
-    alpha = results.get("global", {}).get("alpha_opt", cfg["wks"]["alpha"])
+    alpha = results.get("global", {}).get("alpha_opt", cfg.wks.alpha)
     ds = describe(ds, cfg, summary, alpha)
     times["describe"] = time.perf_counter() - t
     t = time.perf_counter()
-    build_retrieval(ds, Path(cfg["workdir"]), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
+    build_retrieval(ds, Path(cfg.workdir), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
     times["retrieve"] = time.perf_counter() - t
     t = time.perf_counter()
-    report = evaluate(Path(cfg["workdir"]))
+    report = evaluate(Path(cfg.workdir))
     times["evaluate"] = time.perf_counter() - t
     return RunResult(report, summary, times, sorted(set(ds.classes) - set(tunable)))

@@ -3,7 +3,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from owks_cli.config import DEFAULTS, load_config
+from owks_cli.config import DEFAULTS, Config, load_config
 from owks_cli.errors import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -20,8 +20,11 @@ def test_default_yaml_documents_every_parameter_with_the_defaults():
     cfg = load_config(CONFIGS / "default.yaml")
     for k, v in DEFAULTS.items():
         if k not in ("workdir", "dataset"):
-            assert cfg[k] == v, k
-    assert cfg["mpso"]["swarm_size"] == 10 and cfg["mpso"]["iterations"] == 50 and cfg["eigen"]["k"] == 300
+            assert (cfg.view(k) if isinstance(v, dict) else getattr(cfg, k)) == v, k
+    assert cfg.mpso.swarm_size == 10 and cfg.mpso.iterations == 50 and cfg.eigen.k == 300
+    assert cfg == Config(dataset=cfg.dataset, workdir=cfg.workdir)  # the YAML documents the code's defaults
+    with pytest.raises(AttributeError):
+        cfg.eigen.k = 5  # frozen
 
 
 def test_all_shipped_configs_load():
@@ -32,9 +35,9 @@ def test_all_shipped_configs_load():
 def test_overrides_and_relative_paths(tmp_path):
     (tmp_path / "c.yaml").write_text("dataset: data\nmpso: {iterations: 5}\n")
     cfg = load_config(tmp_path / "c.yaml", ["mpso.iterations=20", "mpso.bounds=[2, 40]", "histogram.weighted=false"])
-    assert cfg["dataset"] == str((tmp_path / "data").resolve())
-    assert cfg["mpso"]["iterations"] == 20 and cfg["mpso"]["bounds"] == [2.0, 40.0]
-    assert cfg["histogram"]["weighted"] is False and cfg["mpso"]["swarm_size"] == 10
+    assert cfg.dataset == str((tmp_path / "data").resolve())
+    assert cfg.mpso.iterations == 20 and cfg.mpso.bounds == (2.0, 40.0) and cfg.view("mpso")["bounds"] == [2.0, 40.0]
+    assert cfg.histogram.weighted is False and cfg.mpso.swarm_size == 10
 
 
 @pytest.mark.parametrize(
@@ -62,7 +65,7 @@ def test_invalid_configs_give_one_clear_error(tmp_path, text, overrides, message
 
 def test_typed_values_are_not_parsed_as_yaml(tmp_path):
     cfg = load_config(None, ["eigen.k=50"], {"workdir": tmp_path / "runs#1", "eigen.k": 60, "labels.cla": "on"})
-    assert cfg["workdir"] == str(tmp_path / "runs#1") and cfg["eigen"]["k"] == 60 and cfg["labels"]["cla"] == "on"
+    assert cfg.workdir == str(tmp_path / "runs#1") and cfg.eigen.k == 60 and cfg.labels.cla == "on"
     with pytest.raises(ConfigError, match="command line: eigen.k expected int"):
         load_config(None, [], {"eigen.k": "many"})
 
@@ -95,7 +98,7 @@ def test_hostile_configs_fail_fast_with_one_line(tmp_path, text, error):
 def test_a_utf8_bom_and_huge_files(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_bytes(b"\xef\xbb\xbfjobs: 1\n")
-    assert load_config(path)["jobs"] == 1
+    assert load_config(path).jobs == 1
     path.write_bytes(b"#" * (2 << 20))
     with pytest.raises(ConfigError, match="not a config"):
         load_config(path)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from owks_cli.config import Config
 from owks_cli.core.signatures.gps import gps_embedding, gps_pair_distances
 from owks_cli.core.signatures.hks import hks, hks_times, sihks
 from owks_cli.core.signatures.keypoints import local_maxima
@@ -19,11 +20,12 @@ from owks_cli.io.artefacts import make_key
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome, ensure
 
-def describe_params(cfg: dict, alpha: float) -> dict:
-    b = cfg["baselines"]
-    return {"alpha": float(alpha), "n_energies": cfg["wks"]["n_energies"], "hks_times": b["hks_times"],
-            "sihks_frequencies": b["sihks_frequencies"], "gps_components": b["gps_components"],
-            "gps_pairs": b["gps_pairs"], "seed": b["seed"]}
+
+def describe_params(cfg: Config, alpha: float) -> dict:
+    b = cfg.baselines
+    return {"alpha": float(alpha), "n_energies": cfg.wks.n_energies, "hks_times": b.hks_times,
+            "sihks_frequencies": b.sihks_frequencies, "gps_components": b.gps_components,
+            "gps_pairs": b.gps_pairs, "seed": b.seed}
 
 
 def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
@@ -49,7 +51,7 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
     return data, info
 
 
-def ensure_describe(mesh_id: str, eig: dict, workdir: Path, cfg: dict, alpha: float,
+def ensure_describe(mesh_id: str, eig: dict, workdir: Path, cfg: Config, alpha: float,
                     outcomes: list[Outcome]) -> None:
     """Bring describe.h5 of one mesh up to date from its eigenpairs (see :func:`joined_eigen`)."""
     p = describe_params(cfg, alpha)

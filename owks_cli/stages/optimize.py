@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from owks_cli.config import Config
 from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness
 from owks_cli.core.optimise.mpso import MPSOParams, mpso, summarize_runs
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
@@ -43,17 +44,17 @@ def _one_run(fitness, params: MPSOParams, seed: int) -> tuple[int, object]:
     return seed, mpso(fitness, params, dim=1, seed=seed, vectorized=True)
 
 
-def mpso_params(cfg: dict) -> MPSOParams:
-    m = cfg["mpso"]
-    return MPSOParams(swarm_size=m["swarm_size"], iterations=m["iterations"], w_max=m["w_max"], w_min=m["w_min"],
-                      c1=m["c1"], c2=m["c2"], bounds=tuple(m["bounds"]), velocity_clamp=m["velocity_clamp"])
+def mpso_params(cfg: Config) -> MPSOParams:
+    m = cfg.mpso
+    return MPSOParams(swarm_size=m.swarm_size, iterations=m.iterations, w_max=m.w_max, w_min=m.w_min, c1=m.c1,
+                      c2=m.c2, bounds=m.bounds, velocity_clamp=m.velocity_clamp)
 
 
-def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: dict) -> list[Spectrum]:
+def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[Spectrum]:
     eigs = [load_eigen(workdir, ds.ids[i]) for i in idx]
     # float32: the fitness streams phi^2 once per shape and swarm step; its rounding (1e-7) is far below the
     # histogram bin widths, and the result stays bit-reproducible.
-    return ([Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg["wks"]["n_energies"], np.float32)
+    return ([Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg.wks.n_energies, np.float32)
              for e in eigs])
 
 
@@ -69,23 +70,22 @@ def target_members(ds: Dataset, target: str, subset: str) -> list[int]:
     return idx
 
 
-def _fitness_options(cfg: dict) -> dict:
-    h = cfg["histogram"]
-    return {"bins": h["bins"], "quantile": h["quantile"], "weighted": h["weighted"]}
+def _fitness_options(cfg: Config) -> dict:
+    return cfg.view("histogram")
 
 
-def optimize_key(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str) -> tuple[str, list[int], dict]:
+def optimize_key(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str) -> tuple[str, list[int], dict]:
     """Content key of ``target``'s result (parameters, members, their eigen keys), its members and parameters."""
     idx = target_members(ds, target, subset)
-    m = cfg["mpso"]
-    params = {"mpso": m, "fitness": _fitness_options(cfg), "n_energies": cfg["wks"]["n_energies"],
+    m = cfg.view("mpso")
+    params = {"mpso": m, "fitness": _fitness_options(cfg), "n_energies": cfg.wks.n_energies,
               "target": target, "subset": subset, "members": [ds.ids[i] for i in idx],
               "seeds": [m["seed"] + r for r in range(m["runs"])]}
     eig_keys = [artefact_key(Store(workdir).mesh(ds.ids[i], "eigen"), "eigen") or "missing" for i in idx]
     return make_key("optimize", params, parents=eig_keys), idx, params
 
 
-def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: str) -> dict:
+def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str) -> dict:
     """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
 
     Returns the JSON summary written to ``W/optimize/<subset>/<target>.json``; ``replaced`` says why an existing
@@ -114,8 +114,8 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
         fitness = ClassFitness(bases, 0, **fit_opts)
     t0 = time.perf_counter()
     params_ = mpso_params(cfg)
-    done = run_tasks(_one_run, [(fitness, params_, seed) for seed in seeds], jobs=min(cfg["jobs"], len(seeds)),
-                     backend=cfg["backend"], scheduler=cfg["scheduler"], desc=f"optimize {target}")
+    done = run_tasks(_one_run, [(fitness, params_, seed) for seed in seeds], jobs=min(cfg.jobs, len(seeds)),
+                     backend=cfg.backend, scheduler=cfg.scheduler, desc=f"optimize {target}")
     runs = [res for _, res in sorted(done, key=lambda pair: pair[0])]
     seconds = time.perf_counter() - t0
     s = summarize_runs(runs)
@@ -160,7 +160,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: dict, target: str, subset: 
     return dict(summary, reused=False, replaced=replaced)
 
 
-def load_alphas(ds: Dataset, workdir: Path, cfg: dict) -> tuple[dict[str, float], list[str]]:
+def load_alphas(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, float], list[str]]:
     """alpha_opt of every result in ``W/optimize`` made for this dataset's shapes and these parameters.
 
     A result of the training split is preferred to one of all shapes. Returns the alphas by target and a

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from owks_cli.config import Config
 from owks_cli.core.histogram import shared_ranges, weighted_histograms
 from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
@@ -81,14 +82,14 @@ def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], a
     return art["mass"], cols
 
 
-def retrieval_key(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float], describe_alpha: float) -> str:
+def retrieval_key(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, float], describe_alpha: float) -> str:
     parents = [artefact_key(Store(workdir).mesh(mid, "describe"), "describe") or "missing" for mid in ds.ids]
-    params = {"histogram": cfg["histogram"], "metric": cfg["retrieval"]["metric"], "ids": ds.ids,
-              "labels": ds.labels, "alphas": alphas, "describe_alpha": describe_alpha, "split": cfg["split"], "gps_bins": cfg["baselines"]["gps_bins"]}
+    params = {"histogram": cfg.view("histogram"), "metric": cfg.retrieval.metric, "ids": ds.ids,
+              "labels": ds.labels, "alphas": alphas, "describe_alpha": describe_alpha, "split": cfg.view("split"), "gps_bins": cfg.baselines.gps_bins}
     return make_key("retrieve", params, parents=parents)
 
 
-def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, float], describe_alpha: float,
+def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, float], describe_alpha: float,
                     progress: bool = True) -> Path:
     """Compute every descriptor's histograms and distances; reuse ``distances.h5`` when its key matches.
 
@@ -99,7 +100,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, flo
     key = retrieval_key(ds, workdir, cfg, alphas, describe_alpha)
     if artefact_key(path, "retrieve") == key:
         return path
-    h = cfg["histogram"]
+    h = cfg.histogram
     protocols = _protocol_alphas(ds, alphas)
     aliases = _aliases(float(describe_alpha), protocols)
     # Pass 1: pooled samples of every column, for the bin ranges shared by the collection.
@@ -108,23 +109,23 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: dict, alphas: dict[str, flo
         for name, vals, _ in _columns(ds, workdir, i, protocols, aliases, describe_alpha)[1]:
             step = max(1, len(vals) // RANGE_SAMPLE)
             samples.setdefault(name, []).append(np.asarray(vals[::step], float))
-    ranges = {name: shared_ranges(parts, h["quantile"]) for name, parts in samples.items()}  # (lo, hi), (c,) each
+    ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
     # Pass 2: histograms over those ranges.
     rows: dict[str, list[np.ndarray]] = {name: [] for name in ranges}
     for i in tqdm(range(len(ds.ids)), desc="histograms", unit="mesh", disable=not progress):
         mass, cols = _columns(ds, workdir, i, protocols, aliases, describe_alpha)
         for name, vals, per_vertex in cols:
-            bins = h["bins"] if per_vertex else cfg["baselines"]["gps_bins"]
-            w = mass if (per_vertex and h["weighted"]) else None
+            bins = h.bins if per_vertex else cfg.baselines.gps_bins
+            w = mass if (per_vertex and h.weighted) else None
             rows[name].append(weighted_histograms(np.asarray(vals, float), w, bins, *ranges[name]).ravel())
     datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
     for name, r in rows.items():
         X = np.stack(r)
         datasets[f"X/{name}"] = X
-        datasets[f"D/{name}"] = pairwise_distances(X, cfg["retrieval"]["metric"])
+        datasets[f"D/{name}"] = pairwise_distances(X, cfg.retrieval.metric)
         datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
     info = {"descriptors": sorted(rows), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols),
             "aliases": aliases, "describe_alpha": describe_alpha}
-    write_artefact(path, "retrieve", key, datasets, params={"histogram": h, "metric": cfg["retrieval"]["metric"]},
+    write_artefact(path, "retrieve", key, datasets, params={"histogram": cfg.view("histogram"), "metric": cfg.retrieval.metric},
                    info=info)
     return path

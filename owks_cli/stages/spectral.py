@@ -6,6 +6,7 @@ import hashlib
 import time
 from pathlib import Path
 
+from owks_cli.config import Config
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.core.spectral.eigen import eigenpairs
@@ -16,29 +17,29 @@ from owks_cli.stages.common import Outcome, ensure, guarded, joined_eigen
 
 
 
-def laplacian_params(cfg: dict) -> dict:
+def laplacian_params(cfg: Config) -> dict:
     """What the laplacian artefact depends on (the vertex limit is a guard, not part of the result)."""
-    return {"mass": cfg["laplacian"]["mass"]}
+    return {"mass": cfg.laplacian.mass}
 
 
-def eigen_params(cfg: dict) -> dict:
-    return dict(cfg["eigen"])
+def eigen_params(cfg: Config) -> dict:
+    return cfg.view("eigen")
 
 
-def laplacian_key(digest: str, cfg: dict) -> str:
+def laplacian_key(digest: str, cfg: Config) -> str:
     """Key of a laplacian artefact from the sha256 of the mesh file's bytes."""
     return make_key("laplacian", laplacian_params(cfg), inputs=[digest])
 
 
-def eigen_key(lap_key: str, cfg: dict) -> str:
+def eigen_key(lap_key: str, cfg: Config) -> str:
     return make_key("eigen", eigen_params(cfg), parents=[lap_key])
 
 
-def build_laplacian(mesh_path: Path, raw: bytes, digest: str, cfg: dict) -> tuple[dict, dict]:
+def build_laplacian(mesh_path: Path, raw: bytes, digest: str, cfg: Config) -> tuple[dict, dict]:
     """Parse (``raw``: the file's bytes), validate, normalise to unit area and assemble one mesh's operator."""
     params = laplacian_params(cfg)
     t0 = time.perf_counter()
-    V, polygons = read_mesh(mesh_path, max_vertices=cfg["mesh"]["max_vertices"], raw=raw)
+    V, polygons = read_mesh(mesh_path, max_vertices=cfg.mesh.max_vertices, raw=raw)
     mesh = clean_mesh(mesh_path, V, polygons)
     t1 = time.perf_counter()
     Vn, centroid, scale = normalize_unit_area(mesh.V, mesh.F)
@@ -57,7 +58,7 @@ def build_laplacian(mesh_path: Path, raw: bytes, digest: str, cfg: dict) -> tupl
     return {"V": Vn, "F": mesh.F, "stiffness": L, "mass": mass}, info
 
 
-def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, outcomes: list[Outcome],
+def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, outcomes: list[Outcome],
                     upto: str = "eigen") -> dict | None:
     """Bring laplacian.h5 (and, with ``upto="eigen"``, eigen.h5) of one mesh up to date.
 
@@ -91,7 +92,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: dict, out
     return joined_eigen(store.mesh(mesh_id, "eigen"), lap, eig, key)
 
 
-def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: dict, upto: str = "eigen") -> list[Outcome]:
+def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, upto: str = "eigen") -> list[Outcome]:
     """Picklable per-mesh entry point for the batch runner."""
     return guarded(upto, mesh_id, mesh_path,
                    lambda out: ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out, upto))
