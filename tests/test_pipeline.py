@@ -72,11 +72,13 @@ def test_second_run_reuses_everything(tiny):
 
 
 def test_changed_mpso_parameter_redoes_no_eigendecomposition(tiny, tmp_path):
+    import shutil
+
     root, cfg, _ = tiny
-    r = owks("run", cfg, "--set", "mpso.iterations=9", "--set", f"workdir={root / 'work'}")
+    shutil.copytree(root / "work", tmp_path / "w")  # its own folder: the module's stays as the fixture made it
+    r = owks("run", cfg, "--set", "mpso.iterations=9", "-w", tmp_path / "w")
     assert r.returncode == 0, r.stderr
     assert "eigen: 0 built, 12 reused" in r.stderr and "optimize: 5 built, 0 reused" in r.stderr
-    owks("run", cfg)  # back to the module's configuration for the other tests
 
 
 def test_evaluate_runs_from_cached_artefacts_only(tiny, tmp_path):
@@ -104,14 +106,18 @@ def test_query_prints_ranked_lists_and_writes_tsv(tiny):
     assert bad.returncode == 2 and "not a mesh id" in bad.stderr
 
 
-def test_optimize_command_and_its_errors(tiny):
+def test_optimize_command_and_its_errors(tiny, tmp_path):
+    import shutil
+
     root, cfg, _ = tiny
-    train = (root / "work" / "optimize" / "train" / "star.json").read_bytes()
-    r = owks("optimize", root / "data", "-c", cfg, "--class", "star", "--runs", "2")
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    train = (w / "optimize" / "train" / "star.json").read_bytes()
+    r = owks("optimize", root / "data", "-c", cfg, "--class", "star", "--runs", "2", "-w", w)
     assert r.returncode == 0, r.stderr
     # all shapes' result lives beside the run's training-split result and does not replace it
-    assert json.loads((root / "work" / "optimize" / "all" / "star.json").read_text())["subset"] == "all"
-    assert (root / "work" / "optimize" / "train" / "star.json").read_bytes() == train
+    assert json.loads((w / "optimize" / "all" / "star.json").read_text())["subset"] == "all"
+    assert (w / "optimize" / "train" / "star.json").read_bytes() == train
     assert "star: alpha_opt" in r.stderr
     r = owks("optimize", root / "data", "-c", cfg, "--class", "dragon", "-w", root / "refused")
     assert r.returncode == 2 and "no class 'dragon'" in r.stderr and "biped, snake, star" in r.stderr
@@ -222,7 +228,6 @@ def test_hostile_artefacts_are_verified_and_rebuilt(tiny, tmp_path):
     root, cfg, _ = tiny
     w = tmp_path / "w"
     shutil.copytree(root / "work", w)
-    shutil.rmtree(w / "optimize" / "all", ignore_errors=True)  # other tests' all-shapes results would stand in
     # keypoint indices out of range under a valid key: rebuilt on reuse, never used
     with h5py.File(w / "meshes" / "star1" / "describe.h5", "a") as h5:
         n = h5["owks"].shape[0]
@@ -255,7 +260,6 @@ def test_a_work_folder_of_the_old_optimize_layout_is_named_and_recomputed(tiny, 
     shutil.copytree(root / "work", w)
     for f in (w / "optimize" / "train").iterdir():
         f.rename(w / "optimize" / f.name)  # where owks 0.1 wrote them
-    shutil.rmtree(w / "optimize" / "all", ignore_errors=True)
     r = owks("run", cfg, "-w", w)
     assert r.returncode == 0, r.stderr
     assert "optimize results of an older owks" in r.stderr and "optimize: 5 built, 0 reused" in r.stderr

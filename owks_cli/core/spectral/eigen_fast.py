@@ -32,10 +32,10 @@ Certification (the result is returned only if all of these hold, otherwise Numer
 Factorisations (:data:`BACKEND`): CHOLMOD's simplicial LDL^T from scikit-sparse when it is importable, else
 SuperLU; both pivot only on the diagonal, which the inertia counts need. At n = 1e5, k = 300, on one core,
 CHOLMOD's solves take ~5.6 ms per column against SuperLU's ~8.4 ms (the factorisations take ~0.7 s either
-way): the whole solve takes ~15.9 s instead of ~19.3 s. For SuperLU the problem is first permuted, once,
-into a nested-dissection order computed here (:func:`_nested_dissection`), which all three factors keep:
-SuperLU's own orderings are slow or fill-heavy on some vertex orders, and a symmetric permutation changes
-neither the eigenvalues nor the inertia.
+way): the whole solve takes ~15.9 s instead of ~19.3 s. For SuperLU the vertices are first shuffled, once,
+by a seeded random permutation: SuperLU's MMD_AT_PLUS_A ordering takes 33-41 s per factor on a 41k-vertex
+loop-subdivided sphere in its subdivision order and under a second after a shuffle, and a symmetric
+permutation changes neither the eigenvalues nor the inertia.
 
 A block method finds at most ``BLOCK`` copies of an exactly multiple eigenvalue; a larger multiplicity
 makes check 1 or 2 fail (NumericalError) rather than silently drop a pair.
@@ -47,7 +47,6 @@ import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-from scipy.sparse import csgraph
 
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
@@ -74,10 +73,6 @@ ORTHO_TOL = 1e-11
 MIN_GAP = 1e-6
 #: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
 SHIFT_FRACTION = 0.6
-#: Nested dissection stops at parts of at most this many vertices. Smaller leaves cut a little fill but cost
-#: more graph searches (41k-vertex sphere: 3.8M, 4.0M, 4.3M, 4.6M entries in L + U and 0.78, 0.43, 0.26,
-#: 0.20 s at 16, 32, 64, 128), and the solves do not follow the fill closely at that scale.
-ND_LEAF = 64
 #: Shift of the refinement factor, in units of -4 pi / area (Weyl's lambda_1): close to 0 for the null space,
 #: far enough for a well-conditioned positive-definite factor.
 REFINE_SHIFT = 0.05
@@ -114,10 +109,12 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
         return _dense(L, mass, k)
     if BACKEND == "cholmod":  # CHOLMOD orders each factor itself (AMD), whatever the vertex order
         return _certified_pairs(L, mass, k, seed)
-    # SuperLU's orderings depend on the vertex order (MMD_AT_PLUS_A: 41 s per factor on a 41k-vertex
-    # loop-subdivided sphere in subdivision order, 0.8 s after a random permutation), so the problem is
-    # permuted once into an order of owks's own; the factors keep it (permc_spec NATURAL).
-    order = _nested_dissection(L)
+    # SuperLU's MMD ordering is slow on some vertex orders (a loop-subdivided sphere in subdivision order:
+    # 162 s for the whole solve at 41k vertices), fast on a shuffled one whatever the input order was.
+    # Measured against an ordering of owks's own (nested dissection, kept by all factors), the shuffle was
+    # as robust and faster: TOSCA 4.3k vertices 0.78 s vs 0.96 s per mesh, 10k 1.86 vs 1.95 s, 41k in
+    # subdivision order 9.9 vs 10.6 s (one core, k = 300).
+    order = np.random.default_rng(seed).permutation(L.shape[0])
     evals, Phi = _certified_pairs(L[order][:, order].tocsc(), mass[order], k, seed)
     evecs = np.empty_like(Phi)
     evecs[order] = Phi
@@ -241,8 +238,7 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
 
     Both backends factor ``P A P^T`` with a symmetric ordering and only diagonal pivots, so by Sylvester's law
     the signs of the pivots are the inertia of A. CHOLMOD's simplicial ``L D L^T`` never pivots (a zero pivot
-    is an error) and chooses P (AMD). SuperLU takes A's own order (P is the postorder of its elimination
-    tree; :func:`fast_solver` has permuted the problem into a fill-reducing order) and, with
+    is an error) and chooses P (AMD). SuperLU chooses P by MMD on ``A + A^T`` and, with
     ``diag_pivot_thresh=0``, computes ``L_u U``, ``U = D L_u^T``; if it had to pivot off the diagonal (an
     exactly zero pivot) we refuse to certify.
 
@@ -263,88 +259,12 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
             raise NumericalError(f"{failed} has a zero or non-finite pivot")
         return f, int(np.count_nonzero(D < 0))
     try:
-        lu = sla.splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        lu = sla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     except RuntimeError as exc:  # exactly singular
         raise NumericalError(f"{failed} failed: {exc}") from exc
     if not np.array_equal(lu.perm_r, lu.perm_c):
         raise NumericalError(f"{failed} needed pivoting")
     return lu.solve, int(np.count_nonzero(lu.U.diagonal() < 0))
-
-
-def _nested_dissection(L: sp.csc_matrix) -> np.ndarray:
-    """A fill-reducing symmetric ordering of the graph of L: George's nested dissection by level structures.
-
-    Each part is split by the middle level of a breadth-first level structure rooted at a pseudo-peripheral
-    vertex (George-Liu), keeping of that level only the vertices adjacent to the next one; the separator is
-    numbered after both halves. Parts of at most ND_LEAF vertices are leaves, kept in their parent's level
-    order. On loop-subdivided icospheres of 2.5k-41k vertices, in subdivision, sorted and random vertex
-    orders, SuperLU's factor in this order has 0.8-1.1x the fill it gets with MMD_AT_PLUS_A (and the same
-    fill in every vertex order); the ordering takes O(m log n) time, 0.26 s at 41k vertices.
-
-    Parameters
-    ----------
-    L : (n, n) sparse matrix with a symmetric pattern
-
-    Returns
-    -------
-    order : (n,) int array, a permutation: new position i holds old vertex ``order[i]``
-    """
-    G = sp.csr_matrix((np.ones(L.nnz), L.indices, L.indptr), shape=L.shape)  # the pattern; symmetric
-    parts, backwards = [np.arange(L.shape[0])], []
-    # Depth first, each part's vertices collected backwards: separator, then the upper half, then the lower.
-    while parts:
-        idx = parts.pop()
-        if len(idx) <= ND_LEAF:
-            backwards.append(idx[::-1])
-            continue
-        H = G[idx][:, idx]
-        level = _pseudo_peripheral_levels(H)
-        if level.min() < 0:  # not connected: the reached component, and the rest
-            parts += [idx[level < 0], idx[level >= 0]]
-            continue
-        last = int(level.max())
-        if last < 2:  # (nearly) complete: nothing to dissect
-            backwards.append(idx[::-1])
-            continue
-        mid = int(np.clip(np.searchsorted(np.cumsum(np.bincount(level)), 0.5 * len(idx)), 1, last - 1))
-        rows = np.repeat(np.arange(len(idx)), np.diff(H.indptr))
-        sep = np.zeros(len(idx), bool)
-        sep[rows[(level[rows] == mid) & (level[H.indices] == mid + 1)]] = True
-        backwards.append(idx[sep][::-1])
-        # By level: the leaves end up in a banded order, whatever the vertex order was.
-        by_level = np.argsort(level, kind="stable")
-        idx, level, sep = idx[by_level], level[by_level], sep[by_level]
-        parts += [idx[(level < mid) | ((level == mid) & ~sep)], idx[level > mid]]
-    return np.concatenate(backwards)[::-1]
-
-
-def _pseudo_peripheral_levels(H: sp.csr_matrix) -> np.ndarray:
-    """Breadth-first levels from a pseudo-peripheral vertex (George-Liu search), -1 where H is not connected to it."""
-    degree = np.diff(H.indptr)
-    level = _levels(H, int(np.argmin(degree)))
-    while level.min() >= 0:
-        far = np.flatnonzero(level == level.max())
-        candidate = _levels(H, int(far[np.argmin(degree[far])]))
-        if candidate.max() <= level.max():
-            break
-        level = candidate
-    return level
-
-
-def _levels(H: sp.csr_matrix, root: int) -> np.ndarray:
-    """Breadth-first distances from ``root`` in H (-1: unreached)."""
-    order, pred = csgraph.breadth_first_order(H, root, directed=True, return_predecessors=True)
-    # Depth in the breadth-first tree by pointer jumping on the positions in the order: log2(depth) passes.
-    position = np.empty(H.shape[0], np.int64)
-    position[order] = np.arange(len(order))
-    up = np.r_[0, position[pred[order[1:]]]]
-    depth = np.r_[0, np.ones(len(order) - 1, np.int64)]
-    while up.any():
-        depth += depth[up]
-        up = up[up]
-    level = np.full(H.shape[0], -1)
-    level[order] = depth
-    return level
 
 
 def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
