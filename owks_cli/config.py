@@ -1,8 +1,10 @@
 """YAML configuration: defaults, validation, ``--set`` overrides and per-stage parameter views.
 
-A config is a plain nested dict validated against :data:`DEFAULTS`: every key must exist there and carry a
-value of the same type (ints are accepted where floats are expected, ``None`` where the default is
-``None`` or for optional paths).
+The defaults are the frozen dataclasses below (:class:`Config`, one per section). A YAML file, ``--set``
+overrides and typed command-line values are merged into their plain-dict form (:data:`DEFAULTS`): every key
+must exist there and carry a value of the same type (ints are accepted where floats are expected, ``None``
+where the default is ``None`` or for optional paths), every number is range-checked (:data:`RANGES`), and
+the result is returned as a frozen :class:`Config`.
 """
 
 from __future__ import annotations
