@@ -199,7 +199,8 @@ def retrieve(
 ) -> None:
     """Histogram every descriptor over shared bins and write the l1 dissimilarity matrices.
 
-    Uses the optimize results found in WORKDIR/optimize for the OWKS protocols (paper, global, multi-alpha).
+    Uses the verified optimize results in WORKDIR/optimize/train (else optimize/all) for the OWKS protocols
+    (paper, global, multi-alpha).
     """
     from owks_cli.stages.optimize import load_alphas
     from owks_cli.stages.retrieve import build_retrieval
@@ -233,9 +234,9 @@ def evaluate(
     from owks_cli.stages.evaluate import evaluate as run_evaluate
 
     cfg = _config(config, sets, workdir=workdir)
-    report = run_evaluate(Path(cfg.workdir))
-    typer.echo(report.read_text().split("## Retrieval (all shapes)")[0])
-    typer.echo(f"report: {report}", err=True)
+    evaluation = run_evaluate(Path(cfg.workdir))
+    typer.echo(evaluation.summary)
+    typer.echo(f"report: {evaluation.report}", err=True)
 
 
 @app.command()
@@ -257,9 +258,9 @@ def run(
     result = pipeline.run(ds, cfg)
     for c in result.untuned:
         typer.echo(f"  {c}: fewer than 2 training shapes, not tuned (described with the global alpha)", err=True)
-    typer.echo(result.report.read_text().split("## Retrieval (all shapes)")[0])
+    typer.echo(result.evaluation.summary)
     typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.times.items()), err=True)
-    typer.echo(f"report: {result.report}", err=True)
+    typer.echo(f"report: {result.evaluation.report}", err=True)
     _finish(result.summary)
 
 

@@ -19,7 +19,7 @@ from owks_cli.io.mesh_io import discover
 from owks_cli.parallel import run_tasks
 from owks_cli.stages.common import Outcome, guarded
 from owks_cli.stages.describe import ensure_describe
-from owks_cli.stages.evaluate import evaluate
+from owks_cli.stages.evaluate import Evaluation, evaluate
 from owks_cli.stages.optimize import GLOBAL, optimize_target, target_members
 from owks_cli.stages.retrieve import build_retrieval
 from owks_cli.stages.spectral import ensure_spectral, spectral_task
@@ -137,9 +137,10 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
 
 @dataclasses.dataclass
 class RunResult:
-    """What :func:`run` did: the report, the outcomes, seconds per stage, classes left untuned."""
+    """What :func:`run` did: the evaluation (report and its opening), the outcomes, seconds per stage, classes
+    left untuned."""
 
-    report: Path
+    evaluation: Evaluation
     summary: Summary
     times: dict[str, float]
     untuned: list[str]
@@ -168,6 +169,6 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     build_retrieval(ds, Path(cfg.workdir), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
     times["retrieve"] = time.perf_counter() - t
     t = time.perf_counter()
-    report = evaluate(Path(cfg.workdir))
+    evaluation = evaluate(Path(cfg.workdir))
     times["evaluate"] = time.perf_counter() - t
-    return RunResult(report, summary, times, sorted(set(ds.classes) - set(tunable)))
+    return RunResult(evaluation, summary, times, sorted(set(ds.classes) - set(tunable)))

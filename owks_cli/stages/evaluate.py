@@ -7,6 +7,7 @@ computed here. Every metric is reported on the test split (the shapes no optimis
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,8 +45,16 @@ def _table(rows: dict[str, dict], title: str) -> str:
     return "\n".join(out)
 
 
-def evaluate(workdir: Path) -> Path:
-    """Write ``W/evaluation/`` from the cached artefacts; returns the report's path."""
+@dataclass(frozen=True)
+class Evaluation:
+    """The report written, and its opening (what was scored and the metrics of the scored shapes)."""
+
+    report: Path
+    summary: str
+
+
+def evaluate(workdir: Path) -> Evaluation:
+    """Write ``W/evaluation/`` from the cached artefacts."""
     from owks_cli.io import figures  # matplotlib: imported only when drawing, to keep the command line quick
 
     workdir = Path(workdir)
@@ -87,12 +96,14 @@ def evaluate(workdir: Path) -> Path:
 
     kp_png = _keypoint_figures(store, ids, labels)
     opt_md = optimize_summary(workdir, out, sorted(art.attrs["info"].get("alphas", {})))
-    report = [
+    summary = [
         "# owks evaluation report", "",
         f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on {scope} unless stated. "
         "`owks-paper` describes each shape with the alpha tuned for its own class: it uses the query's label "
         "(leakage), as the paper does.", "",
-        "## Retrieval (scored shapes)", "", _table(_labelled(on_test, aliases), "descriptor"), "",
+        "## Retrieval (scored shapes)", "", _table(_labelled(on_test, aliases), "descriptor"), ""]
+    report = [
+        *summary,
         "## Retrieval (all shapes)", "", _table(_labelled(on_all, aliases), "descriptor"), "",
         "## The paper's figures (SHREC'15, 1200 shapes; the paper's numbers, not ours)", "",
         _table({k: dict(zip(METRICS, v)) for k, v in PAPER.items()}, "method (paper)"), "",
@@ -102,8 +113,8 @@ def evaluate(workdir: Path) -> Path:
         "## Intra- and extra-class scatter (like the paper's Table 4)", "", "\n".join(scatter_rows), "",
         opt_md,
     ]
-    write_text(store.evaluation("report.md"), "\n".join(report) + "\n")
-    return store.evaluation("report.md")
+    path = write_text(store.evaluation("report.md"), "\n".join(report) + "\n")
+    return Evaluation(path, "\n".join(summary))
 
 
 def _keypoint_figures(store: Store, ids: list[str], labels: np.ndarray) -> Path | None:
