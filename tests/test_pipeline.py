@@ -273,3 +273,29 @@ def test_descriptors_that_repeat_another_are_computed_once():
     assert _aliases(12.5, protocols) == {"owks-global": "owks"}
     assert _aliases(7.0, dict(protocols, **{"owks-global": 7.0})) == {"owks-global": "wks", "owks": "wks"}
     assert _aliases(9.0, protocols) == {}
+
+
+def test_retrieval_in_one_pass_equals_two_passes(tiny, tmp_path, monkeypatch):
+    import shutil
+
+    from owks_cli import pipeline
+    from owks_cli.config import load_config
+    from owks_cli.stages import retrieve
+    from owks_cli.stages.optimize import load_alphas
+
+    root, cfg, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    c = load_config(cfg, [], {"workdir": w, "jobs": 1})
+    ds = pipeline.dataset_from(c)
+    alphas, _ = load_alphas(ds, w, c)
+    out = {}
+    for keep in (retrieve.KEEP_BYTES, 0):
+        monkeypatch.setattr(retrieve, "KEEP_BYTES", keep)
+        (w / "retrieval" / "distances.h5").unlink()
+        path = retrieve.build_retrieval(ds, w, c, alphas, alphas["global"], progress=False)
+        with h5py.File(path) as h5:
+            out[json.loads(h5.attrs["info"])["passes"]] = {n: h5[f"X/{n}"][()] for n in h5["X"]}
+    assert set(out) == {1, 2} and out[1].keys() == out[2].keys()
+    for name in out[1]:
+        np.testing.assert_array_equal(out[1][name], out[2][name], err_msg=name)

@@ -28,6 +28,8 @@ from owks_cli.stages.common import load_eigen
 
 #: Values per shape and column pooled to find the shared bin range (a deterministic stride sample).
 RANGE_SAMPLE = 4096
+#: Per-vertex columns of the whole collection kept in memory between the two loops of build_retrieval.
+KEEP_BYTES = 2 << 30
 
 
 def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> dict[str, object]:
@@ -103,17 +105,26 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     h = cfg.histogram
     protocols = _protocol_alphas(ds, alphas)
     aliases = _aliases(float(describe_alpha), protocols)
-    # Pass 1: pooled samples of every column, for the bin ranges shared by the collection.
+    # Pass 1: pooled samples of every column, for the bin ranges shared by the collection. The columns are kept
+    # for pass 2 while they fit KEEP_BYTES (TOSCA's 81 meshes: ~0.4 GB); beyond, pass 2 reads them again
+    # (SHREC'11 at ~9.5k vertices would need ~10 GB), so memory stays at one mesh's values.
     samples: dict[str, list[np.ndarray]] = {}
+    kept: list | None = []
     for i in tqdm(range(len(ds.ids)), desc="ranges", unit="mesh", disable=not progress):
-        for name, vals, _ in _columns(ds, workdir, i, protocols, aliases, describe_alpha)[1]:
+        mass, cols = _columns(ds, workdir, i, protocols, aliases, describe_alpha)
+        for name, vals, _ in cols:
             step = max(1, len(vals) // RANGE_SAMPLE)
             samples.setdefault(name, []).append(np.asarray(vals[::step], float))
+        if kept is not None and sum(v.nbytes for _, v, _ in cols) * len(ds.ids) <= KEEP_BYTES:
+            kept.append((mass, cols))
+        else:
+            kept = None
     ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
     # Pass 2: histograms over those ranges.
+    again = (_columns(ds, workdir, i, protocols, aliases, describe_alpha) for i in range(len(ds.ids)))
     rows: dict[str, list[np.ndarray]] = {name: [] for name in ranges}
-    for i in tqdm(range(len(ds.ids)), desc="histograms", unit="mesh", disable=not progress):
-        mass, cols = _columns(ds, workdir, i, protocols, aliases, describe_alpha)
+    for mass, cols in tqdm(kept if kept is not None else again, total=len(ds.ids), desc="histograms",
+                           unit="mesh", disable=not progress):
         for name, vals, per_vertex in cols:
             bins = h.bins if per_vertex else cfg.baselines.gps_bins
             w = mass if (per_vertex and h.weighted) else None
@@ -125,7 +136,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         datasets[f"D/{name}"] = pairwise_distances(X, cfg.retrieval.metric)
         datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
     info = {"descriptors": sorted(rows), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols),
-            "aliases": aliases, "describe_alpha": describe_alpha}
-    write_artefact(path, "retrieve", key, datasets, params={"histogram": cfg.view("histogram"), "metric": cfg.retrieval.metric},
-                   info=info)
+            "aliases": aliases, "describe_alpha": describe_alpha, "passes": 1 if kept is not None else 2}
+    write_artefact(path, "retrieve", key, datasets,
+                   params={"histogram": cfg.view("histogram"), "metric": cfg.retrieval.metric}, info=info)
     return path
