@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import igl
@@ -87,3 +88,42 @@ def tosca_files() -> list[Path]:
 
 
 needs_tosca = pytest.mark.skipif(not tosca_files(), reason="../shared/data/tosca_5k not present")
+
+
+@dataclass
+class Ran:
+    """What a command run printed and returned (like subprocess.CompletedProcess)."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def run_owks(*args, cwd=None) -> Ran:
+    """The ``owks`` command line in this process: ``main()`` with its argv, output captured, exit status kept.
+
+    Faster than a subprocess (no interpreter start, loky workers reused); the tests that need a real process
+    (the installed console script, SIGKILL, concurrency, full disk, hangs) start one themselves.
+    """
+    import contextlib
+    import io
+    import os
+    import sys
+
+    from owks_cli.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    argv, here = sys.argv, os.getcwd()
+    sys.argv = ["owks", *map(str, args)]
+    code = 0
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            main()
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        sys.argv = argv
+        os.chdir(here)
+    return Ran(code, out.getvalue(), err.getvalue())

@@ -1,18 +1,14 @@
-"""The laplacian and eigen commands, through a real subprocess (exit codes, stderr) and the artefacts."""
+"""The laplacian and eigen commands, run in-process through main() (exit codes, stderr), and the artefacts."""
 
-import subprocess
-import sys
 
 import h5py
 import numpy as np
 import pytest
 
-from conftest import icosphere, needs_tosca, tosca_files, write_off
+from conftest import icosphere, needs_tosca, run_owks, tosca_files, write_off
 
 
-def owks(*args, cwd=None):
-    return subprocess.run([sys.executable, "-c", "from owks_cli.cli import main; main()", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=600)
+owks = run_owks  # in-process
 
 
 @pytest.fixture

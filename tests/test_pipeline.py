@@ -11,6 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
+from conftest import run_owks
 from owks_cli.demo.generator import generate_dataset
 
 # owks-global is owks in a run (owks is described at the global alpha): computed once, named in the report
@@ -18,9 +19,7 @@ DESCRIPTORS = {"owks", "owks-paper", "owks-global-discriminative", "owks-multi-a
                "wks-multiscale", "hks", "hks-multiscale", "sihks", "gps"}
 
 
-def owks(*args, timeout=600):
-    return subprocess.run([sys.executable, "-c", "from owks_cli.cli import main; main()", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
+owks = run_owks  # in-process; a real process only where one matters (SIGKILL below)
 
 
 @pytest.fixture(scope="module")
