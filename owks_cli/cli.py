@@ -200,7 +200,8 @@ def retrieve(
     """Histogram every descriptor over shared bins and write the l1 dissimilarity matrices.
 
     Uses the verified optimize results in WORKDIR/optimize/train (else optimize/all) for the OWKS protocols
-    (paper, global, multi-alpha).
+    (paper, global, multi-alpha); the global alpha, which owks is described at, is tuned on the training
+    split first when there is none.
     """
     from owks_cli.stages.optimize import load_alphas
     from owks_cli.stages.retrieve import build_retrieval
@@ -213,6 +214,11 @@ def retrieve(
     alphas, notes = load_alphas(ds, Path(cfg.workdir), cfg)
     for note in notes:
         typer.echo(f"  note: {note}", err=True)
+    if "global" not in alphas:
+        # owks is described at the global alpha: a missing parent, computed like the others (training split)
+        typer.echo("  no global alpha for these shapes yet: tuning it on the training split", err=True)
+        found = pipeline.optimize(ds, cfg, summary, ["global"], "train")
+        alphas.update({t: r["alpha_opt"] for t, r in found.items()})
     alpha = alphas.get("global", cfg.wks.alpha)
     ds = pipeline.describe(ds, cfg, summary, alpha)
     path = build_retrieval(ds, Path(cfg.workdir), cfg, alphas, alpha)

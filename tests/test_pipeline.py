@@ -298,3 +298,14 @@ def test_retrieval_in_one_pass_equals_two_passes(tiny, tmp_path, monkeypatch):
     assert set(out) == {1, 2} and out[1].keys() == out[2].keys()
     for name in out[1]:
         np.testing.assert_array_equal(out[1][name], out[2][name], err_msg=name)
+
+
+def test_retrieve_without_optimisation_results_tunes_the_global_alpha_first(tiny, tmp_path):
+    root, cfg, _ = tiny
+    r = owks("retrieve", root / "data", "-c", cfg, "-w", tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "tuning it on the training split" in r.stderr
+    res = json.loads((tmp_path / "optimize" / "train" / "global.json").read_text())
+    with h5py.File(tmp_path / "retrieval" / "distances.h5") as h5:
+        info = json.loads(h5.attrs["info"])
+    assert info["describe_alpha"] == res["alpha_opt"] != 7.0 and info["aliases"] == {"owks-global": "owks"}
