@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from owks_cli.core.optimise.mpso import MPSOParams
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ConfigError
 
@@ -69,14 +70,15 @@ class BaselinesConfig:
 
 @dataclass(frozen=True)
 class MpsoConfig:
-    swarm_size: int = 10
-    iterations: int = 50
-    w_max: float = 0.9
-    w_min: float = 0.4
-    c1: float = 2.0
-    c2: float = 2.0
-    bounds: tuple[float, float] = (1.0, 30.0)
-    velocity_clamp: float = 0.2
+    # The paper's Table 1, written once: the defaults of core/optimise/mpso.MPSOParams.
+    swarm_size: int = MPSOParams.swarm_size
+    iterations: int = MPSOParams.iterations
+    w_max: float = MPSOParams.w_max
+    w_min: float = MPSOParams.w_min
+    c1: float = MPSOParams.c1
+    c2: float = MPSOParams.c2
+    bounds: tuple[float, float] = MPSOParams.bounds
+    velocity_clamp: float = MPSOParams.velocity_clamp
     runs: int = 10
     seed: int = 0
 

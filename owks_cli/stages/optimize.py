@@ -7,6 +7,7 @@ ratio of within- to between-class MSE (``global-discriminative``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -45,9 +46,7 @@ def _one_run(fitness, params: MPSOParams, seed: int) -> tuple[int, object]:
 
 
 def mpso_params(cfg: Config) -> MPSOParams:
-    m = cfg.mpso
-    return MPSOParams(swarm_size=m.swarm_size, iterations=m.iterations, w_max=m.w_max, w_min=m.w_min, c1=m.c1,
-                      c2=m.c2, bounds=m.bounds, velocity_clamp=m.velocity_clamp)
+    return MPSOParams(**{f.name: getattr(cfg.mpso, f.name) for f in dataclasses.fields(MPSOParams)})
 
 
 def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[Spectrum]:
