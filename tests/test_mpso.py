@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -242,3 +243,47 @@ def test_runs_and_summary():
     np.testing.assert_allclose(s["std_position"], [(sum((x - m) ** 2 for x in per_run) / 3) ** 0.5])
     np.testing.assert_allclose(s["mean_fitness"], sum(r.best_fitness for r in runs) / 3)
     assert s["on_bound"].tolist() == [False] * 3 and s["all_equal"].tolist() == [False] * 3
+
+
+REFERENCE = Path(__file__).parent / "data" / "mpso_1d_reference.npz"
+
+
+@pytest.mark.parametrize("seed", [0, 3, 11])
+@pytest.mark.parametrize("bounds", [(1.0, 30.0), ((1.0,), (30.0,))])
+def test_one_dimensional_traces_are_those_of_the_original_1d_swarm(seed, bounds):
+    # The reference was written by the 1-D implementation before it grew per-dimension bounds (commit 3ebf8a9).
+    ref = np.load(REFERENCE)
+    f = lambda X: np.sin(X[:, 0]) + 0.05 * (X[:, 0] - 12.0) ** 2
+    r = mpso(f, MPSOParams(bounds=bounds), dim=1, seed=seed, vectorized=True)
+    assert np.array_equal(r.positions, ref[f"positions_{seed}"])
+    assert np.array_equal(r.gbest_history, ref[f"gbest_{seed}"])
+    assert np.array_equal(r.fitness, ref[f"fitness_{seed}"])
+
+
+def test_shifted_quadratic_in_3d_is_minimised():
+    centre = np.array([0.3, -1.2, 2.5])
+    f = lambda X: np.sum((X - centre) ** 2, axis=1)
+    r = mpso(f, MPSOParams(swarm_size=20, iterations=100, bounds=(-4.0, 4.0)), dim=3, seed=0, vectorized=True)
+    assert np.allclose(r.best_position, centre, atol=1e-3)
+    assert r.best_fitness < 1e-6 and not r.on_bound
+
+
+def test_minimiser_on_a_bound_with_per_dimension_boxes():
+    # Linear in x0 (minimum at its upper bound 5) and a quadratic in x1 centred inside its own, different box.
+    f = lambda X: -X[:, 0] + (X[:, 1] - 0.25) ** 2
+    p = MPSOParams(swarm_size=10, iterations=60, bounds=((0.0, 0.0), (5.0, 1.0)))
+    r = mpso(f, p, dim=2, seed=2, vectorized=True)
+    assert r.best_position[0] == 5.0 and abs(r.best_position[1] - 0.25) < 1e-3
+    assert r.on_bound
+    assert np.all(r.positions[..., 1] <= 1.0) and np.all(r.positions[..., 1] >= 0.0)
+
+
+@pytest.mark.parametrize("bounds", [((0.0, 1.0), (1.0,)), ((0.0,), 1.0), ((0.0, 2.0), (1.0, 1.0)), ((), ())])
+def test_bad_per_dimension_bounds_are_refused(bounds):
+    with pytest.raises(ParameterError, match="bounds"):
+        MPSOParams(bounds=bounds)
+
+
+def test_per_dimension_bounds_must_match_the_dimension():
+    with pytest.raises(ParameterError, match="3 sides"):
+        mpso(lambda X: X.sum(axis=1), MPSOParams(bounds=((0.0, 0.0), (1.0, 1.0))), dim=3, vectorized=True)

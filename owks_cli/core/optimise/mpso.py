@@ -28,14 +28,15 @@ def _check_real(name: str, value) -> None:
 
 @dataclass(frozen=True)
 class MPSOParams:
-    """Swarm settings; ``bounds = (lo, hi)`` applies to every dimension.
+    """Swarm settings.
 
     swarm_size : int >= 1, particles S
     iterations : int >= 1, velocity/position updates T
     w_max, w_min : float, inertia at the first and (limit of the) last update
     c1, c2 : float >= 0, cognitive and social acceleration
-    bounds : (lo, hi) finite floats, lo < hi
-    velocity_clamp : float > 0, |v| <= velocity_clamp * (hi - lo) per dimension
+    bounds : (lo, hi), finite, lo < hi: either two floats (the same box side in every dimension, the paper's
+        1-D case) or two equal-length tuples (one side per dimension, for a d-dimensional search)
+    velocity_clamp : float > 0, |v_j| <= velocity_clamp * (hi_j - lo_j) in each dimension j
     """
 
     swarm_size: int = 10
@@ -61,15 +62,28 @@ class MPSOParams:
             lo, hi = self.bounds
         except (TypeError, ValueError):
             raise ParameterError(f"bounds: expected a pair (lo, hi), got {self.bounds!r}") from None
-        _check_real("bounds[0]", lo)
-        _check_real("bounds[1]", hi)
-        if not lo < hi:
-            raise ParameterError(f"bounds: expected lo < hi, got {self.bounds!r}")
+        per_dim = not isinstance(lo, Real) or not isinstance(hi, Real)
+        if per_dim and (np.ndim(lo) != 1 or np.ndim(hi) != 1 or len(lo) != len(hi) or len(lo) == 0):
+            raise ParameterError(f"bounds: expected two floats or two sequences of equal length, got {self.bounds!r}")
+        sides = zip(lo, hi) if per_dim else [(lo, hi)]
+        for j, (a, b) in enumerate(sides):
+            _check_real(f"bounds[0][{j}]" if per_dim else "bounds[0]", a)
+            _check_real(f"bounds[1][{j}]" if per_dim else "bounds[1]", b)
+            if not a < b:
+                raise ParameterError(f"bounds: expected lo < hi in every dimension, got {self.bounds!r}")
 
-    @property
-    def vmax(self) -> float:
-        """Largest speed per dimension: ``velocity_clamp * (hi - lo)``."""
-        return self.velocity_clamp * (self.bounds[1] - self.bounds[0])
+    def box(self, dim: int) -> tuple[np.ndarray, np.ndarray]:
+        """The search box as (d,) float arrays ``lo``, ``hi``; per-dimension bounds must have ``dim`` sides."""
+        lo, hi = (np.broadcast_to(np.asarray(b, dtype=float), (dim,)) if np.ndim(b) == 0 else np.asarray(b, float)
+                  for b in self.bounds)
+        if lo.shape != (dim,):
+            raise ParameterError(f"bounds: expected {dim} sides for a {dim}-dimensional search, got {lo.size}")
+        return lo, hi
+
+    def vmax(self, dim: int = 1) -> np.ndarray:
+        """Largest speed in each dimension, ``velocity_clamp * (hi - lo)``: (d,) float array."""
+        lo, hi = self.box(dim)
+        return self.velocity_clamp * (hi - lo)
 
 
 @dataclass(frozen=True)
@@ -83,7 +97,7 @@ class MPSOResult:
     positions : (T+1, S, d) float array, every particle's position
     fitness : (T+1, S) float array, fitness at those positions
     n_evaluations : int, S * (T + 1)
-    on_bound : bool, ``best_position`` lies within ``ON_BOUND_RTOL * (hi - lo)`` of a bound in some dimension
+    on_bound : bool, ``best_position`` lies within ``ON_BOUND_RTOL * (hi_j - lo_j)`` of a bound in some dimension j
     all_equal : bool, every evaluated fitness was identical; ``best_position`` is then the first global
         best (``gbest_history[0]``), since the ``<=`` rule would otherwise let it wander
     """
@@ -133,11 +147,12 @@ def mpso(
     seed: int | np.random.Generator = 0,
     vectorized: bool = False,
 ) -> MPSOResult:
-    """Minimise ``fitness`` over the box ``bounds ** dim`` with the modified PSO.
+    """Minimise ``fitness`` over the box ``params.box(dim)`` with the modified PSO.
 
     Each update: ``v = w_t v + c1 r1 (p - x) + c2 r2 (g - x)`` with r1, r2 ~ U(0, 1) per particle and
-    dimension, v clamped to [-vmax, vmax], ``x += v``, x clipped to the bounds (a clipped component's
-    velocity is set to 0).
+    dimension, v clamped to [-vmax_j, vmax_j], ``x += v``, x clipped to the bounds (a clipped component's
+    velocity is set to 0). The same arithmetic in every dimension: a 1-D search gives the paper's case bit
+    for bit, whether its bounds are given as floats or as 1-tuples.
 
     Parameters
     ----------
@@ -164,8 +179,8 @@ def mpso(
     check_int("dim", dim, 1)
     rng = np.random.default_rng(seed)
     S, T, d = params.swarm_size, params.iterations, int(dim)
-    lo, hi = float(params.bounds[0]), float(params.bounds[1])
-    vmax = params.vmax
+    lo, hi = params.box(d)
+    vmax = params.vmax(d)
 
     positions = np.empty((T + 1, S, d))
     fit = np.empty((T + 1, S))
@@ -186,7 +201,7 @@ def mpso(
         np.clip(v, -vmax, vmax, out=v)
         x = x + v
         hit = (x < lo) | (x > hi)
-        np.clip(x, lo, hi, out=x)
+        x = np.clip(x, lo, hi)
         # A particle pinned at a bound would otherwise keep pushing outwards with its old momentum.
         v[hit] = 0.0
         f = _evaluate(fitness, x, vectorized)
