@@ -48,5 +48,21 @@ split:                   # per-class train/test split: optimisers see only train
   train_fraction: 0.5
   seed: 0
 retrieval:
-  metric: l1             # l1 (the paper), l2 or chi2
+  metric: l1             # histogram descriptors: l1 (the paper), l2, chi2 or emd (l1 of cumulative histograms,
+                         # the 1-D Wasserstein distance per histogram)
+  metrics: []            # per-descriptor choices, e.g. [wks-multiscale=emd, bof-hks=l1]
   top: 6                 # ranked list length printed for a query
+spectrum:                # shapedna: the first eigenvalues of the unit-area shape (docs/method.md §13)
+  n: 100                 # eigenvalues compared (at most k - 1)
+  form: scaled           # raw, log, or scaled (lambda_i / i)
+  metric: l1             # l1 or l2
+bof:                     # bof-wks, bof-hks: bags of features, vocabularies learnt on the training split
+  words: 64              # vocabulary size (k-means, k-means++ start)
+  columns: 8             # signature scales used as features (evenly spaced of the M energies / T times)
+  samples: 1000          # vertices per training shape given to the k-means
+  seed: 0
+  metric: chi2
+fusion:                  # owks-fused: MPSO-tuned weights of a sum of normalised distance matrices
+  components: [shapedna, bof-wks, bof-hks, wks-multiscale, hks-multiscale, sihks, gps, owks-global]
+  objective: ft+dcg      # tuned for 1 - this score of the training queries: ft, dcg or ft+dcg (their mean)
+  weight_max: 1.0        # each weight searched in [0, weight_max] (the swarm settings are mpso's)

@@ -19,6 +19,9 @@ from typing import Any
 import yaml
 
 from owks_cli.core.optimise.mpso import MPSOParams
+from owks_cli.core.retrieval.distances import METRICS
+from owks_cli.core.retrieval.fusion import OBJECTIVES
+from owks_cli.core.signatures.shapedna import FORMS
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ConfigError
 
@@ -82,6 +85,11 @@ class MpsoConfig:
     runs: int = 10
     seed: int = 0
 
+    def params(self, **changes) -> MPSOParams:
+        """The swarm settings as :class:`MPSOParams`, with ``changes`` (e.g. the bounds of another search)."""
+        shared = {f.name: getattr(self, f.name) for f in fields(MPSOParams)}
+        return MPSOParams(**(shared | changes))
+
 
 @dataclass(frozen=True)
 class SplitConfig:
@@ -92,7 +100,32 @@ class SplitConfig:
 @dataclass(frozen=True)
 class RetrievalConfig:
     metric: str = "l1"
+    metrics: tuple[str, ...] = ()
     top: int = 6
+
+
+@dataclass(frozen=True)
+class SpectrumConfig:
+    n: int = 100
+    form: str = "scaled"
+    metric: str = "l1"
+
+
+@dataclass(frozen=True)
+class BofConfig:
+    words: int = 64
+    columns: int = 8
+    samples: int = 1000
+    seed: int = 0
+    metric: str = "chi2"
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    components: tuple[str, ...] = ("shapedna", "bof-wks", "bof-hks", "wks-multiscale", "hks-multiscale", "sihks",
+                                   "gps", "owks-global")
+    objective: str = "ft+dcg"
+    weight_max: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -118,6 +151,9 @@ class Config:
     mpso: MpsoConfig = field(default_factory=MpsoConfig)
     split: SplitConfig = field(default_factory=SplitConfig)
     retrieval: RetrievalConfig = field(default_factory=RetrievalConfig)
+    spectrum: SpectrumConfig = field(default_factory=SpectrumConfig)
+    bof: BofConfig = field(default_factory=BofConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
 
     def view(self, section: str) -> dict[str, Any]:
         """A section as a plain dict (tuples as lists), e.g. ``cfg.view("eigen")``."""
@@ -144,7 +180,11 @@ CHOICES = {
     ("backend",): ("loky", "dask", "sequential"),
     ("laplacian", "mass"): ("voronoi", "barycentric"),
     ("eigen", "solver"): ("auto", "reference", "fast"),
-    ("retrieval", "metric"): ("l1", "l2", "chi2"),
+    ("retrieval", "metric"): METRICS,
+    ("spectrum", "form"): FORMS,
+    ("spectrum", "metric"): ("l1", "l2"),
+    ("bof", "metric"): METRICS,
+    ("fusion", "objective"): OBJECTIVES,
 }
 
 #: Numeric parameters and the values they accept.
@@ -178,6 +218,12 @@ RANGES = {
     ("split", "train_fraction"): ((lambda v: 0 < v < 1), "> 0 and < 1"),
     ("split", "seed"): _AT_LEAST_0,
     ("retrieval", "top"): _AT_LEAST_1,
+    ("spectrum", "n"): _AT_LEAST_1,
+    ("bof", "words"): ((lambda v: v >= 2), ">= 2"),
+    ("bof", "columns"): _AT_LEAST_1,
+    ("bof", "samples"): _AT_LEAST_1,
+    ("bof", "seed"): _AT_LEAST_0,
+    ("fusion", "weight_max"): _POSITIVE,
 }
 
 _OPTIONAL = {("dataset",), ("scheduler",), ("labels", "cla")}
@@ -293,16 +339,24 @@ def _coerce(v: Any, default: Any, here: tuple, source: str) -> Any:
     elif isinstance(default, float):
         ok = _finite_number(v)
         v = float(v) if ok else v
+    elif _string_list(default):
+        ok = isinstance(v, list) and all(isinstance(x, str) for x in v)
     elif isinstance(default, list):
         ok = isinstance(v, list) and len(v) == len(default) and all(_finite_number(x) for x in v)
         v = [float(x) for x in v] if ok else v
     else:
         ok = isinstance(v, type(default))
     if not ok:
-        want = {list: f"a list of {len(default) if isinstance(default, list) else 0} finite numbers",
-                float: "a finite number"}.get(type(default), type(default).__name__)
+        want = ("a list of strings" if _string_list(default) else
+                {list: f"a list of {len(default) if isinstance(default, list) else 0} finite numbers",
+                 float: "a finite number"}.get(type(default), type(default).__name__))
         raise ConfigError(f"{source}: {name} expected {want}, got {type(v).__name__} {_short(v)}")
     return v
+
+
+def _string_list(default: Any) -> bool:
+    """Whether a default is a list of names (any length) rather than a fixed-length list of numbers."""
+    return isinstance(default, list) and (not default or isinstance(default[0], str))
 
 
 def _finite_number(v: Any) -> bool:
@@ -340,5 +394,10 @@ def _check_values(cfg: dict) -> None:
     lo, hi = cfg["mpso"]["bounds"]
     if not 0 < lo < hi:
         raise ConfigError(f"mpso.bounds: expected 0 < low < high, got {[lo, hi]}")
+    for item in cfg["retrieval"]["metrics"]:
+        name, _, metric = item.partition("=")
+        if not name or metric not in METRICS:
+            raise ConfigError(f"retrieval.metrics: expected entries DESCRIPTOR=METRIC with a metric of "
+                              f"{', '.join(METRICS)}, got {_short(item)}")
     if cfg["backend"] == "dask" and not cfg["scheduler"]:
         raise ConfigError("scheduler: backend dask needs a scheduler address (e.g. tcp://host:8786)")

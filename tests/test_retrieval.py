@@ -158,3 +158,32 @@ def test_scatter_validation():
         scatter(D5, np.zeros(5), 0)
     with pytest.raises(ParameterError, match="labels"):
         scatter(D5, labels[:4], 0)
+
+
+def test_emd_hand_cases_per_block():
+    # One block: mass moved two bins costs 2, one bin costs 1 (cumulative sums [1,1,1] vs [0,0,1] and [0,1,1]).
+    X = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    np.testing.assert_allclose(pairwise_distances(X, "emd"), [[0, 2, 1], [2, 0, 1], [1, 1, 0]])
+    # Two blocks of 2 bins: each block is its own histogram; the costs add up (1 + 0, 0 + 1, 1 + 1).
+    Y = np.array([[1.0, 0.0, 0.5, 0.5], [0.0, 1.0, 0.5, 0.5], [1.0, 0.0, 0.0, 1.0], [0.0, 1.0, 0.0, 1.0]])
+    D = pairwise_distances(Y, "emd", block=2)
+    assert D[0, 1] == 1.0 and D[0, 2] == 0.5 and D[0, 3] == 1.5
+    assert pairwise_distances(Y, "emd").shape == (4, 4)
+
+
+def test_emd_equals_scipy_wasserstein_for_histograms():
+    from scipy.stats import wasserstein_distance
+
+    rng = np.random.default_rng(3)
+    H = rng.random((5, 10))
+    H /= H.sum(axis=1, keepdims=True)
+    D = pairwise_distances(H, "emd")
+    bins = np.arange(10.0)
+    for i in range(5):
+        for j in range(5):
+            assert D[i, j] == pytest.approx(wasserstein_distance(bins, bins, H[i], H[j]), rel=1e-12, abs=1e-15)
+
+
+def test_emd_block_must_divide_the_length():
+    with pytest.raises(ParameterError, match="block: expected a divisor"):
+        pairwise_distances(np.ones((3, 10)), "emd", block=3)

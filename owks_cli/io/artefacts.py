@@ -29,7 +29,8 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 1, "optimize": 2, "retrieve": 1}
+SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 2, "optimize": 2, "retrieve": 2, "vocabulary": 1,
+                   "fusion": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
 
@@ -38,13 +39,18 @@ _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
 LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
     "laplacian": ({"V": ("n", 3), "F": ("m", 3), "stiffness": ("n", "n"), "mass": ("n",)}, {"F": "n"}),
     "eigen": ({"evals": ("k",), "evecs": ("n", "k")}, {}),
-    "describe": ({"owks": ("n",), "keypoints": ("p",), "wks7": ("n",), "wks_multiscale": ("n", "M"),
+    "describe": ({"evals": ("k",), "owks": ("n",), "keypoints": ("p",), "wks7": ("n",), "wks_multiscale": ("n", "M"),
                   "hks": ("n", "T"), "sihks": ("n", "F"), "gps_distances": ("g",), "mass": ("n",)},
                  {"keypoints": "n"}),
     "optimize": ({"gbest": ("r", "t"), "best_fitness": ("r", "t"), "positions": ("r", "t", "s"),
                   "fitness": ("r", "t", "s"), "seeds": ("r",)}, {}),
     "retrieve": ({"ids": ("N",), "labels": ("N",), "train": ("a",), "test": ("b",), "D/*": ("N", "N")},
                  {"train": "N", "test": "N"}),
+    "fusion": ({"gbest_fitness": ("r", "t"), "gbest": ("r", "t", "m"), "weights": ("m",), "scales": ("m",),
+                "seeds": ("r",)}, {}),
+    "vocabulary": ({"bof-wks/words": ("W", "f"), "bof-wks/mean": ("f",), "bof-wks/scale": ("f",),
+                    "bof-wks/sigma": (), "bof-hks/words": ("W", "h"), "bof-hks/mean": ("h",),
+                    "bof-hks/scale": ("h",), "bof-hks/sigma": ()}, {}),
 }
 
 
@@ -213,7 +219,7 @@ def read_artefact(
         raise
     except (OSError, KeyError, ValueError) as exc:
         raise ArtefactError(f"{path}: unreadable or corrupt artefact ({exc})") from None
-    for name, value in out.items():
+    for name, value in _leaves(out):
         if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
             raise ArtefactError(f"{path}: dataset {name} has NaN or inf values")
     sizes = _check_shapes(path, out, shapes)
@@ -225,13 +231,30 @@ def read_artefact(
     return out
 
 
+def _leaves(group: dict, prefix: str = ""):
+    """(path, value) of every dataset of a loaded artefact, groups included."""
+    for name, value in group.items():
+        if isinstance(value, dict):
+            yield from _leaves(value, f"{prefix}{name}/")
+        else:
+            yield f"{prefix}{name}", value
+
+
+def _at(art: dict, name: str):
+    """The dataset or group at an HDF5 path ``a/b`` of a loaded artefact (groups load as dicts)."""
+    node = art
+    for part in name.split("/"):
+        node = node[part]
+    return node
+
+
 def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> dict[str, int]:
     """Check the layout; return the size of each named axis."""
     sizes: dict[str, int] = {}
-    named = [(n, want, art[n]) for n, want in shapes.items() if not n.endswith("/*")]
+    named = [(n, want, _at(art, n)) for n, want in shapes.items() if not n.endswith("/*")]
     for n, want in shapes.items():
         if n.endswith("/*"):
-            group = art[n[:-2]]
+            group = _at(art, n[:-2])
             if not isinstance(group, dict):
                 raise ArtefactError(f"{path}: {n[:-2]} is not a group")
             named += [(f"{n[:-2]}/{member}", want, group[member]) for member in sorted(group)]

@@ -6,6 +6,7 @@
     W/optimize/<subset>/<target>.h5 | .json                   MPSO results; subset "train" or "all"
     W/optimize/<subset>/summary.md, mpso_<target>.png         Table 3 and traces of an optimize command
     W/retrieval/distances.h5, query_<id>.tsv                   descriptors, distances, ranked lists
+    W/retrieval/vocabulary.h5, fusion.h5                       bag-of-features words, fusion weights and traces
     W/evaluation/<name>                                        metrics, figures, report.md
     W/keypoints/<id>.ply | .png                                keypoint exports
 
@@ -57,6 +58,12 @@ class Store:
 
     def retrieval(self) -> Path:
         return inside(self.root, "retrieval", "distances.h5")
+
+    def vocabulary(self) -> Path:
+        return inside(self.root, "retrieval", "vocabulary.h5")
+
+    def fusion(self) -> Path:
+        return inside(self.root, "retrieval", "fusion.h5")
 
     def query(self, mesh_id: str) -> Path:
         return inside(self.root, "retrieval", f"query_{mesh_id.replace('/', '_')}.tsv")

@@ -1,7 +1,8 @@
 """The describe stage of one mesh: ``W/meshes/<id>/describe.h5``.
 
-Holds the per-vertex signatures every retrieval descriptor is built from: OWKS at the alpha used, WKS at
-alpha = 7 (first energy and all M energies), HKS, SI-HKS, the GPS pair distances, and the OWKS keypoints.
+Holds what every retrieval descriptor is built from: the eigenvalues (ShapeDNA), and the per-vertex signatures
+OWKS at the alpha used, WKS at alpha = 7 (first energy and all M energies), HKS, SI-HKS, the GPS pair
+distances, and the OWKS keypoints.
 Histograms depend on the collection (their bin ranges are shared), so the retrieve stage builds them.
 """
 
@@ -36,6 +37,7 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
     energies = basis.energies
     owks = first[:, 0]
     data = {
+        "evals": np.asarray(evals, dtype=float),
         "owks": owks,
         "keypoints": local_maxima(owks, eig["F"]),
         "wks7": first[:, 1],

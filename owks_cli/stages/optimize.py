@@ -7,7 +7,6 @@ ratio of within- to between-class MSE (``global-discriminative``).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -43,10 +42,6 @@ class MeanClassFitness:
 def _one_run(fitness, params: MPSOParams, seed: int) -> tuple[int, object]:
     """One seeded MPSO run (a picklable task, so the R runs can go to parallel workers)."""
     return seed, mpso(fitness, params, dim=1, seed=seed, vectorized=True)
-
-
-def mpso_params(cfg: Config) -> MPSOParams:
-    return MPSOParams(**{f.name: getattr(cfg.mpso, f.name) for f in dataclasses.fields(MPSOParams)})
 
 
 def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[Spectrum]:
@@ -112,7 +107,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset
     else:
         fitness = ClassFitness(bases, 0, **fit_opts)
     t0 = time.perf_counter()
-    params_ = mpso_params(cfg)
+    params_ = cfg.mpso.params()
     done = run_tasks(_one_run, [(fitness, params_, seed) for seed in seeds], jobs=min(cfg.jobs, len(seeds)),
                      backend=cfg.backend, scheduler=cfg.scheduler, desc=f"optimize {target}")
     runs = [res for _, res in sorted(done, key=lambda pair: pair[0])]

@@ -1,12 +1,16 @@
-"""The retrieve stage: descriptors of every shape over shared bin ranges, and their distance matrices.
+"""The retrieve stage: every shape's global descriptors and their distance matrices.
 
-``W/retrieval/distances.h5`` holds, per descriptor name, the histogram matrix ``X/<name>`` (N, b * c) and
+``W/retrieval/distances.h5`` holds, per descriptor name, the descriptor matrix ``X/<name>`` (N, length) and
 the dissimilarity matrix ``D/<name>`` (N, N), with ``ids``, ``labels``, ``train`` and ``test``.
 
 Descriptors: the baselines ``wks`` (alpha = 7 at e_1), ``wks-multiscale``, ``hks``, ``hks-multiscale``,
-``sihks``, ``gps``; ``owks`` at the alpha ``describe`` used; and the protocols of docs/method.md §9 when their
+``sihks``, ``gps``; ``owks`` at the alpha ``describe`` used; the protocols of docs/method.md §9 when their
 optimisation results exist: ``owks-paper`` (each shape with its own class's alpha), ``owks-global``,
-``owks-global-discriminative`` and ``owks-multi-alpha`` (every class's alpha, concatenated).
+``owks-global-discriminative`` and ``owks-multi-alpha`` (every class's alpha, concatenated); and those of
+docs/method.md §13: ``shapedna`` (the spectrum), ``bof-wks`` and ``bof-hks`` (bags of features), ``owks-fused``.
+
+Nothing is learnt from a test shape: histogram bin ranges pool the training shapes' values, vocabularies and
+fusion weights are learnt on them (every shape when the dataset has no split).
 """
 
 from __future__ import annotations
@@ -18,17 +22,21 @@ from tqdm import tqdm
 
 from owks_cli.config import Config
 from owks_cli.core.histogram import shared_ranges, weighted_histograms
+from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features
 from owks_cli.core.retrieval.distances import pairwise_distances
-from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
-from owks_cli.errors import ArtefactError
+from owks_cli.core.signatures.shapedna import shape_dna
+from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum, nonzero_spectrum
+from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
 from owks_cli.stages.common import load_eigen
+from owks_cli.stages.fusion import fuse
+from owks_cli.stages.vocabulary import BOF_SIGNATURES, ensure_vocabularies, training_shapes, vocabulary_key
 
-#: Values per shape and column pooled to find the shared bin range (a deterministic stride sample).
+#: Values per training shape and column pooled to find the shared bin range (a deterministic stride sample).
 RANGE_SAMPLE = 4096
-#: Per-vertex columns of the whole collection kept in memory between the two loops of build_retrieval.
+#: Per-vertex columns of the training shapes kept in memory between the two loops of build_retrieval.
 KEEP_BYTES = 2 << 30
 
 
@@ -58,45 +66,75 @@ def _aliases(describe_alpha: float, protocols: dict[str, object]) -> dict[str, s
     return out
 
 
-def _columns(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], aliases: dict[str, str],
-             describe_alpha: float) -> tuple[np.ndarray, list]:
-    """Vertex areas (n,) and the (descriptor, values (n, c) or (p, 1), per-vertex?) triples of shape i; no
-    column for the ``aliases``."""
+class _Shape:
+    """One shape's inputs to the descriptors: vertex areas (n,), per-vertex or sampled ``columns``
+    (name -> (values (n, c) or (p, 1), per-vertex?)) to histogram, and finished descriptor ``vectors``."""
+
+    def __init__(self, mass: np.ndarray, columns: dict, vectors: dict):
+        self.mass, self.columns, self.vectors = mass, columns, vectors
+
+    @property
+    def nbytes(self) -> int:
+        return sum(v.nbytes for v, _ in self.columns.values())
+
+
+def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], aliases: dict[str, str],
+                describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config) -> _Shape:
+    """Shape i's :class:`_Shape` from its describe.h5 (and its eigenpairs when a protocol needs OWKS at
+    another alpha); nothing for the ``aliases``."""
     art = read_artefact(Store(workdir).mesh(ds.ids[i], "describe"), "describe")
     if art.attrs["params"]["alpha"] != describe_alpha:
         raise ArtefactError(f"{ds.ids[i]}: described at alpha {art.attrs['params']['alpha']}, the others at "
                             f"{describe_alpha}")
-    cols = [("owks", art["owks"][:, None], True),
-            ("wks", art["wks7"][:, None], True),
-            ("wks-multiscale", art["wks_multiscale"], True),
-            ("hks", art["hks"][:, :1], True),
-            ("hks-multiscale", art["hks"], True),
-            ("sihks", art["sihks"], True),
-            ("gps", art["gps_distances"][:, None], False)]
-    cols = [c for c in cols if c[0] not in aliases]
+    cols = {"owks": (art["owks"][:, None], True),
+            "wks": (art["wks7"][:, None], True),
+            "wks-multiscale": (art["wks_multiscale"], True),
+            "hks": (art["hks"][:, :1], True),
+            "hks-multiscale": (art["hks"], True),
+            "sihks": (art["sihks"], True),
+            "gps": (art["gps_distances"][:, None], False)}
+    cols = {name: c for name, c in cols.items() if name not in aliases}
     protocols = {name: a for name, a in protocols.items() if name not in aliases}
     if protocols:
         eig = load_eigen(workdir, ds.ids[i])
         basis = Spectrum.from_eigen(eig["evals"], eig["evecs"], eig["mass"], art.attrs["params"]["n_energies"])
         for name, a in protocols.items():
             alpha = a[i] if name == "owks-paper" else a
-            cols.append((name, basis.owks(np.atleast_1d(np.asarray(alpha, float))), True))
-    return art["mass"], cols
+            cols[name] = (basis.owks(np.atleast_1d(np.asarray(alpha, float))), True)
+    # The whole spectrum: the length N common to every shape is known once all are read.
+    vectors = {"shapedna": np.asarray(art["evals"], float)}
+    for name, voc in vocabularies.items():
+        vectors[name] = voc.histogram(bof_features(art[BOF_SIGNATURES[name]], cfg.bof.columns), art["mass"])
+    return _Shape(art["mass"], cols, vectors)
+
+
+def metric_of(name: str, cfg: Config) -> str:
+    """The dissimilarity of descriptor ``name``: a ``retrieval.metrics`` entry ``name=metric``, else the
+    spectrum's or the bags' own, else ``retrieval.metric``."""
+    chosen = dict(item.split("=", 1) for item in cfg.retrieval.metrics)
+    if name in chosen:
+        return chosen[name]
+    if name == "shapedna":
+        return cfg.spectrum.metric
+    return cfg.bof.metric if name in BOF_SIGNATURES else cfg.retrieval.metric
 
 
 def retrieval_key(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, float], describe_alpha: float) -> str:
     parents = [artefact_key(Store(workdir).mesh(mid, "describe"), "describe") or "missing" for mid in ds.ids]
-    params = {"histogram": cfg.view("histogram"), "metric": cfg.retrieval.metric, "ids": ds.ids,
-              "labels": ds.labels, "alphas": alphas, "describe_alpha": describe_alpha, "split": cfg.view("split"), "gps_bins": cfg.baselines.gps_bins}
-    return make_key("retrieve", params, parents=parents)
+    params = {"histogram": cfg.view("histogram"), "retrieval": cfg.view("retrieval"), "ids": ds.ids,
+              "labels": ds.labels, "alphas": alphas, "describe_alpha": describe_alpha, "split": cfg.view("split"),
+              "gps_bins": cfg.baselines.gps_bins, "spectrum": cfg.view("spectrum"), "fusion": cfg.view("fusion"),
+              "mpso": cfg.view("mpso"), "bof_columns": cfg.bof.columns, "bof_metric": cfg.bof.metric}
+    return make_key("retrieve", params, parents=parents + [vocabulary_key(ds, workdir, cfg)])
 
 
 def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, float], describe_alpha: float,
                     progress: bool = True) -> Path:
-    """Compute every descriptor's histograms and distances; reuse ``distances.h5`` when its key matches.
+    """Compute every descriptor and its distances; reuse ``distances.h5`` when its key matches.
 
     ``describe_alpha`` is the alpha every mesh was described at (its ``owks``); a descriptor that would
-    repeat another is not computed again but named in the info's ``aliases``.
+    repeat another is not computed again but named in the info's ``aliases``. A descriptor that cannot be
+    computed here (the fusion without a usable training split) is named in the info's ``skipped``, with why.
     """
     path = Store(workdir).retrieval()
     key = retrieval_key(ds, workdir, cfg, alphas, describe_alpha)
@@ -105,38 +143,59 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     h = cfg.histogram
     protocols = _protocol_alphas(ds, alphas)
     aliases = _aliases(float(describe_alpha), protocols)
-    # Pass 1: pooled samples of every column, for the bin ranges shared by the collection. The columns are kept
-    # for pass 2 while they fit KEEP_BYTES (TOSCA's 81 meshes: ~0.4 GB); beyond, pass 2 reads them again
-    # (SHREC'11 at ~9.5k vertices would need ~10 GB), so memory stays at one mesh's values.
+    vocabularies, _ = ensure_vocabularies(ds, workdir, cfg)
+    train = training_shapes(ds)
+
+    def read(i: int) -> _Shape:
+        return _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, vocabularies, cfg)
+
+    # Pass 1: pooled samples of the training shapes' columns, for the bin ranges. Those shapes are kept for
+    # pass 2 while they fit KEEP_BYTES (TOSCA: ~0.2 GB); beyond, pass 2 reads them again (SHREC'11 at ~9.5k
+    # vertices would need ~5 GB), so memory stays at one mesh's values.
     samples: dict[str, list[np.ndarray]] = {}
-    kept: list | None = []
-    for i in tqdm(range(len(ds.ids)), desc="ranges", unit="mesh", disable=not progress):
-        mass, cols = _columns(ds, workdir, i, protocols, aliases, describe_alpha)
-        for name, vals, _ in cols:
+    kept: dict[int, _Shape] | None = {}
+    for i in tqdm(train, desc="ranges", unit="mesh", disable=not progress):
+        shape = read(i)
+        for name, (vals, _) in shape.columns.items():
             step = max(1, len(vals) // RANGE_SAMPLE)
             samples.setdefault(name, []).append(np.asarray(vals[::step], float))
-        if kept is not None and sum(v.nbytes for _, v, _ in cols) * len(ds.ids) <= KEEP_BYTES:
-            kept.append((mass, cols))
+        if kept is not None and shape.nbytes * len(train) <= KEEP_BYTES:
+            kept[int(i)] = shape
         else:
             kept = None
     ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
-    # Pass 2: histograms over those ranges.
-    again = (_columns(ds, workdir, i, protocols, aliases, describe_alpha) for i in range(len(ds.ids)))
-    rows: dict[str, list[np.ndarray]] = {name: [] for name in ranges}
-    for mass, cols in tqdm(kept if kept is not None else again, total=len(ds.ids), desc="histograms",
-                           unit="mesh", disable=not progress):
-        for name, vals, per_vertex in cols:
+    # Pass 2: every shape's descriptors over those ranges.
+    rows: dict[str, list[np.ndarray]] = {}
+    for i in tqdm(range(len(ds.ids)), desc="descriptors", unit="mesh", disable=not progress):
+        shape = kept.pop(i) if kept and i in kept else read(i)
+        for name, (vals, per_vertex) in shape.columns.items():
             bins = h.bins if per_vertex else cfg.baselines.gps_bins
-            w = mass if (per_vertex and h.weighted) else None
-            rows[name].append(weighted_histograms(np.asarray(vals, float), w, bins, *ranges[name]).ravel())
+            w = shape.mass if (per_vertex and h.weighted) else None
+            rows.setdefault(name, []).append(weighted_histograms(np.asarray(vals, float), w, bins,
+                                                                 *ranges[name]).ravel())
+        for name, vec in shape.vectors.items():
+            rows.setdefault(name, []).append(vec)
+    n_dna = min(cfg.spectrum.n, min(int(nonzero_spectrum(e).sum()) for e in rows["shapedna"]))
+    rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
     datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
+    D = {}
     for name, r in rows.items():
         X = np.stack(r)
+        block = (h.bins if name != "gps" else cfg.baselines.gps_bins) if name in ranges else None
         datasets[f"X/{name}"] = X
-        datasets[f"D/{name}"] = pairwise_distances(X, cfg.retrieval.metric)
-        datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
-    info = {"descriptors": sorted(rows), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols),
-            "aliases": aliases, "describe_alpha": describe_alpha, "passes": 1 if kept is not None else 2}
+        D[name] = pairwise_distances(X, metric_of(name, cfg), block=block)
+        if name in ranges:
+            datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
+    skipped = {}
+    try:
+        D["owks-fused"], fusion = fuse(D, ds, workdir, cfg, aliases, key)
+    except OwksError as exc:
+        skipped["owks-fused"], fusion = str(exc), None
+    datasets |= {f"D/{name}": d for name, d in D.items()}
+    info = {"descriptors": sorted(D), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols),
+            "aliases": aliases, "describe_alpha": describe_alpha, "passes": 1 if kept is not None else 2,
+            "metrics": {name: metric_of(name, cfg) for name in rows}, "shapedna_n": n_dna, "skipped": skipped,
+            "fusion": fusion, "ranges_from": "training split" if len(ds.train) else "all shapes"}
     write_artefact(path, "retrieve", key, datasets,
-                   params={"histogram": cfg.view("histogram"), "metric": cfg.retrieval.metric}, info=info)
+                   params={"histogram": cfg.view("histogram"), "retrieval": cfg.view("retrieval")}, info=info)
     return path

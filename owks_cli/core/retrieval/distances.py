@@ -8,7 +8,7 @@ from scipy.spatial.distance import pdist, squareform
 from owks_cli.errors import ParameterError, check_array, check_int
 
 #: Metrics accepted by :func:`pairwise_distances`.
-METRICS = ("l1", "l2", "chi2")
+METRICS = ("l1", "l2", "chi2", "emd")
 
 
 def _check_descriptors(X) -> np.ndarray:
@@ -33,16 +33,20 @@ def _chi2_condensed(X: np.ndarray) -> np.ndarray:
     return out
 
 
-def pairwise_distances(X, metric: str = "l1") -> np.ndarray:
+def pairwise_distances(X, metric: str = "l1", block: int | None = None) -> np.ndarray:
     """Pairwise dissimilarities between the rows of ``X``: exactly symmetric, zero diagonal.
 
     Parameters
     ----------
     X : (N, b) float array, one global descriptor (e.g. a histogram) per row
-    metric : {"l1", "l2", "chi2"}
+    metric : {"l1", "l2", "chi2", "emd"}
         ``l1``: ``sum_i |a_i - b_i|`` (the default, docs/method.md §7); ``l2``: ``sqrt(sum_i (a_i - b_i)^2)``;
         ``chi2``: ``0.5 sum_i (a_i - b_i)^2 / (a_i + b_i)`` with ``0/0 := 0``, defined for
-        non-negative ``X`` only (histograms).
+        non-negative ``X`` only (histograms); ``emd``: the l1 distance between cumulative sums within each
+        block of ``block`` consecutive values, i.e. the sum over blocks of the 1-D Wasserstein (earth
+        mover's) distance between two histograms of equal mass, in units of one bin width.
+    block : int or None
+        Values per histogram for ``emd`` (``b`` must be a multiple); None: the whole row is one histogram.
 
     Returns
     -------
@@ -59,6 +63,11 @@ def pairwise_distances(X, metric: str = "l1") -> np.ndarray:
         condensed = pdist(X, "cityblock")
     elif metric == "l2":
         condensed = pdist(X, "euclidean")
+    elif metric == "emd":
+        b = X.shape[1] if block is None else check_int("block", block)
+        if X.shape[1] % b:
+            raise ParameterError(f"block: expected a divisor of the descriptor length {X.shape[1]}, got {b}")
+        condensed = pdist(np.cumsum(X.reshape(X.shape[0], -1, b), axis=2).reshape(X.shape[0], -1), "cityblock")
     elif metric == "chi2":
         if np.any(X < 0):
             raise ParameterError(f"X: chi2 needs non-negative values, got a minimum of {X.min()}")

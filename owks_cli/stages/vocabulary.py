@@ -1,0 +1,69 @@
+"""Bag-of-features vocabularies (docs/method.md §13), learnt from the training shapes' signatures only.
+
+``W/retrieval/vocabulary.h5`` holds, per descriptor ``bof-wks`` (multi-scale WKS) and ``bof-hks`` (HKS), the
+words, the feature standardisation and the assignment width. Its key names the training shapes' describe
+keys and nothing of the test shapes, so a test shape cannot change a vocabulary.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from owks_cli.config import Config
+from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features, learn_vocabulary
+from owks_cli.errors import ArtefactError
+from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
+from owks_cli.io.dataset import Dataset
+from owks_cli.io.store import Store
+
+#: Bag-of-features descriptors and the describe.h5 signature each quantises.
+BOF_SIGNATURES = {"bof-wks": "wks_multiscale", "bof-hks": "hks"}
+
+
+def training_shapes(ds: Dataset) -> np.ndarray:
+    """Indices the vocabulary learns from: the training split, or every shape when there is no split."""
+    return ds.train if len(ds.train) else np.arange(len(ds.ids))
+
+
+def vocabulary_key(ds: Dataset, workdir: Path, cfg: Config) -> str:
+    store = Store(workdir)
+    train = training_shapes(ds)
+    parents = [artefact_key(store.mesh(ds.ids[i], "describe"), "describe") or "missing" for i in train]
+    return make_key("vocabulary", {"bof": cfg.view("bof"), "train": [ds.ids[i] for i in train]}, parents=parents)
+
+
+def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, Vocabulary], str]:
+    """The vocabularies of :data:`BOF_SIGNATURES` and their key: reused when the key matches, else learnt.
+
+    Each training shape gives ``cfg.bof.samples`` vertices (an even stride through its vertex order,
+    deterministic) to the k-means.
+    """
+    store = Store(workdir)
+    path = store.vocabulary()
+    key = vocabulary_key(ds, workdir, cfg)
+    if artefact_key(path, "vocabulary") == key:
+        try:
+            art = read_artefact(path, "vocabulary", key=key)
+            return {name: Vocabulary(art[name]["words"], art[name]["mean"], art[name]["scale"],
+                                     float(art[name]["sigma"])) for name in BOF_SIGNATURES}, key
+        except ArtefactError:
+            pass  # a corrupt vocabulary is learnt again below
+    b = cfg.bof
+    samples: dict[str, list[np.ndarray]] = {name: [] for name in BOF_SIGNATURES}
+    for i in training_shapes(ds):
+        art = read_artefact(store.mesh(ds.ids[i], "describe"), "describe")
+        for name, sig in BOF_SIGNATURES.items():
+            values = art[sig]
+            step = max(1, len(values) // b.samples)
+            samples[name].append(bof_features(values[::step][:b.samples], b.columns))
+    vocabularies = {name: learn_vocabulary(np.concatenate(parts), b.words, seed=b.seed)
+                    for name, parts in samples.items()}
+    datasets = {}
+    for name, v in vocabularies.items():
+        datasets |= {f"{name}/words": v.words, f"{name}/mean": v.mean, f"{name}/scale": v.scale,
+                     f"{name}/sigma": np.float64(v.sigma)}
+    write_artefact(path, "vocabulary", key, datasets, params={"bof": cfg.view("bof")},
+                   info={"train": [ds.ids[i] for i in training_shapes(ds)]})
+    return vocabularies, key

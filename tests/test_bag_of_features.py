@@ -1,0 +1,86 @@
+"""Bag of features: k-means words, soft histograms, and a vocabulary that never sees a test shape."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from owks_cli.config import load_config
+from owks_cli.core.retrieval.bag_of_features import bof_features, learn_vocabulary
+from owks_cli.errors import ParameterError
+from owks_cli.io.artefacts import make_key, read_artefact, write_artefact
+from owks_cli.io.dataset import Dataset
+from owks_cli.io.store import Store
+from owks_cli.stages.vocabulary import ensure_vocabularies
+
+
+def clusters(rng, centres, per=200, spread=0.05):
+    return np.concatenate([c + spread * rng.standard_normal((per, len(c))) for c in centres])
+
+
+def test_words_land_on_well_separated_clusters_and_are_seeded():
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    X = clusters(rng, centres)
+    voc = learn_vocabulary(X, 3, seed=1)
+    words = voc.words * voc.scale + voc.mean  # back to feature space
+    for c in centres:
+        assert np.min(np.linalg.norm(words - c, axis=1)) < 0.05
+    again = learn_vocabulary(X, 3, seed=1)
+    assert np.array_equal(voc.words, again.words) and voc.sigma == again.sigma
+
+
+def test_histogram_is_area_weighted_and_sums_to_one():
+    rng = np.random.default_rng(1)
+    centres = np.array([[0.0, 0.0], [5.0, 5.0]])  # apart in every (standardised) coordinate
+    voc = learn_vocabulary(clusters(rng, centres), 2, seed=0)
+    # Two vertices, one at each word, the first with 3 times the area: the histogram is ~(0.75, 0.25).
+    h = voc.histogram(centres, np.array([3.0, 1.0]))
+    assert h.sum() == pytest.approx(1.0)
+    first = int(np.argmin(np.linalg.norm(voc.words * voc.scale + voc.mean - centres[0], axis=1)))
+    assert h[first] == pytest.approx(0.75, abs=1e-6)
+
+
+def test_features_are_logs_of_evenly_spaced_columns():
+    S = np.exp(np.arange(20.0).reshape(2, 10))
+    np.testing.assert_allclose(bof_features(S, 4), np.log(S[:, [0, 3, 6, 9]]))
+    with pytest.raises(ParameterError, match="columns"):
+        bof_features(S, 11)
+
+
+def test_vocabulary_needs_enough_samples():
+    with pytest.raises(ParameterError, match="at least n_words"):
+        learn_vocabulary(np.zeros((3, 2)), 4)
+
+
+def fake_describe(store: Store, mesh_id: str, rng, scale: float = 1.0) -> None:
+    n = 300
+    data = {"evals": np.linspace(0, 50, 30), "owks": rng.random(n), "keypoints": np.arange(3), "wks7": rng.random(n),
+            "wks_multiscale": scale * rng.random((n, 100)) + 1e-3, "hks": scale * rng.random((n, 100)) + 1e-3,
+            "sihks": rng.random((n, 6)), "gps_distances": rng.random(50), "mass": np.full(n, 1.0 / n)}
+    write_artefact(store.mesh(mesh_id, "describe"), "describe", make_key("describe", {"id": mesh_id, "s": scale}),
+                   data)
+
+
+def test_a_test_only_outlier_leaves_the_vocabulary_unchanged(tmp_path):
+    ids = [f"s{i}" for i in range(6)]
+    ds = Dataset(ids, [tmp_path / f"{m}.off" for m in ids], ["a", "a", "b", "b", "c", "c"], "test",
+                 np.array([0, 2, 4]), np.array([1, 3, 5]))
+    cfg = load_config(overrides=["bof.words=8", "bof.samples=100"])
+    store = Store(tmp_path / "w")
+    for i, m in enumerate(ids):
+        fake_describe(store, m, np.random.default_rng(i))
+    before, key = ensure_vocabularies(ds, store.root, cfg)
+    fake_describe(store, "s3", np.random.default_rng(3), scale=1e6)  # a test shape becomes an outlier
+    store.vocabulary().unlink()  # learn again rather than reuse
+    after, key_after = ensure_vocabularies(ds, store.root, cfg)
+    assert key_after == key
+    for name in before:
+        assert np.array_equal(before[name].words, after[name].words)
+        assert before[name].sigma == after[name].sigma
+    # The same outlier in a training shape does change the words: the check above can fail.
+    fake_describe(store, "s2", np.random.default_rng(2), scale=1e6)
+    moved, key_moved = ensure_vocabularies(ds, store.root, cfg)
+    assert key_moved != key and not np.array_equal(moved["bof-wks"].words, before["bof-wks"].words)
+    art = read_artefact(store.vocabulary(), "vocabulary")
+    assert art.attrs["info"]["train"] == ["s0", "s2", "s4"]
