@@ -63,6 +63,6 @@ bof:                     # bof-wks, bof-hks: bags of features, vocabularies lear
   seed: 0
   metric: chi2
 fusion:                  # owks-fused: MPSO-tuned weights of a sum of normalised distance matrices
-  components: [shapedna, bof-wks, bof-hks, wks-multiscale, hks-multiscale, sihks, gps, owks-global]
+  components: [shapedna, bof-wks, bof-hks, wks-multiscale, hks-multiscale, sihks, gps, owks-global, area]
   objective: ft+dcg      # tuned for 1 - this score of the training queries: ft, dcg or ft+dcg (their mean)
   weight_max: 1.0        # each weight searched in [0, weight_max] (the swarm settings are mpso's)

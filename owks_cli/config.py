@@ -123,7 +123,7 @@ class BofConfig:
 @dataclass(frozen=True)
 class FusionConfig:
     components: tuple[str, ...] = ("shapedna", "bof-wks", "bof-hks", "wks-multiscale", "hks-multiscale", "sihks",
-                                   "gps", "owks-global")
+                                   "gps", "owks-global", "area")
     objective: str = "ft+dcg"
     weight_max: float = 1.0
 

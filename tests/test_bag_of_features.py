@@ -55,7 +55,7 @@ def test_vocabulary_needs_enough_samples():
 
 def fake_describe(store: Store, mesh_id: str, rng, scale: float = 1.0) -> None:
     n = 300
-    data = {"evals": np.linspace(0, 50, 30), "owks": rng.random(n), "keypoints": np.arange(3), "wks7": rng.random(n),
+    data = {"evals": np.linspace(0, 50, 30), "area": np.float64(2.0), "owks": rng.random(n), "keypoints": np.arange(3), "wks7": rng.random(n),
             "wks_multiscale": scale * rng.random((n, 100)) + 1e-3, "hks": scale * rng.random((n, 100)) + 1e-3,
             "sihks": rng.random((n, 6)), "gps_distances": rng.random(50), "mass": np.full(n, 1.0 / n)}
     write_artefact(store.mesh(mesh_id, "describe"), "describe", make_key("describe", {"id": mesh_id, "s": scale}),

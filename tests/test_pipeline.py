@@ -16,7 +16,8 @@ from owks_cli.demo.generator import generate_dataset
 
 # owks-global is owks in a run (owks is described at the global alpha): computed once, named in the report
 DESCRIPTORS = {"owks", "owks-paper", "owks-global-discriminative", "owks-multi-alpha", "wks",
-               "wks-multiscale", "hks", "hks-multiscale", "sihks", "gps", "shapedna", "bof-wks", "bof-hks", "owks-fused"}
+               "wks-multiscale", "hks", "hks-multiscale", "sihks", "gps", "shapedna", "area", "bof-wks", "bof-hks",
+               "owks-fused"}
 
 
 owks = run_owks  # in-process; a real process only where one matters (SIGKILL below)

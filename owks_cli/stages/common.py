@@ -11,7 +11,7 @@ from typing import Any, Callable
 import numpy as np
 
 from owks_cli.errors import ArtefactError, OwksError
-from owks_cli.io.artefacts import artefact_key, read_artefact, write_artefact
+from owks_cli.io.artefacts import Artefact, artefact_key, read_artefact, write_artefact
 from owks_cli.io.store import Store
 
 
@@ -40,8 +40,8 @@ def ensure(
     """Reuse the artefact at ``path`` when its key matches and it reads back whole, else build and write it.
 
     ``build`` returns (datasets, info); the artefact is verified on reuse (see read_artefact), so that a
-    corrupt file is rebuilt, never used. Appends an Outcome; returns the artefact's datasets (as read back,
-    or as built), so that callers need not read it again.
+    corrupt file is rebuilt, never used. Appends an Outcome; returns the artefact (as read back, or as built:
+    datasets, and ``attrs`` with key, params and info), so that callers need not read it again.
     """
     found = artefact_key(path, stage)
     problem = "replaced an unreadable artefact" if found is None and path.exists() else ""
@@ -60,6 +60,8 @@ def ensure(
         raise
     info = dict(info, seconds=round(time.perf_counter() - t0, 6))
     write_artefact(path, stage, key, datasets, params=params, info=info)
+    datasets = Artefact(datasets)
+    datasets.attrs = {"key": key, "params": params, "info": info}
     out = Outcome(mesh_id, stage, "built", seconds=info["seconds"])
     if problem:
         out.notes.append(problem)
@@ -77,12 +79,13 @@ def load_eigen(workdir: Path, mesh_id: str) -> dict:
 
 
 def joined_eigen(path: Path, lap: dict, eig: dict, eig_key: str) -> dict:
-    """Eigenpairs with the laplacian's ``mass``, ``V``, ``F`` and the eigen key (what describe and optimize read)."""
+    """Eigenpairs with the laplacian's ``mass``, ``V``, ``F``, the surface's ``area`` before its normalisation to
+    unit area, and the eigen key (what describe and optimize read)."""
     if eig["evecs"].shape[0] != lap["mass"].shape[0]:
         raise ArtefactError(f"{path}: {eig['evecs'].shape[0]} rows, the mesh has "
                             f"{lap['mass'].shape[0]} vertices")
     return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
-            "F": lap["F"], "eigen_key": eig_key}
+            "F": lap["F"], "area": float(lap.attrs["info"]["scale"]) ** -2, "eigen_key": eig_key}
 
 
 def guarded(stage: str, mesh_id: str, source: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:

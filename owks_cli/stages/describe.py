@@ -1,6 +1,7 @@
 """The describe stage of one mesh: ``W/meshes/<id>/describe.h5``.
 
-Holds what every retrieval descriptor is built from: the eigenvalues (ShapeDNA), and the per-vertex signatures
+Holds what every retrieval descriptor is built from: the eigenvalues (ShapeDNA), the surface area before the
+normalisation to unit area (an isometry invariant, the shape's size), and the per-vertex signatures
 OWKS at the alpha used, WKS at alpha = 7 (first energy and all M energies), HKS, SI-HKS, the GPS pair
 distances, and the OWKS keypoints.
 Histograms depend on the collection (their bin ranges are shared), so the retrieve stage builds them.
@@ -38,6 +39,7 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
     owks = first[:, 0]
     data = {
         "evals": np.asarray(evals, dtype=float),
+        "area": np.float64(eig["area"]),
         "owks": owks,
         "keypoints": local_maxima(owks, eig["F"]),
         "wks7": first[:, 1],

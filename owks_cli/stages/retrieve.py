@@ -7,7 +7,8 @@ Descriptors: the baselines ``wks`` (alpha = 7 at e_1), ``wks-multiscale``, ``hks
 ``sihks``, ``gps``; ``owks`` at the alpha ``describe`` used; the protocols of docs/method.md §9 when their
 optimisation results exist: ``owks-paper`` (each shape with its own class's alpha), ``owks-global``,
 ``owks-global-discriminative`` and ``owks-multi-alpha`` (every class's alpha, concatenated); and those of
-docs/method.md §13: ``shapedna`` (the spectrum), ``bof-wks`` and ``bof-hks`` (bags of features), ``owks-fused``.
+docs/method.md §13: ``shapedna`` (the spectrum), ``area`` (|log area ratio|: the shapes' sizes), ``bof-wks`` and
+``bof-hks`` (bags of features), ``owks-fused``.
 
 Nothing is learnt from a test shape: histogram bin ranges pool the training shapes' values, vocabularies and
 fusion weights are learnt on them (every shape when the dataset has no split).
@@ -102,7 +103,7 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
             alpha = a[i] if name == "owks-paper" else a
             cols[name] = (basis.owks(np.atleast_1d(np.asarray(alpha, float))), True)
     # The whole spectrum: the length N common to every shape is known once all are read.
-    vectors = {"shapedna": np.asarray(art["evals"], float)}
+    vectors = {"shapedna": np.asarray(art["evals"], float), "area": np.log([float(art["area"])])}
     for name, voc in vocabularies.items():
         vectors[name] = voc.histogram(bof_features(art[BOF_SIGNATURES[name]], cfg.bof.columns), art["mass"])
     return _Shape(art["mass"], cols, vectors)
@@ -110,8 +111,10 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
 
 def metric_of(name: str, cfg: Config) -> str:
     """The dissimilarity of descriptor ``name``: a ``retrieval.metrics`` entry ``name=metric``, else the
-    spectrum's or the bags' own, else ``retrieval.metric``."""
+    spectrum's or the bags' own, else ``retrieval.metric``; ``area`` (a log) is always compared by l1."""
     chosen = dict(item.split("=", 1) for item in cfg.retrieval.metrics)
+    if name == "area":
+        return "l1"
     if name in chosen:
         return chosen[name]
     if name == "shapedna":
