@@ -1,6 +1,8 @@
 # owks: every parameter with its default (the paper's values where the paper gives one).
 # Relative paths are taken relative to this file's folder.
 dataset: null            # folder of meshes (OFF/OBJ/PLY/STL, searched recursively)
+published: null          # published figures printed beside ours: shrec11 (Pickup et al. 2015) or shrec15; the
+                         # paper's own SHREC'15 figures are always shown
 workdir: ../runs/default # artefacts: meshes/<id>/*.h5, optimize/, retrieval/, evaluation/
 jobs: 2                  # parallel workers; each gets one BLAS thread
 backend: loky            # loky (this machine), dask (a dask.distributed cluster), sequential
@@ -53,7 +55,7 @@ retrieval:
   metrics: []            # per-descriptor choices, e.g. [wks-multiscale=emd, bof-hks=l1]
   top: 6                 # ranked list length printed for a query
 spectrum:                # shapedna: the first eigenvalues of the unit-area shape (docs/method.md §13)
-  n: 100                 # eigenvalues compared (at most k - 1)
+  n: 50                  # eigenvalues compared (at most k - 1)
   form: scaled           # raw, log, or scaled (lambda_i / i)
   metric: l1             # l1 or l2
 bof:                     # bof-wks, bof-hks: bags of features, vocabularies learnt on the training split

@@ -211,7 +211,7 @@ def retrieve(
     summary = Summary()
     ds = pipeline.spectral(ds, cfg, summary)
     _legacy_note(cfg)
-    alphas, notes = load_alphas(ds, Path(cfg.workdir), cfg)
+    alphas, tuned_on, notes = load_alphas(ds, Path(cfg.workdir), cfg)
     for note in notes:
         typer.echo(f"  note: {note}", err=True)
     if "global" not in alphas:
@@ -219,9 +219,10 @@ def retrieve(
         typer.echo("  no global alpha for these shapes yet: tuning it on the training split", err=True)
         found = pipeline.optimize(ds, cfg, summary, ["global"], "train")
         alphas.update({t: r["alpha_opt"] for t, r in found.items()})
+        tuned_on.update({t: "train" for t in found})
     alpha = alphas.get("global", cfg.wks.alpha)
     ds = pipeline.describe(ds, cfg, summary, alpha)
-    path = build_retrieval(ds, Path(cfg.workdir), cfg, alphas, alpha)
+    path = build_retrieval(ds, Path(cfg.workdir), cfg, alphas, alpha, tuned_on=tuned_on)
     typer.echo(f"distances: {path}", err=True)
     if query:
         lines, tsv = query_lists(Path(cfg.workdir), query, cfg.retrieval.top)
@@ -240,7 +241,7 @@ def evaluate(
     from owks_cli.stages.evaluate import evaluate as run_evaluate
 
     cfg = _config(config, sets, workdir=workdir)
-    evaluation = run_evaluate(Path(cfg.workdir))
+    evaluation = run_evaluate(Path(cfg.workdir), cfg.published)
     typer.echo(evaluation.summary)
     typer.echo(f"report: {evaluation.report}", err=True)
 

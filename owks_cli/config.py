@@ -106,7 +106,7 @@ class RetrievalConfig:
 
 @dataclass(frozen=True)
 class SpectrumConfig:
-    n: int = 100
+    n: int = 50
     form: str = "scaled"
     metric: str = "l1"
 
@@ -137,6 +137,7 @@ class Config:
     """
 
     dataset: str | None = None
+    published: str | None = None
     workdir: str = "runs/default"
     jobs: int = 2
     backend: str = "loky"
@@ -178,6 +179,7 @@ DEFAULTS: dict[str, Any] = _plain(Config())
 
 CHOICES = {
     ("backend",): ("loky", "dask", "sequential"),
+    ("published",): (None, "shrec11", "shrec15"),
     ("laplacian", "mass"): ("voronoi", "barycentric"),
     ("eigen", "solver"): ("auto", "reference", "fast"),
     ("retrieval", "metric"): METRICS,
@@ -226,7 +228,7 @@ RANGES = {
     ("fusion", "weight_max"): _POSITIVE,
 }
 
-_OPTIONAL = {("dataset",), ("scheduler",), ("labels", "cla")}
+_OPTIONAL = {("dataset",), ("published",), ("scheduler",), ("labels", "cla")}
 
 #: A config is a few hundred bytes; anything this large is not one (and is refused before parsing).
 MAX_CONFIG_BYTES = 1 << 20
@@ -385,7 +387,8 @@ def _value(cfg: dict, keys: tuple) -> Any:
 def _check_values(cfg: dict) -> None:
     for keys, allowed in CHOICES.items():
         if _value(cfg, keys) not in allowed:
-            raise ConfigError(f"{'.'.join(keys)}: expected one of {', '.join(allowed)}, got {_value(cfg, keys)!r}")
+            raise ConfigError(f"{'.'.join(keys)}: expected one of {', '.join(map(str, allowed))}, "
+                              f"got {_value(cfg, keys)!r}")
     for keys, (ok, what) in RANGES.items():
         if not ok(_value(cfg, keys)):
             raise ConfigError(f"{'.'.join(keys)}: expected {what}, got {_value(cfg, keys)}")
@@ -394,6 +397,9 @@ def _check_values(cfg: dict) -> None:
     lo, hi = cfg["mpso"]["bounds"]
     if not 0 < lo < hi:
         raise ConfigError(f"mpso.bounds: expected 0 < low < high, got {[lo, hi]}")
+    if "owks-paper" in cfg["fusion"]["components"]:
+        raise ConfigError("fusion.components: owks-paper describes each shape with its own class's alpha (it uses "
+                          "the query's label), so a fusion of it would not be leakage-free")
     for item in cfg["retrieval"]["metrics"]:
         name, _, metric = item.partition("=")
         if not name or metric not in METRICS:

@@ -169,6 +169,6 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     build_retrieval(ds, Path(cfg.workdir), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
     times["retrieve"] = time.perf_counter() - t
     t = time.perf_counter()
-    evaluation = evaluate(Path(cfg.workdir))
+    evaluation = evaluate(Path(cfg.workdir), cfg.published)
     times["evaluate"] = time.perf_counter() - t
     return RunResult(evaluation, summary, times, sorted(set(ds.classes) - set(tunable)))

@@ -11,7 +11,7 @@ from owks_cli.errors import ParameterError
 from owks_cli.io.artefacts import make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
-from owks_cli.stages.vocabulary import ensure_vocabularies
+from owks_cli.stages.vocabulary import ensure_vocabularies, vocabulary_key
 
 
 def clusters(rng, centres, per=200, spread=0.05):
@@ -70,17 +70,18 @@ def test_a_test_only_outlier_leaves_the_vocabulary_unchanged(tmp_path):
     store = Store(tmp_path / "w")
     for i, m in enumerate(ids):
         fake_describe(store, m, np.random.default_rng(i))
-    before, key = ensure_vocabularies(ds, store.root, cfg)
+    key = vocabulary_key(ds, store.root, cfg)
+    before, _ = ensure_vocabularies(ds, store.root, cfg)
     fake_describe(store, "s3", np.random.default_rng(3), scale=1e6)  # a test shape becomes an outlier
     store.vocabulary().unlink()  # learn again rather than reuse
-    after, key_after = ensure_vocabularies(ds, store.root, cfg)
-    assert key_after == key
+    after, _ = ensure_vocabularies(ds, store.root, cfg)
+    assert vocabulary_key(ds, store.root, cfg) == key
     for name in before:
         assert np.array_equal(before[name].words, after[name].words)
         assert before[name].sigma == after[name].sigma
     # The same outlier in a training shape does change the words: the check above can fail.
     fake_describe(store, "s2", np.random.default_rng(2), scale=1e6)
-    moved, key_moved = ensure_vocabularies(ds, store.root, cfg)
-    assert key_moved != key and not np.array_equal(moved["bof-wks"].words, before["bof-wks"].words)
+    moved, _ = ensure_vocabularies(ds, store.root, cfg)
+    assert vocabulary_key(ds, store.root, cfg) != key and not np.array_equal(moved["bof-wks"].words, before["bof-wks"].words)
     art = read_artefact(store.vocabulary(), "vocabulary")
     assert art.attrs["info"]["train"] == ["s0", "s2", "s4"]

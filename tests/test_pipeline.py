@@ -288,7 +288,7 @@ def test_retrieval_in_one_pass_equals_two_passes(tiny, tmp_path, monkeypatch):
     shutil.copytree(root / "work", w)
     c = load_config(cfg, [], {"workdir": w, "jobs": 1})
     ds = pipeline.dataset_from(c)
-    alphas, _ = load_alphas(ds, w, c)
+    alphas, _, _ = load_alphas(ds, w, c)
     out = {}
     for keep in (retrieve.KEEP_BYTES, 0):
         monkeypatch.setattr(retrieve, "KEEP_BYTES", keep)

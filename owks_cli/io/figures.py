@@ -95,3 +95,23 @@ def keypoint_picture(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints
         ax.set_axis_off()
     fig.suptitle(title or f"{len(keypoints)} keypoints")
     return _save(fig, path)
+
+
+def fusion_picture(best_fitness: np.ndarray, weights: dict[str, float], title: str, path: Path) -> Path:
+    """The fusion's MPSO: best fitness per iteration, one line per run (like Fig. 7b), and the weights kept.
+
+    best_fitness : (R, T + 1) float array
+    weights : descriptor -> weight
+    """
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
+    it = np.arange(best_fitness.shape[1])
+    for r in range(len(best_fitness)):
+        a.plot(it, best_fitness[r], lw=1, label=f"run {r}")
+    a.set(xlabel="iteration", ylabel="1 - training score (global best)", title=f"{title}: fitness")
+    a.legend(fontsize=7, ncol=2)
+    names = list(weights)
+    b.barh(np.arange(len(names)), [weights[n] for n in names], color="tab:blue")
+    b.set_yticks(np.arange(len(names)), names, fontsize=8)
+    b.invert_yaxis()
+    b.set(xlabel="weight (of the distance divided by its training median)", title="weights kept")
+    return _save(fig, path)

@@ -80,12 +80,13 @@ def load_eigen(workdir: Path, mesh_id: str) -> dict:
 
 def joined_eigen(path: Path, lap: dict, eig: dict, eig_key: str) -> dict:
     """Eigenpairs with the laplacian's ``mass``, ``V``, ``F``, the surface's ``area`` before its normalisation to
-    unit area, and the eigen key (what describe and optimize read)."""
+    unit area, the eigen key and the seconds the eigenpairs took (what describe and optimize read)."""
     if eig["evecs"].shape[0] != lap["mass"].shape[0]:
         raise ArtefactError(f"{path}: {eig['evecs'].shape[0]} rows, the mesh has "
                             f"{lap['mass'].shape[0]} vertices")
     return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
-            "F": lap["F"], "area": float(lap.attrs["info"]["scale"]) ** -2, "eigen_key": eig_key}
+            "F": lap["F"], "area": float(lap.attrs["info"]["scale"]) ** -2, "eigen_key": eig_key,
+            "eigen_seconds": eig.attrs["info"].get("seconds")}
 
 
 def guarded(stage: str, mesh_id: str, source: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:

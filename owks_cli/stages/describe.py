@@ -9,6 +9,7 @@ Histograms depend on the collection (their bin ranges are shared), so the retrie
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -31,27 +32,38 @@ def describe_params(cfg: Config, alpha: float) -> dict:
 
 
 def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
-    """Every per-vertex signature of one shape from its eigenpairs (see the module docstring)."""
+    """Every per-vertex signature of one shape from its eigenpairs (see the module docstring); the info holds
+    the seconds each took (``signature_seconds``, for the report's cost column)."""
     evals, evecs, mass = eig["evals"], eig["evecs"], eig["mass"]
-    basis = Spectrum.from_eigen(evals, evecs, mass, p["n_energies"])
-    first = basis.owks(np.array([p["alpha"], STANDARD_ALPHA]))
-    energies = basis.energies
+    seconds: dict[str, float] = {}
+
+    def timed(name: str, compute):
+        t0 = time.perf_counter()
+        value = compute()
+        seconds[name] = round(time.perf_counter() - t0, 6)
+        return value
+
+    basis = timed("wks", lambda: Spectrum.from_eigen(evals, evecs, mass, p["n_energies"]))
+    first = timed("owks", lambda: basis.owks(np.array([p["alpha"], STANDARD_ALPHA])))
     owks = first[:, 0]
     data = {
         "evals": np.asarray(evals, dtype=float),
         "area": np.float64(eig["area"]),
         "owks": owks,
-        "keypoints": local_maxima(owks, eig["F"]),
+        "keypoints": timed("keypoints", lambda: local_maxima(owks, eig["F"])),
         "wks7": first[:, 1],
-        "wks_multiscale": basis.multiscale(STANDARD_ALPHA).astype(np.float32),
-        "hks": hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32),
-        "sihks": sihks(evals, evecs, n_freqs=p["sihks_frequencies"]).astype(np.float32),
-        "gps_distances": gps_pair_distances(gps_embedding(evals, evecs, p["gps_components"]), mass,
-                                            p["gps_pairs"], seed=p["seed"]).astype(np.float32),
+        "wks_multiscale": timed("wks_multiscale", lambda: basis.multiscale(STANDARD_ALPHA).astype(np.float32)),
+        "hks": timed("hks", lambda: hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32)),
+        "sihks": timed("sihks", lambda: sihks(evals, evecs, n_freqs=p["sihks_frequencies"]).astype(np.float32)),
+        "gps_distances": timed("gps", lambda: gps_pair_distances(gps_embedding(evals, evecs, p["gps_components"]),
+                                                                 mass, p["gps_pairs"], seed=p["seed"])
+                               .astype(np.float32)),
         "mass": mass,
     }
     info = {"alpha": p["alpha"], "sigma": float(basis.sigma(p["alpha"])[0]), "delta": basis.delta, "e1": basis.e1,
-            "energies": [float(energies[0]), float(energies[-1])], "n_keypoints": int(data["keypoints"].size)}
+            "energies": [float(basis.energies[0]), float(basis.energies[-1])],
+            "n_keypoints": int(data["keypoints"].size), "signature_seconds": seconds,
+            "eigen_seconds": eig.get("eigen_seconds")}
     return data, info
 
 

@@ -16,7 +16,7 @@ from owks_cli.core.retrieval.distances import pairwise_distances, scatter
 from owks_cli.core.retrieval.embedding import classical_mds
 from owks_cli.core.retrieval.metrics import pr_curve, retrieval_metrics
 from owks_cli.errors import ArtefactError
-from owks_cli.io.artefacts import read_artefact
+from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.atomic import write_text
 from owks_cli.io.store import Store
 from owks_cli.stages.report import optimize_summary
@@ -31,18 +31,123 @@ PAPER = {
     "SV-LSF (best SHREC'15 run)": (1.000, 0.997, 1.000, 0.836, 1.000),
 }
 
+#: Published figures of other methods on a benchmark (``published`` in the config), all shapes scored; None
+#: where the source gives no value. SHREC'11: the runs as tabulated by Pickup et al., Pattern Recognition 2015.
+PUBLISHED = {
+    "shrec11": ("SHREC'11 non-rigid, 600 shapes, as tabulated by Pickup et al. (Pattern Recognition, 2015)", {
+        "ShapeDNA": (0.992, 0.915, None, None, None),
+        "SD-GDM+meshSIFT (best run)": (1.000, 0.972, None, None, None)}),
+    "shrec15": ("SHREC'15 non-rigid, 1200 shapes, as printed in the paper", PAPER),
+}
 
-def _labelled(rows: dict[str, dict], aliases: dict[str, str]) -> dict[str, dict]:
+#: What each descriptor learnt from (docs/method.md §9, §13). Histogram bin ranges and the fusion's scales
+#: come from the training shapes for every descriptor (no labels: they fix units, not a decision).
+FREE, TUNED, TUNED_ALL, LABEL = ("training-free", "tuned on the training split",
+                                 "tuned on all shapes (saw the test split)", "uses the query's label")
+_TUNED = {"bof-wks", "bof-hks", "owks-fused"}
+
+
+def _labelled(rows: dict[str, object], aliases: dict[str, str]) -> dict[str, object]:
     """Rows keyed ``name (= alias, ...)`` where other descriptors are the same one (computed once)."""
     same = {name: sorted(a for a, b in aliases.items() if b == name) for name in rows}
     return {(f"{n} (= {', '.join(same[n])})" if same[n] else n): m for n, m in rows.items()}
 
 
-def _table(rows: dict[str, dict], title: str) -> str:
-    out = [f"| {title} | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
+def _table(rows: dict[str, dict], title: str, extra: dict[str, tuple] | None = None,
+           extra_heads: tuple = ()) -> str:
+    """Markdown table of METRICS per row (None shown as -), with ``extra`` columns per row after the name."""
+    out = [f"| {title} | " + "".join(f"{h} | " for h in extra_heads) + " | ".join(METRICS) + " |",
+           "|---|" + "---|" * (len(extra_heads) + len(METRICS))]
     for name, m in rows.items():
-        out.append(f"| {name} | " + " | ".join(f"{m[k]:.3f}" for k in METRICS) + " |")
+        cells = list((extra or {}).get(name, ())) + ["-" if m.get(k) is None else f"{m[k]:.3f}" for k in METRICS]
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(out)
+
+
+def _tuning_targets(name: str, info: dict) -> list[str] | None:
+    """The optimize targets an OWKS descriptor's alphas came from (None for the other descriptors)."""
+    alphas = info.get("alphas", {})
+    if name in ("owks-paper", "owks-multi-alpha"):
+        return [t for t in alphas if t not in _GLOBAL_TARGETS]
+    if name in ("owks-global", "owks-global-discriminative"):
+        return [name.removeprefix("owks-")]
+    if name == "owks":
+        return [t for t in _GLOBAL_TARGETS if alphas.get(t) == info.get("describe_alpha")]
+    return None
+
+
+def protocol_of(name: str, info: dict) -> str:
+    """The protocol of descriptor ``name`` from the retrieval info (its alphas, the subsets they were tuned on)."""
+    if name == "owks-paper":
+        return LABEL
+    targets = _tuning_targets(name, info)
+    if targets is None:
+        return TUNED if name in _TUNED else FREE
+    if not targets:
+        return f"{FREE} (alpha {info.get('describe_alpha', 7.0):g} given)"
+    return TUNED_ALL if any(info.get("tuned_on", {}).get(t) == "all" for t in targets) else TUNED
+
+
+def _tuning(name: str, info: dict, workdir: Path) -> dict[str, float] | None:
+    """What tuning a descriptor cost, by source (an optimize target, ``vocabulary``, ``fusion``): None when a
+    source's time is unknown, {} for none."""
+    if name == "owks-fused":
+        out = {"fusion": (info.get("fusion") or {}).get("seconds", 0.0)}
+        for c in (info.get("fusion") or {}).get("components", []):
+            part = _tuning(c, info, workdir)
+            if part is None:
+                return None
+            out |= part
+        return out
+    if name in info.get("tuning_seconds", {}):
+        return {"vocabulary": info["tuning_seconds"][name]}  # one k-means run learns both bags' words
+    found = {t: _optimize_seconds(workdir, t, info.get("tuned_on", {}).get(t, "train"))
+             for t in _tuning_targets(name, info) or []}
+    return None if None in found.values() else found
+
+
+def _costs(name: str, info: dict, workdir: Path) -> tuple[str, str]:
+    """Table cells: seconds per mesh (eigenpairs, signatures, histograms, distances) and tuning seconds per run
+    (MPSO runs, vocabulary learning, counted once each) of a descriptor; '-' where it has none."""
+    per_mesh = info.get("seconds_per_mesh", {})
+    if name == "owks-fused":
+        mesh = sum(per_mesh.get(c, 0.0) for c in (info.get("fusion") or {}).get("components", []))
+    else:
+        mesh = per_mesh.get(name)
+    eigen = 0.0 if name == "area" else per_mesh.get("eigen", 0.0)
+    tuning = _tuning(name, info, workdir)
+    return (f"{eigen + mesh:.3f}" if mesh is not None else "-",
+            "-" if tuning is None else f"{sum(tuning.values()):.1f}" if tuning else "0")
+
+
+_GLOBAL_TARGETS = ("global", "global-discriminative")
+
+
+def _optimize_seconds(workdir: Path, target: str, subset: str) -> float | None:
+    try:
+        return float(read_optimize_result(Store(workdir).optimize(target, subset)[1])["seconds"])
+    except ArtefactError:
+        return None
+
+
+def _standing(on: dict[str, dict], protocols: dict[str, str], scope: str) -> str:
+    """One sentence: where the paper's OWKS stands against the baselines and owks' best leakage-free entry."""
+    by_ft = sorted(on, key=lambda n: -on[n]["FT"])
+    fair = [n for n in by_ft if protocols[n] != LABEL and not protocols[n].startswith(TUNED_ALL)]
+    free = [n for n in fair if protocols[n].startswith(FREE) and not n.startswith("owks")]
+    paper = [n for n in ("owks-global", "owks", "owks-paper") if n in on]
+    parts = []
+    if paper:
+        p = paper[0]
+        parts.append(f"the paper's OWKS (`{p}`, {protocols[p]}) ranks {by_ft.index(p) + 1} of {len(by_ft)} by FT "
+                     f"on {scope} (FT {on[p]['FT']:.3f}, NN {on[p]['NN']:.3f})")
+    if free:
+        parts.append(f"the best training-free baseline is `{free[0]}` (FT {on[free[0]]['FT']:.3f}, "
+                     f"NN {on[free[0]]['NN']:.3f})")
+    if fair:
+        parts.append(f"owks' best leakage-free entry is `{fair[0]}` (FT {on[fair[0]]['FT']:.3f}, "
+                     f"NN {on[fair[0]]['NN']:.3f})")
+    return ("On this data " + "; ".join(parts) + ".") if parts else ""
 
 
 @dataclass(frozen=True)
@@ -53,8 +158,9 @@ class Evaluation:
     summary: str
 
 
-def evaluate(workdir: Path) -> Evaluation:
-    """Write ``W/evaluation/`` from the cached artefacts."""
+def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
+    """Write ``W/evaluation/`` from the cached artefacts; ``published``: a key of :data:`PUBLISHED` whose
+    figures are printed beside ours."""
     from owks_cli.io import figures  # matplotlib: imported only when drawing, to keep the command line quick
 
     workdir = Path(workdir)
@@ -65,11 +171,13 @@ def evaluate(workdir: Path) -> Evaluation:
     test = np.asarray(art["test"], dtype=int)
     D = art["D"]
     names = sorted(D, key=lambda n: (not n.startswith("owks"), n))
-    aliases = art.attrs["info"].get("aliases", {})
+    info = art.attrs["info"]
+    aliases = info.get("aliases", {})
+    protocols = {n: protocol_of(n, info) for n in names}
     _, counts = np.unique(labels[test], return_counts=True)
     # Queries need a class mate: with fewer than 2 test shapes in every class, score on all shapes instead.
     scored = test if test.size and counts.max(initial=0) >= 2 else np.arange(len(ids))
-    scope = (f"the test split ({len(scored)} shapes, never seen by the optimiser)" if scored is test else
+    scope = (f"the test split ({len(scored)} shapes)" if scored is test else
              f"all {len(ids)} shapes (the test split has no class with 2 shapes)")
     on_test, on_all, curves = {}, {}, {}
     for name in names:
@@ -95,16 +203,39 @@ def evaluate(workdir: Path) -> Evaluation:
             scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
 
     kp_png = _keypoint_figures(store, ids, labels)
-    opt_md = optimize_summary(workdir, out, sorted(art.attrs["info"].get("alphas", {})))
+    opt_md = optimize_summary(workdir, out, sorted(info.get("alphas", {})))
+    costs = {n: _costs(n, info, workdir) for n in names}
+    extra = _labelled({n: (protocols[n], *costs[n]) for n in names}, aliases)
+    heads = ("protocol", "s/mesh", "tuning s")
+    leak = any(p == TUNED_ALL for p in protocols.values())
     summary = [
         "# owks evaluation report", "",
         f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on {scope} unless stated. "
-        "`owks-paper` describes each shape with the alpha tuned for its own class: it uses the query's label "
+        + ("Nothing was tuned on the scored shapes except where a row says 'tuned on all shapes'. " if leak else
+           "Nothing was learnt from the scored shapes: every tuned entry learnt on the training split only. "
+           if scored is test else "")
+        + "`owks-paper` describes each shape with the alpha tuned for its own class: it uses the query's label "
         "(leakage), as the paper does.", "",
-        "## Retrieval (scored shapes)", "", _table(_labelled(on_test, aliases), "descriptor"), ""]
+        "## Retrieval (scored shapes)", "",
+        _table(_labelled(on_test, aliases), "descriptor", extra, heads), "",
+        _standing(on_test, protocols, scope), ""]
+    ref_md = []
+    if published in PUBLISHED:
+        what, table = PUBLISHED[published]
+        ref_md = [f"## Published figures ({what}; their numbers, not ours)", "",
+                  _table({k: dict(zip(METRICS, v)) for k, v in table.items()}, "method (published)"), "",
+                  "Compare them with the all-shapes table above: they score every shape.", ""]
     report = [
         *summary,
-        "## Retrieval (all shapes)", "", _table(_labelled(on_all, aliases), "descriptor"), "",
+        f"Costs: s/mesh is the mean time per mesh of the eigenpairs ({info.get('seconds_per_mesh', {}).get('eigen', 0):.3g} s, "
+        "shared by every spectral descriptor), the signatures, the histograms and the distances; tuning s is the "
+        "time of the MPSO runs (or of learning a vocabulary) for the whole collection. Histogram bin ranges are "
+        f"pooled from the {info.get('ranges_from', 'training split')} for every descriptor; 'training-free' "
+        "entries learn nothing else.", "",
+        *_fusion_md(info, store, figures),
+        "## Retrieval (all shapes)", "", _table(_labelled(on_all, aliases), "descriptor", extra, heads), "",
+        _standing(on_all, protocols, f"all {len(ids)} shapes"), "",
+        *ref_md,
         "## The paper's figures (SHREC'15, 1200 shapes; the paper's numbers, not ours)", "",
         _table({k: dict(zip(METRICS, v)) for k, v in PAPER.items()}, "method (paper)"), "",
         "![precision-recall](pr_curves.png)", "",
@@ -115,6 +246,33 @@ def evaluate(workdir: Path) -> Evaluation:
     ]
     path = write_text(store.evaluation("report.md"), "\n".join(report) + "\n")
     return Evaluation(path, "\n".join(summary))
+
+
+def _fusion_md(info: dict, store: Store, figures) -> list[str]:
+    """The fusion's section: weights, training scores, the trace figure; or why it was not computed."""
+    fusion = info.get("fusion")
+    if not fusion:
+        reason = info.get("skipped", {}).get("owks-fused")
+        return ["## owks-fused", "", f"Not computed: {reason}", ""] if reason else []
+    try:
+        art = read_artefact(store.fusion(), "fusion")
+    except ArtefactError as exc:
+        return ["## owks-fused", "", f"Trace not shown: {exc}", ""]
+    png = figures.fusion_picture(art["gbest_fitness"], fusion["weights"], "owks-fused",
+                                 store.evaluation("mpso_fusion.png"))
+    rows = ["| component | weight | training score alone |", "|---|---|---|"]
+    rows += [f"| {n} | {w:.3f} | {fusion['train_scores'].get(f'{n} alone', float('nan')):.3f} |"
+             for n, w in fusion["weights"].items()]
+    missing = f" Not computed, so left out: {', '.join(fusion['missing'])}." if fusion["missing"] else ""
+    if fusion.get("flat_runs"):
+        missing += (f" In {fusion['flat_runs']} of {len(art['seeds'])} runs every weight vector tried scored the "
+                    "same on the training queries: there the weights are the swarm's first best, not a preference "
+                    "the training data expressed.")
+    return ["## owks-fused: MPSO-tuned fusion (docs/method.md §13)", "",
+            f"Weights tuned by {len(art['seeds'])} MPSO runs on the {fusion['n_train']} training shapes, for "
+            f"1 - {fusion['objective'].upper()} of their queries; kept: {fusion['chosen']} "
+            f"(training score {fusion['train_scores'][fusion['chosen']]:.3f}).{missing}", "",
+            "\n".join(rows), "", f"![fusion MPSO]({png.name})", ""]
 
 
 def _keypoint_figures(store: Store, ids: list[str], labels: np.ndarray) -> Path | None:

@@ -10,6 +10,7 @@ robust scales; its key is the retrieval key it was tuned for.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +57,7 @@ def fuse(D: dict[str, np.ndarray], ds: Dataset, workdir: Path, cfg: Config, alia
     labels = np.asarray(ds.labels)[train]
     if train.size < 2 or np.unique(labels, return_counts=True)[1].max(initial=0) < 2:
         raise ParameterError("split: the fusion is tuned on the training split, which has no class of 2 shapes")
+    t0 = time.perf_counter()
     stack = np.stack([D[n] for n in names])
     scales = robust_scales(stack, train)
     fitness = FusionFitness(stack[:, train][:, :, train], labels, scales, cfg.fusion.objective)
@@ -72,7 +74,8 @@ def fuse(D: dict[str, np.ndarray], ds: Dataset, workdir: Path, cfg: Config, alia
     weights = candidates[chosen]
     summary = {"components": names, "missing": missing, "objective": f.objective, "chosen": chosen,
                "weights": dict(zip(names, weights.tolist())), "train_scores": scores,
-               "n_train": int(train.size)}
+               "n_train": int(train.size), "flat_runs": sum(r.all_equal for r in runs),
+               "seconds": round(time.perf_counter() - t0, 3)}
     write_artefact(Store(workdir).fusion(), "fusion", key,
                    {"gbest": np.stack([r.gbest_history for r in runs]),
                     "gbest_fitness": np.stack([r.best_fitness_history for r in runs]),

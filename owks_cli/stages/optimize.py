@@ -154,13 +154,14 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset
     return dict(summary, reused=False, replaced=replaced)
 
 
-def load_alphas(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, float], list[str]]:
+def load_alphas(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, float], dict[str, str], list[str]]:
     """alpha_opt of every result in ``W/optimize`` made for this dataset's shapes and these parameters.
 
-    A result of the training split is preferred to one of all shapes. Returns the alphas by target and a
-    note for each result that was found but not used (stale, or malformed).
+    A result of the training split is preferred to one of all shapes. Returns the alphas by target, the subset
+    each was tuned on (``train`` or ``all``), and a note for each result that was found but not used (stale,
+    or malformed).
     """
-    alphas, notes = {}, []
+    alphas, subsets, notes = {}, {}, []
     for target in [*ds.classes, *GLOBAL]:
         problems = []
         for subset in SUBSETS:
@@ -170,9 +171,10 @@ def load_alphas(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, floa
             try:
                 key = optimize_key(ds, workdir, cfg, target, subset)[0]
                 alphas[target] = float(read_optimize_result(json_path, key)["alpha_opt"])
+                subsets[target] = subset
                 break
             except (ArtefactError, ParameterError) as exc:
                 problems.append(str(exc))
         else:
             notes += [f"not used: {p}" for p in problems]
-    return alphas, notes
+    return alphas, subsets, notes

@@ -16,6 +16,7 @@ fusion weights are learnt on them (every shape when the dataset has no split).
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -67,12 +68,19 @@ def _aliases(describe_alpha: float, protocols: dict[str, object]) -> dict[str, s
     return out
 
 
+#: The describe.h5 signatures (their ``signature_seconds``) each descriptor is computed from, for its cost.
+SIGNATURES_OF = {"owks": ("wks", "owks"), "wks": ("wks", "owks"), "wks-multiscale": ("wks", "wks_multiscale"),
+                 "hks": ("hks",), "hks-multiscale": ("hks",), "sihks": ("sihks",), "gps": ("gps",),
+                 "bof-wks": ("wks", "wks_multiscale"), "bof-hks": ("hks",), "shapedna": (), "area": ()}
+
+
 class _Shape:
     """One shape's inputs to the descriptors: vertex areas (n,), per-vertex or sampled ``columns``
-    (name -> (values (n, c) or (p, 1), per-vertex?)) to histogram, and finished descriptor ``vectors``."""
+    (name -> (values (n, c) or (p, 1), per-vertex?)) to histogram, finished descriptor ``vectors``, and the
+    seconds its signatures took (describe's ``signature_seconds`` and the eigenpairs' ``eigen``)."""
 
-    def __init__(self, mass: np.ndarray, columns: dict, vectors: dict):
-        self.mass, self.columns, self.vectors = mass, columns, vectors
+    def __init__(self, mass: np.ndarray, columns: dict, vectors: dict, seconds: dict):
+        self.mass, self.columns, self.vectors, self.seconds = mass, columns, vectors, seconds
 
     @property
     def nbytes(self) -> int:
@@ -104,9 +112,13 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
             cols[name] = (basis.owks(np.atleast_1d(np.asarray(alpha, float))), True)
     # The whole spectrum: the length N common to every shape is known once all are read.
     vectors = {"shapedna": np.asarray(art["evals"], float), "area": np.log([float(art["area"])])}
+    info = art.attrs["info"]
+    seconds = dict(info.get("signature_seconds", {}), eigen=info.get("eigen_seconds") or 0.0)
     for name, voc in vocabularies.items():
+        t0 = time.perf_counter()
         vectors[name] = voc.histogram(bof_features(art[BOF_SIGNATURES[name]], cfg.bof.columns), art["mass"])
-    return _Shape(art["mass"], cols, vectors)
+        seconds[name] = time.perf_counter() - t0
+    return _Shape(art["mass"], cols, vectors, seconds)
 
 
 def metric_of(name: str, cfg: Config) -> str:
@@ -122,31 +134,35 @@ def metric_of(name: str, cfg: Config) -> str:
     return cfg.bof.metric if name in BOF_SIGNATURES else cfg.retrieval.metric
 
 
-def retrieval_key(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, float], describe_alpha: float) -> str:
+def retrieval_key(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, float], describe_alpha: float,
+                  tuned_on: dict[str, str]) -> str:
     parents = [artefact_key(Store(workdir).mesh(mid, "describe"), "describe") or "missing" for mid in ds.ids]
     params = {"histogram": cfg.view("histogram"), "retrieval": cfg.view("retrieval"), "ids": ds.ids,
-              "labels": ds.labels, "alphas": alphas, "describe_alpha": describe_alpha, "split": cfg.view("split"),
+              "labels": ds.labels, "alphas": alphas, "tuned_on": tuned_on, "describe_alpha": describe_alpha, "split": cfg.view("split"),
               "gps_bins": cfg.baselines.gps_bins, "spectrum": cfg.view("spectrum"), "fusion": cfg.view("fusion"),
               "mpso": cfg.view("mpso"), "bof_columns": cfg.bof.columns, "bof_metric": cfg.bof.metric}
     return make_key("retrieve", params, parents=parents + [vocabulary_key(ds, workdir, cfg)])
 
 
 def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, float], describe_alpha: float,
-                    progress: bool = True) -> Path:
+                    progress: bool = True, tuned_on: dict[str, str] | None = None) -> Path:
     """Compute every descriptor and its distances; reuse ``distances.h5`` when its key matches.
 
+    ``tuned_on`` names the subset (``train``, or ``all`` shapes) each of ``alphas`` was tuned on; by default the
+    training split (what ``owks run`` tunes).
     ``describe_alpha`` is the alpha every mesh was described at (its ``owks``); a descriptor that would
     repeat another is not computed again but named in the info's ``aliases``. A descriptor that cannot be
     computed here (the fusion without a usable training split) is named in the info's ``skipped``, with why.
     """
     path = Store(workdir).retrieval()
-    key = retrieval_key(ds, workdir, cfg, alphas, describe_alpha)
+    tuned_on = {t: (tuned_on or {}).get(t, "train") for t in alphas}
+    key = retrieval_key(ds, workdir, cfg, alphas, describe_alpha, tuned_on)
     if artefact_key(path, "retrieve") == key:
         return path
     h = cfg.histogram
     protocols = _protocol_alphas(ds, alphas)
     aliases = _aliases(float(describe_alpha), protocols)
-    vocabularies, _ = ensure_vocabularies(ds, workdir, cfg)
+    vocabularies, vocabulary_seconds = ensure_vocabularies(ds, workdir, cfg)
     train = training_shapes(ds)
 
     def read(i: int) -> _Shape:
@@ -169,24 +185,33 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
     # Pass 2: every shape's descriptors over those ranges.
     rows: dict[str, list[np.ndarray]] = {}
+    spent: dict[str, float] = {}  # seconds per descriptor, summed over the shapes: signatures and this stage
     for i in tqdm(range(len(ds.ids)), desc="descriptors", unit="mesh", disable=not progress):
         shape = kept.pop(i) if kept and i in kept else read(i)
         for name, (vals, per_vertex) in shape.columns.items():
+            t0 = time.perf_counter()
             bins = h.bins if per_vertex else cfg.baselines.gps_bins
             w = shape.mass if (per_vertex and h.weighted) else None
             rows.setdefault(name, []).append(weighted_histograms(np.asarray(vals, float), w, bins,
                                                                  *ranges[name]).ravel())
+            spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
         for name, vec in shape.vectors.items():
             rows.setdefault(name, []).append(vec)
+        for name in rows:
+            parts = SIGNATURES_OF.get(name, ("wks", "owks")) + (name,)  # OWKS protocols: the WKS basis
+            spent[name] = spent.get(name, 0.0) + sum(shape.seconds.get(part, 0.0) for part in parts)
+        spent["eigen"] = spent.get("eigen", 0.0) + shape.seconds["eigen"]
     n_dna = min(cfg.spectrum.n, min(int(nonzero_spectrum(e).sum()) for e in rows["shapedna"]))
     rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
     datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
     D = {}
     for name, r in rows.items():
+        t0 = time.perf_counter()
         X = np.stack(r)
         block = (h.bins if name != "gps" else cfg.baselines.gps_bins) if name in ranges else None
         datasets[f"X/{name}"] = X
         D[name] = pairwise_distances(X, metric_of(name, cfg), block=block)
+        spent[name] += time.perf_counter() - t0
         if name in ranges:
             datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
     skipped = {}
@@ -195,10 +220,13 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     except OwksError as exc:
         skipped["owks-fused"], fusion = str(exc), None
     datasets |= {f"D/{name}": d for name, d in D.items()}
-    info = {"descriptors": sorted(D), "alphas": alphas, "label_rule": ds.rule, "protocols": sorted(protocols),
+    info = {"descriptors": sorted(D), "alphas": alphas, "tuned_on": tuned_on, "label_rule": ds.rule, "protocols": sorted(protocols),
             "aliases": aliases, "describe_alpha": describe_alpha, "passes": 1 if kept is not None else 2,
             "metrics": {name: metric_of(name, cfg) for name in rows}, "shapedna_n": n_dna, "skipped": skipped,
-            "fusion": fusion, "ranges_from": "training split" if len(ds.train) else "all shapes"}
+            "fusion": fusion, "ranges_from": "training split" if len(ds.train) else "all shapes",
+            "seconds_per_mesh": {name: t / len(ds.ids) for name, t in spent.items()},
+            "tuning_seconds": {"bof-wks": vocabulary_seconds, "bof-hks": vocabulary_seconds,
+                               **({"owks-fused": fusion["seconds"]} if fusion else {})}}
     write_artefact(path, "retrieve", key, datasets,
                    params={"histogram": cfg.view("histogram"), "retrieval": cfg.view("retrieval")}, info=info)
     return path

@@ -7,6 +7,7 @@ keys and nothing of the test shapes, so a test shape cannot change a vocabulary.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -34,8 +35,9 @@ def vocabulary_key(ds: Dataset, workdir: Path, cfg: Config) -> str:
     return make_key("vocabulary", {"bof": cfg.view("bof"), "train": [ds.ids[i] for i in train]}, parents=parents)
 
 
-def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, Vocabulary], str]:
-    """The vocabularies of :data:`BOF_SIGNATURES` and their key: reused when the key matches, else learnt.
+def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, Vocabulary], float]:
+    """The vocabularies of :data:`BOF_SIGNATURES` and the seconds learning them took (when they were learnt, for
+    a reused artefact too): reused when the key matches, else learnt.
 
     Each training shape gives ``cfg.bof.samples`` vertices (an even stride through its vertex order,
     deterministic) to the k-means.
@@ -47,9 +49,10 @@ def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[s
         try:
             art = read_artefact(path, "vocabulary", key=key)
             return {name: Vocabulary(art[name]["words"], art[name]["mean"], art[name]["scale"],
-                                     float(art[name]["sigma"])) for name in BOF_SIGNATURES}, key
+                                     float(art[name]["sigma"])) for name in BOF_SIGNATURES}, art.attrs["info"].get("seconds", 0.0)
         except ArtefactError:
             pass  # a corrupt vocabulary is learnt again below
+    t0 = time.perf_counter()
     b = cfg.bof
     samples: dict[str, list[np.ndarray]] = {name: [] for name in BOF_SIGNATURES}
     for i in training_shapes(ds):
@@ -64,6 +67,7 @@ def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[s
     for name, v in vocabularies.items():
         datasets |= {f"{name}/words": v.words, f"{name}/mean": v.mean, f"{name}/scale": v.scale,
                      f"{name}/sigma": np.float64(v.sigma)}
+    seconds = round(time.perf_counter() - t0, 3)
     write_artefact(path, "vocabulary", key, datasets, params={"bof": cfg.view("bof")},
-                   info={"train": [ds.ids[i] for i in training_shapes(ds)]})
-    return vocabularies, key
+                   info={"train": [ds.ids[i] for i in training_shapes(ds)], "seconds": seconds})
+    return vocabularies, seconds
