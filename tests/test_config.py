@@ -109,3 +109,21 @@ def test_hostile_set_values(tmp_path):
         load_config(None, ["dataset=[&a [1], *a]"])
     with pytest.raises(ConfigError, match="wks.alpha expected a finite number"):
         load_config(None, ["wks.alpha=.inf"])
+
+
+
+def test_fusion_refuses_a_component_that_uses_the_query_label():
+    with pytest.raises(ConfigError, match="owks-paper .* not be leakage-free"):
+        load_config(overrides=["fusion.components=[shapedna, owks-paper]"])
+
+
+@pytest.mark.parametrize("item", ["wks=l3", "=l1", "wks"])
+def test_per_descriptor_metrics_are_checked(item):
+    with pytest.raises(ConfigError, match="retrieval.metrics"):
+        load_config(overrides=[f"retrieval.metrics=[{item}]"])
+
+
+def test_string_lists_take_any_length_but_only_strings():
+    assert load_config(overrides=["fusion.components=[a]"]).fusion.components == ("a",)
+    with pytest.raises(ConfigError, match="fusion.components expected a list of strings"):
+        load_config(overrides=["fusion.components=[1, 2]"])

@@ -62,6 +62,38 @@ def test_run_writes_every_result(tiny):
     assert "labels from cla" in first.stderr  # demo.cla found in the dataset folder
 
 
+def test_fusion_is_tuned_on_training_shapes_and_never_loses_to_a_component_there(tiny):
+    from owks_cli.core.retrieval.fusion import fused_distance
+    from owks_cli.core.retrieval.metrics import retrieval_metrics
+    from owks_cli.io.artefacts import read_artefact
+
+    root, _, _ = tiny
+    art = read_artefact(root / "work" / "retrieval" / "distances.h5", "retrieve")
+    fusion = art.attrs["info"]["fusion"]
+    names = fusion["components"]
+    assert "owks-paper" not in names and {"shapedna", "area", "bof-wks"} <= set(names)
+    train = np.asarray(art["train"])
+    labels = np.asarray(art["labels"])[train]
+
+    def train_score(D):
+        m = retrieval_metrics(D[np.ix_(train, train)], labels)
+        return (m["FT"] + m["DCG"]) / 2
+
+    fused = train_score(art["D"]["owks-fused"])
+    assert fused == pytest.approx(fusion["train_scores"][fusion["chosen"]])
+    for n in names:
+        assert fused >= train_score(art["D"][n]) - 1e-12, n
+    fz = read_artefact(root / "work" / "retrieval" / "fusion.h5", "fusion")
+    Ds = np.stack([art["D"][n] for n in names])
+    np.testing.assert_allclose(fused_distance(Ds, fz["scales"], fz["weights"]), art["D"]["owks-fused"], rtol=1e-12)
+    assert fz["gbest_fitness"].shape == (2, 9)  # runs x (iterations + 1) of the tiny config
+    report = (root / "work" / "evaluation" / "report.md").read_text()
+    assert "mpso_fusion.png" in report and (root / "work" / "evaluation" / "mpso_fusion.png").exists()
+    for row in ("| owks-paper | uses the query's label |", "| owks-fused | tuned on the training split |",
+                "| shapedna | training-free |"):
+        assert row in report, row
+
+
 def test_second_run_reuses_everything(tiny):
     _, cfg, _ = tiny
     r = owks("run", cfg)
