@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # The tested dependency versions (pyproject.toml has the compatible ranges); refreshed by `make pins`.
 PINS := constraints.txt
 
-.PHONY: install install-cholmod pins test test-all demo bench shrec15 tosca clean
+.PHONY: install install-cholmod pins test test-all demo bench shrec11 shrec15 tosca clean
 
 install: $(STAMP)
 
@@ -46,6 +46,10 @@ bench: install
 
 tosca: install
 	$(BIN)/owks run configs/tosca.yaml
+
+# SHREC'11 as assembled by ../shared/tools/get_shrec11.sh into ../data/SHREC11 (README: "SHREC'11").
+shrec11: install
+	$(BIN)/owks run configs/shrec11.yaml
 
 shrec15: install
 	$(BIN)/owks run configs/shrec15.yaml

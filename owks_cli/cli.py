@@ -7,13 +7,12 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from tqdm import tqdm
 
 from owks_cli import pipeline
 from owks_cli.batch import Summary
 from owks_cli.config import Config, load_config
 from owks_cli.errors import OwksError
-from owks_cli.io.exports import export_keypoints, query_lists
+from owks_cli.io.exports import query_lists
 from owks_cli.io.store import Store
 
 app = typer.Typer(
@@ -141,9 +140,7 @@ def describe(
     if not (math.isfinite(alpha) and alpha > 0):
         raise ConfigError(f"--alpha: expected a finite number > 0, got {alpha}")
     summary = Summary()
-    ds = pipeline.describe(pipeline.unlabelled(paths), cfg, summary, alpha)
-    for mid in tqdm(ds.ids, desc="keypoint files", unit="mesh"):
-        export_keypoints(Path(cfg.workdir), mid)
+    pipeline.describe(pipeline.unlabelled(paths), cfg, summary, alpha)
     typer.echo(f"alpha = {alpha:g}; keypoints in {Path(cfg.workdir) / 'keypoints'}", err=True)
     _finish(summary)
 

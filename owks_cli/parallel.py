@@ -20,14 +20,16 @@ def run_tasks(
     scheduler: str | None = None,
     desc: str = "",
     progress: bool = True,
+    unit: str = "mesh",
 ) -> Iterator[Any]:
-    """Yield ``func(*args)`` for every argument tuple, as they finish, with a progress bar.
+    """Yield ``func(*args)`` for every argument tuple, as they finish, with a progress bar counting ``unit``s
+    (what one task is: a mesh, an MPSO run).
 
     ``jobs == 1`` or backend ``sequential`` runs in this process. Workers get one BLAS thread each:
     2 workers each running a 2-thread BLAS on 2 cores was measured 3.7x slower than 1 thread each.
     """
     arglists = list(arglists)
-    bar = tqdm(total=len(arglists), desc=desc, unit="mesh", disable=not progress or not arglists,
+    bar = tqdm(total=len(arglists), desc=desc, unit=unit, disable=not progress or not arglists,
                dynamic_ncols=True, leave=True)
     try:
         if backend == "sequential" or (jobs == 1 and backend == "loky"):

@@ -15,6 +15,7 @@ from owks_cli.batch import Summary
 from owks_cli.config import Config
 from owks_cli.errors import ConfigError, OwksError
 from owks_cli.io.dataset import Dataset, load_dataset
+from owks_cli.io.exports import export_keypoints
 from owks_cli.io.mesh_io import discover
 from owks_cli.parallel import run_tasks
 from owks_cli.stages.common import Outcome, guarded
@@ -69,16 +70,18 @@ def spectral(ds: Dataset, cfg: Config, summary: Summary, upto: str = "eigen") ->
 
 
 def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, alpha: float) -> list[Outcome]:
-    """One mesh's eigenpairs (built when missing or stale) and describe.h5; picklable for the workers."""
+    """One mesh's eigenpairs (built when missing or stale), describe.h5 and keypoint files (W/keypoints/<id>.ply,
+    .png); picklable for the workers."""
     def work(out: list[Outcome]) -> None:
         eig = ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out)
         ensure_describe(mesh_id, eig, Path(workdir), cfg, alpha, out)
+        export_keypoints(Path(workdir), mesh_id)
 
     return guarded("describe", mesh_id, mesh_path, work)
 
 
 def describe(ds: Dataset, cfg: Config, summary: Summary, alpha: float) -> Dataset:
-    """describe.h5 of every mesh at ``alpha``."""
+    """describe.h5 and the keypoint files of every mesh at ``alpha``."""
     return _per_mesh(ds, cfg, summary, _describe_task, (float(alpha),), "describe")
 
 

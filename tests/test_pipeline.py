@@ -59,6 +59,10 @@ def test_run_writes_every_result(tiny):
         assert (w / "evaluation" / png).stat().st_size > 1000 and png in report
     assert "OWKS (paper)" in report and "time per stage" in first.stderr
     assert "| owks (= owks-global) |" in report
+    ids = [p.stem for p in (root / "data").glob("*.off")]
+    assert len(ids) == 12
+    for mid in ids:  # owks run writes the keypoint files describe --help promises
+        assert (w / "keypoints" / f"{mid}.ply").exists() and (w / "keypoints" / f"{mid}.png").exists()
     assert "labels from cla" in first.stderr  # demo.cla found in the dataset folder
 
 
@@ -342,3 +346,20 @@ def test_retrieve_without_optimisation_results_tunes_the_global_alpha_first(tiny
     with h5py.File(tmp_path / "retrieval" / "distances.h5") as h5:
         info = json.loads(h5.attrs["info"])
     assert info["describe_alpha"] == res["alpha_opt"] != 7.0 and info["aliases"] == {"owks-global": "owks"}
+
+
+def test_every_dataset_of_every_artefact_describes_itself(tiny):
+    root, _, _ = tiny
+    w = root / "work"
+    files = sorted(w.rglob("*.h5"))
+    stages = {h5py.File(f, "r").attrs["stage"] for f in files}
+    assert stages == {"laplacian", "eigen", "describe", "optimize", "retrieve", "vocabulary", "fusion"}
+    undescribed = []
+    for f in files:
+        with h5py.File(f, "r") as h5:
+            h5.visititems(lambda name, node: undescribed.append(f"{f.relative_to(w)}:{name}")
+                          if isinstance(node, h5py.Dataset) and not node.attrs.get("description") else None)
+            if f.parent.parent.name == "meshes":
+                assert h5.attrs["mesh_id"] == f.parent.name
+                assert h5.attrs["source"] == str(root / "data" / f"{f.parent.name}.off")
+    assert not undescribed

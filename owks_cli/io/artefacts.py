@@ -54,6 +54,78 @@ LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
 }
 
 
+#: What each dataset holds, written as its ``description`` attribute (docs/method.md has the formulas). A key
+#: ``G/*`` describes every member of group G; "{}" is replaced by the member's name.
+DESCRIPTIONS: dict[str, dict[str, str]] = {
+    "laplacian": {
+        "V": "(n, 3) vertex positions after centring on the area-weighted centroid and scaling to unit area",
+        "F": "(m, 3) triangles, vertex indices 0..n-1, outward orientation",
+        "stiffness": "(n, n) cotangent stiffness L = -cotmatrix, symmetric positive semi-definite, CSC",
+        "stiffness/data": "non-zero values of the CSC stiffness", "stiffness/indices": "CSC row indices",
+        "stiffness/indptr": "CSC column pointers",
+        "mass": "(n,) lumped mass (vertex areas) of the unit-area mesh, > 0, summing to 1",
+    },
+    "eigen": {
+        "evals": "(k,) eigenvalues of L phi = lambda M phi, ascending, lambda_0 ~ 0 (unit-area mesh)",
+        "evecs": "(n, k) eigenvectors, M-orthonormal, largest-magnitude entry of each column positive",
+    },
+    "describe": {
+        "evals": "(k,) eigenvalues, as in eigen.h5 (ShapeDNA reads them from here)",
+        "area": "surface area of the mesh as read, before the normalisation to unit area (input units squared)",
+        "owks": "(n,) OWKS(s) = WKS at the first energy e_1 with the alpha in params; area-weighted mean 1",
+        "keypoints": "(p,) vertex indices 0..n-1 of the local maxima of owks (keypoints)",
+        "wks7": "(n,) WKS at e_1 with alpha = 7 (standard WKS)",
+        "wks_multiscale": "(n, M) WKS at all M energies, alpha = 7; each column's area-weighted mean is 1",
+        "hks": "(n, T) heat kernel signature at T log-spaced times, scaled by the heat trace (mean 1)",
+        "sihks": "(n, F) scale-invariant HKS: first F |FFT| frequencies of d/dtau log h",
+        "gps_distances": "(g,) Euclidean distances between the GPS embeddings of area-sampled vertex pairs",
+        "mass": "(n,) vertex areas of the unit-area mesh (as laplacian.h5)",
+    },
+    "optimize": {
+        "gbest": "(R, T+1) global-best alpha of each run after each MPSO iteration (index 0: initialisation)",
+        "best_fitness": "(R, T+1) fitness of that global best (lower is better)",
+        "positions": "(R, T+1, S) alpha of every particle at every iteration",
+        "fitness": "(R, T+1, S) fitness of every particle at every iteration",
+        "seeds": "(R,) seed of each run",
+    },
+    "retrieve": {
+        "ids": "(N,) mesh ids, the row and column order of every matrix",
+        "labels": "(N,) class of each shape",
+        "train": "(a,) indices of the training shapes (what tuned entries learnt from)",
+        "test": "(b,) indices of the test shapes (what the report scores)",
+        "X/*": "descriptor {} of each shape, one row per id (histograms sum to 1 per signature scale)",
+        "D/*": "(N, N) dissimilarity of descriptor {} (metric in info), symmetric, zero diagonal",
+        "range/*": "(c, 2) shared histogram bin range (lo, hi) of each column of {}, from the training shapes",
+    },
+    "vocabulary": {
+        "*/words": "(W, f) k-means words of {} in standardised feature space",
+        "*/mean": "(f,) mean of the training features (standardisation)",
+        "*/scale": "(f,) standard deviation of the training features (standardisation)",
+        "*/sigma": "soft-assignment width: median distance of a training feature to its nearest word",
+    },
+    "fusion": {
+        "gbest": "(R, T+1, m) global-best weights of each MPSO run after each iteration",
+        "gbest_fitness": "(R, T+1) their fitness, 1 - training score (lower is better)",
+        "weights": "(m,) weights kept for owks-fused, one per component (info: components, in order)",
+        "scales": "(m,) median training distance of each component: D_j is divided by it",
+        "seeds": "(R,) seed of each run",
+    },
+}
+
+
+def description(stage: str, name: str) -> str | None:
+    """The ``description`` of dataset ``name`` of a ``stage`` artefact (see :data:`DESCRIPTIONS`)."""
+    table = DESCRIPTIONS.get(stage, {})
+    head, _, tail = name.partition("/")
+    if name in table:
+        return table[name]
+    if f"{head}/*" in table:
+        return table[f"{head}/*"].replace("{}", tail)
+    if tail and f"*/{tail}" in table:
+        return table[f"*/{tail}"].replace("{}", head)
+    return None
+
+
 def canonical_json(obj: Any) -> str:
     """JSON with sorted keys, no spaces and floats in repr form: equal content gives equal text."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_jsonable)
@@ -103,6 +175,7 @@ def write_artefact(
     datasets: dict[str, Any],
     params: dict | None = None,
     info: dict | None = None,
+    subject: dict[str, str] | None = None,
 ) -> Path:
     """Write an HDF5 artefact atomically with its provenance.
 
@@ -114,6 +187,10 @@ def write_artefact(
     datasets : name -> numpy array, scipy sparse matrix, or str (stored as a scalar string dataset)
     params : the stage's parameters (stored as canonical JSON)
     info : timings, residuals, repairs and other provenance (stored as JSON)
+    subject : what the artefact is of, stored as attributes: per-mesh artefacts give ``mesh_id`` and
+        ``source`` (the mesh file)
+
+    Every dataset gets a ``description`` attribute (:data:`DESCRIPTIONS`).
     """
     path = Path(path)
     # The file is closed (on leaving the inner block) before it is renamed over the target.
@@ -127,8 +204,11 @@ def write_artefact(
         h5.attrs["info"] = canonical_json(info or {})
         h5.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         h5.attrs["host"] = platform.node()
+        for k, v in (subject or {}).items():
+            h5.attrs[k] = str(v)
         for name, value in datasets.items():
             _put(h5, name, value)
+        h5.visititems(lambda name, node: _describe(stage, name, node))
         h5.flush()
         os.fsync(h5.id.get_vfd_handle())
     return path
@@ -142,6 +222,12 @@ def _hdf5_io_errors():
     except RuntimeError as exc:
         found = re.search(r"error message = '([^']+)'", str(exc))
         raise OSError(found.group(1) if found else str(exc)) from exc
+
+
+def _describe(stage: str, name: str, node) -> None:
+    text = description(stage, name)
+    if text:
+        node.attrs["description"] = text
 
 
 def _put(h5: h5py.File, name: str, value: Any) -> None:

@@ -1,7 +1,19 @@
-"""Every PNG owks draws (matplotlib, headless Agg backend)."""
+"""Every PNG owks draws (matplotlib, headless Agg backend).
+
+Each picture has a builder ``*_figure(...)`` that returns the open :class:`matplotlib.figure.Figure` (the
+caller closes it; the tests inspect it) and a writer of the same arguments plus ``path`` that saves it as a
+PNG atomically and returns the path: ``mpso_traces``, ``pr_curves``, ``embedding_plot``,
+``keypoint_picture``, ``fusion_picture``, ``ranked_lists_picture``.
+
+Styles: curve ``i`` of a plot (a descriptor, a run) gets ``curve_style(i)``: a (colour, line style, marker)
+triple, unique for the first 180 indices, with colour and line style already unique as a pair for the
+first 20; class ``j`` of an embedding gets ``class_style(j)``: a (colour, marker) pair, unique for the first
+180 classes, colours unique for the first 20.
+"""
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -9,92 +21,369 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import PolyCollection  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
 from owks_cli.io.atomic import replacing  # noqa: E402
 
+#: 20 colours that read as different on white: tab10, then ten darker / more saturated ones.
+PALETTE = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+    "#000000", "#800000", "#000075", "#808000", "#469990", "#f032e6", "#daa520", "#6b8e23", "#4b0082", "#fa8072",
+)
+#: Line styles of curves: solid, dashed, dash-dot, dotted (gcd with len(PALETTE) is 4, so colour + style pairs
+#: repeat only after 20 curves).
+LINESTYLES = ("-", (0, (5, 2)), (0, (6, 2, 1.5, 2)), (0, (1.5, 1.5)))
+#: Marker shapes (9: coprime with 20, so colour + marker pairs repeat only after 180 entries).
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", "*")
 
-def _save(fig, path: Path) -> Path:
+#: Tags (``artist.get_gid()``) of what the tests and callers look for in a figure.
+GID_BOUND = "search-bound"
+GID_WRONG = "wrong-class"
+GID_RIGHT = "right-class"
+GID_QUERY = "query"
+
+
+def curve_style(i: int) -> tuple[str, object, str]:
+    """(colour, line style, marker) of curve ``i``: colour + line style unique for i < 20, all three for i < 180."""
+    return PALETTE[i % len(PALETTE)], LINESTYLES[i % len(LINESTYLES)], MARKERS[i % len(MARKERS)]
+
+
+def class_style(j: int) -> tuple[str, str]:
+    """(colour, marker) of class ``j``: colours unique for j < 20, the pair for j < 180 (SHREC'11 has 30)."""
+    return PALETTE[j % len(PALETTE)], MARKERS[j % len(MARKERS)]
+
+
+def _save(fig, path: Path, dpi: int = 110, tight: bool = True) -> Path:
+    """Write ``fig`` as a PNG atomically and close it; ``tight=False`` skips the extra draw of a tight box."""
     path = Path(path)
     try:
         with replacing(path) as tmp:
-            fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None, format="png")
     finally:
         plt.close(fig)
     return path
 
 
-def mpso_traces(gbest: np.ndarray, best_fitness: np.ndarray, title: str, path: Path) -> Path:
+def _wrap(text: str, width: int) -> str:
+    return "\n".join(textwrap.wrap(str(text), width, break_on_hyphens=False)) or str(text)
+
+
+# --- MPSO -----------------------------------------------------------------------------------------------------
+
+
+def _bound_pair(bounds) -> tuple[float, float] | None:
+    """(lo, hi) of alpha from MPSO bounds: two floats, or two per-dimension sequences (alpha is dimension 0)."""
+    if bounds is None:
+        return None
+    lo, hi = bounds
+    lo, hi = (float(np.ravel(v)[0]) for v in (lo, hi))
+    return (lo, hi) if np.isfinite(lo) and np.isfinite(hi) else None
+
+
+def mpso_figure(gbest: np.ndarray, best_fitness: np.ndarray, title: str, bounds=None):
+    """Figure of :func:`mpso_traces` (not saved)."""
+    gbest, best_fitness = np.atleast_2d(gbest), np.atleast_2d(best_fitness)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
+    it = np.arange(gbest.shape[1])
+    for r in range(len(gbest)):
+        colour, ls, marker = curve_style(r)
+        kw = dict(color=colour, ls=ls, lw=1.3, alpha=0.9, marker=marker, ms=4,
+                  markevery=(r % 5, max(1, len(it) // 6)), label=f"run {r}")
+        a.plot(it, gbest[r], **kw)
+        b.plot(it[:best_fitness.shape[1]], best_fitness[r], **kw)
+    pair = _bound_pair(bounds)
+    if pair is not None:
+        for k, v in enumerate(pair):
+            a.axhline(v, color="0.35", ls=(0, (4, 3)), lw=1.0, zorder=1, gid=GID_BOUND,
+                      label=f"search bounds [{pair[0]:g}, {pair[1]:g}]" if k == 0 else None)
+        span = pair[1] - pair[0]
+        a.set_ylim(pair[0] - 0.04 * span, pair[1] + 0.04 * span)
+    a.set(xlabel="iteration", ylabel="alpha (global best)", title="global best alpha")
+    log = bool(np.all(np.isfinite(best_fitness)) and np.all(best_fitness > 0))
+    b.set(xlabel="iteration", ylabel="best fitness" + (" (log scale)" if log else ""), title="best fitness",
+          yscale="log" if log else "linear")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+    handles, names = a.get_legend_handles_labels()
+    fig.legend(handles, names, loc="outside right upper", fontsize=8, ncol=1 if len(names) <= 14 else 2,
+               handlelength=3, title="MPSO runs", title_fontsize=8)
+    fig.suptitle(title)
+    return fig
+
+
+def mpso_traces(gbest: np.ndarray, best_fitness: np.ndarray, title: str, path: Path, bounds=None) -> Path:
     """The paper's Fig. 7a/b: global best alpha and best fitness per iteration, one line per run.
 
     gbest, best_fitness : (R, T + 1) float arrays
+    title : the figure's title (e.g. the MPSO target)
+    bounds : optional (lo, hi) of the search (``MPSOParams.bounds``, the ``"bounds"`` of an optimize result):
+        two floats, or two per-dimension sequences (dimension 0, alpha, is drawn); drawn as dashed horizontal
+        lines on the alpha panel, which is then scaled to the box
     """
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
-    it = np.arange(gbest.shape[1])
-    for r in range(len(gbest)):
-        a.plot(it, gbest[r], lw=1)
-        b.plot(it, best_fitness[r], lw=1)
-    a.set(xlabel="iteration", ylabel="alpha (global best)", title=f"{title}: alpha")
-    b.set(xlabel="iteration", ylabel="best fitness", title=f"{title}: fitness", yscale="log" if
-          np.all(best_fitness > 0) else "linear")
-    return _save(fig, path)
+    return _save(mpso_figure(gbest, best_fitness, title, bounds), path)
+
+
+# --- precision-recall -----------------------------------------------------------------------------------------
+
+
+def pr_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], title: str = ""):
+    """Figure of :func:`pr_curves` (not saved)."""
+    fig, ax = plt.subplots(figsize=(6.4, 5), layout="constrained")
+    n = len(curves)
+    for i, (name, (recall, precision)) in enumerate(curves.items()):
+        colour, ls, marker = curve_style(i)
+        m = len(np.atleast_1d(recall))
+        step = max(1, min(5, m // 4))
+        # Markers at offset positions and the first curve on top (lines drawn later lie above earlier ones):
+        # curves that coincide still show every colour, marker and the gaps of each dash pattern.
+        ax.plot(recall, precision, color=colour, ls=ls, lw=1.5, alpha=0.9, marker=marker, ms=5,
+                markevery=(i % step, step), zorder=3 + (n - i) / max(n, 1), label=str(name))
+    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1.01), ylim=(0, 1.02), title=title)
+    ax.grid(alpha=0.3)
+    if n:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0, fontsize=8,
+                  ncol=1 if n <= 16 else 2, handlelength=3.2)
+    return fig
 
 
 def pr_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path, title: str = "") -> Path:
-    """Precision-recall curves of several descriptors on one plot (the paper's Fig. 9)."""
-    fig, ax = plt.subplots(figsize=(6, 5))
-    for name, (recall, precision) in curves.items():
-        ax.plot(recall, precision, marker=".", lw=1.2, label=name)
-    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.02), title=title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    """Precision-recall curves of several descriptors on one plot (the paper's Fig. 9).
 
-
-def embedding_plot(panels: dict[str, np.ndarray], labels, path: Path, title: str = "") -> Path:
-    """2-D embeddings side by side, points coloured and labelled by class (the paper's Fig. 8 / 7c-d).
-
-    panels : name -> (N, 2) float array
+    curves : descriptor -> (recall, precision), in the order drawn; the first is drawn on top
+    title : what was scored, e.g. "test split, 60 shapes"
+    Every curve has its own (colour, line style, marker) (:func:`curve_style`); the legend is outside the axes.
     """
+    return _save(pr_figure(curves, title), path)
+
+
+# --- embeddings -----------------------------------------------------------------------------------------------
+
+
+def embedding_figure(panels: dict[str, np.ndarray], labels, title: str = "", ncols: int = 4):
+    """Figure of :func:`embedding_plot` (not saved)."""
     labels = np.asarray(labels)
     classes = sorted(set(labels.tolist()))
-    cmap = plt.get_cmap("tab10" if len(classes) <= 10 else "tab20")
-    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4.5), squeeze=False)
-    for ax, (name, Y) in zip(axes[0], panels.items()):
+    n = max(len(panels), 1)
+    ncols = max(1, min(ncols, n))
+    nrows = -(-n // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.5 * ncols + 0.4, 3.4 * nrows + 0.5), squeeze=False,
+                             layout="constrained")
+    size = 22 if len(labels) <= 200 else 10
+    for ax, (name, Y) in zip(axes.flat, panels.items()):
+        Y = np.asarray(Y, dtype=float).reshape(len(labels), -1)
+        if Y.shape[1] < 2:
+            Y = np.column_stack([Y[:, 0] if Y.shape[1] else np.zeros(len(Y)), np.zeros(len(Y))])
         for j, c in enumerate(classes):
             sel = labels == c
-            ax.scatter(Y[sel, 0], Y[sel, 1], s=18, color=cmap(j % cmap.N), label=str(c))
-        ax.set(title=name, xticks=[], yticks=[])
-    axes[0][-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1, 0.5))
+            colour, marker = class_style(j)
+            ax.scatter(Y[sel, 0], Y[sel, 1], s=size, color=colour, marker=marker, alpha=0.85, linewidths=0.3,
+                       edgecolors="white", label=str(c))
+        ax.set_title(_wrap(name, 36), fontsize=10)
+        ax.set(xticks=[], yticks=[])
+        ax.set_aspect("equal", adjustable="datalim")
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_axis_off()
+    handles = [Line2D([], [], ls="none", marker=class_style(j)[1], color=class_style(j)[0], ms=6, label=str(c))
+               for j, c in enumerate(classes)]
+    if handles:
+        fig.legend(handles=handles, loc="outside right upper", fontsize=8, ncol=1 if len(handles) <= 16 else 2,
+                   title="class", title_fontsize=8, handletextpad=0.3, columnspacing=0.8)
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    return fig
 
 
-def keypoint_picture(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints: np.ndarray, path: Path,
-                     title: str = "") -> Path:
-    """The mesh from two sides, faces coloured by a per-vertex value, keypoints as red dots (Fig. 7 top)."""
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+def embedding_plot(panels: dict[str, np.ndarray], labels, path: Path, title: str = "", ncols: int = 4) -> Path:
+    """2-D embeddings in a grid, points coloured and shaped by class (the paper's Fig. 8 / 7c-d).
 
-    face_val = values[F].mean(axis=1)
-    norm = plt.Normalize(np.quantile(values, 0.01), np.quantile(values, 0.99))
-    colours = plt.get_cmap("viridis")(norm(face_val))
-    # Principal axes: the two largest extents span the picture, seen along the thinnest one from both sides.
-    C = V - V.mean(0)
+    panels : name -> (N, 2) float array, one panel each (any number: ``ncols`` per row, default 4)
+    labels : (N,) class of each point; one legend for all panels, outside them (:func:`class_style`)
+    """
+    return _save(embedding_figure(panels, labels, title, ncols), path)
+
+
+# --- meshes ---------------------------------------------------------------------------------------------------
+
+
+def _principal_frame(V: np.ndarray) -> np.ndarray:
+    """Vertices in their principal axes (largest extent first), signs fixed by the third moment (right-handed)."""
+    C = np.asarray(V, dtype=float)[:, :3]
+    C = C - C.mean(0)
     _, _, Wt = np.linalg.svd(C, full_matrices=False)
     P = C @ Wt.T
+    if P.shape[1] < 3:
+        P = np.column_stack([P, np.zeros((len(P), 3 - P.shape[1]))])
+    s = np.sign(np.sum(P[:, :2] ** 3, axis=0))
+    s[s == 0] = 1
+    P[:, :2] *= s
+    if P.shape[1] >= 3 and np.linalg.det(Wt) * s.prod() < 0:  # keep the frame right-handed: no mirror images
+        P[:, 2] *= -1
+    return P
+
+
+def keypoint_figure(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints: np.ndarray, title: str = "",
+                    value_label: str = "OWKS(s, e1)"):
+    """Figure of :func:`keypoint_picture` (not saved)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    values = np.asarray(values, dtype=float)
+    keypoints = np.asarray(keypoints, dtype=int)
+    face_val = values[F].mean(axis=1)
+    vmin, vmax = (float(q) for q in np.quantile(values, [0.01, 0.99]))
+    if not vmax > vmin:  # constant values: a colour bar still needs a range
+        vmin, vmax = vmin - 0.5 * max(abs(vmin), 1e-12), vmax + 0.5 * max(abs(vmax), 1e-12)
+    norm = plt.Normalize(vmin, vmax)
+    cmap = plt.get_cmap("viridis")
+    colours = cmap(norm(face_val))
+    # Principal axes: the two largest extents span the picture, seen along the thinnest one from both sides.
+    P = _principal_frame(V)
     lo, hi = P.min(0), P.max(0)
-    fig = plt.figure(figsize=(10, 5))
-    for j, elev in enumerate((90, -90)):
+    fig = plt.figure(figsize=(10.8, 5), layout="constrained")
+    axes = []
+    for j, (elev, side) in enumerate(((90, "front"), (-90, "back"))):
         ax = fig.add_subplot(1, 2, j + 1, projection="3d")
         ax.add_collection3d(Poly3DCollection(P[F], facecolors=colours, edgecolor="none"))
         k = P[keypoints]
-        ax.scatter(k[:, 0], k[:, 1], k[:, 2], color="red", s=30, depthshade=False)
+        ax.scatter(k[:, 0], k[:, 1], k[:, 2], color="red", s=30, depthshade=False, label="keypoints")
         ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
         ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-9)))
         ax.view_init(elev=elev, azim=-90)
         ax.set_axis_off()
+        ax.set_title(side, fontsize=9)
+        axes.append(ax)
+    sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+    cb = fig.colorbar(sm, ax=axes, shrink=0.7, pad=0.02, aspect=25)
+    cb.set_label(f"{value_label} (per vertex; 1st-99th percentile)" if value_label else "value per vertex")
+    fig.legend(handles=[Line2D([], [], ls="none", marker="o", color="red", ms=6, label="keypoint")],
+               loc="outside lower center", fontsize=8, frameon=False)
     fig.suptitle(title or f"{len(keypoints)} keypoints")
-    return _save(fig, path)
+    return fig
+
+
+def keypoint_picture(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints: np.ndarray, path: Path,
+                     title: str = "", value_label: str = "OWKS(s, e1)") -> Path:
+    """The mesh from two sides, faces coloured by a per-vertex value, keypoints as red dots (Fig. 7 top).
+
+    value_label : the name of ``values`` on the colour bar beside the two views
+    """
+    return _save(keypoint_figure(V, F, values, keypoints, title, value_label), path)
+
+
+_LIGHT = np.array([-0.35, 0.45, 1.0]) / np.linalg.norm([-0.35, 0.45, 1.0])
+
+
+def draw_mesh(ax, V: np.ndarray, F: np.ndarray, colour=(0.72, 0.72, 0.72)) -> None:
+    """The mesh on 2-D axes, seen along its thinnest principal axis: grey faces flat-shaded by the face normal.
+
+    Orthographic projection, two-sided lighting (|n . l|: face orientation does not matter), painter's
+    algorithm (faces drawn far to near); a 2-D PolyCollection, much quicker than mplot3d for thumbnails.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    P = _principal_frame(V)
+    T = P[F]  # (nF, 3, 3)
+    n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    length = np.linalg.norm(n, axis=1)
+    shade = np.abs(n @ _LIGHT) / np.where(length > 0, length, 1.0)
+    shade = 0.18 + 0.82 * np.where(length > 0, shade, 0.0)
+    order = np.argsort(T[:, :, 2].mean(1), kind="stable")  # the viewer is at +z: far faces first
+    rgb = np.clip(np.outer(shade[order], colour), 0, 1)
+    # No edges and no antialiasing: no seams between faces, and twice as quick as drawing edges.
+    ax.add_collection(PolyCollection(T[order, :, :2], facecolors=rgb, edgecolors="none", antialiaseds=False))
+    ax.margins(0.04)
+    ax.autoscale_view()
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    for spine in ax.spines.values():
+        spine.set_visible(False)
+
+
+def _frame(ax, colour, gid: str, lw: float = 2.6) -> Rectangle:
+    rect = Rectangle((0, 0), 1, 1, transform=ax.transAxes, fill=False, edgecolor=colour, linewidth=lw,
+                     clip_on=False, gid=gid, zorder=10)
+    ax.add_patch(rect)
+    return rect
+
+
+def ranked_lists_figure(queries: list[dict], title: str = "", frame_correct: bool = True):
+    """Figure of :func:`ranked_lists_picture` (not saved)."""
+    nrows = len(queries)
+    ncols = max([len(q["results"]) for q in queries] + [1])
+    if nrows == 0:
+        fig = plt.figure(figsize=(4, 1))
+        fig.text(0.5, 0.5, "no queries", ha="center", va="center")
+        if title:
+            fig.suptitle(title)
+        return fig
+    cell, head = 1.55, 0.85  # inches: a thumbnail; the title and the legend above the rows
+    width, height = cell * (ncols + 1.15) + 0.3, (cell + 0.42) * nrows + head
+    fig = plt.figure(figsize=(width, height))
+    gs = fig.add_gridspec(nrows, ncols + 2, width_ratios=[1, 0.15] + [1] * ncols, wspace=0.12, hspace=0.3,
+                          left=0.15 / width, right=1 - 0.15 / width, bottom=0.1 / height, top=1 - head / height)
+    for r, q in enumerate(queries):
+        qV, qF, qlabel, qid = q["query"][:4]
+        ax = fig.add_subplot(gs[r, 0])
+        draw_mesh(ax, qV, qF, colour=(0.62, 0.72, 0.88))
+        ax.set_title(_wrap(f"query {qid}", 20) + f"\n{_wrap(qlabel, 20)}", fontsize=7, fontweight="bold", pad=2)
+        _frame(ax, "#1f4e9a", GID_QUERY, lw=1.6)
+        for k, (V, F, label, mid, dist) in enumerate(q["results"]):
+            ax = fig.add_subplot(gs[r, k + 2])
+            wrong = str(label) != str(qlabel)
+            draw_mesh(ax, V, F)
+            ax.set_title(f"{k + 1}. {_wrap(mid, 18)}\n{_wrap(label, 12)}, d = {float(dist):.3g}", fontsize=7,
+                         pad=2, color="#b00000" if wrong else "black")
+            if wrong:
+                _frame(ax, "#d00000", GID_WRONG)
+            elif frame_correct:
+                _frame(ax, "#2ca02c", GID_RIGHT, lw=1.4)
+    handles = [Patch(facecolor="none", edgecolor="#1f4e9a", lw=1.6, label="query"),
+               Patch(facecolor="none", edgecolor="#d00000", lw=2.6, label="other class than the query")]
+    if frame_correct:
+        handles.insert(1, Patch(facecolor="none", edgecolor="#2ca02c", lw=1.4, label="same class"))
+    fig.suptitle(title or f"top {ncols} results of {nrows} queries", y=1 - 0.06 / height, va="top")
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 1 - 0.32 / height), ncol=len(handles),
+               fontsize=8, frameon=False)
+    return fig
+
+
+def ranked_lists_picture(queries: list[dict], path: Path, title: str = "", frame_correct: bool = True,
+                         dpi: int = 110) -> Path:
+    """Ranked lists as pictures (like the paper's Tables 5 and 6): one row per query, the query then its results.
+
+    queries : [{"query": (V, F, label, mesh_id), "results": [(V, F, label, mesh_id, distance), ...]}, ...],
+        results best first (e.g. the top 6); V (n, 3) float, F (m, 3) int
+    Each mesh is a small flat-shaded grey picture seen along its thinnest principal axis (:func:`draw_mesh`),
+    captioned with its rank, id, label and distance; results of another class than the query's are framed in
+    red (and tinted), those of the query's class in green (``frame_correct=False``: unframed). An empty list
+    draws "no queries". About 0.1 s per 10k-face mesh.
+    """
+    return _save(ranked_lists_figure(queries, title, frame_correct), path, dpi=dpi, tight=False)
+
+
+# --- fusion ---------------------------------------------------------------------------------------------------
+
+
+def fusion_figure(best_fitness: np.ndarray, weights: dict[str, float], title: str):
+    """Figure of :func:`fusion_picture` (not saved)."""
+    best_fitness = np.atleast_2d(best_fitness)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]}, layout="constrained")
+    it = np.arange(best_fitness.shape[1])
+    for r in range(len(best_fitness)):
+        colour, ls, marker = curve_style(r)
+        a.plot(it, best_fitness[r], color=colour, ls=ls, lw=1.3, alpha=0.9, marker=marker, ms=4,
+               markevery=(r % 5, max(1, len(it) // 6)), label=f"run {r}")
+    a.set(xlabel="iteration", ylabel="1 - training score (global best)", title=f"{title}: fitness")
+    a.grid(alpha=0.3)
+    if len(best_fitness):
+        a.legend(fontsize=7, ncol=2, handlelength=3)
+    names = list(weights)
+    b.barh(np.arange(len(names)), [weights[n] for n in names], color="tab:blue")
+    b.set_yticks(np.arange(len(names)), names, fontsize=8)
+    b.invert_yaxis()
+    b.set(xlabel="weight (of the distance divided\nby its training median)", title="weights kept")
+    return fig
 
 
 def fusion_picture(best_fitness: np.ndarray, weights: dict[str, float], title: str, path: Path) -> Path:
@@ -103,15 +392,4 @@ def fusion_picture(best_fitness: np.ndarray, weights: dict[str, float], title: s
     best_fitness : (R, T + 1) float array
     weights : descriptor -> weight
     """
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
-    it = np.arange(best_fitness.shape[1])
-    for r in range(len(best_fitness)):
-        a.plot(it, best_fitness[r], lw=1, label=f"run {r}")
-    a.set(xlabel="iteration", ylabel="1 - training score (global best)", title=f"{title}: fitness")
-    a.legend(fontsize=7, ncol=2)
-    names = list(weights)
-    b.barh(np.arange(len(names)), [weights[n] for n in names], color="tab:blue")
-    b.set_yticks(np.arange(len(names)), names, fontsize=8)
-    b.invert_yaxis()
-    b.set(xlabel="weight (of the distance divided by its training median)", title="weights kept")
-    return _save(fig, path)
+    return _save(fusion_figure(best_fitness, weights, title), path)

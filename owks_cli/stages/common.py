@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -36,8 +37,10 @@ def ensure(
     params: dict,
     outcomes: list[Outcome],
     mesh_id: str,
+    source: str | os.PathLike,
 ) -> dict[str, Any]:
-    """Reuse the artefact at ``path`` when its key matches and it reads back whole, else build and write it.
+    """Reuse the artefact at ``path`` when its key matches and it reads back whole, else build and write it
+    (naming ``mesh_id`` and its ``source`` file in its attributes).
 
     ``build`` returns (datasets, info); the artefact is verified on reuse (see read_artefact), so that a
     corrupt file is rebuilt, never used. Appends an Outcome; returns the artefact (as read back, or as built:
@@ -59,7 +62,8 @@ def ensure(
         exc.owks_stage = stage  # so that the batch summary names the stage that failed
         raise
     info = dict(info, seconds=round(time.perf_counter() - t0, 6))
-    write_artefact(path, stage, key, datasets, params=params, info=info)
+    write_artefact(path, stage, key, datasets, params=params, info=info,
+                   subject={"mesh_id": mesh_id, "source": os.fspath(source)})
     datasets = Artefact(datasets)
     datasets.attrs = {"key": key, "params": params, "info": info}
     out = Outcome(mesh_id, stage, "built", seconds=info["seconds"])
@@ -86,7 +90,7 @@ def joined_eigen(path: Path, lap: dict, eig: dict, eig_key: str) -> dict:
                             f"{lap['mass'].shape[0]} vertices")
     return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"], "V": lap["V"],
             "F": lap["F"], "area": float(lap.attrs["info"]["scale"]) ** -2, "eigen_key": eig_key,
-            "eigen_seconds": eig.attrs["info"].get("seconds")}
+            "eigen_seconds": eig.attrs["info"].get("seconds"), "source": lap.attrs["info"]["source"]}
 
 
 def guarded(stage: str, mesh_id: str, source: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:

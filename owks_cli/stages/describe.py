@@ -73,4 +73,4 @@ def ensure_describe(mesh_id: str, eig: dict, workdir: Path, cfg: Config, alpha: 
     p = describe_params(cfg, alpha)
     key = make_key("describe", p, parents=[eig["eigen_key"]])
     ensure(Store(workdir).mesh(mesh_id, "describe"), "describe", key, lambda: signatures(eig, p), p,
-           outcomes, mesh_id)
+           outcomes, mesh_id, eig["source"])

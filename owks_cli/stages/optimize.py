@@ -109,7 +109,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset
     t0 = time.perf_counter()
     params_ = cfg.mpso.params()
     done = run_tasks(_one_run, [(fitness, params_, seed) for seed in seeds], jobs=min(cfg.jobs, len(seeds)),
-                     backend=cfg.backend, scheduler=cfg.scheduler, desc=f"optimize {target}")
+                     backend=cfg.backend, scheduler=cfg.scheduler, desc=f"optimize {target}", unit="run")
     runs = [res for _, res in sorted(done, key=lambda pair: pair[0])]
     seconds = time.perf_counter() - t0
     s = summarize_runs(runs)

@@ -70,7 +70,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
     digest = hashlib.sha256(raw).hexdigest()
     lap_key = laplacian_key(digest, cfg)
     lap = ensure(store.mesh(mesh_id, "laplacian"), "laplacian", lap_key, lambda: build_laplacian(mesh_path, raw, digest, cfg),
-                 laplacian_params(cfg), outcomes, mesh_id)
+                 laplacian_params(cfg), outcomes, mesh_id, mesh_path)
     if upto == "laplacian":
         return None
     key = eigen_key(lap_key, cfg)
@@ -88,7 +88,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
             info["warnings"].append(f"eigen solver: {res.solver}")
         return {"evals": res.evals, "evecs": res.evecs}, info
 
-    eig = ensure(store.mesh(mesh_id, "eigen"), "eigen", key, build, eigen_params(cfg), outcomes, mesh_id)
+    eig = ensure(store.mesh(mesh_id, "eigen"), "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path)
     return joined_eigen(store.mesh(mesh_id, "eigen"), lap, eig, key)
 
 
