@@ -346,6 +346,16 @@ def test_retrieve_without_optimisation_results_tunes_the_global_alpha_first(tiny
     with h5py.File(tmp_path / "retrieval" / "distances.h5") as h5:
         info = json.loads(h5.attrs["info"])
     assert info["describe_alpha"] == res["alpha_opt"] != 7.0 and info["aliases"] == {"owks-global": "owks"}
+    # The report names what it left out, and why; and what the scored shapes saw.
+    r = owks("evaluate", "-c", cfg, "-w", tmp_path)
+    assert r.returncode == 0, r.stderr
+    report = (tmp_path / "evaluation" / "report.md").read_text()
+    assert ("- `owks-global-discriminative`: no global-discriminative optimize result: run "
+            "`owks optimize --global --train-split`") in report
+    assert "| owks (= owks-global) | tuned on the training split |" in report
+    assert "owks-paper" not in json.loads((tmp_path / "evaluation" / "metrics.json").read_text())
+    assert "- `owks-paper`: no class has an optimize result" in report
+    assert "no ranking can score more than" in report
 
 
 def test_every_dataset_of_every_artefact_describes_itself(tiny):

@@ -23,7 +23,7 @@ from owks_cli.errors import MeshError, NumericalError, ParameterError, check_int
 from owks_cli.io.atomic import write_text
 from owks_cli.io.labels import write_cla
 
-CLASSES: tuple[str, ...] = ("biped", "quadruped", "centaur", "star", "snake", "hand")
+CLASSES: tuple[str, ...] = ("biped", "raptor", "quadruped", "hound", "centaur", "star", "snake", "hand")
 
 BLEND = 0.04  # polynomial smooth-min width: fillets at joints, bridges gaps narrower than ~1.5 * BLEND
 MIN_RESOLUTION = 16
@@ -65,21 +65,28 @@ class _Skeleton:
         return parent
 
 
-def _biped() -> _Skeleton:
+def _biped(tail: bool = False) -> _Skeleton:
     s = _Skeleton((0, 0, 0))
     s.add("torso", None, 0, (0, 0, 1), 0.65, 0.19, 0.21, 0.0)
     s.add("head", "torso", 1.0, (0, 0, 1), 0.42, 0.07, 0.15, 0.35)
     for side in (-1, 1):
         s.chain(f"arm{side}", "torso", 0.85, (side, 0, -0.15), (0.5, 0.4), (0.08, 0.07, 0.06), (0.6, 0.8))
         s.chain(f"leg{side}", "torso", 0.0, (0.45 * side, 0, -1), (0.5, 0.5), (0.1, 0.08, 0.065), (0.45, 0.6))
+    if tail:  # the biped's twin: the same body and a tail (a raptor, a kangaroo)
+        s.chain("tail", "torso", 0.05, (0, -1, -0.35), (0.35, 0.3), (0.1, 0.075, 0.05), (0.35, 0.5))
     return s
 
 
-def _four_legs(s: _Skeleton, body: str) -> None:
+def _raptor() -> _Skeleton:
+    return _biped(tail=True)
+
+
+def _four_legs(s: _Skeleton, body: str, legs=(0.42, 0.4), tail=(0.3, 0.3), leg_r=(0.085, 0.075, 0.068)) -> None:
     for t in (0.92, 0.08):
         for side in (-1, 1):
-            s.chain(f"leg{t}{side}", body, t, (0, 0.5 * side, -1), (0.42, 0.4), (0.085, 0.075, 0.068), (0.45, 0.55))
-    s.chain("tail", body, 0.0, (-1, 0, 0.5), (0.3, 0.3), (0.08, 0.072, 0.066), (0.5, 0.6))
+            s.chain(f"leg{t}{side}", body, t, (0, 0.5 * side, -1), legs, leg_r, (0.45, 0.55))
+    radii = np.linspace(0.08, 0.05, len(tail) + 1)
+    s.chain("tail", body, 0.0, (-1, 0, 0.5), tail, radii, (0.5,) + (0.6,) * (len(tail) - 1))
 
 
 def _quadruped() -> _Skeleton:
@@ -88,6 +95,16 @@ def _quadruped() -> _Skeleton:
     s.add("neck", "body", 1.0, (0.4, 0, 1), 0.5, 0.1, 0.09, 0.35)
     s.add("head", "neck", 1.0, (1, 0, -0.2), 0.3, 0.13, 0.08, 0.5)
     _four_legs(s, "body")
+    return s
+
+
+def _hound() -> _Skeleton:
+    """The quadruped's close cousin: shorter, thicker legs, a short neck, a long thin tail."""
+    s = _Skeleton((-0.55, 0, 0))
+    s.add("body", None, 0, (1, 0, 0), 1.1, 0.2, 0.21, 0.0)
+    s.add("neck", "body", 1.0, (0.7, 0, 1), 0.3, 0.11, 0.1, 0.35)
+    s.add("head", "neck", 1.0, (1, 0, -0.2), 0.32, 0.13, 0.08, 0.5)
+    _four_legs(s, "body", legs=(0.3, 0.28), tail=(0.3, 0.28, 0.25), leg_r=(0.095, 0.085, 0.075))
     return s
 
 
@@ -137,7 +154,8 @@ def _hand() -> _Skeleton:
 
 
 _BUILDERS = {
-    "biped": _biped, "quadruped": _quadruped, "centaur": _centaur, "star": _star, "snake": _snake, "hand": _hand
+    "biped": _biped, "raptor": _raptor, "quadruped": _quadruped, "hound": _hound, "centaur": _centaur,
+    "star": _star, "snake": _snake, "hand": _hand,
 }
 
 

@@ -170,7 +170,7 @@ def embedding_figure(panels: dict[str, np.ndarray], labels, title: str = "", nco
     nrows = -(-n // ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(3.5 * ncols + 0.4, 3.4 * nrows + 0.5), squeeze=False,
                              layout="constrained")
-    size = 22 if len(labels) <= 200 else 10
+    size = 32 if len(labels) <= 200 else 12
     for ax, (name, Y) in zip(axes.flat, panels.items()):
         Y = np.asarray(Y, dtype=float).reshape(len(labels), -1)
         if Y.shape[1] < 2:
@@ -242,11 +242,16 @@ def keypoint_figure(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints:
     lo, hi = P.min(0), P.max(0)
     fig = plt.figure(figsize=(10.8, 5), layout="constrained")
     axes = []
+    k = P[keypoints].reshape(-1, 3)
     for j, (elev, side) in enumerate(((90, "front"), (-90, "back"))):
-        ax = fig.add_subplot(1, 2, j + 1, projection="3d")
-        ax.add_collection3d(Poly3DCollection(P[F], facecolors=colours, edgecolor="none"))
-        k = P[keypoints]
-        ax.scatter(k[:, 0], k[:, 1], k[:, 2], color="red", s=30, depthshade=False, label="keypoints")
+        # Keypoints drawn over the surface (mplot3d's depth sort would hide them behind it at random): filled on
+        # the half facing the viewer (the thinnest axis' sign), hollow on the far half.
+        ax = fig.add_subplot(1, 2, j + 1, projection="3d", computed_zorder=False)
+        ax.add_collection3d(Poly3DCollection(P[F], facecolors=colours, edgecolor="none", zorder=1))
+        near = k[:, 2] * np.sign(elev) >= 0
+        ax.scatter(*k[near].T, color="red", edgecolors="white", linewidths=0.6, s=34, depthshade=False, zorder=3)
+        ax.scatter(*k[~near].T, facecolors="none", edgecolors="red", linewidths=1.0, s=26, depthshade=False,
+                   zorder=2)
         ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
         ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-9)))
         ax.view_init(elev=elev, azim=-90)
@@ -256,8 +261,11 @@ def keypoint_figure(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints:
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
     cb = fig.colorbar(sm, ax=axes, shrink=0.7, pad=0.02, aspect=25)
     cb.set_label(f"{value_label} (per vertex; 1st-99th percentile)" if value_label else "value per vertex")
-    fig.legend(handles=[Line2D([], [], ls="none", marker="o", color="red", ms=6, label="keypoint")],
-               loc="outside lower center", fontsize=8, frameon=False)
+    fig.legend(handles=[Line2D([], [], ls="none", marker="o", color="red", mec="white", ms=6,
+                               label="keypoint (near side)"),
+                        Line2D([], [], ls="none", marker="o", mfc="none", mec="red", ms=5,
+                               label="keypoint (far side)")],
+               loc="outside lower center", fontsize=8, frameon=False, ncol=2)
     fig.suptitle(title or f"{len(keypoints)} keypoints")
     return fig
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from owks_cli.core.retrieval.distances import pairwise_distances, scatter
 from owks_cli.core.retrieval.embedding import classical_mds
-from owks_cli.core.retrieval.metrics import pr_curve, retrieval_metrics
+from owks_cli.core.retrieval.metrics import E_DEPTH, pr_curve, retrieval_metrics
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.atomic import write_text
@@ -218,7 +218,7 @@ def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
         "(leakage), as the paper does.", "",
         "## Retrieval (scored shapes)", "",
         _table(_labelled(on_test, aliases), "descriptor", extra, heads), "",
-        _standing(on_test, protocols, scope), ""]
+        _standing(on_test, protocols, scope), "", *_not_computed(info), _e_ceiling(labels[scored]), ""]
     ref_md = []
     if published in PUBLISHED:
         what, table = PUBLISHED[published]
@@ -240,12 +240,32 @@ def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
         _table({k: dict(zip(METRICS, v)) for k, v in PAPER.items()}, "method (paper)"), "",
         "![precision-recall](pr_curves.png)", "",
         "## Embeddings", "", "![MDS of shapes](mds_shapes.png)", "",
-        *( [f"![keypoints]({kp_png.name})", ""] if kp_png else []),
+        *([f"![keypoints by multi-scale WKS]({kp_png.name})", "", "![OWKS and keypoints](keypoints.png)", ""]
+          if kp_png else []),
         "## Intra- and extra-class scatter (like the paper's Table 4)", "", "\n".join(scatter_rows), "",
         opt_md,
     ]
     path = write_text(store.evaluation("report.md"), "\n".join(report) + "\n")
     return Evaluation(path, "\n".join(summary))
+
+
+def _not_computed(info: dict) -> list[str]:
+    """The descriptors left out of the tables, each with why (retrieve's ``skipped``)."""
+    skipped = info.get("skipped", {})
+    if not skipped:
+        return []
+    return ["Not computed:", *[f"- `{n}`: {why}" for n, why in sorted(skipped.items())], ""]
+
+
+def _e_ceiling(labels: np.ndarray) -> str:
+    """Why E is the same in most rows: its largest value for these class sizes (docs/method.md §10)."""
+    _, codes, counts = np.unique(labels, return_inverse=True, return_counts=True)
+    C = counts[codes.reshape(-1)] - 1
+    C = C[C > 0]
+    ceiling = float(np.mean(2 * C / (E_DEPTH + C))) if C.size else float("nan")
+    return (f"E looks at the top {E_DEPTH} results and divides by 32 whatever the class size, so with these "
+            f"classes (2 to {C.max() + 1 if C.size else 0} scored shapes) no ranking can score more than "
+            f"{ceiling:.3f}: a row at that value retrieves every class mate within the top {E_DEPTH}.")
 
 
 def _fusion_md(info: dict, store: Store, figures) -> list[str]:

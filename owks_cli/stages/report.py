@@ -35,9 +35,12 @@ def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
     """
     from owks_cli.io import figures
 
+    # The paper's column only where a target is one of the paper's classes (its TOSCA classes).
+    paper_col = any(t in PAPER_ALPHA for t in targets)
     rows = ["## MPSO (like the paper's Table 3)", "",
             "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | best run: alpha, "
-            "fitness | runs on a bound | paper alpha |", "|---|---|---|---|---|---|---|---|"]
+            "fitness | runs on a bound |" + (" paper alpha |" if paper_col else ""),
+            "|---|---|---|---|---|---|---|" + ("---|" if paper_col else "")]
     skipped = []
     for target in sorted(targets):
         try:
@@ -46,11 +49,11 @@ def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
             skipped.append(f"- {target}: {exc}")
             continue
         png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], target, inside(out, f"mpso_{target}.png"))
-        paper = PAPER_ALPHA.get(target, "-")
         rows.append(f"| [{target}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
                     f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
                     f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
-                    f"{sum(s['on_bound'])}/{len(s['on_bound'])} | {paper} |")
+                    f"{sum(s['on_bound'])}/{len(s['on_bound'])} |"
+                    + (f" {PAPER_ALPHA.get(target, '-')} |" if paper_col else ""))
     if skipped:
         rows += ["", "Results not shown (rerun `owks optimize`):", *skipped]
     return "\n".join(rows) + "\n" if targets else ""

@@ -42,20 +42,31 @@ RANGE_SAMPLE = 4096
 KEEP_BYTES = 2 << 30
 
 
-def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> dict[str, object]:
-    """Per protocol, either one alpha for everyone, a per-shape list, or the list of every class's alpha.
+def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> tuple[dict[str, object], dict[str, str]]:
+    """Per protocol, either one alpha for everyone, a per-shape list, or the list of every class's alpha; and,
+    for each protocol left out, why.
 
     A class that could not be tuned (fewer than 2 training shapes) takes the ``global`` alpha.
     """
     out: dict[str, object] = {}
+    skipped: dict[str, str] = {}
     per_class = {c: alphas.get(c, alphas.get("global")) for c in ds.classes}
-    if any(c in alphas for c in ds.classes) and None not in per_class.values():
+    untuned = [c for c, a in per_class.items() if a is None]
+    if not any(c in alphas for c in ds.classes) or untuned:
+        why = (f"no optimize result for class{'es' if len(untuned) > 1 else ''} {', '.join(untuned[:5])}"
+               f"{' ...' if len(untuned) > 5 else ''} (and no global alpha to stand in)" if untuned else
+               "no class has an optimize result")
+        for name in ("owks-paper", "owks-multi-alpha"):
+            skipped[name] = f"{why}: run `owks optimize --all-classes --train-split`"
+    else:
         out["owks-paper"] = [per_class[c] for c in ds.labels]
         out["owks-multi-alpha"] = sorted(set(per_class[c] for c in ds.classes))
     for g in ("global", "global-discriminative"):
         if g in alphas:
             out[f"owks-{g}"] = alphas[g]
-    return out
+        else:
+            skipped[f"owks-{g}"] = f"no {g} optimize result: run `owks optimize --global --train-split`"
+    return out, skipped
 
 
 def _aliases(describe_alpha: float, protocols: dict[str, object]) -> dict[str, str]:
@@ -160,7 +171,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     if artefact_key(path, "retrieve") == key:
         return path
     h = cfg.histogram
-    protocols = _protocol_alphas(ds, alphas)
+    protocols, skipped = _protocol_alphas(ds, alphas)
     aliases = _aliases(float(describe_alpha), protocols)
     vocabularies, vocabulary_seconds = ensure_vocabularies(ds, workdir, cfg)
     train = training_shapes(ds)
@@ -214,7 +225,6 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         spent[name] += time.perf_counter() - t0
         if name in ranges:
             datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
-    skipped = {}
     try:
         D["owks-fused"], fusion = fuse(D, ds, workdir, cfg, aliases, key)
     except OwksError as exc:
