@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # The tested dependency versions (pyproject.toml has the compatible ranges); refreshed by `make pins`.
 PINS := constraints.txt
 
-.PHONY: install install-cholmod pins test test-all demo bench shrec11 shrec15 tosca clean
+.PHONY: install install-cholmod pins test test-all demo bench bench-scale shrec11 shrec15 tosca clean
 
 install: $(STAMP)
 
@@ -43,6 +43,10 @@ demo: install
 bench: install
 	$(BIN)/python benchmarks/bench.py
 	$(BIN)/python benchmarks/bench_eigen.py
+
+# The whole pipeline on 40 SHREC'11 meshes (or generated ones), per stage, projected to 1200 meshes.
+bench-scale: install
+	$(BIN)/python benchmarks/bench_scale.py
 
 tosca: install
 	$(BIN)/owks run configs/tosca.yaml

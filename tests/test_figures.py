@@ -10,6 +10,7 @@ import pytest
 from conftest import icosphere
 from matplotlib.colors import to_rgb
 from matplotlib.patches import Rectangle
+from matplotlib.text import Text
 
 from owks_cli.io import figures
 
@@ -35,13 +36,28 @@ def _curves(n: int, seed: int = 0):
             for i in range(n)}
 
 
+def _drawn_texts(fig) -> list:
+    """Visible, non-empty Text artists the figure draws; tick labels only for ticks inside the view."""
+    ticks, shown = set(), []
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            eps = 1e-9 * max(1.0, abs(hi - lo))
+            for tick in axis.get_major_ticks() + axis.get_minor_ticks():
+                for lab in (tick.label1, tick.label2):
+                    ticks.add(id(lab))
+                    if lab.get_visible() and lo - eps <= tick.get_loc() <= hi + eps and ax.axison:
+                        shown.append(lab)
+    others = {id(t): t for t in fig.findobj(Text) if id(t) not in ticks}.values()
+    return [t for t in [*others, *shown] if t.get_visible() and str(t.get_text()).strip()]
+
+
 def _no_overlapping_texts(fig):
-    """No two visible, non-empty texts of the figure (titles, labels, tick labels, legend entries) overlap."""
+    """No two texts of the figure (titles, labels, tick labels, legend entries) overlap."""
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
-    found = fig.findobj(lambda a: hasattr(a, "get_text") and hasattr(a, "get_window_extent"))
-    texts = [t for t in {id(t): t for t in found}.values() if t.get_visible() and str(t.get_text()).strip()]
-    boxes = [(t.get_text(), t.get_window_extent(r)) for t in texts]
+    boxes = [(t.get_text(), t.get_window_extent(r)) for t in _drawn_texts(fig)]
+    assert len(boxes) > 2
     for i, (ti, bi) in enumerate(boxes):
         for tj, bj in boxes[i + 1:]:
             inter = bi.intersection(bi, bj)
@@ -141,6 +157,11 @@ def test_embedding_plot_single_panel_as_the_keypoint_caller_uses_it(tmp_path):
     owner = ["cat0"] * 10 + ["cat1"] * 10
     _png_ok(figures.embedding_plot({"cat: keypoints by multi-scale WKS": rng.standard_normal((20, 2))}, owner,
                                    tmp_path / "kp.png"))
+    fig = figures.embedding_figure({"kp": rng.standard_normal((20, 2))}, owner, legend_title="shape")
+    try:
+        assert fig.legends[0].get_title().get_text() == "shape"
+    finally:
+        plt.close(fig)
 
 
 # --- MPSO -----------------------------------------------------------------------------------------------------
@@ -209,6 +230,7 @@ def test_keypoint_picture_has_a_labelled_colour_bar(tmp_path):
         assert fig._suptitle.get_text() == "sphere"
     finally:
         plt.close(fig)
+    _png_ok(figures.keypoint_picture(V, F, values, np.array([], int), tmp_path / "none.png"))  # no keypoints
     fig = figures.keypoint_figure(V, F, np.ones(len(V)), kp)  # constant values: still a colour bar
     try:
         bar = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"][0]
@@ -250,6 +272,16 @@ def test_ranked_lists_picture_frames_wrong_class_results_in_red(tmp_path):
         _no_overlapping_texts(fig)
     finally:
         plt.close(fig)
+    # Long ids and labels are shortened: captions never run into the row above or the next picture.
+    long = [{"query": (*q["query"][:2], "a-rather-long-class-name-" * 2, "query-id-" * 5),
+             "results": [(V, F, "another-long-class-name-" * 2, "mesh-identifier-" * 4, 12345.678)
+                         for (V, F, *_rest) in q["results"]]} for q in queries]
+    fig = figures.ranked_lists_figure(long)
+    try:
+        _no_overlapping_texts(fig)
+        assert all(len(line) <= 28 for ax in fig.axes for line in ax.get_title().split("\n"))
+    finally:
+        plt.close(fig)
     fig = figures.ranked_lists_figure(queries, frame_correct=False)
     try:
         assert not [p for ax in fig.axes for p in ax.patches if p.get_gid() == figures.GID_RIGHT]
@@ -279,4 +311,4 @@ def test_ranked_lists_picture_is_quick_for_10k_vertex_meshes(tmp_path):
                                                              for k in range(6)]} for r in range(4)]
     t = time.perf_counter()
     _png_ok(figures.ranked_lists_picture(queries, tmp_path / "big.png"), 20000)
-    assert time.perf_counter() - t < 20  # about 4 s on a laptop core; the target is < 10 s
+    assert time.perf_counter() - t < 10  # about 1-2 s on one core

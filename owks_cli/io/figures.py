@@ -21,7 +21,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
@@ -64,6 +63,15 @@ def _save(fig, path: Path, dpi: int = 110, tight: bool = True) -> Path:
     finally:
         plt.close(fig)
     return path
+
+
+def _short(text, width: int) -> str:
+    """``text`` on one line of at most ``width`` characters (an ellipsis in the middle where cut)."""
+    text = " ".join(str(text).split())
+    if len(text) <= width:
+        return text
+    head = (width - 1) // 2 + (width - 1) % 2
+    return text[:head] + "\u2026" + text[len(text) - (width - 1 - head):]
 
 
 def _wrap(text: str, width: int) -> str:
@@ -161,7 +169,8 @@ def pr_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path, titl
 # --- embeddings -----------------------------------------------------------------------------------------------
 
 
-def embedding_figure(panels: dict[str, np.ndarray], labels, title: str = "", ncols: int = 4):
+def embedding_figure(panels: dict[str, np.ndarray], labels, title: str = "", ncols: int = 4,
+                     legend_title: str = "class"):
     """Figure of :func:`embedding_plot` (not saved)."""
     labels = np.asarray(labels)
     classes = sorted(set(labels.tolist()))
@@ -189,19 +198,21 @@ def embedding_figure(panels: dict[str, np.ndarray], labels, title: str = "", nco
                for j, c in enumerate(classes)]
     if handles:
         fig.legend(handles=handles, loc="outside right upper", fontsize=8, ncol=1 if len(handles) <= 16 else 2,
-                   title="class", title_fontsize=8, handletextpad=0.3, columnspacing=0.8)
+                   title=legend_title or None, title_fontsize=8, handletextpad=0.3, columnspacing=0.8)
     if title:
         fig.suptitle(title)
     return fig
 
 
-def embedding_plot(panels: dict[str, np.ndarray], labels, path: Path, title: str = "", ncols: int = 4) -> Path:
+def embedding_plot(panels: dict[str, np.ndarray], labels, path: Path, title: str = "", ncols: int = 4,
+                   legend_title: str = "class") -> Path:
     """2-D embeddings in a grid, points coloured and shaped by class (the paper's Fig. 8 / 7c-d).
 
     panels : name -> (N, 2) float array, one panel each (any number: ``ncols`` per row, default 4)
     labels : (N,) class of each point; one legend for all panels, outside them (:func:`class_style`)
+    legend_title : the legend's heading ("shape" where ``labels`` are mesh ids, as for keypoints; "": none)
     """
-    return _save(embedding_figure(panels, labels, title, ncols), path)
+    return _save(embedding_figure(panels, labels, title, ncols, legend_title), path)
 
 
 # --- meshes ---------------------------------------------------------------------------------------------------
@@ -282,13 +293,34 @@ def keypoint_picture(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints
 _LIGHT = np.array([-0.35, 0.45, 1.0]) / np.linalg.norm([-0.35, 0.45, 1.0])
 
 
+def _outward(P: np.ndarray, F: np.ndarray) -> int:
+    """+1 / -1 when the faces are consistently oriented (no directed edge twice) with normals out / in by the
+    signed volume; 0 when orientation cannot be trusted (then no face may be culled)."""
+    if len(F) == 0:
+        return 0
+    edges = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    codes = np.sort(edges[:, 0] * (int(F.max()) + 1) + edges[:, 1])
+    if np.any(codes[1:] == codes[:-1]):
+        return 0
+    T = P[F]
+    volume = np.einsum("ij,ij->i", T[:, 0], np.cross(T[:, 1], T[:, 2])).sum()
+    scale = np.ptp(P, axis=0).prod()
+    return 0 if not abs(volume) > 1e-6 * scale else int(np.sign(volume))
+
+
 def draw_mesh(ax, V: np.ndarray, F: np.ndarray, colour=(0.72, 0.72, 0.72)) -> None:
     """The mesh on 2-D axes, seen along its thinnest principal axis: grey faces flat-shaded by the face normal.
 
     Orthographic projection, two-sided lighting (|n . l|: face orientation does not matter), painter's
-    algorithm (faces drawn far to near); a 2-D PolyCollection, much quicker than mplot3d for thumbnails.
+    algorithm (faces drawn far to near; back faces skipped when the orientation is consistent). Drawn as one
+    Gouraud triangle mesh with a constant colour per face (one call, no path per face): about 15x quicker to
+    build than a PolyCollection and far quicker than mplot3d, for thumbnails of 10k-vertex meshes.
     """
-    F = np.asarray(F, dtype=np.int64)
+    from matplotlib.collections import TriMesh
+    from matplotlib.colors import LinearSegmentedColormap
+    from matplotlib.tri import Triangulation
+
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     P = _principal_frame(V)
     T = P[F]  # (nF, 3, 3)
     n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
@@ -296,9 +328,19 @@ def draw_mesh(ax, V: np.ndarray, F: np.ndarray, colour=(0.72, 0.72, 0.72)) -> No
     shade = np.abs(n @ _LIGHT) / np.where(length > 0, length, 1.0)
     shade = 0.18 + 0.82 * np.where(length > 0, shade, 0.0)
     order = np.argsort(T[:, :, 2].mean(1), kind="stable")  # the viewer is at +z: far faces first
-    rgb = np.clip(np.outer(shade[order], colour), 0, 1)
-    # No edges and no antialiasing: no seams between faces, and twice as quick as drawing edges.
-    ax.add_collection(PolyCollection(T[order, :, :2], facecolors=rgb, edgecolors="none", antialiaseds=False))
+    side = _outward(P, F)
+    if side:  # consistently oriented: faces turned away from the viewer are hidden; skip them
+        order = order[side * n[order, 2] >= 0]
+    order = order[length[order] > 0]
+    if len(order):
+        xy = T[order, :, :2].reshape(-1, 2)
+        tri = Triangulation(xy[:, 0], xy[:, 1], np.arange(len(xy)).reshape(-1, 3))
+        cmap = LinearSegmentedColormap.from_list("shade", [(0, 0, 0), tuple(colour)])
+        mesh = TriMesh(tri, array=np.repeat(shade[order], 3), cmap=cmap, antialiased=False)
+        mesh.set_clim(0, 1)
+        ax.add_collection(mesh, autolim=False)
+    lo, hi = P[:, :2].min(0), P[:, :2].max(0)
+    ax.update_datalim(np.array([lo, hi]))
     ax.margins(0.04)
     ax.autoscale_view()
     ax.set_aspect("equal", adjustable="datalim")
@@ -334,13 +376,13 @@ def ranked_lists_figure(queries: list[dict], title: str = "", frame_correct: boo
         qV, qF, qlabel, qid = q["query"][:4]
         ax = fig.add_subplot(gs[r, 0])
         draw_mesh(ax, qV, qF, colour=(0.62, 0.72, 0.88))
-        ax.set_title(_wrap(f"query {qid}", 20) + f"\n{_wrap(qlabel, 20)}", fontsize=7, fontweight="bold", pad=2)
+        ax.set_title(f"query {_short(qid, 16)}\n{_short(qlabel, 22)}", fontsize=7, fontweight="bold", pad=2)
         _frame(ax, "#1f4e9a", GID_QUERY, lw=1.6)
         for k, (V, F, label, mid, dist) in enumerate(q["results"]):
             ax = fig.add_subplot(gs[r, k + 2])
             wrong = str(label) != str(qlabel)
             draw_mesh(ax, V, F)
-            ax.set_title(f"{k + 1}. {_wrap(mid, 18)}\n{_wrap(label, 12)}, d = {float(dist):.3g}", fontsize=7,
+            ax.set_title(f"{k + 1}. {_short(mid, 20)}\n{_short(label, 12)}, d = {float(dist):.3g}", fontsize=7,
                          pad=2, color="#b00000" if wrong else "black")
             if wrong:
                 _frame(ax, "#d00000", GID_WRONG)
