@@ -58,6 +58,8 @@ def test_run_writes_every_result(tiny):
     for png in ["pr_curves.png", "mds_shapes.png", "mds_keypoints.png", "keypoints.png", "mpso_star.png"]:
         assert (w / "evaluation" / png).stat().st_size > 1000 and png in report
     assert "OWKS (paper)" in report and "time per stage" in first.stderr
+    unlinked = [f.name for f in (w / "evaluation").glob("*.png") if f"({f.name})" not in report]
+    assert not unlinked and (w / "evaluation" / "ranked_owks.png").exists()
     assert "| owks (= owks-global) |" in report
     ids = [p.stem for p in (root / "data").glob("*.off")]
     assert len(ids) == 12

@@ -32,6 +32,17 @@ _AREA_STEP = 0.02  # grid step that measures a class's rest area
 POSE_GAP = 0.15  # loop-closing gaps kept in a pose: past the smooth-min's reach, ~1 cell at resolution 20
 FORMATS = ("off", "obj")
 _SAMPLES = 17  # points per bone in the self-contact test
+# Individual variation and perturbations (generate_shape's ``variation``); the module docstring has their sizes.
+SCALE_RANGE = 0.2  # overall size factor log-uniform in [1 / 1.2, 1.2]
+PROPORTION_SD = 0.06  # every bone's length and radii times exp(N(0, sd)), clipped at 2 sd
+ANISOTROPY = 0.25  # grid step per axis times log-uniform [1 / 1.25, 1.25], geometric mean 1, random orientation
+DEFECT_RATE = 0.5  # share of individuals drawn with one topological defect (a handle or a contact)
+HANDLE_SIZE = 1.0  # handle bar radius in grid steps (span and height 4 times that)
+CONTACT_REACH = 0.6  # a contact bridges the narrowest gap only when it is narrower than this (model units)
+CONTACT_MIN = 0.05  # ... and wider than this (narrower gaps sit in the smooth union's fillets)
+CONTACT_RADIUS = 0.04  # bridge radius (at least 1.2 grid steps)
+_DEFECT_TRIES = 4
+NOISE = 0.15  # gaussian vertex noise per coordinate, in mean edge lengths
 _MAX_TRIES = 64
 
 
@@ -279,10 +290,10 @@ def _smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
 
 @functools.lru_cache(maxsize=None)
 def _rest_area(cls: str) -> float:
-    """Surface area of the rest pose, meshed at a fixed fine step (sets the class's grid step)."""
+    """Surface area of the canonical rest pose, meshed at a fixed fine step (sets the class's grid step)."""
     sk = _BUILDERS[cls]()
     A, B = _forward_kinematics(sk, [np.eye(3)] * len(sk.bones))
-    V, F = _mesh(sk, A, B, _AREA_STEP)
+    V, F = _mesh(_capsules(sk, A, B), np.full(3, _AREA_STEP))
     return float(face_areas(V, F).sum())
 
 
@@ -293,6 +304,11 @@ def _closed_and_oriented(F: np.ndarray, n: int) -> bool:
     return key.size == e.shape[0] and np.array_equal(key, np.unique(e[:, 1] * n + e[:, 0]))
 
 
+def _euler(V: np.ndarray, F: np.ndarray) -> int:
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    return len(V) - len(np.unique(e[:, 0] * len(V) + e[:, 1])) + len(F)
+
+
 def _check_args(cls, pose, resolution) -> None:
     if cls not in _BUILDERS:
         raise ParameterError(f"cls: expected one of {', '.join(CLASSES)}, got {cls!r}")
@@ -300,14 +316,115 @@ def _check_args(cls, pose, resolution) -> None:
     check_int("resolution", resolution, MIN_RESOLUTION)
 
 
-def generate_shape(cls: str, pose: int, resolution: int = 64, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def _rng(seed: int, cls: str, pose: int, stream: int) -> np.random.Generator:
+    # crc32, not hash(): the stream must not depend on PYTHONHASHSEED
+    return np.random.default_rng([seed, zlib.crc32(cls.encode()), pose, stream])
+
+
+def _vary(sk: _Skeleton, rng: np.random.Generator) -> _Skeleton:
+    """The individual: every bone's length and radii scaled by its own factor exp(N(0, PROPORTION_SD))."""
+    out = _Skeleton(sk.origin)
+    out.names = dict(sk.names)
+    z = np.clip(rng.standard_normal((len(sk.bones), 2)), -2.0, 2.0) * PROPORTION_SD
+    for bone, (zl, zr) in zip(sk.bones, np.exp(z)):
+        out.bones.append(_Bone(bone.parent, bone.t, bone.direction, bone.length * zl, bone.r0 * zr, bone.r1 * zr,
+                               bone.limit))
+    return out
+
+
+def _capsules(sk: _Skeleton, A: np.ndarray, B: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float, float]]:
+    return [(a, b, bone.r0, bone.r1) for a, b, bone in zip(A, B, sk.bones)]
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    Q, R = np.linalg.qr(rng.standard_normal((3, 3)))
+    Q = Q * np.sign(np.diag(R))
+    return Q if np.linalg.det(Q) > 0 else -Q
+
+
+def _handles(sk, A, B, rng, h, tries):
+    """Tiny handles: arches of two thin round cones standing on the thickest bone (genus + 1), ``tries`` draws."""
+    i = int(np.argmax([min(x.r0, x.r1) * x.length for x in sk.bones]))
+    a, b, bone = A[i], B[i], sk.bones[i]
+    L = np.linalg.norm(b - a)
+    u = (b - a) / L
+    rho = HANDLE_SIZE * h
+    out = []
+    for _ in range(tries):
+        n = np.cross(u, rng.standard_normal(3))
+        n /= np.linalg.norm(n)
+        t = rng.uniform(0.35, 0.65)
+        apex = a + t * (b - a) + (bone.r0 + t * (bone.r1 - bone.r0) + 4.0 * rho) * n
+        caps = []
+        for s in (-1.0, 1.0):
+            tf = t + s * 4.0 * rho / L
+            foot = a + tf * (b - a) + (bone.r0 + tf * (bone.r1 - bone.r0) - rho) * n
+            caps.append((foot, apex, rho, rho))
+        out.append(caps)
+    return out
+
+
+def _contacts(sk, A, B, rng, h, tries):
+    """Merged contacts: a thin bridge from the outer half of a limb's last bone to a part 3+ bones away,
+    across one of the narrowest gaps (genus + 1); up to ``tries`` candidates, narrowest first."""
+    hops = _tree_distance(sk)
+    leaf = set(range(len(sk.bones))) - {x.parent for x in sk.bones}
+    s = np.linspace(0.0, 1.0, _SAMPLES)
+    P = A[:, None, :] + s[None, :, None] * (B - A)[:, None, :]
+    R = np.array([[x.r0 + si * (x.r1 - x.r0) for si in s] for x in sk.bones])
+    outer = s >= 0.5
+    found = []
+    for i in sorted(leaf):
+        for j in np.flatnonzero(hops[i] >= 3):
+            gap = np.linalg.norm(P[i][outer][:, None] - P[j][None], axis=-1) - R[i][outer][:, None] - R[j][None]
+            k = np.unravel_index(np.argmin(gap), gap.shape)
+            if CONTACT_MIN < gap[k] < CONTACT_REACH:
+                found.append((float(gap[k]), int(i), int(j), P[i][outer][k[0]], P[j][k[1]]))
+    found.sort(key=lambda x: x[:3])
+    rho = max(CONTACT_RADIUS, 1.2 * h)
+    out, used = [], set()
+    for _, i, j, p, q in found:
+        if (min(i, j), max(i, j)) not in used:
+            used.add((min(i, j), max(i, j)))
+            out.append([(p, q, rho, rho)])
+    return out[:tries]
+
+
+def _instance(cls: str, pose: int, resolution: int, seed: int) -> dict:
+    """The seeded draws of one individual: size, proportions, grid, defect and noise (not the joint angles)."""
+    r = _rng(seed, cls, pose, 1)
+    scale = float(np.exp(r.uniform(-np.log1p(SCALE_RANGE), np.log1p(SCALE_RANGE))))
+    sk = _vary(_BUILDERS[cls](), r)
+    g = _rng(seed, cls, pose, 2)
+    steps = np.exp(g.uniform(-np.log1p(ANISOTROPY), np.log1p(ANISOTROPY), 3))
+    steps /= np.exp(np.log(steps).mean())  # geometric mean 1: the vertex count does not drift
+    rotation = _random_rotation(g)
+    d = _rng(seed, cls, pose, 3)
+    defect = None
+    if d.random() < DEFECT_RATE:
+        defect = ("handle", "contact")[int(d.integers(2))]
+    return dict(scale=scale, skeleton=sk, steps=steps, rotation=rotation, defect=defect, defect_rng=d,
+                noise_rng=_rng(seed, cls, pose, 4))
+
+
+def generate_shape(
+    cls: str, pose: int, resolution: int = 64, seed: int = 0, *, variation: bool = True, noise: float | None = None,
+    details: bool = False,
+):
     """Mesh of pose ``pose`` of class ``cls``: closed, one component, outward normals (positive signed volume).
 
-    Deterministic in (cls, pose, resolution, seed); pose 0 is the rest pose and ignores ``seed``, and the
-    joint angles do not depend on ``resolution``. The grid step, ``VERTEX_SPACING * sqrt(rest area) /
-    resolution``, is shared by all poses of a class, so every mesh has about ``0.75 * resolution**2``
-    vertices whatever its class. Genus 0 from resolution 20 up; from 30 up no limb tip is lost (coarser
-    grids may fuse fingers or drop thin tips, as the largest component is kept).
+    Deterministic in (cls, pose, resolution, seed); pose 0 is the rest pose (its joint angles ignore ``seed``),
+    and the joint angles do not depend on ``resolution``. With ``variation`` (the default) each (pose, seed)
+    is an individual of its class, every draw seeded by (seed, cls, pose): an overall size factor, its own
+    bone lengths and radii, an anisotropic grid in a random orientation, sometimes one topological defect
+    (a tiny handle or a merged contact, each adding one to the genus) and gaussian vertex noise (see the
+    module docstring for the sizes). Without it the shape is the class's canonical skeleton at size 1,
+    meshed on an axis-aligned cubic grid, noise-free and of genus 0.
+
+    The grid step, ``VERTEX_SPACING * sqrt(rest area) / resolution`` (geometric mean over the axes), is shared
+    by all poses of a class, so every mesh has about ``0.75 * resolution**2`` vertices whatever its class and
+    size. Genus 0 (without a defect) from resolution 20 up; from 30 up no limb tip is lost (coarser grids may
+    fuse fingers or drop thin tips, as the largest component is kept).
 
     Parameters
     ----------
@@ -318,7 +435,16 @@ def generate_shape(cls: str, pose: int, resolution: int = 64, seed: int = 0) -> 
     resolution : int
         >= 16.
     seed : int
-        Seeds the joint angles of poses >= 1.
+        Seeds the joint angles of poses >= 1 and every individual draw.
+    variation : bool
+        Individual variation and perturbations (True) or the canonical shape (False).
+    noise : float, optional
+        Standard deviation of the vertex noise per coordinate, in mean edge lengths of the noise-free mesh;
+        default :data:`NOISE` with ``variation``, 0 without.
+    details : bool
+        Also return a dict: ``scale``, ``steps`` (grid steps per axis), ``defect`` (None, "handle" or
+        "contact"; the one kept, see below), ``noise_sigma`` (model units), ``mean_edge`` (noise-free mesh).
+        A defect whose mesh does not come out exactly one genus up is dropped (the mesh is remeshed without).
 
     Returns
     -------
@@ -329,47 +455,82 @@ def generate_shape(cls: str, pose: int, resolution: int = 64, seed: int = 0) -> 
     Raises
     ------
     ParameterError
-        Unknown class, negative pose or resolution < 16.
+        Unknown class, negative pose, resolution < 16 or a negative noise.
     MeshError
         When the cleaned marching-cubes surface is not closed and oriented (too coarse a grid).
     """
     _check_args(cls, pose, resolution)
-    sk = _BUILDERS[cls]()
+    if noise is not None and not (isinstance(noise, (int, float)) and noise >= 0):
+        raise ParameterError(f"noise: expected a number >= 0, got {noise!r}")
     h = VERTEX_SPACING * np.sqrt(_rest_area(cls)) / resolution
+    if variation:
+        inst = _instance(cls, int(pose), resolution, int(seed))
+        sk, steps, Q, scale = inst["skeleton"], h * inst["steps"], inst["rotation"], inst["scale"]
+    else:
+        inst, sk, steps, Q, scale = None, _BUILDERS[cls](), np.full(3, h), np.eye(3), 1.0
     A, B = _pose(sk, cls, int(pose), int(seed), margin=POSE_GAP)
-    V, F = _mesh(sk, A, B, h)
+    caps = _capsules(sk, A, B)
+    def mesh(extra):
+        return _mesh([(Q.T @ a, Q.T @ b, r0, r1) for a, b, r0, r1 in caps + extra], steps)
+
+    defect = None
+    if inst is not None and inst["defect"] is not None:
+        make = _handles if inst["defect"] == "handle" else _contacts
+        # the first candidate whose mesh comes out exactly one genus up (a bridge may fuse with a third part,
+        # an arch may close up or be missed by the grid); none: no defect
+        for extra in make(sk, A, B, inst["defect_rng"], h, _DEFECT_TRIES):
+            V, F = mesh(extra)
+            if _closed_and_oriented(F, len(V)) and _euler(V, F) == 0:
+                defect = inst["defect"]
+                break
+    if defect is None:
+        V, F = mesh([])
     if not _closed_and_oriented(F, len(V)):
         raise MeshError(f"<demo {cls}{pose} resolution {resolution}>", "marching cubes surface is not closed")
+    V = scale * (V @ Q.T)
+    e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    mean_edge = float(np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1).mean())
+    frac = (NOISE if variation else 0.0) if noise is None else float(noise)
+    sigma = frac * mean_edge
+    if sigma > 0:
+        r = inst["noise_rng"] if inst is not None else _rng(int(seed), cls, int(pose), 4)
+        V = V + r.normal(0.0, sigma, V.shape)
+    if details:
+        return V, F, dict(scale=scale, steps=np.asarray(steps), defect=defect, noise_sigma=sigma,
+                          mean_edge=mean_edge)
     return V, F
 
 
-def _mesh(sk: _Skeleton, A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Marching cubes of the smooth union of the bones on a grid of step h around their bounding box."""
-    r = np.array([max(x.r0, x.r1) for x in sk.bones])[:, None]
-    pad = 1.5 * BLEND + 2 * h
+def _mesh(caps, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes of the smooth union of round cones ``caps`` (a, b, r0, r1) on a grid of steps (hx, hy, hz)."""
+    steps = np.asarray(steps, dtype=float)
+    A = np.array([c[0] for c in caps])
+    B = np.array([c[1] for c in caps])
+    r = np.array([max(c[2], c[3]) for c in caps])[:, None]
+    pad = 1.5 * BLEND + 2 * steps.max()
     lo = np.minimum(A - r, B - r).min(axis=0) - pad
-    n = np.ceil((np.maximum(A + r, B + r).max(axis=0) + pad - lo) / h).astype(int) + 1
-    axes = [lo[d] + h * np.arange(n[d]) for d in range(3)]
+    n = np.ceil((np.maximum(A + r, B + r).max(axis=0) + pad - lo) / steps).astype(int) + 1
+    axes = [lo[d] + steps[d] * np.arange(n[d]) for d in range(3)]
 
     # Each bone is evaluated only on its own box grown by pad: beyond it the bone is further than pad,
     # which leaves every value that marching cubes interpolates (within a cell of the surface) unchanged.
     S = np.full((n[2], n[1], n[0]), 10.0 * pad)  # (z, y, x): raveled, x runs fastest as igl expects
-    for a, b, bone in zip(A, B, sk.bones):
-        rb = max(bone.r0, bone.r1) + pad
+    for a, b, r0, r1 in caps:
+        rb = max(r0, r1) + pad
         i0 = [int(np.searchsorted(ax, min(a[d], b[d]) - rb)) for d, ax in enumerate(axes)]
         i1 = [int(np.searchsorted(ax, max(a[d], b[d]) + rb, side="right")) for d, ax in enumerate(axes)]
         block = (slice(i0[2], i1[2]), slice(i0[1], i1[1]), slice(i0[0], i1[0]))
         Z, Y, X = np.meshgrid(axes[2][block[0]], axes[1][block[1]], axes[0][block[2]], indexing="ij")
-        d = _round_cone_sdf(np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1), a, b, bone.r0, bone.r1)
+        d = _round_cone_sdf(np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1), a, b, r0, r1)
         S[block] = _smooth_min(S[block], d.reshape(X.shape), BLEND)
     # keep every value off the isovalue so no marching-cubes vertex sits on a grid point (duplicates, slivers)
-    eps = 0.02 * h
+    eps = 0.02 * steps.min()
     S = np.where(np.abs(S) < eps, np.where(S < 0, -eps, eps), S).ravel()
     Z, Y, X = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
     GV = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
 
     V, F, _ = igl.marching_cubes(S, GV, int(n[0]), int(n[1]), int(n[2]), 0.0)
-    return _clean(np.asarray(V, dtype=float), np.asarray(F, dtype=np.int64), 1e-9 * h)
+    return _clean(np.asarray(V, dtype=float), np.asarray(F, dtype=np.int64), 1e-9 * steps.min())
 
 
 def _clean(V: np.ndarray, F: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
@@ -438,17 +599,18 @@ def generate_dataset(
     paths, rows = [], []
     for c in classes:
         for p in range(poses):
-            V, F = generate_shape(c, p, resolution, seed)
+            V, F, info = generate_shape(c, p, resolution, seed, details=True)
             path = out / f"{c}{p}.{fmt}"
             write_text(path, _mesh_text(V, F, fmt))
             paths.append(path)
-            rows.append(f"{path.name} {len(V)} {len(F)}")
+            rows.append(f"{path.name} {len(V)} {len(F)} {info['scale']:.3f} {info['defect'] or '-'}")
 
     write_cla(out / "demo.cla", {f"{c}{p}": c for c in classes for p in range(poses)})
     readme = [
         "owks demo dataset, written by owks_cli.demo.generator.generate_dataset",
         "Articulated shapes: smooth unions of round cones posed by forward kinematics, meshed by marching cubes;",
-        "poses of a class are near-isometric and meshed independently. Pose 0 is the rest pose.",
+        "each shape is an individual of its class (size, proportions), meshed on its own anisotropic grid, with",
+        "vertex noise and sometimes a topological defect (module docstring). Pose 0 is the rest pose.",
         f"classes: {' '.join(classes)}",
         f"poses per class: {poses}",
         f"resolution: {resolution}",
@@ -456,7 +618,9 @@ def generate_dataset(
         f"format: {fmt}",
         f"blend: {BLEND}",
         "labels: demo.cla (PSB 1)",
-        "file vertices faces:",
+        f"size factor: log-uniform in [1/{1 + SCALE_RANGE:g}, {1 + SCALE_RANGE:g}]; bone proportions sd {PROPORTION_SD}",
+        f"grid anisotropy: {ANISOTROPY}; defect rate: {DEFECT_RATE}; vertex noise: {NOISE} mean edge lengths",
+        "file vertices faces size-factor defect:",
     ]
     write_text(out / "README.txt", "\n".join(readme + rows) + "\n")
     return paths

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from owks_cli.core.retrieval.distances import pairwise_distances, scatter
+from owks_cli.core.retrieval.distances import pairwise_distances, ranked_list, scatter
 from owks_cli.core.retrieval.embedding import classical_mds
 from owks_cli.core.retrieval.metrics import E_DEPTH, pr_curve, retrieval_metrics
 from owks_cli.errors import ArtefactError
@@ -187,18 +187,21 @@ def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
         curves[name] = pr_curve(Dt, labels[scored])
     for name, rows in (("metrics.json", on_test), ("metrics_all.json", on_all)):
         write_text(store.evaluation(name), json.dumps({n: {k: rows[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
-    figures.pr_curves(curves, store.evaluation("pr_curves.png"), title=f"{len(scored)} shapes scored")
+    figures.pr_curves(_labelled(curves, aliases), store.evaluation("pr_curves.png"),
+                      title=f"precision-recall on {scope}")
 
     # Fig. 8: shapes embedded by their dissimilarities, standard WKS against the OWKS protocols.
-    panels = {n: classical_mds(D[n]) for n in names if n in ("wks", "owks") or n.startswith("owks-")}
-    figures.embedding_plot(panels, labels, store.evaluation("mds_shapes.png"), "classical MDS of shape dissimilarities")
+    panels = {n: classical_mds(D[n]) for n in names}
+    figures.embedding_plot(_labelled(panels, aliases), labels, store.evaluation("mds_shapes.png"),
+                           f"classical MDS of the shape dissimilarities, all {len(ids)} shapes")
+    ranked = _ranked_pictures(store, D, ids, labels, scored, protocols, on_test, figures)
 
     # Table 4: extra- and intra-class scatter of every class.
     scatter_rows = ["| class | descriptor | extra-class | intra-class | ratio |", "|---|---|---|---|---|"]
     for c in sorted(set(labels.tolist())):
         if (labels == c).sum() < 2:
             continue
-        for n in panels:
+        for n in (n for n in names if n == "wks" or n.startswith("owks")):
             extra, intra = scatter(D[n], labels, c)
             scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
 
@@ -239,6 +242,8 @@ def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
         "## The paper's figures (SHREC'15, 1200 shapes; the paper's numbers, not ours)", "",
         _table({k: dict(zip(METRICS, v)) for k, v in PAPER.items()}, "method (paper)"), "",
         "![precision-recall](pr_curves.png)", "",
+        "## Ranked lists (like the paper's Tables 5 and 6)", "",
+        *[f"![{name}]({png.name})" for name, png in ranked], "",
         "## Embeddings", "", "![MDS of shapes](mds_shapes.png)", "",
         *([f"![keypoints by multi-scale WKS]({kp_png.name})", "", "![OWKS and keypoints](keypoints.png)", ""]
           if kp_png else []),
@@ -295,6 +300,42 @@ def _fusion_md(info: dict, store: Store, figures) -> list[str]:
             "\n".join(rows), "", f"![fusion MPSO]({png.name})", ""]
 
 
+#: Queries shown in the ranked-list pictures, and results per query (the paper's Tables 5 and 6 show 6).
+RANKED_QUERIES, RANKED_TOP = 4, 6
+
+
+def _ranked_pictures(store: Store, D: dict, ids: list[str], labels: np.ndarray, scored: np.ndarray,
+                     protocols: dict[str, str], on: dict[str, dict], figures) -> list[tuple[str, Path]]:
+    """Top results of a few queries (the first scored shape of evenly spaced classes) among the scored shapes,
+    for the paper's OWKS and for the best leakage-free entry."""
+    fair = [n for n in sorted(on, key=lambda n: -on[n]["FT"]) if protocols[n] in (FREE, TUNED)
+            or protocols[n].startswith(FREE)]
+    shown = [n for n in dict.fromkeys(["owks", *fair[:1]]) if n in D]
+    classes = sorted(set(labels[scored].tolist()))
+    picks = [classes[int(j)] for j in np.unique(np.linspace(0, len(classes) - 1, RANKED_QUERIES).round())]
+    queries = [int(scored[np.flatnonzero(labels[scored] == c)[0]]) for c in picks]
+    meshes: dict[int, tuple] = {}
+
+    def mesh(i: int) -> tuple:
+        if i not in meshes:
+            lap = read_artefact(store.mesh(ids[i], "laplacian"), "laplacian")
+            meshes[i] = (lap["V"], lap["F"])
+        return meshes[i]
+
+    out = []
+    for name in shown:
+        rows = []
+        for q in queries:
+            idx, dist = ranked_list(D[name][np.ix_(scored, scored)], int(np.flatnonzero(scored == q)[0]), RANKED_TOP)
+            rows.append({"query": (*mesh(q), labels[q], ids[q]),
+                         "results": [(*mesh(int(scored[j])), labels[scored[j]], ids[scored[j]], float(d))
+                                     for j, d in zip(idx, dist)]})
+        png = figures.ranked_lists_picture(rows, store.evaluation(f"ranked_{name}.png"),
+                                           f"{name}: top {RANKED_TOP} among the scored shapes")
+        out.append((name, png))
+    return out
+
+
 def _keypoint_figures(store: Store, ids: list[str], labels: np.ndarray) -> Path | None:
     """Fig. 7c/d: MDS of the keypoints of one class's shapes by their multi-scale WKS; Fig. 7 top."""
     from owks_cli.io import figures
@@ -315,7 +356,7 @@ def _keypoint_figures(store: Store, ids: list[str], labels: np.ndarray) -> Path 
     X = np.concatenate(vectors)
     Y = classical_mds(pairwise_distances(X, "l1"))
     path = figures.embedding_plot({f"{cls}: keypoints by multi-scale WKS": Y}, owner,
-                                  store.evaluation("mds_keypoints.png"))
+                                  store.evaluation("mds_keypoints.png"), legend_title="shape")
     lap = read_artefact(store.mesh(members[0], "laplacian"), "laplacian")
     art = read_artefact(store.mesh(members[0], "describe"), "describe")
     figures.keypoint_picture(lap["V"], lap["F"], art["owks"], np.asarray(art["keypoints"], int),

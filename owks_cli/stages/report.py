@@ -48,7 +48,8 @@ def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
         except ArtefactError as exc:
             skipped.append(f"- {target}: {exc}")
             continue
-        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], target, inside(out, f"mpso_{target}.png"))
+        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], target, inside(out, f"mpso_{target}.png"),
+                                  bounds=tuple(s["bounds"]))
         rows.append(f"| [{target}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
                     f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
                     f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
