@@ -97,3 +97,15 @@ def test_group_members_are_shape_checked(tmp_path):
         read_artefact(write_artefact(tmp_path / "e.h5", "retrieve", "k", bad), "retrieve")
     with pytest.raises(ArtefactError, match="dataset test holds indices outside 0..2"):
         read_artefact(write_artefact(tmp_path / "f.h5", "retrieve", "k", dict(good, test=np.array([3]))), "retrieve")
+
+
+def test_an_artefact_of_an_older_schema_is_rebuilt_with_a_note(tmp_path):
+    from owks_cli.stages.common import ensure
+
+    path = tmp_path / "describe.h5"
+    with h5py.File(path, "w") as h5:  # what owks 0.2.0 wrote: describe schema 1, no evals or area
+        h5.attrs["stage"], h5.attrs["schema_version"], h5.attrs["key"] = "describe", 1, "k"
+    outcomes = []
+    built = ensure(path, "describe", "k", lambda: ({"x": np.zeros(2)}, {}), {}, outcomes, "m", "m.off")
+    assert outcomes[0].status == "built" and "x" in built
+    assert outcomes[0].notes == ["rebuilt: written by an older owks (describe schema 1, now 2)"]

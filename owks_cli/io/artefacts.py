@@ -259,6 +259,16 @@ def artefact_key(path: str | os.PathLike, stage: str) -> str | None:
         return None
 
 
+def older_schema(path: str | os.PathLike, stage: str) -> int | None:
+    """The schema version of a readable ``stage`` artefact written with an older layout, else None."""
+    try:
+        with h5py.File(path, "r") as h5:
+            version = int(h5.attrs.get("schema_version", -1))
+            return version if h5.attrs.get("stage") == stage and 0 <= version < SCHEMA_VERSIONS[stage] else None
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 class Artefact(dict):
     """A loaded artefact: its datasets as a dict, plus ``attrs`` (key, params, info, versions)."""
 

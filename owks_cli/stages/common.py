@@ -12,7 +12,7 @@ from typing import Any, Callable
 import numpy as np
 
 from owks_cli.errors import ArtefactError, OwksError
-from owks_cli.io.artefacts import Artefact, artefact_key, read_artefact, write_artefact
+from owks_cli.io.artefacts import SCHEMA_VERSIONS, Artefact, artefact_key, older_schema, read_artefact, write_artefact
 from owks_cli.io.store import Store
 
 
@@ -48,6 +48,9 @@ def ensure(
     """
     found = artefact_key(path, stage)
     problem = "replaced an unreadable artefact" if found is None and path.exists() else ""
+    old = older_schema(path, stage) if problem else None
+    if old is not None:
+        problem = f"rebuilt: written by an older owks ({stage} schema {old}, now {SCHEMA_VERSIONS[stage]})"
     if found == key:
         try:
             found_data = read_artefact(path, stage, key=key)
