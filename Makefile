@@ -37,7 +37,7 @@ test-all: install
 	$(BIN)/python -m pytest -q -m "slow or not slow"
 
 demo: install
-	$(BIN)/owks demo-data demo-data --poses 6
+	$(BIN)/owks demo-data demo-data --poses 6 --resolution 48
 	$(BIN)/owks run configs/demo.yaml
 
 bench: install

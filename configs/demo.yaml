@@ -1,4 +1,7 @@
-# The default job: the project's own generated dataset (make demo generates it first).
+# The default job: the project's own generated dataset (make demo generates it first: 8 classes x 6 poses at
+# resolution 48, ~2100 vertices a mesh). Five MPSO runs instead of ten keep `make demo` within CI's 3 minutes.
 dataset: ../demo-data
 workdir: ../runs/demo
 jobs: 2
+mpso:
+  runs: 5

@@ -1,4 +1,5 @@
-"""Demo dataset generator: mesh invariants checked from first principles, files, labels, determinism."""
+"""Demo dataset generator: mesh invariants checked from first principles, files, labels, determinism, and the
+sizes of the individual variation and perturbations (measured on the meshes, not read from the generator)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,15 @@ from scipy.sparse.csgraph import connected_components
 
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.spectral.eigen import eigenpairs
-from owks_cli.demo.generator import CLASSES, _round_cone_sdf, generate_dataset, generate_shape
+from owks_cli.demo.generator import (
+    ANISOTROPY,
+    CLASSES,
+    NOISE,
+    SCALE_RANGE,
+    _round_cone_sdf,
+    generate_dataset,
+    generate_shape,
+)
 from owks_cli.errors import ParameterError
 
 RES = 32
@@ -19,8 +28,24 @@ POSES = (0, 1, 2)
 
 
 @pytest.fixture(scope="module")
+def varied():
+    """(cls, pose) -> (V, F, details): the individuals the demo dataset is made of."""
+    return {(c, p): generate_shape(c, p, RES, details=True) for c in CLASSES for p in POSES}
+
+
+@pytest.fixture(scope="module")
 def meshes():
-    return {(c, p): generate_shape(c, p, RES) for c in CLASSES for p in POSES}
+    """The canonical shapes: every class's own skeleton, size 1, cubic grid, no noise, no defect."""
+    return {(c, p): generate_shape(c, p, RES, variation=False) for c in CLASSES for p in POSES}
+
+
+def _edges(F):
+    return np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+
+
+def _mean_edge(V, F):
+    e = _edges(F)
+    return np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1).mean()
 
 
 def _area(V, F):
@@ -58,9 +83,7 @@ def test_class_names_are_letters_only():
     assert all(re.fullmatch("[a-z]+", c) for c in CLASSES)
 
 
-@pytest.mark.parametrize("key", [(c, p) for c in CLASSES for p in POSES], ids=lambda k: f"{k[0]}{k[1]}")
-def test_closed_oriented_genus0_single_component(meshes, key):
-    V, F = meshes[key]
+def _assert_closed_oriented_single_component(V, F, genus):
     n = len(V)
     assert 0.5 * RES**2 < n < 1.2 * RES**2
     assert np.all(F >= 0) and np.all(F < n) and np.unique(F).size == n
@@ -72,14 +95,104 @@ def test_closed_oriented_genus0_single_component(meshes, key):
     # edge-manifold: every undirected edge in exactly two faces
     _, counts = np.unique(np.sort(e, axis=1), axis=0, return_counts=True)
     assert np.all(counts == 2)
-    assert n - counts.size + len(F) == 2  # Euler characteristic of a sphere
+    assert n - counts.size + len(F) == 2 - 2 * genus  # Euler characteristic
     adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     assert connected_components(adj, directed=False)[0] == 1
-    # outward: positive signed volume, and the extreme vertex in +x has a +x area-weighted normal
+    # outward: positive signed volume, and the cap of faces within 3 mean edges of the +x extreme has a +x
+    # area-weighted normal (a cap, not the extreme vertex's fan: vertex noise may tilt a single fan)
     assert np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum() / 6 > 0
-    top = np.argmax(V[:, 0])
-    fan = F[np.any(F == top, axis=1)]
-    assert np.cross(V[fan[:, 1]] - V[fan[:, 0]], V[fan[:, 2]] - V[fan[:, 0]]).sum(axis=0)[0] > 0
+    cap = F[V[F].mean(axis=1)[:, 0] > V[:, 0].max() - 3 * _mean_edge(V, F)]
+    assert np.cross(V[cap[:, 1]] - V[cap[:, 0]], V[cap[:, 2]] - V[cap[:, 0]]).sum(axis=0)[0] > 0
+
+
+@pytest.mark.parametrize("key", [(c, p) for c in CLASSES for p in POSES], ids=lambda k: f"{k[0]}{k[1]}")
+def test_closed_oriented_genus0_single_component(meshes, key):
+    _assert_closed_oriented_single_component(*meshes[key], genus=0)
+
+
+@pytest.mark.parametrize("key", [(c, p) for c in CLASSES for p in POSES], ids=lambda k: f"{k[0]}{k[1]}")
+def test_individuals_are_closed_and_one_genus_up_per_defect(varied, key):
+    V, F, info = varied[key]
+    assert info["defect"] in (None, "handle", "contact")
+    _assert_closed_oriented_single_component(V, F, genus=int(info["defect"] is not None))
+
+
+def test_defects_occur_but_are_not_the_rule(varied):
+    kinds = [info["defect"] for _, _, info in varied.values()]
+    assert 0.15 * len(kinds) <= sum(k is not None for k in kinds) <= 0.7 * len(kinds)
+    assert "handle" in kinds and "contact" in kinds
+
+
+def test_individual_sizes_vary_as_documented(varied, meshes):
+    """A noise-free individual's area over its canonical shape's = size factor squared (up to its proportions);
+    the factors, measured as sqrt(area ratio), spread like log-uniform in [1 / (1 + SCALE_RANGE), 1 + SCALE_RANGE].
+    Vertex noise then inflates the area further (roughness), by 10 to 50 % at the documented levels."""
+    measured, drawn, inflation = [], [], []
+    for (c, p), (V, F, info) in varied.items():
+        W, G = generate_shape(c, p, RES, noise=0.0)
+        measured.append(0.5 * np.log(_area(W, G) / _area(*meshes[c, p])))
+        drawn.append(np.log(info["scale"]))
+        inflation.append(_area(V, F) / _area(W, G))
+    measured, drawn = np.array(measured), np.array(drawn)
+    bound = np.log1p(SCALE_RANGE)
+    assert np.all(np.abs(drawn) <= bound)
+    assert np.abs(measured - drawn).max() < 0.06  # proportions move the area by a few percent only
+    assert 0.5 * bound / np.sqrt(3) < measured.std() < 1.5 * bound / np.sqrt(3)  # sd of U(-b, b): b / sqrt(3)
+    assert 1.05 < min(inflation) and max(inflation) < 1.6
+    for c in CLASSES:  # a class is not one size: the area descriptor cannot be perfect by construction
+        a = [_area(*varied[c, p][:2]) for p in POSES]
+        assert max(a) / min(a) > 1.05, c
+
+
+def test_vertex_noise_amplitude_is_as_documented():
+    """Noise = the mesh minus its noise-free twin: zero-mean gaussian, sd a per-shape level in NOISE mean edges."""
+    levels = []
+    for cls, pose in [("biped", 1), ("hound", 2), ("star", 0), ("raptor", 3)]:
+        V, F, info = generate_shape(cls, pose, RES, details=True)
+        W, G = generate_shape(cls, pose, RES, noise=0.0)
+        assert np.array_equal(F, G)  # noise moves vertices only
+        d = (V - W).ravel()
+        h = _mean_edge(W, G)
+        level = d.std() / h
+        assert NOISE[0] * 0.9 < level < NOISE[1] * 1.1
+        assert abs(d.mean()) < 0.05 * level * h
+        assert np.isclose(info["mean_edge"], h) and abs(level - info["noise_sigma"] / h) < 0.05 * level
+        z = np.sort(d / d.std())  # gaussian: the quartiles of the standardised noise sit at -+0.674
+        assert abs(z[len(z) // 4] + 0.674) < 0.05 and abs(z[3 * len(z) // 4] - 0.674) < 0.05
+        levels.append(level)
+    assert max(levels) - min(levels) > 0.05  # a level per shape, not one for all
+    V, F = generate_shape("star", 0, RES, noise=0.2)
+    W, G = generate_shape("star", 0, RES, noise=0.0)
+    assert abs((V - W).std() / _mean_edge(W, G) - 0.2) < 0.02  # an explicit level is used as given
+
+
+def test_grid_is_anisotropic_and_its_steps_are_the_mesh_spacing():
+    """Marching-cubes vertices lie on grid edges: in the grid's frame about 2/3 of the coordinates along an axis
+    sit on that axis's grid planes, which are ``scale * step`` apart."""
+    ratios = []
+    for cls, pose in [("biped", 1), ("quadruped", 2), ("hand", 3), ("snake", 4)]:
+        V, F, info = generate_shape(cls, pose, RES, noise=0.0, details=True)
+        G = (V @ info["rotation"]) / info["scale"]  # grid frame, model size
+        steps = info["steps"]
+        for d in range(3):
+            x = G[:, d]
+            vals, counts = np.unique(np.round(x, 9), return_counts=True)
+            x0 = vals[np.argmax(counts)]  # the most crowded value is a grid plane
+            k = (x - x0) / steps[d]
+            on = np.abs(k - np.round(k)) < 1e-6
+            assert 0.5 < on.mean() < 0.8, (cls, d)
+            kk = np.unique(np.round(k[on]).astype(int))
+            assert np.min(np.diff(kk)) == 1  # consecutive planes: the step is not a multiple of the spacing
+        ratios.append(steps.max() / steps.min())
+    assert max(ratios) > 1.1 and max(ratios) <= (1 + ANISOTROPY) ** 2 * (1 + 1e-9)
+
+
+def test_close_classes_are_close(meshes):
+    """The twin classes differ in a part only: a tail, limb and neck proportions (area within 25 %, while
+    individuals of a class vary by up to (1 + SCALE_RANGE)**2 in area)."""
+    for a, b in [("biped", "raptor"), ("quadruped", "hound"), ("quadruped", "centaur")]:
+        ra = _area(*meshes[a, 0]) / _area(*meshes[b, 0])
+        assert 0.8 < ra < 1.25 and max(ra, 1 / ra) < (1 + SCALE_RANGE) ** 2
 
 
 @pytest.mark.parametrize("cls", CLASSES)
@@ -97,7 +210,8 @@ def test_poses_move_and_remesh_but_keep_area(meshes, cls):
 
 
 def test_spectra_tell_classes_apart(meshes):
-    """Intrinsic fingerprint: the nearest shape by log Laplacian spectrum is always of the same class."""
+    """Intrinsic fingerprint: the nearest canonical shape by log Laplacian spectrum is always of the same class
+    (the individuals, with their variation and defects, are meant to be harder)."""
     keys = list(meshes)
     X = []
     for k in keys:
@@ -116,9 +230,12 @@ def test_deterministic_and_seeded():
     assert np.array_equal(V1, V2) and np.array_equal(F1, F2)
     V3, _ = generate_shape("star", 2, 24, seed=4)
     assert V3.shape != V1.shape or np.abs(V3 - V1).max() > 0.05
-    R0, _ = generate_shape("star", 0, 24, seed=0)
-    R1, _ = generate_shape("star", 0, 24, seed=9)
-    assert np.array_equal(R0, R1)  # the rest pose ignores the seed
+    R0, _ = generate_shape("star", 0, 24, seed=0, variation=False)
+    R1, _ = generate_shape("star", 0, 24, seed=9, variation=False)
+    assert np.array_equal(R0, R1)  # the canonical rest pose ignores the seed
+    I0, _ = generate_shape("star", 0, 24, seed=0)
+    I1, _ = generate_shape("star", 0, 24, seed=9)
+    assert I0.shape != I1.shape or np.abs(I0 - I1).max() > 0.01  # individuals in the rest pose differ
 
 
 def test_round_cone_distance_matches_brute_force():
@@ -151,6 +268,10 @@ def test_dataset_files_labels_and_bytes(tmp_path):
     assert np.array_equal(F, G)
     assert np.allclose(V, W, rtol=1e-8, atol=1e-12)
 
+    row = next(line.split() for line in (tmp_path / "a" / "README.txt").read_text().splitlines()
+               if line.startswith("hand1.off "))
+    info = generate_shape("hand", 1, 20, seed=1, details=True)[2]
+    assert row[1:] == [str(len(V)), str(len(F)), f"{info['scale']:.3f}", info["defect"] or "-"]
     labels, n_classes, n_models = _parse_cla((tmp_path / "a" / "demo.cla").read_text())
     assert (n_classes, n_models) == (2, 4)
     assert labels == {p.stem: re.match("[a-z]+", p.stem).group() for p in paths}

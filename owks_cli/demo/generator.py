@@ -1,9 +1,32 @@
 """Articulated demo shapes: smooth unions of round cones posed by forward kinematics, meshed by marching cubes.
 
-Each class is a fixed tree of bones (lengths and radii never change), so the poses of a class are
-near-isometric. Every pose is meshed on its own grid, aligned to its own bounding box, so two poses of
-a class differ in connectivity as well as in vertex positions. Meshes are closed, oriented with outward
-normals (positive signed volume) and have one component; all units are model units (height ~2).
+Classes come in close pairs so that retrieval has to discriminate: ``biped`` and ``raptor`` (the same body
+with and without a tail), ``quadruped`` and ``hound`` (a hound has shorter, thicker legs, a short neck and a
+long thin tail), ``centaur`` (a quadruped's body with a biped's torso), and ``star``, ``snake``, ``hand``.
+Every pose is meshed on its own grid, so two poses of a class differ in connectivity as well as in vertex
+positions. Meshes are closed, oriented with outward normals (positive signed volume) and have one component;
+all units are model units (height ~2).
+
+Each shape is an individual (``generate_shape(..., variation=True)``, the default; every draw seeded by
+(seed, class, pose)). Sizes below were measured on the ``make demo`` set (8 classes x 6 poses, resolution 48):
+
+* size: an overall factor log-uniform in [1/1.2, 1.2] (SCALE_RANGE), so the area of a class's shapes
+  spreads by a factor 1.3 to 1.8 (max / min over its 6 shapes); twin classes differ in area by < 25 %;
+* proportions: every bone's length and radii times exp(N(0, 0.03)) (PROPORTION_SD, clipped at 2 sd),
+  which moves the noise-free area by -3 % to +7 % (sd 2 %) beyond the size factor;
+* anisotropic remeshing: grid step per axis times a log-uniform factor in [1/1.35, 1.35] (ANISOTROPY,
+  geometric mean kept 1, so the vertex count does not drift), the grid in a random orientation: the
+  largest over the smallest step is 1.07 to 1.76 (median 1.36);
+* topological noise: half the shapes (DEFECT_RATE) are drawn with one defect, kept only when the mesh comes
+  out exactly one genus up: a tiny handle (an arch of bars one grid step thick standing on the thickest
+  bone) or a merged contact (a bridge >= 0.04 thick across a 0.05 to 0.6 gap between a limb tip and a
+  part 3+ bones away); 19 of the 48 shapes carry one (10 handles, 9 contacts);
+* vertex noise: gaussian per coordinate, sd a per-shape level uniform in 0.2 to 0.3 mean edge lengths of
+  the noise-free mesh (NOISE; measured 0.198 to 0.300), which roughens the surface and inflates its area by
+  19 to 43 % (mean 30 %).
+
+``variation=False`` gives the canonical shape: the class's own skeleton at size 1 on an axis-aligned cubic
+grid, noise-free and of genus 0 (poses near-isometric, as before the individuals were introduced).
 """
 
 from __future__ import annotations
@@ -34,15 +57,15 @@ FORMATS = ("off", "obj")
 _SAMPLES = 17  # points per bone in the self-contact test
 # Individual variation and perturbations (generate_shape's ``variation``); the module docstring has their sizes.
 SCALE_RANGE = 0.2  # overall size factor log-uniform in [1 / 1.2, 1.2]
-PROPORTION_SD = 0.06  # every bone's length and radii times exp(N(0, sd)), clipped at 2 sd
-ANISOTROPY = 0.25  # grid step per axis times log-uniform [1 / 1.25, 1.25], geometric mean 1, random orientation
+PROPORTION_SD = 0.03  # every bone's length and radii times exp(N(0, sd)), clipped at 2 sd
+ANISOTROPY = 0.35  # grid step per axis times log-uniform [1 / 1.35, 1.35], geometric mean 1, random orientation
 DEFECT_RATE = 0.5  # share of individuals drawn with one topological defect (a handle or a contact)
 HANDLE_SIZE = 1.0  # handle bar radius in grid steps (span and height 4 times that)
 CONTACT_REACH = 0.6  # a contact bridges the narrowest gap only when it is narrower than this (model units)
 CONTACT_MIN = 0.05  # ... and wider than this (narrower gaps sit in the smooth union's fillets)
-CONTACT_RADIUS = 0.04  # bridge radius (at least 1.2 grid steps)
+CONTACT_RADIUS = 0.04  # bridge radius (model units; at least 1.2 grid steps)
 _DEFECT_TRIES = 4
-NOISE = 0.15  # gaussian vertex noise per coordinate, in mean edge lengths
+NOISE = (0.2, 0.3)  # gaussian vertex noise per coordinate, in mean edge lengths: uniform in this range per shape
 _MAX_TRIES = 64
 
 
@@ -390,7 +413,7 @@ def _contacts(sk, A, B, rng, h, tries):
     return out[:tries]
 
 
-def _instance(cls: str, pose: int, resolution: int, seed: int) -> dict:
+def _instance(cls: str, pose: int, seed: int) -> dict:
     """The seeded draws of one individual: size, proportions, grid, defect and noise (not the joint angles)."""
     r = _rng(seed, cls, pose, 1)
     scale = float(np.exp(r.uniform(-np.log1p(SCALE_RANGE), np.log1p(SCALE_RANGE))))
@@ -403,8 +426,9 @@ def _instance(cls: str, pose: int, resolution: int, seed: int) -> dict:
     defect = None
     if d.random() < DEFECT_RATE:
         defect = ("handle", "contact")[int(d.integers(2))]
+    nr = _rng(seed, cls, pose, 4)
     return dict(scale=scale, skeleton=sk, steps=steps, rotation=rotation, defect=defect, defect_rng=d,
-                noise_rng=_rng(seed, cls, pose, 4))
+                noise=float(nr.uniform(*NOISE)), noise_rng=nr)
 
 
 def generate_shape(
@@ -440,9 +464,10 @@ def generate_shape(
         Individual variation and perturbations (True) or the canonical shape (False).
     noise : float, optional
         Standard deviation of the vertex noise per coordinate, in mean edge lengths of the noise-free mesh;
-        default :data:`NOISE` with ``variation``, 0 without.
+        default: with ``variation`` a level drawn per shape uniformly in :data:`NOISE`, without it 0.
     details : bool
-        Also return a dict: ``scale``, ``steps`` (grid steps per axis), ``defect`` (None, "handle" or
+        Also return a dict: ``scale``, ``steps`` (grid steps per axis, before ``scale``), ``rotation`` (Q: the
+        grid's axes are the columns of Q), ``defect`` (None, "handle" or
         "contact"; the one kept, see below), ``noise_sigma`` (model units), ``mean_edge`` (noise-free mesh).
         A defect whose mesh does not come out exactly one genus up is dropped (the mesh is remeshed without).
 
@@ -464,7 +489,7 @@ def generate_shape(
         raise ParameterError(f"noise: expected a number >= 0, got {noise!r}")
     h = VERTEX_SPACING * np.sqrt(_rest_area(cls)) / resolution
     if variation:
-        inst = _instance(cls, int(pose), resolution, int(seed))
+        inst = _instance(cls, int(pose), int(seed))
         sk, steps, Q, scale = inst["skeleton"], h * inst["steps"], inst["rotation"], inst["scale"]
     else:
         inst, sk, steps, Q, scale = None, _BUILDERS[cls](), np.full(3, h), np.eye(3), 1.0
@@ -490,13 +515,13 @@ def generate_shape(
     V = scale * (V @ Q.T)
     e = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
     mean_edge = float(np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1).mean())
-    frac = (NOISE if variation else 0.0) if noise is None else float(noise)
+    frac = (inst["noise"] if variation else 0.0) if noise is None else float(noise)
     sigma = frac * mean_edge
     if sigma > 0:
         r = inst["noise_rng"] if inst is not None else _rng(int(seed), cls, int(pose), 4)
         V = V + r.normal(0.0, sigma, V.shape)
     if details:
-        return V, F, dict(scale=scale, steps=np.asarray(steps), defect=defect, noise_sigma=sigma,
+        return V, F, dict(scale=scale, steps=np.asarray(steps), rotation=Q, defect=defect, noise_sigma=sigma,
                           mean_edge=mean_edge)
     return V, F
 
@@ -618,8 +643,9 @@ def generate_dataset(
         f"format: {fmt}",
         f"blend: {BLEND}",
         "labels: demo.cla (PSB 1)",
-        f"size factor: log-uniform in [1/{1 + SCALE_RANGE:g}, {1 + SCALE_RANGE:g}]; bone proportions sd {PROPORTION_SD}",
-        f"grid anisotropy: {ANISOTROPY}; defect rate: {DEFECT_RATE}; vertex noise: {NOISE} mean edge lengths",
+        f"size factor: log-uniform in [1/{1 + SCALE_RANGE:g}, {1 + SCALE_RANGE:g}]; proportions sd {PROPORTION_SD}",
+        f"grid anisotropy: {ANISOTROPY}; defect rate: {DEFECT_RATE}",
+        f"vertex noise: {NOISE[0]}-{NOISE[1]} mean edge lengths",
         "file vertices faces size-factor defect:",
     ]
     write_text(out / "README.txt", "\n".join(readme + rows) + "\n")
