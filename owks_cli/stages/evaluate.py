@@ -236,7 +236,10 @@ def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
         f"pooled from the {info.get('ranges_from', 'training split')} for every descriptor; 'training-free' "
         "entries learn nothing else.", "",
         *_fusion_md(info, store, figures),
-        "## Retrieval (all shapes)", "", _table(_labelled(on_all, aliases), "descriptor", extra, heads), "",
+        "## Retrieval (all shapes)", "",
+        "Every shape is a query here, the training shapes too: entries tuned on the training split have seen "
+        "their labels, so compare the scored-shapes table for them.", "",
+        _table(_labelled(on_all, aliases), "descriptor", extra, heads), "",
         _standing(on_all, protocols, f"all {len(ids)} shapes"), "",
         *ref_md,
         "## The paper's figures (SHREC'15, 1200 shapes; the paper's numbers, not ours)", "",
