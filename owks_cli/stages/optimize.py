@@ -45,11 +45,14 @@ def _one_run(fitness, params: MPSOParams, seed: int) -> tuple[int, object]:
 
 
 def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[Spectrum]:
-    eigs = [load_eigen(workdir, ds.ids[i]) for i in idx]
     # float32: the fitness streams phi^2 once per shape and swarm step; its rounding (1e-7) is far below the
-    # histogram bin widths, and the result stays bit-reproducible.
-    return ([Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg.wks.n_energies, np.float32)
-             for e in eigs])
+    # histogram bin widths, and the result stays bit-reproducible. One float64 artefact at a time is held: the
+    # 300 training shapes of SHREC'11 would otherwise need 6.6 GB of them at once beside their 3.4 GB bases.
+    out = []
+    for i in idx:
+        e = load_eigen(workdir, ds.ids[i])
+        out.append(Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg.wks.n_energies, np.float32))
+    return out
 
 
 def target_members(ds: Dataset, target: str, subset: str) -> list[int]:
