@@ -39,7 +39,8 @@ _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
 LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
     "laplacian": ({"V": ("n", 3), "F": ("m", 3), "stiffness": ("n", "n"), "mass": ("n",)}, {"F": "n"}),
     "eigen": ({"evals": ("k",), "evecs": ("n", "k")}, {}),
-    "describe": ({"evals": ("k",), "area": (), "owks": ("n",), "keypoints": ("p",), "wks7": ("n",), "wks_multiscale": ("n", "M"),
+    "describe": ({"evals": ("k",), "area": (), "owks": ("n",), "keypoints": ("p",), "wks7": ("n",),
+                  "wks_multiscale": ("n", "M"),
                   "hks": ("n", "T"), "sihks": ("n", "F"), "gps_distances": ("g",), "mass": ("n",)},
                  {"keypoints": "n"}),
     "optimize": ({"gbest": ("r", "t"), "best_fitness": ("r", "t"), "positions": ("r", "t", "s"),

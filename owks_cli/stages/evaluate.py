@@ -230,7 +230,8 @@ def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
                   "Compare them with the all-shapes table above: they score every shape.", ""]
     report = [
         *summary,
-        f"Costs: s/mesh is the mean time per mesh of the eigenpairs ({info.get('seconds_per_mesh', {}).get('eigen', 0):.3g} s, "
+        "Costs: s/mesh is the mean time per mesh of the eigenpairs "
+        f"({info.get('seconds_per_mesh', {}).get('eigen', 0):.3g} s, "
         "shared by every spectral descriptor), the signatures, the histograms and the distances; tuning s is the "
         "time of the MPSO runs (or of learning a vocabulary) for the whole collection. Histogram bin ranges are "
         f"pooled from the {info.get('ranges_from', 'training split')} for every descriptor; 'training-free' "

@@ -149,9 +149,10 @@ def retrieval_key(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, flo
                   tuned_on: dict[str, str]) -> str:
     parents = [artefact_key(Store(workdir).mesh(mid, "describe"), "describe") or "missing" for mid in ds.ids]
     params = {"histogram": cfg.view("histogram"), "retrieval": cfg.view("retrieval"), "ids": ds.ids,
-              "labels": ds.labels, "alphas": alphas, "tuned_on": tuned_on, "describe_alpha": describe_alpha, "split": cfg.view("split"),
-              "gps_bins": cfg.baselines.gps_bins, "spectrum": cfg.view("spectrum"), "fusion": cfg.view("fusion"),
-              "mpso": cfg.view("mpso"), "bof_columns": cfg.bof.columns, "bof_metric": cfg.bof.metric}
+              "labels": ds.labels, "alphas": alphas, "tuned_on": tuned_on, "describe_alpha": describe_alpha,
+              "split": cfg.view("split"), "gps_bins": cfg.baselines.gps_bins, "spectrum": cfg.view("spectrum"),
+              "fusion": cfg.view("fusion"), "mpso": cfg.view("mpso"), "bof_columns": cfg.bof.columns,
+              "bof_metric": cfg.bof.metric}
     return make_key("retrieve", params, parents=parents + [vocabulary_key(ds, workdir, cfg)])
 
 
@@ -230,7 +231,8 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     except OwksError as exc:
         skipped["owks-fused"], fusion = str(exc), None
     datasets |= {f"D/{name}": d for name, d in D.items()}
-    info = {"descriptors": sorted(D), "alphas": alphas, "tuned_on": tuned_on, "label_rule": ds.rule, "protocols": sorted(protocols),
+    info = {"descriptors": sorted(D), "alphas": alphas, "tuned_on": tuned_on, "label_rule": ds.rule,
+            "protocols": sorted(protocols),
             "aliases": aliases, "describe_alpha": describe_alpha, "passes": 1 if kept is not None else 2,
             "metrics": {name: metric_of(name, cfg) for name in rows}, "shapedna_n": n_dna, "skipped": skipped,
             "fusion": fusion, "ranges_from": "training split" if len(ds.train) else "all shapes",

@@ -48,8 +48,9 @@ def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[s
     if artefact_key(path, "vocabulary") == key:
         try:
             art = read_artefact(path, "vocabulary", key=key)
-            return {name: Vocabulary(art[name]["words"], art[name]["mean"], art[name]["scale"],
-                                     float(art[name]["sigma"])) for name in BOF_SIGNATURES}, art.attrs["info"].get("seconds", 0.0)
+            words = {name: Vocabulary(art[name]["words"], art[name]["mean"], art[name]["scale"],
+                                      float(art[name]["sigma"])) for name in BOF_SIGNATURES}
+            return words, art.attrs["info"].get("seconds", 0.0)
         except ArtefactError:
             pass  # a corrupt vocabulary is learnt again below
     t0 = time.perf_counter()
