@@ -1,5 +1,6 @@
 """The laplacian and eigen commands, run in-process through main() (exit codes, stderr), and the artefacts."""
 
+import json
 
 import h5py
 import numpy as np
@@ -30,6 +31,14 @@ def test_eigen_builds_parents_reports_bad_mesh_and_resumes(dataset, tmp_path):
         with h5py.File(w / "meshes" / mid / "eigen.h5") as h5:
             assert h5["evals"].shape == (20,) and h5["evecs"].shape[1] == 20
             assert h5.attrs["stage"] == "eigen" and len(h5.attrs["key"]) == 64
+            phi = h5["evecs"][()]
+            info = json.loads(h5.attrs["info"])
+        assert phi.dtype == np.float32 and info["stored"] == "float32"  # half the disk of float64
+        with h5py.File(w / "meshes" / mid / "laplacian.h5") as h5:
+            m = h5["mass"][()]
+        # M-orthonormal to float32 rounding, checked here in float64 from the stored values.
+        gram = (phi.astype(float).T * m) @ phi.astype(float)
+        assert np.abs(gram - np.eye(20)).max() < 1e-6 and info["float32_orthogonality"] < 1e-6
         with h5py.File(w / "meshes" / mid / "laplacian.h5") as h5:
             m = h5["mass"][()]
             assert m.sum() == pytest.approx(1.0) and h5["V"].shape[1] == 3 and "stiffness" in h5

@@ -222,7 +222,8 @@ def test_describe_command_exports_keypoints(tiny, tmp_path):
             assert "hist" not in h5  # histograms depend on the collection: retrieve builds them
             kp = h5["keypoints"][()]
         assert info["alpha"] == pytest.approx(alpha) and info["sigma"] == pytest.approx(alpha * info["delta"])
-        assert (mass * owks_vals).sum() == pytest.approx(1.0, rel=1e-9)  # area-weighted mean of WKS is 1
+        # area-weighted mean of WKS is 1, to the float32 rounding of the stored eigenvectors (M-norms 1 +- ~1e-7)
+        assert (mass * owks_vals).sum() == pytest.approx(1.0, rel=1e-6)
         ply = (tmp_path / "keypoints" / f"{mid}.ply").read_text().splitlines()
         assert sum(line.endswith(" 220 20 20") for line in ply) == len(kp) > 0
         assert (tmp_path / "keypoints" / f"{mid}.png").stat().st_size > 1000

@@ -29,7 +29,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 1, "describe": 2, "optimize": 2, "retrieve": 2, "vocabulary": 1,
+SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 2, "describe": 2, "optimize": 2, "retrieve": 2, "vocabulary": 1,
                    "fusion": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
@@ -68,7 +68,8 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
     },
     "eigen": {
         "evals": "(k,) eigenvalues of L phi = lambda M phi, ascending, lambda_0 ~ 0 (unit-area mesh)",
-        "evecs": "(n, k) eigenvectors, M-orthonormal, largest-magnitude entry of each column positive",
+        "evecs": "(n, k) eigenvectors, float32 (rounded from float64 pairs whose residuals info records), "
+                 "M-orthonormal, largest-magnitude entry of each column positive",
     },
     "describe": {
         "evals": "(k,) eigenvalues, as in eigen.h5 (ShapeDNA reads them from here)",
@@ -208,7 +209,7 @@ def write_artefact(
         for k, v in (subject or {}).items():
             h5.attrs[k] = str(v)
         for name, value in datasets.items():
-            _put(h5, name, value)
+            _put(h5, name, value, compress=name in COMPRESSED.get(stage, ()))
         h5.visititems(lambda name, node: _describe(stage, name, node))
         h5.flush()
         os.fsync(h5.id.get_vfd_handle())
@@ -225,13 +226,19 @@ def _hdf5_io_errors():
         raise OSError(found.group(1) if found else str(exc)) from exc
 
 
+#: Datasets written gzip-compressed (with HDF5's byte shuffle): smooth float32 signatures, which shrink to
+#: 0.6-0.7 of their size (SHREC'11: multi-scale WKS 3.6 -> 2.4 MB, HKS 3.6 -> 2.1 MB a mesh) for ~0.05 s a write.
+#: Eigenvectors are not: they shrink by 14 % for 0.2 s a write (more than their solve's share of the time).
+COMPRESSED = {"describe": {"wks_multiscale", "hks", "sihks", "gps_distances"}}
+
+
 def _describe(stage: str, name: str, node) -> None:
     text = description(stage, name)
     if text:
         node.attrs["description"] = text
 
 
-def _put(h5: h5py.File, name: str, value: Any) -> None:
+def _put(h5: h5py.File, name: str, value: Any, compress: bool = False) -> None:
     if sp.issparse(value):
         m = sp.csc_matrix(value)
         g = h5.create_group(name)
@@ -245,6 +252,8 @@ def _put(h5: h5py.File, name: str, value: Any) -> None:
         arr = np.asarray(value)
         if arr.dtype.kind == "U":
             h5.create_dataset(name, data=arr.astype(object), dtype=h5py.string_dtype())
+        elif compress and arr.size:
+            h5.create_dataset(name, data=arr, compression="gzip", compression_opts=4, shuffle=True)
         else:
             h5.create_dataset(name, data=arr)
 

@@ -6,6 +6,8 @@ import hashlib
 import time
 from pathlib import Path
 
+import numpy as np
+
 from owks_cli.config import Config
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.mesh.validate import clean_mesh
@@ -86,7 +88,14 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
             info["warnings"].append(f"k clamped to {res.evals.size} (mesh has {n} vertices)")
         if res.solver.startswith("reference ("):
             info["warnings"].append(f"eigen solver: {res.solver}")
-        return {"evals": res.evals, "evecs": res.evecs}, info
+        # Stored in float32 (half the disk): the residuals above are of the float64 pairs; the rounding (relative
+        # 6e-8 per entry) is far below every descriptor's resolution, and the swarm already works in float32.
+        # The build returns what a reuse reads back, so a fresh and a resumed run describe the same numbers.
+        evecs = res.evecs.astype(np.float32)
+        stored = evecs.astype(np.float64)  # the stored values' own M-orthonormality, measured in float64
+        info["stored"] = "float32"
+        info["float32_orthogonality"] = float(np.abs((stored.T * lap["mass"]) @ stored - np.eye(stored.shape[1])).max())
+        return {"evals": res.evals, "evecs": evecs}, info
 
     eig = ensure(store.mesh(mesh_id, "eigen"), "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path)
     return joined_eigen(store.mesh(mesh_id, "eigen"), lap, eig, key)
