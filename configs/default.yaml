@@ -35,6 +35,8 @@ baselines:
   gps_pairs: 20000       # vertex pairs sampled (by area) for the GPS distance histogram
   gps_bins: 32
   seed: 0
+keypoints:               # W/keypoints/<id>.ply (always) and .png, written by every describe
+  pictures: true         # the PNG (~0.5 s a mesh at 9.5k vertices); false on big collections
 mpso:                    # the paper's Table 1
   swarm_size: 10
   iterations: 50

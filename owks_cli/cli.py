@@ -124,7 +124,8 @@ def describe(
 ) -> None:
     """Write OWKS(s, e_1), its keypoints and the baseline signatures (WKS, HKS, SI-HKS, GPS) per mesh.
 
-    Also writes W/keypoints/<id>.ply (keypoints in red) and <id>.png (OWKS as colour, keypoints marked).
+    Also writes W/keypoints/<id>.ply (keypoints in red) and <id>.png (OWKS as colour, keypoints marked; not with
+    --set keypoints.pictures=false). run and retrieve write them too.
     """
     import math
 

@@ -72,6 +72,11 @@ class BaselinesConfig:
 
 
 @dataclass(frozen=True)
+class KeypointsConfig:
+    pictures: bool = True
+
+
+@dataclass(frozen=True)
 class MpsoConfig:
     # The paper's Table 1, written once: the defaults of core/optimise/mpso.MPSOParams.
     swarm_size: int = MPSOParams.swarm_size
@@ -149,6 +154,7 @@ class Config:
     wks: WksConfig = field(default_factory=WksConfig)
     histogram: HistogramConfig = field(default_factory=HistogramConfig)
     baselines: BaselinesConfig = field(default_factory=BaselinesConfig)
+    keypoints: KeypointsConfig = field(default_factory=KeypointsConfig)
     mpso: MpsoConfig = field(default_factory=MpsoConfig)
     split: SplitConfig = field(default_factory=SplitConfig)
     retrieval: RetrievalConfig = field(default_factory=RetrievalConfig)

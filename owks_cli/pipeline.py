@@ -75,7 +75,7 @@ def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, alph
     def work(out: list[Outcome]) -> None:
         eig = ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out)
         ensure_describe(mesh_id, eig, Path(workdir), cfg, alpha, out)
-        export_keypoints(Path(workdir), mesh_id)
+        export_keypoints(Path(workdir), mesh_id, picture=cfg.keypoints.pictures)
 
     return guarded("describe", mesh_id, mesh_path, work)
 

@@ -376,3 +376,12 @@ def test_every_dataset_of_every_artefact_describes_itself(tiny):
                 assert h5.attrs["mesh_id"] == f.parent.name
                 assert h5.attrs["source"] == str(root / "data" / f"{f.parent.name}.off")
     assert not undescribed
+
+
+def test_keypoint_pictures_can_be_turned_off(tiny, tmp_path):
+    root, cfg, _ = tiny
+    r = owks("describe", root / "data" / "star0.off", "-c", cfg, "-w", tmp_path, "--set", "keypoints.pictures=false")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "keypoints" / "star0.ply").exists() and not (tmp_path / "keypoints" / "star0.png").exists()
+    r = owks("describe", root / "data" / "star0.off", "-c", cfg, "-w", tmp_path)  # now wanted: written
+    assert r.returncode == 0 and (tmp_path / "keypoints" / "star0.png").stat().st_size > 1000

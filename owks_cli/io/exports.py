@@ -14,15 +14,16 @@ from owks_cli.io.mesh_io import write_ply
 from owks_cli.io.store import Store
 
 
-def export_keypoints(workdir: Path, mesh_id: str) -> tuple[Path, Path] | None:
-    """``W/keypoints/<id>.ply`` (grey mesh, keypoints red) and ``<id>.png`` (OWKS colours, keypoints), unless
-    both are newer than the mesh's describe.h5 (then None: nothing to redo)."""
+def export_keypoints(workdir: Path, mesh_id: str, picture: bool = True) -> list[Path] | None:
+    """``W/keypoints/<id>.ply`` (grey mesh, keypoints red) and, with ``picture``, ``<id>.png`` (OWKS colours,
+    keypoints), unless they are newer than the mesh's describe.h5 (then None: nothing to redo)."""
     from owks_cli.io import figures
 
     store = Store(workdir)
     ply, png = store.keypoints(mesh_id, ".ply"), store.keypoints(mesh_id, ".png")
     source = store.mesh(mesh_id, "describe")
-    if all(f.exists() and f.stat().st_mtime >= source.stat().st_mtime for f in (ply, png)):
+    wanted = [ply, png] if picture else [ply]
+    if all(f.exists() and f.stat().st_mtime >= source.stat().st_mtime for f in wanted):
         return None
     lap = read_artefact(store.mesh(mesh_id, "laplacian"), "laplacian")
     art = read_artefact(source, "describe")
@@ -30,9 +31,10 @@ def export_keypoints(workdir: Path, mesh_id: str) -> tuple[Path, Path] | None:
     colours = np.full((len(lap["V"]), 3), 190, dtype=np.uint8)
     colours[kp] = (220, 20, 20)
     write_ply(ply, lap["V"], lap["F"], colours)
-    png = figures.keypoint_picture(lap["V"], lap["F"], art["owks"], kp, png,
-                                   f"{mesh_id}: OWKS(s, e1), alpha {art.attrs['info']['alpha']:.3g}, {len(kp)} keypoints")
-    return ply, png
+    if picture:
+        figures.keypoint_picture(lap["V"], lap["F"], art["owks"], kp, png,
+                                 f"{mesh_id}: OWKS(s, e1), alpha {art.attrs['info']['alpha']:.3g}, {len(kp)} keypoints")
+    return wanted
 
 
 def query_lists(workdir: Path, query: str, top: int) -> tuple[list[str], Path]:
