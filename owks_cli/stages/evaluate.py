@@ -18,6 +18,7 @@ from owks_cli.core.retrieval.metrics import E_DEPTH, pr_curve, retrieval_metrics
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.atomic import write_text
+from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.stages.report import optimize_summary
 
@@ -64,15 +65,20 @@ def _table(rows: dict[str, dict], title: str, extra: dict[str, tuple] | None = N
     return "\n".join(out)
 
 
+def _leakage_free(protocol: str) -> bool:
+    """Whether a descriptor of this protocol learnt nothing from the scored shapes' labels."""
+    return protocol == TUNED or protocol.startswith(FREE)
+
+
 def _tuning_targets(name: str, info: dict) -> list[str] | None:
     """The optimize targets an OWKS descriptor's alphas came from (None for the other descriptors)."""
     alphas = info.get("alphas", {})
     if name in ("owks-paper", "owks-multi-alpha"):
-        return [t for t in alphas if t not in _GLOBAL_TARGETS]
+        return [t for t in alphas if t not in RESERVED]
     if name in ("owks-global", "owks-global-discriminative"):
         return [name.removeprefix("owks-")]
     if name == "owks":
-        return [t for t in _GLOBAL_TARGETS if alphas.get(t) == info.get("describe_alpha")]
+        return [t for t in RESERVED if alphas.get(t) == info.get("describe_alpha")]
     return None
 
 
@@ -120,9 +126,6 @@ def _costs(name: str, info: dict, workdir: Path) -> tuple[str, str]:
             "-" if tuning is None else f"{sum(tuning.values()):.1f}" if tuning else "0")
 
 
-_GLOBAL_TARGETS = ("global", "global-discriminative")
-
-
 def _optimize_seconds(workdir: Path, target: str, subset: str) -> float | None:
     try:
         return float(read_optimize_result(Store(workdir).optimize(target, subset)[1])["seconds"])
@@ -133,7 +136,7 @@ def _optimize_seconds(workdir: Path, target: str, subset: str) -> float | None:
 def _standing(on: dict[str, dict], protocols: dict[str, str], scope: str) -> str:
     """One sentence: where the paper's OWKS stands against the baselines and owks' best leakage-free entry."""
     by_ft = sorted(on, key=lambda n: -on[n]["FT"])
-    fair = [n for n in by_ft if protocols[n] != LABEL and not protocols[n].startswith(TUNED_ALL)]
+    fair = [n for n in by_ft if _leakage_free(protocols[n])]
     free = [n for n in fair if protocols[n].startswith(FREE) and not n.startswith("owks")]
     paper = [n for n in ("owks-global", "owks", "owks-paper") if n in on]
     parts = []
@@ -312,8 +315,7 @@ def _ranked_pictures(store: Store, D: dict, ids: list[str], labels: np.ndarray, 
                      protocols: dict[str, str], on: dict[str, dict], figures) -> list[tuple[str, Path]]:
     """Top results of a few queries (the first scored shape of evenly spaced classes) among the scored shapes,
     for the paper's OWKS and for the best leakage-free entry."""
-    fair = [n for n in sorted(on, key=lambda n: -on[n]["FT"]) if protocols[n] in (FREE, TUNED)
-            or protocols[n].startswith(FREE)]
+    fair = [n for n in sorted(on, key=lambda n: -on[n]["FT"]) if _leakage_free(protocols[n])]
     shown = [n for n in dict.fromkeys(["owks", *fair[:1]]) if n in D]
     classes = sorted(set(labels[scored].tolist()))
     picks = [classes[int(j)] for j in np.unique(np.linspace(0, len(classes) - 1, RANKED_QUERIES).round())]

@@ -31,6 +31,7 @@ from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum, nonzero_spect
 from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
+from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.stages.common import load_eigen
 from owks_cli.stages.fusion import fuse
@@ -61,7 +62,7 @@ def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> tuple[dict[str, o
     else:
         out["owks-paper"] = [per_class[c] for c in ds.labels]
         out["owks-multi-alpha"] = sorted(set(per_class[c] for c in ds.classes))
-    for g in ("global", "global-discriminative"):
+    for g in RESERVED:  # the global targets
         if g in alphas:
             out[f"owks-{g}"] = alphas[g]
         else:

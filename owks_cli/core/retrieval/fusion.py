@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.retrieval.metrics import per_query_metrics
+from owks_cli.core.retrieval.metrics import retrieval_metrics
 from owks_cli.errors import ParameterError, check_array
 
 #: Objectives of :class:`FusionFitness`, each one minus a mean over training queries.
@@ -74,9 +74,9 @@ class FusionFitness:
 
     def score(self, weights: np.ndarray) -> float:
         """The objective's retrieval score (higher is better) at one weight vector (m,)."""
-        per = per_query_metrics(fused_distance(self.Ds, self.scales, weights), self.labels)
+        m = retrieval_metrics(fused_distance(self.Ds, self.scales, weights), self.labels)
         keys = {"ft": ("FT",), "dcg": ("DCG",), "ft+dcg": ("FT", "DCG")}[self.objective]
-        return float(np.mean([np.nanmean(per[k]) for k in keys]))
+        return float(np.mean([m[k] for k in keys]))
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         return np.array([1.0 - self.score(w) if np.any(w > 0) else 1.0 for w in np.asarray(X, float)])
