@@ -385,3 +385,14 @@ def test_keypoint_pictures_can_be_turned_off(tiny, tmp_path):
     assert (tmp_path / "keypoints" / "star0.ply").exists() and not (tmp_path / "keypoints" / "star0.png").exists()
     r = owks("describe", root / "data" / "star0.off", "-c", cfg, "-w", tmp_path)  # now wanted: written
     assert r.returncode == 0 and (tmp_path / "keypoints" / "star0.png").stat().st_size > 1000
+
+
+def test_protocols_follow_the_subset_each_alpha_was_tuned_on():
+    from owks_cli.stages.evaluate import TUNED, TUNED_ALL, protocol_of
+
+    info = {"alphas": {"global": 12.0, "cat": 9.0}, "describe_alpha": 12.0,
+            "tuned_on": {"global": "all", "cat": "train"}, "fusion": {"components": ["shapedna", "owks"]}}
+    assert protocol_of("owks", info) == TUNED_ALL and protocol_of("owks-multi-alpha", info) == TUNED
+    assert protocol_of("owks-fused", info) == TUNED_ALL  # built on owks, whose alpha saw the test split
+    info["tuned_on"]["global"] = "train"
+    assert protocol_of("owks-fused", info) == TUNED

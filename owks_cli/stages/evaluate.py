@@ -45,7 +45,7 @@ PUBLISHED = {
 #: come from the training shapes for every descriptor (no labels: they fix units, not a decision).
 FREE, TUNED, TUNED_ALL, LABEL = ("training-free", "tuned on the training split",
                                  "tuned on all shapes (saw the test split)", "uses the query's label")
-_TUNED = {"bof-wks", "bof-hks", "owks-fused"}
+_TUNED = {"bof-wks", "bof-hks"}
 
 
 def _labelled(rows: dict[str, object], aliases: dict[str, str]) -> dict[str, object]:
@@ -86,6 +86,9 @@ def protocol_of(name: str, info: dict) -> str:
     """The protocol of descriptor ``name`` from the retrieval info (its alphas, the subsets they were tuned on)."""
     if name == "owks-paper":
         return LABEL
+    if name == "owks-fused":  # as leaky as its leakiest component
+        parts = [protocol_of(c, info) for c in (info.get("fusion") or {}).get("components", [])]
+        return TUNED_ALL if TUNED_ALL in parts else TUNED
     targets = _tuning_targets(name, info)
     if targets is None:
         return TUNED if name in _TUNED else FREE
