@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from owks_cli.batch import Summary
 from owks_cli.config import Config
@@ -21,7 +23,7 @@ from owks_cli.parallel import run_tasks
 from owks_cli.stages.common import Outcome, guarded
 from owks_cli.stages.describe import ensure_describe
 from owks_cli.stages.evaluate import Evaluation, evaluate
-from owks_cli.stages.optimize import GLOBAL, optimize_target, target_members
+from owks_cli.stages.optimize import GLOBAL, load_bases, optimize_target, reusable_result, target_members
 from owks_cli.stages.retrieve import build_retrieval
 from owks_cli.stages.spectral import ensure_spectral, spectral_task
 
@@ -113,18 +115,57 @@ def check_targets(ds: Dataset, targets: list[str], subset: str, summary: Summary
     return without(ds, set(ds.ids) - needed), runnable
 
 
+def _optimize_task(ds: Dataset, workdir: str, cfg: Config, target: str, subset: str, bases=None,
+                   progress: bool = False) -> tuple[str, dict | str, float]:
+    """One target's result, or the message of the OwksError that stopped it (a failure does not stop the others).
+
+    Workers draw no step bar of their own (it would interleave with the others'): the class bar counts them.
+    """
+    t0 = time.perf_counter()
+    try:
+        res = optimize_target(ds, Path(workdir), cfg, target, subset, bases, progress=progress)
+    except OwksError as exc:
+        return target, str(exc), time.perf_counter() - t0
+    return target, res, time.perf_counter() - t0
+
+
+def _global_results(ds: Dataset, cfg: Config, targets: list[str], subset: str) -> list[tuple[str, dict | str, float]]:
+    """The global targets in this process, sharing one copy of their bases, on up to ``cfg.jobs`` threads.
+
+    The bases of every training shape (3.4 GB at SHREC'11's 300) are loaded once for both objectives instead of
+    once per worker; the products, quantiles and most array passes release the GIL.
+    """
+    todo = [t for t in targets if reusable_result(ds, Path(cfg.workdir), cfg, t, subset)[0] is None]
+    bases = None
+    if todo:
+        try:
+            idx = target_members(ds, todo[0], subset)  # every global target reads the same shapes
+            bases = load_bases(ds, Path(cfg.workdir), idx, cfg)
+        except OwksError as exc:
+            return [(t, str(exc), 0.0) for t in targets]
+    jobs = max(1, min(cfg.jobs, len(todo)))
+    with threadpool_limits(limits=1), ThreadPoolExecutor(jobs) as pool:
+        return list(pool.map(lambda t: _optimize_task(ds, cfg.workdir, cfg, t, subset, bases, True), targets))
+
+
 def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], subset: str) -> dict[str, dict]:
-    """Run MPSO for each target (class names, ``global``, ``global-discriminative``), reporting failures."""
+    """Run MPSO for each target (class names, ``global``, ``global-discriminative``), reporting failures.
+
+    Classes go to ``cfg.jobs`` workers, one target each; the global targets then run here (:func:`_global_results`).
+    """
+    classes = [t for t in targets if t not in GLOBAL]
+    done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset) for t in classes], jobs=cfg.jobs,
+                          backend=cfg.backend, scheduler=cfg.scheduler, desc="optimize classes", unit="class"))
+    done += _global_results(ds, cfg, [t for t in targets if t in GLOBAL], subset)
+    by_target = {target: (res, seconds) for target, res, seconds in done}
     results = {}
     for target in targets:
-        t0 = time.perf_counter()
-        try:
-            res = optimize_target(ds, Path(cfg.workdir), cfg, target, subset)
-        except OwksError as exc:
-            summary.add([Outcome(target, "optimize", "failed", time.perf_counter() - t0, str(exc))])
+        res, seconds = by_target[target]
+        if isinstance(res, str):
+            summary.add([Outcome(target, "optimize", "failed", seconds, res)])
             continue
         results[target] = res
-        out = Outcome(target, "optimize", "reused" if res["reused"] else "built", time.perf_counter() - t0)
+        out = Outcome(target, "optimize", "reused" if res["reused"] else "built", seconds)
         if res["replaced"]:
             out.notes.append(f"rebuilt: {res['replaced']}")
         if any(res["on_bound"]):

@@ -110,3 +110,51 @@ def test_quantile_from_tails_equals_numpy_quantile(sizes, q, seed, ties):
 def test_top_values_descending():
     v = np.array([[3.0, 1.0], [1.0, 5.0], [2.0, 4.0]])
     np.testing.assert_array_equal(top_values(v, 2), [[3.0, 5.0], [2.0, 4.0]])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 400), min_size=1, max_size=5), st.sampled_from([0.51, 0.9, 0.99, 1.0]),
+       st.integers(0, 10_000), st.booleans(), st.booleans())
+def test_pooled_row_quantile_is_numpy_quantile_bit_for_bit(sizes, q, seed, ties, skewed):
+    from owks_cli.core.histogram import pooled_row_quantile
+
+    rng = np.random.default_rng(seed)
+    parts = [(rng.integers(0, 5, (3, n)) if ties else rng.random((3, n))).astype(np.float32) for n in sizes]
+    if skewed:  # one part holds the whole top: its proportional share of the tail is too short
+        parts[0] = parts[0] + 10.0
+    got = pooled_row_quantile(parts, q)
+    want = np.quantile(np.concatenate(parts, axis=1).astype(float), q, axis=1)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_quantile_from_tails_is_numpy_quantile_bit_for_bit():
+    rng = np.random.default_rng(3)
+    for q in (0.51, 0.9, 0.99, 0.999):
+        parts = [rng.random((n, 4)) for n in (50, 333, 1000)]
+        t = tail_length(1383, q)
+        got = pooled_quantile_from_tails([top_values(p, t) for p in parts], [50, 333, 1000], q)
+        np.testing.assert_array_equal(got, np.quantile(np.concatenate(parts), q, axis=0))
+
+
+def test_row_histograms_equal_numpy_histograms_in_blocks():
+    from owks_cli.core import histogram
+    from owks_cli.core.histogram import row_histograms
+
+    rng = np.random.default_rng(0)
+    V = rng.random((7, 1000)).astype(np.float32)
+    w = rng.uniform(0.5, 2, 1000)
+    hi = np.quantile(V, 0.9, axis=1)
+    got = row_histograms(V, w, 10, np.zeros(7), hi)
+    for i in range(7):
+        h, _ = np.histogram(np.minimum(V[i].astype(float), hi[i] * (1 - 1e-12)), bins=10, range=(0, hi[i]), weights=w)
+        np.testing.assert_allclose(got[i], h / h.sum(), rtol=1e-12)
+    old = histogram.HISTOGRAM_BLOCK
+    try:
+        histogram.HISTOGRAM_BLOCK = 3000  # three rows a block, the last one short
+        np.testing.assert_array_equal(row_histograms(V, w, 10, np.zeros(7), hi), got)
+        lo = -np.ones(7)
+        signed = row_histograms(V - 0.5, None, 4, lo, hi)
+        histogram.HISTOGRAM_BLOCK = 10**6
+        np.testing.assert_array_equal(row_histograms(V - 0.5, None, 4, lo, hi), signed)
+    finally:
+        histogram.HISTOGRAM_BLOCK = old

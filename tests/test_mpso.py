@@ -287,3 +287,30 @@ def test_bad_per_dimension_bounds_are_refused(bounds):
 def test_per_dimension_bounds_must_match_the_dimension():
     with pytest.raises(ParameterError, match="3 sides"):
         mpso(lambda X: X.sum(axis=1), MPSOParams(bounds=((0.0, 0.0), (1.0, 1.0))), dim=3, vectorized=True)
+
+
+def test_lockstep_runs_reproduce_the_per_run_traces_of_the_original_swarm():
+    # Three runs advancing together, one fitness call per step for all 30 particles, against the traces the
+    # 1-D code wrote one run at a time (before the lockstep existed).
+    ref = np.load(REFERENCE)
+    calls = []
+
+    def f(X):
+        calls.append(len(X))
+        return np.sin(X[:, 0]) + 0.05 * (X[:, 0] - 12.0) ** 2
+
+    steps = []
+    runs = mpso_runs(f, MPSOParams(), seeds=[0, 3, 11], vectorized=True, on_step=steps.append)
+    for seed, r in zip([0, 3, 11], runs):
+        assert np.array_equal(r.positions, ref[f"positions_{seed}"])
+        assert np.array_equal(r.gbest_history, ref[f"gbest_{seed}"])
+        assert np.array_equal(r.fitness, ref[f"fitness_{seed}"])
+    assert calls == [30] * 51 and steps == list(range(51))
+
+
+def test_lockstep_scalar_fitness_sees_every_particle_of_every_run():
+    p = MPSOParams(swarm_size=3, iterations=4)
+    seen = []
+    runs = mpso_runs(lambda x: seen.append(x.copy()) or float(x[0]), p, seeds=[5, 6])
+    assert len(seen) == 2 * 3 * 5
+    assert_results_identical(runs[1], mpso(lambda x: float(x[0]), p, seed=6))

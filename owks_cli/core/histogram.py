@@ -7,6 +7,10 @@ import numpy as np
 from owks_cli.errors import ParameterError, check_array, check_int
 
 
+#: Values per block of :func:`row_histograms` (float64 temporaries of 256 KiB).
+HISTOGRAM_BLOCK = 32768
+
+
 def shared_range(values_list, quantile: float = 0.99) -> tuple[float, float]:
     """Bin range common to several shapes: ``[0, q-quantile]`` of all their values pooled (docs/method.md §7).
 
@@ -106,12 +110,14 @@ def weighted_histogram(values: np.ndarray, weights: np.ndarray | None, bins: int
     return weighted_histograms(values[:, None], weights, bins, np.array([lo]), np.array([hi]))[0]
 
 
-def top_values(values: np.ndarray, count: int) -> np.ndarray:
-    """The ``count`` largest values of each column, descending: (count, S) from (n, S)."""
-    n = values.shape[0]
+def top_values(values: np.ndarray, count: int, axis: int = 0) -> np.ndarray:
+    """The ``count`` largest values of each column (``axis=0``: (n, S) -> (count, S)) or each row
+    (``axis=1``: (S, n) -> (S, count)), descending along ``axis``."""
+    n = values.shape[axis]
     count = min(count, n)
-    top = np.partition(values, n - count, axis=0)[n - count:]
-    return -np.sort(-top, axis=0)
+    top = np.partition(values, n - count, axis=axis)
+    top = top[n - count:] if axis == 0 else top[:, n - count:]
+    return -np.sort(-top, axis=axis)
 
 
 def tail_length(n_pooled: int, quantile: float) -> int:
@@ -131,18 +137,61 @@ def pooled_quantile_from_tails(tails: list[np.ndarray], sizes: list[int], quanti
 
     Returns
     -------
-    (S,) float array, equal to ``np.quantile(concatenate(parts), quantile, axis=0)``
+    (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts), quantile, axis=0)`` in float64
     """
     N = int(sum(sizes))
     h = (N - 1) * float(quantile)
     low = int(np.floor(h))
-    merged = -np.sort(-np.concatenate(tails, axis=0), axis=0)  # descending
+    merged = -np.sort(-np.concatenate(tails, axis=0).astype(float, copy=False), axis=0)  # descending
     r = N - 1 - low  # rank from the top of the order statistic at `low`
     if r >= merged.shape[0]:
         raise ParameterError(f"tails: need the {r + 1} largest values, got {merged.shape[0]}")
-    below = merged[r]
-    above = merged[r - 1] if r >= 1 else below
-    return below + (h - low) * (above - below)
+    return _lerp(merged[r], merged[r - 1] if r >= 1 else merged[r], h - low)
+
+
+def _lerp(below: np.ndarray, above: np.ndarray, gamma: float) -> np.ndarray:
+    """numpy's quantile interpolation, operation for operation (so that the results agree bit for bit)."""
+    d = above - below
+    return above - d * (1 - gamma) if gamma >= 0.5 else below + d * gamma
+
+
+#: Safety factor of :func:`pooled_row_quantile`'s tails over each part's share of the pooled tail.
+TAIL_SAFETY = 3
+
+
+def pooled_row_quantile(parts: list[np.ndarray], quantile: float) -> np.ndarray:
+    """``np.quantile`` (linear) of each row pooled over several parts, from a few of each part's largest values.
+
+    Each part contributes its ``TAIL_SAFETY`` times proportional share of the pooled tail; the result is exact
+    when every truncated part's smallest kept value is at most the order statistic found (then no value
+    left out can rank above it), and rows where that fails are recomputed from all values.
+
+    Parameters
+    ----------
+    parts : list of (S, n_i) float arrays
+    quantile : float in (0.5, 1]
+
+    Returns
+    -------
+    (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts, axis=1), quantile, axis=1)`` in float64
+    """
+    sizes = [p.shape[1] for p in parts]
+    N = int(sum(sizes))
+    h = (N - 1) * float(quantile)
+    low = int(np.floor(h))
+    r = N - 1 - low
+    counts = [min(n, int(np.ceil(TAIL_SAFETY * (r + 2) * n / N)) + 2) for n in sizes]
+    tails = [top_values(p, c, axis=1) for p, c in zip(parts, counts)]
+    merged = -np.sort(-np.concatenate(tails, axis=1).astype(float, copy=False), axis=1)
+    below = merged[:, r]
+    out = _lerp(below, merged[:, r - 1] if r >= 1 else below, h - low)
+    exact = np.ones(len(out), dtype=bool)
+    for t, c, n in zip(tails, counts, sizes):
+        if c < n:
+            exact &= t[:, -1] <= below
+    for i in np.flatnonzero(~exact):
+        out[i] = np.quantile(np.concatenate([p[i] for p in parts]).astype(float), quantile)
+    return out
 
 
 def weighted_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo: np.ndarray,
@@ -163,10 +212,40 @@ def weighted_histograms(values: np.ndarray, weights: np.ndarray | None, bins: in
     -------
     (S, bins) float array, each row >= 0 and summing to 1
     """
-    n, S = values.shape
-    idx = np.floor((values - lo) * (bins / (hi - lo))).astype(np.int64)
-    np.clip(idx, 0, bins - 1, out=idx)
-    idx += np.arange(S) * bins
-    w = None if weights is None else np.broadcast_to(np.asarray(weights, float)[:, None], (n, S)).ravel()
-    counts = np.bincount(idx.ravel(), weights=w, minlength=S * bins).reshape(S, bins)
+    return row_histograms(np.asarray(values).T, weights, bins, lo, hi)
+
+
+def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo: np.ndarray,
+                   hi: np.ndarray) -> np.ndarray:
+    """:func:`weighted_histograms` of the rows of ``values`` (S, n): the optimiser's layout, one row a particle.
+
+    The bin index is ``floor((v - lo) * (bins / (hi - lo)))`` in float64, whatever the values' precision.
+    Rows go through in blocks of about ``HISTOGRAM_BLOCK`` values, so that the temporaries stay in cache
+    (half the time of whole-array passes at 100 x 9.5k values).
+
+    Returns
+    -------
+    (S, bins) float array, each row >= 0 and summing to 1
+    """
+    S, n = values.shape
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    scale = bins / (hi - lo)
+    signed = bool(np.any(lo))
+    rows = max(1, HISTOGRAM_BLOCK // n)
+    w = None if weights is None else np.tile(np.asarray(weights, float), min(rows, S))
+    offsets = (np.arange(rows) * bins)[:, None]
+    counts = np.empty((S, bins))
+    for i in range(0, S, rows):
+        j = min(i + rows, S)
+        if signed:
+            x = np.subtract(values[i:j], lo[i:j, None], dtype=np.float64)
+            x *= scale[i:j, None]
+        else:  # v - 0 is v: one pass fewer
+            x = np.multiply(values[i:j], scale[i:j, None], dtype=np.float64)
+        # Truncation is floor at and above 0; below 0 both land in bin 0 after the clip.
+        idx = x.astype(np.intp)
+        np.clip(idx, 0, bins - 1, out=idx)
+        idx += offsets[:j - i]
+        counts[i:j] = np.bincount(idx.ravel(), weights=None if w is None else w[:(j - i) * n],
+                                  minlength=(j - i) * bins).reshape(j - i, bins)
     return counts / counts.sum(axis=1, keepdims=True)

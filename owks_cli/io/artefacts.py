@@ -29,7 +29,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 2, "describe": 2, "optimize": 2, "retrieve": 2, "vocabulary": 1,
+SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 2, "describe": 2, "optimize": 3, "retrieve": 2, "vocabulary": 1,
                    "fusion": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")

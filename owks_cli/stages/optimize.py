@@ -12,39 +12,25 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from owks_cli.config import Config
-from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness
-from owks_cli.core.optimise.mpso import MPSOParams, mpso, summarize_runs
+from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, MeanClassFitness
+from owks_cli.core.optimise.mpso import mpso_runs, summarize_runs
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
 from owks_cli.errors import ArtefactError, ParameterError
 from owks_cli.io.artefacts import artefact_key, make_key, read_optimize_result, write_artefact
 from owks_cli.io.atomic import write_text
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
-from owks_cli.parallel import run_tasks
 from owks_cli.io.store import SUBSETS, Store
 from owks_cli.stages.common import load_eigen
 
 GLOBAL = RESERVED
 
 
-class MeanClassFitness:
-    """Mean of the class fitness over several classes (the ``global`` objective of docs/method.md §9)."""
-
-    def __init__(self, parts: list[ClassFitness]):
-        self.parts = parts
-
-    def __call__(self, X: np.ndarray) -> np.ndarray:
-        return np.mean([f(X) for f in self.parts], axis=0)
-
-
-def _one_run(fitness, params: MPSOParams, seed: int) -> tuple[int, object]:
-    """One seeded MPSO run (a picklable task, so the R runs can go to parallel workers)."""
-    return seed, mpso(fitness, params, dim=1, seed=seed, vectorized=True)
-
-
-def _bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[Spectrum]:
+def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[Spectrum]:
+    """The float32 bases of the shapes ``idx`` as the fitness reads them (one eigen artefact read at a time)."""
     # float32: the fitness streams phi^2 once per shape and swarm step; its rounding (1e-7) is far below the
     # histogram bin widths, and the result stays bit-reproducible. One float64 artefact at a time is held: the
     # 300 training shapes of SHREC'11 would otherwise need 6.6 GB of them at once beside their 3.4 GB bases.
@@ -82,38 +68,56 @@ def optimize_key(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: s
     return make_key("optimize", params, parents=eig_keys), idx, params
 
 
-def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str) -> dict:
-    """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
+def reusable_result(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str) -> tuple[dict | None, str]:
+    """``target``'s stored result when it is fresh (with ``reused=True``), else None and why it was not reusable
+    ("" when there was none)."""
+    key = optimize_key(ds, workdir, cfg, target, subset)[0]
+    json_path = Store(workdir).optimize(target, subset)[1]
+    if not json_path.exists():
+        return None, ""
+    try:
+        return dict(read_optimize_result(json_path, key), reused=True, replaced=""), ""
+    except ArtefactError as exc:
+        return None, str(exc)
 
-    Returns the JSON summary written to ``W/optimize/<subset>/<target>.json``; ``replaced`` says why an existing
-    result was not reused ("" when there was none).
-    """
-    key, idx, params = optimize_key(ds, workdir, cfg, target, subset)
-    fit_opts, m, seeds = params["fitness"], params["mpso"], params["seeds"]
-    h5_path, json_path = Store(workdir).optimize(target, subset)
-    replaced = ""
-    if json_path.exists():
-        try:
-            return dict(read_optimize_result(json_path, key), reused=True, replaced="")
-        except ArtefactError as exc:
-            replaced = str(exc)
-    bases = _bases(ds, workdir, idx, cfg)
+
+def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[Spectrum], cfg: Config):
+    fit_opts = _fitness_options(cfg)
     if target == "global":
         parts = []
         for c in ds.classes:
             members = [j for j, i in enumerate(idx) if ds.labels[i] == c]
             if len(members) >= 2:
                 parts.append(ClassFitness([bases[j] for j in members], 0, **fit_opts))
-        fitness = MeanClassFitness(parts)
-    elif target == "global-discriminative":
-        fitness = DiscriminativeFitness(bases, [ds.labels[i] for i in idx], **fit_opts)
-    else:
-        fitness = ClassFitness(bases, 0, **fit_opts)
+        return MeanClassFitness(parts)
+    if target == "global-discriminative":
+        return DiscriminativeFitness(bases, [ds.labels[i] for i in idx], **fit_opts)
+    return ClassFitness(bases, 0, **fit_opts)
+
+
+def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str,
+                    bases: list[Spectrum] | None = None, progress: bool = True) -> dict:
+    """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
+
+    The R seeded runs advance in lockstep in this process (:func:`mpso_runs`): each step streams every shape's
+    basis once for all R x S particles. ``bases``: those of :func:`target_members`, when the caller has
+    them already (the two global targets share theirs).
+
+    Returns the JSON summary written to ``W/optimize/<subset>/<target>.json``; ``replaced`` says why an existing
+    result was not reused ("" when there was none).
+    """
+    found, replaced = reusable_result(ds, workdir, cfg, target, subset)
+    if found is not None:
+        return found
+    key, idx, params = optimize_key(ds, workdir, cfg, target, subset)
+    m, seeds = params["mpso"], params["seeds"]
+    h5_path, json_path = Store(workdir).optimize(target, subset)
+    fitness = _fitness(ds, target, idx, bases if bases is not None else load_bases(ds, workdir, idx, cfg), cfg)
     t0 = time.perf_counter()
     params_ = cfg.mpso.params()
-    done = run_tasks(_one_run, [(fitness, params_, seed) for seed in seeds], jobs=min(cfg.jobs, len(seeds)),
-                     backend=cfg.backend, scheduler=cfg.scheduler, desc=f"optimize {target}", unit="run")
-    runs = [res for _, res in sorted(done, key=lambda pair: pair[0])]
+    with tqdm(total=params_.iterations + 1, desc=f"optimize {target}", unit="step", dynamic_ncols=True,
+              disable=not progress) as bar:
+        runs = mpso_runs(fitness, params_, seeds, dim=1, vectorized=True, on_step=lambda t: bar.update())
     seconds = time.perf_counter() - t0
     s = summarize_runs(runs)
     at_default = float(fitness(np.array([[STANDARD_ALPHA]]))[0])

@@ -1,22 +1,32 @@
-"""Objectives for tuning the WKS variance alpha: the paper's class fitness and a discriminative one.
+"""Objectives for tuning the WKS variance alpha: the paper's class fitness, its mean over classes, and a
+discriminative one.
 
-Both evaluate WKS at the first energy only, from cached squared eigenvectors, for a whole swarm at once:
-one (n, K) @ (K, S) product per shape and iteration.
+All evaluate WKS at the first energy only, from cached squared eigenvectors, for every particle of a call at
+once (the R lockstep runs' swarms, :func:`owks_cli.core.optimise.mpso.mpso_runs`): one truncated product per
+shape and call (:meth:`Spectrum.owks_rows`), then histograms along rows.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.histogram import pooled_quantile_from_tails, shared_ranges, tail_length, top_values, weighted_histograms
+from owks_cli.core.histogram import pooled_quantile_from_tails, pooled_row_quantile, row_histograms, tail_length, top_values
 from owks_cli.core.signatures.wks import Spectrum
 from owks_cli.errors import ParameterError
 
 
+#: The discriminative fitness holds every shape's values of as many particles as fit in this many values
+#: (float32: 512 MB; 44 particles at a time for SHREC'11's 300 training shapes, all 100 for TOSCA's 43).
+DISCRIMINATIVE_VALUES = 128 * 2**20
+
+
 def _histogram_mse(v1, w1, v2, w2, bins: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """MSE between two shapes' histograms for each of S alphas; v1 (n1, S), v2 (n2, S) -> (S,)."""
-    return np.mean((weighted_histograms(v1, w1, bins, lo, hi) - weighted_histograms(v2, w2, bins, lo, hi)) ** 2,
-                   axis=1)
+    """MSE between two shapes' histograms for each of S alphas; v1 (S, n1), v2 (S, n2) -> (S,)."""
+    return np.mean((row_histograms(v1, w1, bins, lo, hi) - row_histograms(v2, w2, bins, lo, hi)) ** 2, axis=1)
+
+
+def _alphas(X) -> np.ndarray:
+    return np.asarray(X, float).reshape(len(X), -1)[:, 0]
 
 
 class ClassFitness:
@@ -36,14 +46,14 @@ class ClassFitness:
         self.bins, self.quantile, self.weighted = bins, quantile, weighted
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        alphas = np.asarray(X, float).reshape(len(X), -1)[:, 0]
-        values = [s.owks(alphas) for s in self.shapes]
+        alphas = _alphas(X)
+        values = [s.owks_rows(alphas) for s in self.shapes]
         weights = [s.mass if self.weighted else None for s in self.shapes]
-        r, sizes = self.reference, [len(v) for v in values]
+        r, sizes = self.reference, [v.shape[1] for v in values]
         # Each pair's range [0, q-quantile of both] comes from the shapes' largest values, found once per call
         # (an exact shortcut for np.quantile; WKS values are >= 0, so lo = 0).
         t = tail_length(sizes[r] + max(sizes), self.quantile)
-        tails = [top_values(v, t) for v in values]
+        tails = [top_values(v, t, axis=1).T for v in values]
         out = np.zeros(len(alphas))
         for i in range(len(values)):
             if i == r:
@@ -51,6 +61,18 @@ class ClassFitness:
             hi = pooled_quantile_from_tails([tails[r], tails[i]], [sizes[r], sizes[i]], self.quantile)
             out += _histogram_mse(values[r], weights[r], values[i], weights[i], self.bins, np.zeros_like(hi), hi)
         return out / (len(values) - 1)
+
+
+class MeanClassFitness:
+    """Mean of the class fitness over several classes (the ``global`` objective of docs/method.md §9)."""
+
+    def __init__(self, parts: list[ClassFitness]):
+        if not parts:
+            raise ParameterError("parts: the mean class fitness needs at least one class with >= 2 shapes")
+        self.parts = parts
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        return np.mean([f(X) for f in self.parts], axis=0)
 
 
 class DiscriminativeFitness:
@@ -75,15 +97,22 @@ class DiscriminativeFitness:
 
     def histograms(self, alphas: np.ndarray) -> np.ndarray:
         """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes."""
-        values = [s.owks(alphas) for s in self.shapes]
-        lo, hi = shared_ranges(values, self.quantile)
-        return np.stack([weighted_histograms(v, s.mass if self.weighted else None, self.bins, lo, hi)
+        values = [s.owks_rows(alphas) for s in self.shapes]
+        hi = pooled_row_quantile(values, self.quantile)  # WKS >= 0: lo = 0
+        return np.stack([row_histograms(v, s.mass if self.weighted else None, self.bins, np.zeros_like(hi), hi)
                          for v, s in zip(values, self.shapes)], axis=1)
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        alphas = np.asarray(X, float).reshape(len(X), -1)[:, 0]
+        alphas = _alphas(X)
+        chunk = max(1, DISCRIMINATIVE_VALUES // sum(s.phi2.shape[0] for s in self.shapes))
+        return np.concatenate([self._ratio(alphas[i:i + chunk]) for i in range(0, len(alphas), chunk)])
+
+    def _ratio(self, alphas: np.ndarray) -> np.ndarray:
         H = self.histograms(alphas)
-        D = np.mean((H[:, :, None, :] - H[:, None, :, :]) ** 2, axis=-1)[:, self.iu[0], self.iu[1]]
+        N = H.shape[1]
+        # Row by row: the (S, N, N, b) differences at once would take 300 shapes' 7 GB.
+        D = np.concatenate([np.mean((H[:, i, None, :] - H[:, i + 1:, :]) ** 2, axis=-1) for i in range(N - 1)],
+                           axis=1)  # (S, pairs) in np.triu_indices order
         between = D[:, self.between].mean(axis=1)
         # All histograms identical gives 0/0: no discrimination at all, the ratio of a random descriptor.
         return np.where(between > 0, D[:, self.within].mean(axis=1) / np.where(between > 0, between, 1), 1.0)

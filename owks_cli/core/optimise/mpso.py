@@ -174,42 +174,83 @@ def mpso(
     NumericalError
         When the fitness is NaN or infinite somewhere (the message names the position).
     """
+    return mpso_runs(fitness, params, [seed], dim=dim, vectorized=vectorized)[0]
+
+
+def mpso_runs(
+    fitness: Callable,
+    params: MPSOParams = MPSOParams(),
+    seeds: Iterable[int | np.random.Generator] = range(10),
+    dim: int = 1,
+    vectorized: bool = False,
+    on_step: Callable[[int], None] | None = None,
+) -> list[MPSOResult]:
+    """One :func:`mpso` run per seed, the R runs advancing in lockstep: (R, S, d) positions per step.
+
+    With ``vectorized=True`` each step makes one fitness call on the (R * S, d) positions of all runs (run
+    r's particles are rows ``r * S .. r * S + S - 1``), so a fitness that streams per-shape data reads it
+    once per step for all runs. Every run keeps its own generator and the update arithmetic is elementwise,
+    so each run's trace is bit-identical to running it alone whenever the fitness of a row does not depend
+    on the other rows it is evaluated with (tests).
+
+    ``on_step(t)`` is called after step t's evaluations (t = 0 for the initial swarm, then 1..T): progress.
+
+    Returns
+    -------
+    list of MPSOResult, in the order of ``seeds``
+    """
     if not isinstance(params, MPSOParams):
         raise ParameterError(f"params: expected MPSOParams, got {type(params).__name__}")
     check_int("dim", dim, 1)
-    rng = np.random.default_rng(seed)
-    S, T, d = params.swarm_size, params.iterations, int(dim)
+    rngs = [np.random.default_rng(s) for s in seeds]
+    if not rngs:
+        raise ParameterError("seeds: expected at least one seed, got none")
+    R, S, T, d = len(rngs), params.swarm_size, params.iterations, int(dim)
     lo, hi = params.box(d)
     vmax = params.vmax(d)
+    runs = np.arange(R)
 
-    positions = np.empty((T + 1, S, d))
-    fit = np.empty((T + 1, S))
-    gbest_hist = np.empty((T + 1, d))
-    gbest_fit = np.empty(T + 1)
+    def evaluate(x: np.ndarray, t: int) -> np.ndarray:
+        f = _evaluate(fitness, x.reshape(R * S, d), vectorized).reshape(R, S)
+        if on_step is not None:
+            on_step(t)
+        return f
 
-    x = lo + (hi - lo) * rng.random((S, d))
-    v = rng.uniform(-vmax, vmax, (S, d))
-    f = _evaluate(fitness, x, vectorized)
+    positions = np.empty((T + 1, R, S, d))
+    fit = np.empty((T + 1, R, S))
+    gbest_hist = np.empty((T + 1, R, d))
+    gbest_fit = np.empty((T + 1, R))
+
+    x = np.stack([lo + (hi - lo) * rng.random((S, d)) for rng in rngs])
+    v = np.stack([rng.uniform(-vmax, vmax, (S, d)) for rng in rngs])
+    f = evaluate(x, 0)
     pbest, pbest_f = x.copy(), f.copy()
-    g = int(np.argmin(pbest_f))
-    positions[0], fit[0], gbest_hist[0], gbest_fit[0] = x, f, pbest[g], pbest_f[g]
+    g = np.argmin(pbest_f, axis=1)
+    positions[0], fit[0], gbest_hist[0], gbest_fit[0] = x, f, pbest[runs, g], pbest_f[runs, g]
 
     for t, w in enumerate(inertia_schedule(params), start=1):
-        r1 = rng.random((S, d))
-        r2 = rng.random((S, d))
-        v = w * v + params.c1 * r1 * (pbest - x) + params.c2 * r2 * (pbest[g] - x)
+        r1, r2 = np.empty((R, S, d)), np.empty((R, S, d))
+        for r, rng in enumerate(rngs):
+            r1[r] = rng.random((S, d))
+            r2[r] = rng.random((S, d))
+        v = w * v + params.c1 * r1 * (pbest - x) + params.c2 * r2 * (pbest[runs, g][:, None, :] - x)
         np.clip(v, -vmax, vmax, out=v)
         x = x + v
         hit = (x < lo) | (x > hi)
         x = np.clip(x, lo, hi)
         # A particle pinned at a bound would otherwise keep pushing outwards with its old momentum.
         v[hit] = 0.0
-        f = _evaluate(fitness, x, vectorized)
+        f = evaluate(x, t)
         better = f <= pbest_f
         pbest[better], pbest_f[better] = x[better], f[better]
-        g = int(np.argmin(pbest_f))
-        positions[t], fit[t], gbest_hist[t], gbest_fit[t] = x, f, pbest[g], pbest_f[g]
+        g = np.argmin(pbest_f, axis=1)
+        positions[t], fit[t], gbest_hist[t], gbest_fit[t] = x, f, pbest[runs, g], pbest_f[runs, g]
 
+    return [_result(positions[:, r], fit[:, r], gbest_hist[:, r], gbest_fit[:, r], lo, hi) for r in range(R)]
+
+
+def _result(positions, fit, gbest_hist, gbest_fit, lo, hi) -> MPSOResult:
+    T, S = fit.shape[0] - 1, fit.shape[1]
     all_equal = bool(np.all(fit == fit[0, 0]))
     k = 0 if all_equal else T
     best = gbest_hist[k].copy()
@@ -218,28 +259,14 @@ def mpso(
     return MPSOResult(
         best_position=best,
         best_fitness=float(gbest_fit[k]),
-        gbest_history=gbest_hist,
-        best_fitness_history=gbest_fit,
-        positions=positions,
-        fitness=fit,
+        gbest_history=np.ascontiguousarray(gbest_hist),
+        best_fitness_history=np.ascontiguousarray(gbest_fit),
+        positions=np.ascontiguousarray(positions),
+        fitness=np.ascontiguousarray(fit),
         n_evaluations=S * (T + 1),
         on_bound=on_bound,
         all_equal=all_equal,
     )
-
-
-def mpso_runs(
-    fitness: Callable,
-    params: MPSOParams = MPSOParams(),
-    seeds: Iterable[int] = range(10),
-    dim: int = 1,
-    vectorized: bool = False,
-) -> list[MPSOResult]:
-    """One :func:`mpso` run per seed (R runs, in the order of ``seeds``)."""
-    seeds = list(seeds)
-    if not seeds:
-        raise ParameterError("seeds: expected at least one seed, got none")
-    return [mpso(fitness, params, dim=dim, seed=s, vectorized=vectorized) for s in seeds]
 
 
 def summarize_runs(results: list[MPSOResult]) -> dict:

@@ -8,6 +8,7 @@ the input and dropped here; ``delta = (e_max - e_min) / M`` (the paper's, not Au
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -16,6 +17,10 @@ from owks_cli.errors import ParameterError, check_array, check_int
 
 #: The paper's "standard WKS" variance factor (sigma = 7 delta): the WKS baseline and the default alpha.
 STANDARD_ALPHA = 7.0
+
+#: Largest change of any vertex's value that :meth:`Spectrum.owks_rows` allows itself by leaving out the
+#: eigenvalues far above e_1: half the float32 spacing at 1, the area-weighted mean of every WKS (§4).
+TRUNCATION_BOUND = 2.0 ** -24
 
 
 def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
@@ -175,7 +180,39 @@ def wks(phi2: np.ndarray, log_E: np.ndarray, energies, sigmas) -> np.ndarray:
     if not (energies.size == sigmas.size or 1 in (energies.size, sigmas.size)):
         raise ParameterError(f"energies, sigmas: expected equal lengths or one of length 1, got {energies.size} "
                              f"and {sigmas.size}")
-    return phi2 @ _weights(log_E, energies, sigmas).astype(phi2.dtype, copy=False)
+    return phi2 @ _in_precision(_weights(log_E, energies, sigmas), phi2.dtype)
+
+
+def _in_precision(W: np.ndarray, dtype) -> np.ndarray:
+    """W cast to the basis precision, with the weights that would be subnormal there set to 0.
+
+    Subnormal operands slow the float32 product ~13x (SHREC'11, 9.5k x 299 by 100 columns: 76 ms against
+    5.7 ms); a flushed weight is below 1.2e-38, so a value changes only if it is itself below ~1e-31.
+    """
+    W = W.astype(dtype, copy=False)
+    if np.dtype(dtype) != np.float64:
+        W[W < np.finfo(dtype).tiny] = 0.0
+    return W
+
+
+def truncation(W: np.ndarray, colmax: np.ndarray, bound: float = TRUNCATION_BOUND) -> int:
+    """How many leading eigenvalues a WKS product must keep so that no value moves by more than ``bound``.
+
+    The columns left out are a suffix k..K-1, and every value of every column p of ``phi2 @ W`` then moves by
+    ``sum_{j >= k} phi2[s, j] W[j, p] <= sum_{j >= k} colmax[j] max_p W[j, p] <= bound``.
+
+    Parameters
+    ----------
+    W : (K, P) float array, >= 0, WKS weights (:func:`_weights`)
+    colmax : (K,) float array, ``phi2.max(axis=0)``
+    bound : float, >= 0
+
+    Returns
+    -------
+    k : int, 1 <= k <= K
+    """
+    tail = np.cumsum((W.max(axis=1) * colmax)[::-1])[::-1]  # tail[j] = the bound's sum from j on
+    return max(1, int(np.count_nonzero(tail > bound)))
 
 
 @dataclass(frozen=True)
@@ -215,6 +252,23 @@ class Spectrum:
     def owks(self, alphas) -> np.ndarray:
         """OWKS = WKS(., e_1) for each alpha: (n, S) (alpha = 7: the paper's standard WKS)."""
         return wks(self.phi2, self.log_E, self.e1, self.sigma(alphas))
+
+    @cached_property
+    def colmax(self) -> np.ndarray:
+        """Largest value of each column of phi2, (K,) float64 (the bound of :func:`truncation`)."""
+        return self.phi2.max(axis=0).astype(float)
+
+    def owks_rows(self, alphas) -> np.ndarray:
+        """OWKS for each alpha as rows, (S, n) in phi2's precision: the optimiser's fast path.
+
+        At e_1 the weights fall off as a Gaussian in log E, so the product keeps only the leading eigenvalues
+        :func:`truncation` needs for the largest alpha: every value is within ``TRUNCATION_BOUND`` of
+        :meth:`owks` (plus the product's own rounding). Rows: the histograms and tail selections that
+        follow run along contiguous memory.
+        """
+        W = _weights(self.log_E, self.e1, self.sigma(alphas))
+        k = truncation(W, self.colmax)
+        return _in_precision(W[:k].T, self.phi2.dtype) @ self.phi2[:, :k].T
 
     def multiscale(self, alpha: float = STANDARD_ALPHA) -> np.ndarray:
         """WKS at every energy of the grid, one alpha: (n, M)."""
