@@ -5,8 +5,8 @@ Prints medians and ratios measured in this run, on one BLAS thread:
   meshes when ../shared/data/tosca_5k exists, else on generated shapes;
 - OWKS for a new alpha: the single-energy path (one (n, K) @ (K,) product) against building the full
   n x M WKS matrix and taking its first column, at about 9.4k vertices;
-- one MPSO class budget (24 shapes at ~9.4k vertices, 10 particles x 50 iterations x 10 runs) with the
-  swarm-batched fitness, against evaluating particles one at a time (timed on a fraction, extrapolated).
+- one MPSO class budget (24 shapes at ~9.4k vertices, 10 particles x 50 iterations x 10 runs): the R runs in
+  lockstep and one at a time, against evaluating particles one at a time (timed on a fraction, extrapolated).
 The eigensolver comparison lives in benchmarks/bench_eigen.py (``make bench`` runs both).
 """
 
@@ -29,7 +29,7 @@ from owks_cli.config import Config  # noqa: E402
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
 from owks_cli.core.mesh.validate import clean_mesh  # noqa: E402
 from owks_cli.core.optimise.fitness import ClassFitness  # noqa: E402
-from owks_cli.core.optimise.mpso import MPSOParams, mpso_runs  # noqa: E402
+from owks_cli.core.optimise.mpso import MPSOParams, mpso, mpso_runs  # noqa: E402
 from owks_cli.core.signatures.wks import Spectrum  # noqa: E402
 from owks_cli.core.spectral.eigen import eigenpairs  # noqa: E402
 from owks_cli.io.mesh_io import read_mesh  # noqa: E402
@@ -105,8 +105,11 @@ def mpso_budget(basis64: Spectrum, shapes: int, runs: int) -> None:
     f = ClassFitness(bases)
     params = MPSOParams()
     t0 = time.perf_counter()
-    mpso_runs(f, params, seeds=range(runs), vectorized=True)
-    batched = (time.perf_counter() - t0) * 10 / runs
+    lockstep = mpso_runs(f, params, seeds=range(runs), vectorized=True)
+    together = (time.perf_counter() - t0) * 10 / runs
+    t0 = time.perf_counter()
+    alone = [mpso(f, params, seed=s, vectorized=True) for s in range(runs)]
+    separate = (time.perf_counter() - t0) * 10 / runs
     # Reference: particles one at a time, timed on one iteration's worth of evaluations.
     X = rng.uniform(1, 30, size=(params.swarm_size, 1))
     t0 = time.perf_counter()
@@ -114,12 +117,17 @@ def mpso_budget(basis64: Spectrum, shapes: int, runs: int) -> None:
         f(x[None, :])
     per_iter = time.perf_counter() - t0
     single = per_iter * (params.iterations + 1) * 10
-    print(f"\n## one MPSO class budget ({shapes} shapes x n = {basis.phi2.shape[0]}, 10 particles x 50 iterations x 10 runs)")
+    same = sum(np.array_equal(a.positions, b.positions) for a, b in zip(lockstep, alone))
+    print(f"\n## one MPSO class budget ({shapes} shapes x n = {basis.phi2.shape[0]}, 10 particles x 50 iterations "
+          f"x 10 runs, one core)")
     print("| fitness evaluation | s (10 runs) | ratio |\n|---|---|---|")
     print(f"| one particle at a time (reference, extrapolated from one iteration) | {single:.1f} | 1.0 |")
-    print(f"| swarm-batched, float32, exact tail quantiles (measured on {runs} runs, scaled to 10; one worker) "
-          f"| {batched:.1f} | {single / batched:.1f}x faster |")
-    print("(owks optimize runs the 10 seeds on `jobs` workers: divide by the number of workers.)")
+    print(f"| swarm-batched, one run at a time ({runs} runs, scaled to 10) | {separate:.1f} | "
+          f"{single / separate:.1f}x faster |")
+    print(f"| lockstep: the runs' swarms in one call per step ({runs} runs, scaled to 10) | {together:.1f} | "
+          f"{single / together:.1f}x faster ({separate / together:.1f}x the one-run-at-a-time) |")
+    print(f"(traces identical to the lone runs' in {same} of {runs} runs: the truncation follows the call's largest "
+          "alpha, see docs/method.md §4)")
 
 
 def main() -> None:
@@ -136,7 +144,7 @@ def main() -> None:
         V, F = bumpy_sphere(12 if args.quick else 31)
         basis = basis_of(V, F, k)
         hot_path(basis, 20 if args.quick else 200)
-        mpso_budget(basis, 4 if args.quick else 24, 1 if args.quick else 2)
+        mpso_budget(basis, 4 if args.quick else 24, 2 if args.quick else 10)
 
 
 if __name__ == "__main__":

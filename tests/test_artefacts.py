@@ -4,7 +4,7 @@ import pytest
 import scipy.sparse as sp
 
 from owks_cli.errors import ArtefactError
-from owks_cli.io.artefacts import artefact_key, canonical_json, make_key, read_artefact, write_artefact
+from owks_cli.io.artefacts import SCHEMA_VERSIONS, artefact_key, canonical_json, make_key, read_artefact, write_artefact
 
 
 def test_canonical_json_is_order_independent():
@@ -108,4 +108,4 @@ def test_an_artefact_of_an_older_schema_is_rebuilt_with_a_note(tmp_path):
     outcomes = []
     built = ensure(path, "describe", "k", lambda: ({"x": np.zeros(2)}, {}), {}, outcomes, "m", "m.off")
     assert outcomes[0].status == "built" and "x" in built
-    assert outcomes[0].notes == ["rebuilt: written by an older owks (describe schema 1, now 2)"]
+    assert outcomes[0].notes == [f"rebuilt: written by an older owks (describe schema 1, now {SCHEMA_VERSIONS['describe']})"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from owks_cli.config import load_config
 from owks_cli.core.retrieval.bag_of_features import bof_features, learn_vocabulary
@@ -54,12 +55,20 @@ def test_vocabulary_needs_enough_samples():
 
 
 def fake_describe(store: Store, mesh_id: str, rng, scale: float = 1.0) -> None:
-    n = 300
-    data = {"evals": np.linspace(0, 50, 30), "area": np.float64(2.0), "owks": rng.random(n), "keypoints": np.arange(3), "wks7": rng.random(n),
-            "wks_multiscale": scale * rng.random((n, 100)) + 1e-3, "hks": scale * rng.random((n, 100)) + 1e-3,
-            "sihks": rng.random((n, 6)), "gps_distances": rng.random(50), "mass": np.full(n, 1.0 / n)}
+    """laplacian, eigen and describe artefacts of a random 'shape': the bags' signatures are computed from the
+    eigenpairs (``scale`` multiplies the eigenvectors, so the signatures by scale**2)."""
+    n, k = 300, 30
+    write_artefact(store.mesh(mesh_id, "laplacian"), "laplacian", make_key("laplacian", {"id": mesh_id}),
+                   {"V": rng.random((n, 3)), "F": np.array([[0, 1, 2], [1, 3, 2]], dtype=np.int32),
+                    "stiffness": sp.identity(n, format="csc"), "mass": np.full(n, 1.0 / n)},
+                   info={"scale": 1.0, "source": f"{mesh_id}.off"})
+    evals = np.concatenate([[0.0], np.sort(rng.uniform(1.0, 50.0, k - 1))])
+    write_artefact(store.mesh(mesh_id, "eigen"), "eigen", make_key("eigen", {"id": mesh_id, "s": scale}),
+                   {"evals": evals, "evecs": scale * rng.standard_normal((n, k))})
+    data = {"evals": evals, "area": np.float64(2.0), "owks": rng.random(n), "keypoints": np.arange(3),
+            "wks7": rng.random(n), "sihks": rng.random((n, 6)), "gps_distances": rng.random(50)}
     write_artefact(store.mesh(mesh_id, "describe"), "describe", make_key("describe", {"id": mesh_id, "s": scale}),
-                   data)
+                   data, params={"n_energies": 100, "hks_times": 100})
 
 
 def test_a_test_only_outlier_leaves_the_vocabulary_unchanged(tmp_path):

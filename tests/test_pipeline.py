@@ -218,14 +218,19 @@ def test_describe_command_exports_keypoints(tiny, tmp_path):
     for mid in ("star0", "star1"):
         with h5py.File(tmp_path / "meshes" / mid / "describe.h5") as h5:
             info = json.loads(h5.attrs["info"])
-            owks_vals, mass = h5["owks"][()], h5["mass"][()]
+            owks_vals = h5["owks"][()]
             assert "hist" not in h5  # histograms depend on the collection: retrieve builds them
             kp = h5["keypoints"][()]
+        with h5py.File(tmp_path / "meshes" / mid / "laplacian.h5") as h5:
+            mass = h5["mass"][()]
         assert info["alpha"] == pytest.approx(alpha) and info["sigma"] == pytest.approx(alpha * info["delta"])
         # area-weighted mean of WKS is 1, to the float32 rounding of the stored eigenvectors (M-norms 1 +- ~1e-7)
         assert (mass * owks_vals).sum() == pytest.approx(1.0, rel=1e-6)
-        ply = (tmp_path / "keypoints" / f"{mid}.ply").read_text().splitlines()
-        assert sum(line.endswith(" 220 20 20") for line in ply) == len(kp) > 0
+        raw = (tmp_path / "keypoints" / f"{mid}.ply").read_bytes()
+        body = raw[raw.index(b"end_header\n") + len(b"end_header\n"):]
+        verts = np.frombuffer(body, dtype=[("xyz", "<f4", 3), ("rgb", "u1", 3)], count=len(mass))
+        assert np.flatnonzero((verts["rgb"] == (220, 20, 20)).all(axis=1)).tolist() == sorted(kp.tolist())
+        assert len(kp) > 0
         assert (tmp_path / "keypoints" / f"{mid}.png").stat().st_size > 1000
     r = owks("describe", root / "data" / "star0.off", "-w", tmp_path, "--alpha", "5", "--alpha-from", "x.json")
     assert r.returncode == 2 and "give one of them" in r.stderr

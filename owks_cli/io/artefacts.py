@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import json
 import math
 import os
@@ -29,7 +30,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 1, "eigen": 2, "describe": 2, "optimize": 3, "retrieve": 2, "vocabulary": 1,
+SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 3, "describe": 3, "optimize": 3, "retrieve": 2, "vocabulary": 1,
                    "fusion": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
@@ -40,8 +41,7 @@ LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
     "laplacian": ({"V": ("n", 3), "F": ("m", 3), "stiffness": ("n", "n"), "mass": ("n",)}, {"F": "n"}),
     "eigen": ({"evals": ("k",), "evecs": ("n", "k")}, {}),
     "describe": ({"evals": ("k",), "area": (), "owks": ("n",), "keypoints": ("p",), "wks7": ("n",),
-                  "wks_multiscale": ("n", "M"),
-                  "hks": ("n", "T"), "sihks": ("n", "F"), "gps_distances": ("g",), "mass": ("n",)},
+                  "sihks": ("n", "F"), "gps_distances": ("g",)},
                  {"keypoints": "n"}),
     "optimize": ({"gbest": ("r", "t"), "best_fitness": ("r", "t"), "positions": ("r", "t", "s"),
                   "fitness": ("r", "t", "s"), "seeds": ("r",)}, {}),
@@ -77,11 +77,8 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
         "owks": "(n,) OWKS(s) = WKS at the first energy e_1 with the alpha in params; area-weighted mean 1",
         "keypoints": "(p,) vertex indices 0..n-1 of the local maxima of owks (keypoints)",
         "wks7": "(n,) WKS at e_1 with alpha = 7 (standard WKS)",
-        "wks_multiscale": "(n, M) WKS at all M energies, alpha = 7; each column's area-weighted mean is 1",
-        "hks": "(n, T) heat kernel signature at T log-spaced times, scaled by the heat trace (mean 1)",
         "sihks": "(n, F) scale-invariant HKS: first F |FFT| frequencies of d/dtau log h",
         "gps_distances": "(g,) Euclidean distances between the GPS embeddings of area-sampled vertex pairs",
-        "mass": "(n,) vertex areas of the unit-area mesh (as laplacian.h5)",
     },
     "optimize": {
         "gbest": "(R, T+1) global-best alpha of each run after each MPSO iteration (index 0: initialisation)",
@@ -195,8 +192,10 @@ def write_artefact(
     Every dataset gets a ``description`` attribute (:data:`DESCRIPTIONS`).
     """
     path = Path(path)
-    # The file is closed (on leaving the inner block) before it is renamed over the target.
-    with replacing(path) as tmp, _hdf5_io_errors(), h5py.File(tmp, "w") as h5:
+    # Built in memory, then written with plain file I/O: a failing write (disk full, file too large) is then
+    # one OSError here, not HDF5 failing again as its chunked datasets are freed later (a traceback on stderr).
+    buffer = io.BytesIO()
+    with _hdf5_io_errors(), h5py.File(buffer, "w") as h5:
         h5.attrs["stage"] = stage
         h5.attrs["schema_version"] = SCHEMA_VERSIONS[stage]
         h5.attrs["key"] = key
@@ -209,10 +208,12 @@ def write_artefact(
         for k, v in (subject or {}).items():
             h5.attrs[k] = str(v)
         for name, value in datasets.items():
-            _put(h5, name, value, compress=name in COMPRESSED.get(stage, ()))
+            _put(h5, name, value, level=COMPRESSED.get(stage, {}).get(name))
         h5.visititems(lambda name, node: _describe(stage, name, node))
-        h5.flush()
-        os.fsync(h5.id.get_vfd_handle())
+    with replacing(path) as tmp, open(tmp, "wb") as f:
+        f.write(buffer.getbuffer())
+        f.flush()
+        os.fsync(f.fileno())
     return path
 
 
@@ -226,10 +227,12 @@ def _hdf5_io_errors():
         raise OSError(found.group(1) if found else str(exc)) from exc
 
 
-#: Datasets written gzip-compressed (with HDF5's byte shuffle): smooth float32 signatures, which shrink to
-#: 0.6-0.7 of their size (SHREC'11: multi-scale WKS 3.6 -> 2.4 MB, HKS 3.6 -> 2.1 MB a mesh) for ~0.05 s a write.
-#: Eigenvectors are not: they shrink by 14 % for 0.2 s a write (more than their solve's share of the time).
-COMPRESSED = {"describe": {"wks_multiscale", "hks", "sihks", "gps_distances"}}
+#: Datasets written gzip-compressed with HDF5's byte shuffle, and the level: the signatures (level 4); the
+#: mesh (triangle indices shrink to a third); the eigenvectors at level 1 (TOSCA 5k: 6.00 -> 5.15 MB for 0.13 s
+#: a write; level 4 gains 1 % more for 0.23 s).
+COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
+              "laplacian": {"V": 4, "F": 4, "mass": 4, "stiffness": 4},
+              "eigen": {"evecs": 1}}
 
 
 def _describe(stage: str, name: str, node) -> None:
@@ -238,22 +241,22 @@ def _describe(stage: str, name: str, node) -> None:
         node.attrs["description"] = text
 
 
-def _put(h5: h5py.File, name: str, value: Any, compress: bool = False) -> None:
+def _put(h5: h5py.File, name: str, value: Any, level: int | None = None) -> None:
     if sp.issparse(value):
         m = sp.csc_matrix(value)
         g = h5.create_group(name)
         g.attrs["sparse"] = "csc"
         g.attrs["shape"] = m.shape
         for part in ("data", "indices", "indptr"):
-            g.create_dataset(part, data=getattr(m, part))
+            _put(g, part, getattr(m, part), level)
     elif isinstance(value, str):
         h5.create_dataset(name, data=value, dtype=h5py.string_dtype())
     else:
         arr = np.asarray(value)
         if arr.dtype.kind == "U":
             h5.create_dataset(name, data=arr.astype(object), dtype=h5py.string_dtype())
-        elif compress and arr.size:
-            h5.create_dataset(name, data=arr, compression="gzip", compression_opts=4, shuffle=True)
+        elif level is not None and arr.size:
+            h5.create_dataset(name, data=arr, compression="gzip", compression_opts=level, shuffle=True)
         else:
             h5.create_dataset(name, data=arr)
 

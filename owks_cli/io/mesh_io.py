@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from owks_cli.errors import MeshError
-from owks_cli.io.atomic import write_text
+from owks_cli.io.atomic import replacing
 
 SUFFIXES = (".off", ".obj", ".ply", ".stl")
 #: A UTF-8 byte-order mark, which Windows editors put before text; no mesh format uses it.
@@ -350,19 +350,26 @@ class _PlyBinary:
 
 
 def write_ply(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, colors: np.ndarray | None = None) -> None:
-    """Write an ASCII PLY, optionally with per-vertex RGB colours ((n, 3) uint8), atomically."""
+    """Write a binary little-endian PLY (float32 positions, int32 triangles), optionally with per-vertex RGB
+    colours ((n, 3) uint8), atomically. Half the size of ASCII at 9.4k vertices (~0.39 MB against ~0.8)."""
     path = Path(path)
-    lines = ["ply", "format ascii 1.0", f"element vertex {len(V)}", "property float x", "property float y",
-             "property float z"]
+    lines = ["ply", "format binary_little_endian 1.0", f"element vertex {len(V)}", "property float x",
+             "property float y", "property float z"]
+    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     if colors is not None:
         lines += ["property uchar red", "property uchar green", "property uchar blue"]
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
     lines += [f"element face {len(F)}", "property list uchar int vertex_indices", "end_header"]
-    if colors is None:
-        body = [f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in V]
-    else:
-        body = [f"{x:.9g} {y:.9g} {z:.9g} {r} {g} {b}" for (x, y, z), (r, g, b) in zip(V, colors)]
-    body += [f"3 {a} {b} {c}" for a, b, c in F]
-    write_text(path, "\n".join(lines + body) + "\n")
+    verts = np.empty(len(V), dtype=fields)
+    for i, c in enumerate("xyz"):
+        verts[c] = V[:, i]
+    if colors is not None:
+        for i, c in enumerate(("red", "green", "blue")):
+            verts[c] = colors[:, i]
+    faces = np.empty(len(F), dtype=[("count", "u1"), ("v", "<i4", (3,))])
+    faces["count"], faces["v"] = 3, F
+    with replacing(path) as tmp:
+        tmp.write_bytes(("\n".join(lines) + "\n").encode("ascii") + verts.tobytes() + faces.tobytes())
 
 
 def discover(paths: list[str | os.PathLike]) -> list[tuple[str, Path]]:

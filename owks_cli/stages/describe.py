@@ -1,9 +1,10 @@
 """The describe stage of one mesh: ``W/meshes/<id>/describe.h5``.
 
-Holds what every retrieval descriptor is built from: the eigenvalues (ShapeDNA), the surface area before the
+Holds what the retrieval descriptors are built from: the eigenvalues (ShapeDNA), the surface area before the
 normalisation to unit area (an isometry invariant, the shape's size), and the per-vertex signatures
-OWKS at the alpha used, WKS at alpha = 7 (first energy and all M energies), HKS, SI-HKS, the GPS pair
-distances, and the OWKS keypoints.
+OWKS at the alpha used, WKS at alpha = 7 (first energy), SI-HKS, the GPS pair distances, and the OWKS
+keypoints. The multi-scale WKS and HKS (:data:`RECOMPUTED`) are not stored: :func:`read_described` computes
+them from the eigenpairs where they are needed.
 Histograms depend on the collection (their bin ranges are shared), so the retrieve stage builds them.
 """
 
@@ -19,9 +20,14 @@ from owks_cli.core.signatures.gps import gps_embedding, gps_pair_distances
 from owks_cli.core.signatures.hks import hks, hks_times, sihks
 from owks_cli.core.signatures.keypoints import local_maxima
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
-from owks_cli.io.artefacts import make_key
+from owks_cli.io.artefacts import Artefact, make_key, read_artefact
 from owks_cli.io.store import Store
-from owks_cli.stages.common import Outcome, ensure
+from owks_cli.stages.common import Outcome, ensure, load_eigen
+
+#: Signatures computed from the eigenpairs where they are needed instead of stored: each takes ~15 ms at 9.5k
+#: vertices, about what reading its compressed (n, 100) float32 columns took, and together they were 4.5 of
+#: describe.h5's 5.2 MB a SHREC'11 mesh.
+RECOMPUTED = ("wks_multiscale", "hks")
 
 
 def describe_params(cfg: Config, alpha: float) -> dict:
@@ -31,18 +37,52 @@ def describe_params(cfg: Config, alpha: float) -> dict:
             "gps_pairs": b.gps_pairs, "seed": b.seed}
 
 
-def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
-    """Every per-vertex signature of one shape from its eigenpairs (see the module docstring); the info holds
-    the seconds each took (``signature_seconds``, for the report's cost column)."""
-    evals, evecs, mass = eig["evals"], eig["evecs"], eig["mass"]
-    seconds: dict[str, float] = {}
-
+def _timer(seconds: dict[str, float]):
     def timed(name: str, compute):
         t0 = time.perf_counter()
         value = compute()
         seconds[name] = round(time.perf_counter() - t0, 6)
         return value
 
+    return timed
+
+
+def recomputed_signatures(eig: dict, p: dict, basis: Spectrum | None = None) -> tuple[dict, dict]:
+    """The :data:`RECOMPUTED` signatures of one shape at the describe parameters ``p``, and the seconds each took.
+
+    Returns
+    -------
+    data : dict with ``wks_multiscale`` (n, M) (alpha = 7) and ``hks`` (n, T), float32 (as describe stored
+        them before schema 3, so descriptors built from them did not change)
+    seconds : dict
+    """
+    seconds: dict[str, float] = {}
+    timed = _timer(seconds)
+    evals, evecs = eig["evals"], eig["evecs"]
+    if basis is None:
+        basis = timed("wks", lambda: Spectrum.from_eigen(evals, evecs, eig["mass"], p["n_energies"]))
+    data = {
+        "wks_multiscale": timed("wks_multiscale", lambda: basis.multiscale(STANDARD_ALPHA).astype(np.float32)),
+        "hks": timed("hks", lambda: hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32)),
+    }
+    return data, seconds
+
+
+def read_described(workdir: Path, mesh_id: str) -> tuple[Artefact, dict, dict, dict]:
+    """A mesh's verified describe artefact, its eigenpairs (:func:`load_eigen`), and the :data:`RECOMPUTED`
+    signatures at the artefact's parameters with the seconds they took."""
+    art = read_artefact(Store(workdir).mesh(mesh_id, "describe"), "describe")
+    eig = load_eigen(workdir, mesh_id)
+    data, seconds = recomputed_signatures(eig, art.attrs["params"])
+    return art, eig, data, seconds
+
+
+def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
+    """The stored per-vertex signatures of one shape from its eigenpairs (see the module docstring); the info
+    holds the seconds each took (``signature_seconds``, for the report's cost column)."""
+    evals, evecs, mass = eig["evals"], eig["evecs"], eig["mass"]
+    seconds: dict[str, float] = {}
+    timed = _timer(seconds)
     basis = timed("wks", lambda: Spectrum.from_eigen(evals, evecs, mass, p["n_energies"]))
     first = timed("owks", lambda: basis.owks(np.array([p["alpha"], STANDARD_ALPHA])))
     owks = first[:, 0]
@@ -52,13 +92,10 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
         "owks": owks,
         "keypoints": timed("keypoints", lambda: local_maxima(owks, eig["F"])),
         "wks7": first[:, 1],
-        "wks_multiscale": timed("wks_multiscale", lambda: basis.multiscale(STANDARD_ALPHA).astype(np.float32)),
-        "hks": timed("hks", lambda: hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32)),
         "sihks": timed("sihks", lambda: sihks(evals, evecs, n_freqs=p["sihks_frequencies"]).astype(np.float32)),
         "gps_distances": timed("gps", lambda: gps_pair_distances(gps_embedding(evals, evecs, p["gps_components"]),
                                                                  mass, p["gps_pairs"], seed=p["seed"])
                                .astype(np.float32)),
-        "mass": mass,
     }
     info = {"alpha": p["alpha"], "sigma": float(basis.sigma(p["alpha"])[0]), "delta": basis.delta, "e1": basis.e1,
             "energies": [float(basis.energies[0]), float(basis.energies[-1])],

@@ -20,6 +20,7 @@ from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.atomic import write_text
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
+from owks_cli.stages.describe import read_described
 from owks_cli.stages.report import optimize_summary
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")
@@ -354,11 +355,11 @@ def _keypoint_figures(store: Store, ids: list[str], labels: np.ndarray) -> Path 
     vectors, owner = [], []
     for mid in members:
         try:
-            art = read_artefact(store.mesh(mid, "describe"), "describe")
+            art, _, derived, _ = read_described(store.root, mid)
         except ArtefactError:
             continue
         kp = np.asarray(art["keypoints"], dtype=int)
-        vectors.append(np.asarray(art["wks_multiscale"])[kp])
+        vectors.append(derived["wks_multiscale"][kp])
         owner += [mid] * len(kp)
     if sum(len(v) for v in vectors) < 3:
         return None

@@ -33,7 +33,7 @@ from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_a
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
-from owks_cli.stages.common import load_eigen
+from owks_cli.stages.describe import read_described
 from owks_cli.stages.fusion import fuse
 from owks_cli.stages.vocabulary import BOF_SIGNATURES, ensure_vocabularies, training_shapes, vocabulary_key
 
@@ -80,7 +80,7 @@ def _aliases(describe_alpha: float, protocols: dict[str, object]) -> dict[str, s
     return out
 
 
-#: The describe.h5 signatures (their ``signature_seconds``) each descriptor is computed from, for its cost.
+#: The signatures (describe.h5's ``signature_seconds``, or recomputed) each descriptor is computed from, for its cost.
 SIGNATURES_OF = {"owks": ("wks", "owks"), "wks": ("wks", "owks"), "wks-multiscale": ("wks", "wks_multiscale"),
                  "hks": ("hks",), "hks-multiscale": ("hks",), "sihks": ("sihks",), "gps": ("gps",),
                  "bof-wks": ("wks", "wks_multiscale"), "bof-hks": ("hks",), "shapedna": (), "area": ()}
@@ -103,21 +103,20 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
                 describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config) -> _Shape:
     """Shape i's :class:`_Shape` from its describe.h5 (and its eigenpairs when a protocol needs OWKS at
     another alpha); nothing for the ``aliases``."""
-    art = read_artefact(Store(workdir).mesh(ds.ids[i], "describe"), "describe")
+    art, eig, derived, derived_seconds = read_described(workdir, ds.ids[i])
     if art.attrs["params"]["alpha"] != describe_alpha:
         raise ArtefactError(f"{ds.ids[i]}: described at alpha {art.attrs['params']['alpha']}, the others at "
                             f"{describe_alpha}")
     cols = {"owks": (art["owks"][:, None], True),
             "wks": (art["wks7"][:, None], True),
-            "wks-multiscale": (art["wks_multiscale"], True),
-            "hks": (art["hks"][:, :1], True),
-            "hks-multiscale": (art["hks"], True),
+            "wks-multiscale": (derived["wks_multiscale"], True),
+            "hks": (derived["hks"][:, :1], True),
+            "hks-multiscale": (derived["hks"], True),
             "sihks": (art["sihks"], True),
             "gps": (art["gps_distances"][:, None], False)}
     cols = {name: c for name, c in cols.items() if name not in aliases}
     protocols = {name: a for name, a in protocols.items() if name not in aliases}
     if protocols:
-        eig = load_eigen(workdir, ds.ids[i])
         basis = Spectrum.from_eigen(eig["evals"], eig["evecs"], eig["mass"], art.attrs["params"]["n_energies"])
         for name, a in protocols.items():
             alpha = a[i] if name == "owks-paper" else a
@@ -125,12 +124,12 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
     # The whole spectrum: the length N common to every shape is known once all are read.
     vectors = {"shapedna": np.asarray(art["evals"], float), "area": np.log([float(art["area"])])}
     info = art.attrs["info"]
-    seconds = dict(info.get("signature_seconds", {}), eigen=info.get("eigen_seconds") or 0.0)
+    seconds = dict(info.get("signature_seconds", {}), eigen=info.get("eigen_seconds") or 0.0) | derived_seconds
     for name, voc in vocabularies.items():
         t0 = time.perf_counter()
-        vectors[name] = voc.histogram(bof_features(art[BOF_SIGNATURES[name]], cfg.bof.columns), art["mass"])
+        vectors[name] = voc.histogram(bof_features(derived[BOF_SIGNATURES[name]], cfg.bof.columns), eig["mass"])
         seconds[name] = time.perf_counter() - t0
-    return _Shape(art["mass"], cols, vectors, seconds)
+    return _Shape(eig["mass"], cols, vectors, seconds)
 
 
 def metric_of(name: str, cfg: Config) -> str:

@@ -57,7 +57,8 @@ def build_laplacian(mesh_path: Path, raw: bytes, digest: str, cfg: Config) -> tu
         "read_seconds": round(t1 - t0, 6),
         "assemble_seconds": round(time.perf_counter() - t1, 6),
     }
-    return {"V": Vn, "F": mesh.F, "stiffness": L, "mass": mass}, info
+    # int32 triangles: half the bytes, and no mesh owks reads has 2^31 vertices (read_mesh's limit is far below).
+    return {"V": Vn, "F": mesh.F.astype(np.int32), "stiffness": L, "mass": mass}, info
 
 
 def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, outcomes: list[Outcome],

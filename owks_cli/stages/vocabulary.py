@@ -18,6 +18,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
+from owks_cli.stages.describe import read_described
 
 #: Bag-of-features descriptors and the describe.h5 signature each quantises.
 BOF_SIGNATURES = {"bof-wks": "wks_multiscale", "bof-hks": "hks"}
@@ -57,9 +58,9 @@ def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[s
     b = cfg.bof
     samples: dict[str, list[np.ndarray]] = {name: [] for name in BOF_SIGNATURES}
     for i in training_shapes(ds):
-        art = read_artefact(store.mesh(ds.ids[i], "describe"), "describe")
+        derived = read_described(workdir, ds.ids[i])[2]
         for name, sig in BOF_SIGNATURES.items():
-            values = art[sig]
+            values = derived[sig]
             step = max(1, len(values) // b.samples)
             samples[name].append(bof_features(values[::step][:b.samples], b.columns))
     vocabularies = {name: learn_vocabulary(np.concatenate(parts), b.words, seed=b.seed)
