@@ -154,8 +154,11 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
     Classes go to ``cfg.jobs`` workers, one target each; the global targets then run here (:func:`_global_results`).
     """
     classes = [t for t in targets if t not in GLOBAL]
-    done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset) for t in classes], jobs=cfg.jobs,
-                          backend=cfg.backend, scheduler=cfg.scheduler, desc="optimize classes", unit="class"))
+    if len(classes) == 1 or cfg.jobs == 1:  # here, with a bar counting the swarm's steps
+        done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, progress=True) for t in classes]
+    else:
+        done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset) for t in classes], jobs=cfg.jobs,
+                              backend=cfg.backend, scheduler=cfg.scheduler, desc="optimize classes", unit="class"))
     done += _global_results(ds, cfg, [t for t in targets if t in GLOBAL], subset)
     by_target = {target: (res, seconds) for target, res, seconds in done}
     results = {}
