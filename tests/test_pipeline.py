@@ -319,7 +319,8 @@ def test_descriptors_that_repeat_another_are_computed_once():
     assert _aliases(9.0, protocols) == {}
 
 
-def test_retrieval_in_one_pass_equals_two_passes(tiny, tmp_path, monkeypatch):
+def test_retrieval_on_two_workers_equals_one_process(tiny, tmp_path):
+    # The workers finish in any order: ranges, rows and the vocabulary's k-means input must not depend on it.
     import shutil
 
     from owks_cli import pipeline
@@ -328,19 +329,19 @@ def test_retrieval_in_one_pass_equals_two_passes(tiny, tmp_path, monkeypatch):
     from owks_cli.stages.optimize import load_alphas
 
     root, cfg, _ = tiny
-    w = tmp_path / "w"
-    shutil.copytree(root / "work", w)
-    c = load_config(cfg, [], {"workdir": w, "jobs": 1})
-    ds = pipeline.dataset_from(c)
-    alphas, _, _ = load_alphas(ds, w, c)
     out = {}
-    for keep in (retrieve.KEEP_BYTES, 0):
-        monkeypatch.setattr(retrieve, "KEEP_BYTES", keep)
+    for jobs in (1, 2):
+        w = tmp_path / f"w{jobs}"
+        shutil.copytree(root / "work", w)
+        c = load_config(cfg, [], {"workdir": w, "jobs": jobs})
+        ds = pipeline.dataset_from(c)
+        alphas, _, _ = load_alphas(ds, w, c)
         (w / "retrieval" / "distances.h5").unlink()
+        (w / "retrieval" / "vocabulary.h5").unlink()
         path = retrieve.build_retrieval(ds, w, c, alphas, alphas["global"], progress=False)
         with h5py.File(path) as h5:
-            out[json.loads(h5.attrs["info"])["passes"]] = {n: h5[f"X/{n}"][()] for n in h5["X"]}
-    assert set(out) == {1, 2} and out[1].keys() == out[2].keys()
+            out[jobs] = {n: h5[f"X/{n}"][()] for n in h5["X"]} | {f"range/{n}": h5[f"range/{n}"][()] for n in h5["range"]}
+    assert out[1].keys() == out[2].keys() and "X/bof-wks" not in out[1] and "bof-wks" in out[1]
     for name in out[1]:
         np.testing.assert_array_equal(out[1][name], out[2][name], err_msg=name)
 

@@ -52,14 +52,17 @@ def shared_ranges(values_list, quantile: float = 0.99) -> tuple[np.ndarray, np.n
     q = float(quantile)
     if not 0.5 < q <= 1:
         raise ParameterError(f"quantile: expected a value in (0.5, 1], got {quantile}")
-    pooled = np.concatenate([np.asarray(v, dtype=float) for v in values_list], axis=0) if len(values_list) else np.empty((0, 1))
-    if pooled.shape[0] == 0:
+    if not len(values_list) or sum(len(v) for v in values_list) == 0:
         raise ParameterError("values_list: expected at least one value, got none")
-    hi = np.quantile(pooled, q, axis=0)
-    signed = pooled.min(axis=0) < 0
-    lo = np.zeros_like(hi)
-    if signed.any():
-        lo[signed] = np.quantile(pooled[:, signed], 1.0 - q, axis=0)
+    # Column by column: the pooled float64 copy of one column, not of all (300 SHREC'11 shapes' samples of
+    # the multi-scale signatures: 12 MB instead of 2.3 GB).
+    S = np.shape(values_list[0])[1]
+    lo, hi = np.zeros(S), np.empty(S)
+    for c in range(S):
+        pooled = np.concatenate([np.asarray(v[:, c], dtype=float) for v in values_list])
+        hi[c] = np.quantile(pooled, q)
+        if pooled.min() < 0:
+            lo[c] = np.quantile(pooled, 1.0 - q)
     if not np.all(hi > lo):
         j = int(np.argmax(~(hi > lo)))
         raise ParameterError(f"values_list: the range [{lo[j]:.4g}, {hi[j]:.4g}] is empty (constant values?)")
@@ -182,9 +185,12 @@ def pooled_row_quantile(parts: list[np.ndarray], quantile: float) -> np.ndarray:
     r = N - 1 - low
     counts = [min(n, int(np.ceil(TAIL_SAFETY * (r + 2) * n / N)) + 2) for n in sizes]
     tails = [top_values(p, c, axis=1) for p, c in zip(parts, counts)]
-    merged = -np.sort(-np.concatenate(tails, axis=1).astype(float, copy=False), axis=1)
-    below = merged[:, r]
-    out = _lerp(below, merged[:, r - 1] if r >= 1 else below, h - low)
+    # Two order statistics of the merged tails (300 SHREC'11 shapes: ~86k values a row): a partition, not a sort.
+    merged = np.concatenate(tails, axis=1).astype(float, copy=False)
+    M = merged.shape[1]
+    merged = np.partition(merged, [M - 1 - r] + ([M - r] if r >= 1 else []), axis=1)
+    below = merged[:, M - 1 - r]
+    out = _lerp(below, merged[:, M - r] if r >= 1 else below, h - low)
     exact = np.ones(len(out), dtype=bool)
     for t, c, n in zip(tails, counts, sizes):
         if c < n:

@@ -33,14 +33,13 @@ from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_a
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
+from owks_cli.parallel import run_tasks
 from owks_cli.stages.describe import read_described
 from owks_cli.stages.fusion import fuse
 from owks_cli.stages.vocabulary import BOF_SIGNATURES, ensure_vocabularies, training_shapes, vocabulary_key
 
 #: Values per training shape and column pooled to find the shared bin range (a deterministic stride sample).
 RANGE_SAMPLE = 4096
-#: Per-vertex columns of the training shapes kept in memory between the two loops of build_retrieval.
-KEEP_BYTES = 2 << 30
 
 
 def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> tuple[dict[str, object], dict[str, str]]:
@@ -94,10 +93,6 @@ class _Shape:
     def __init__(self, mass: np.ndarray, columns: dict, vectors: dict, seconds: dict):
         self.mass, self.columns, self.vectors, self.seconds = mass, columns, vectors, seconds
 
-    @property
-    def nbytes(self) -> int:
-        return sum(v.nbytes for v, _ in self.columns.values())
-
 
 def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], aliases: dict[str, str],
                 describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config) -> _Shape:
@@ -130,6 +125,35 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
         vectors[name] = voc.histogram(bof_features(derived[BOF_SIGNATURES[name]], cfg.bof.columns), eig["mass"])
         seconds[name] = time.perf_counter() - t0
     return _Shape(eig["mass"], cols, vectors, seconds)
+
+
+def _samples_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg, i: int) -> dict:
+    """Pass 1 of :func:`build_retrieval` for shape i: each column's strided sample (``RANGE_SAMPLE`` rows, in
+    the values' own precision: float32 for the multi-scale signatures, half the memory of 300 shapes' samples)."""
+    shape = _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, vocabularies, cfg)
+    return {name: np.asarray(vals[::max(1, len(vals) // RANGE_SAMPLE)]) for name, (vals, _) in shape.columns.items()}
+
+
+def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg, ranges,
+               i: int) -> tuple[int, tuple[dict, dict]]:
+    """Pass 2 of :func:`build_retrieval` for shape i: its descriptor rows over ``ranges``, and the seconds
+    spent per descriptor (its signatures' and its histograms')."""
+    h = cfg.histogram
+    shape = _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, vocabularies, cfg)
+    rows: dict[str, np.ndarray] = {}
+    spent: dict[str, float] = {}
+    for name, (vals, per_vertex) in shape.columns.items():
+        t0 = time.perf_counter()
+        bins = h.bins if per_vertex else cfg.baselines.gps_bins
+        w = shape.mass if (per_vertex and h.weighted) else None
+        rows[name] = weighted_histograms(np.asarray(vals, float), w, bins, *ranges[name]).ravel()
+        spent[name] = time.perf_counter() - t0
+    rows |= shape.vectors
+    for name in rows:
+        parts = SIGNATURES_OF.get(name, ("wks", "owks")) + (name,)  # OWKS protocols: the WKS basis
+        spent[name] = spent.get(name, 0.0) + sum(shape.seconds.get(part, 0.0) for part in parts)
+    spent["eigen"] = shape.seconds["eigen"]
+    return i, (rows, spent)
 
 
 def metric_of(name: str, cfg: Config) -> str:
@@ -177,42 +201,27 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     vocabularies, vocabulary_seconds = ensure_vocabularies(ds, workdir, cfg)
     train = training_shapes(ds)
 
-    def read(i: int) -> _Shape:
-        return _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, vocabularies, cfg)
-
-    # Pass 1: pooled samples of the training shapes' columns, for the bin ranges. Those shapes are kept for
-    # pass 2 while they fit KEEP_BYTES (TOSCA: ~0.2 GB); beyond, pass 2 reads them again (SHREC'11 at ~9.5k
-    # vertices would need ~5 GB), so memory stays at one mesh's values.
+    # Pass 1: pooled samples of the training shapes' columns, for the bin ranges; pass 2: every shape's
+    # descriptors over those ranges. Each pass reads the shapes on the workers (a shape's multi-scale signatures
+    # are recomputed from its eigenpairs, ~0.1 s at 9.5k vertices), so memory stays at a mesh's values per worker.
+    shared = (ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg)
+    run = dict(jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler, progress=progress)
     samples: dict[str, list[np.ndarray]] = {}
-    kept: dict[int, _Shape] | None = {}
-    for i in tqdm(train, desc="ranges", unit="mesh", disable=not progress):
-        shape = read(i)
-        for name, (vals, _) in shape.columns.items():
-            step = max(1, len(vals) // RANGE_SAMPLE)
-            samples.setdefault(name, []).append(np.asarray(vals[::step], float))
-        if kept is not None and shape.nbytes * len(train) <= KEEP_BYTES:
-            kept[int(i)] = shape
-        else:
-            kept = None
+    for part in run_tasks(_samples_task, [(*shared, i) for i in train], desc="ranges", **run):
+        for name, values in part.items():
+            samples.setdefault(name, []).append(values)
     ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
-    # Pass 2: every shape's descriptors over those ranges.
+    del samples
+    per_shape = dict(run_tasks(_rows_task, [(*shared, ranges, i) for i in range(len(ds.ids))], desc="descriptors",
+                               **run))
     rows: dict[str, list[np.ndarray]] = {}
     spent: dict[str, float] = {}  # seconds per descriptor, summed over the shapes: signatures and this stage
-    for i in tqdm(range(len(ds.ids)), desc="descriptors", unit="mesh", disable=not progress):
-        shape = kept.pop(i) if kept and i in kept else read(i)
-        for name, (vals, per_vertex) in shape.columns.items():
-            t0 = time.perf_counter()
-            bins = h.bins if per_vertex else cfg.baselines.gps_bins
-            w = shape.mass if (per_vertex and h.weighted) else None
-            rows.setdefault(name, []).append(weighted_histograms(np.asarray(vals, float), w, bins,
-                                                                 *ranges[name]).ravel())
-            spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
-        for name, vec in shape.vectors.items():
-            rows.setdefault(name, []).append(vec)
-        for name in rows:
-            parts = SIGNATURES_OF.get(name, ("wks", "owks")) + (name,)  # OWKS protocols: the WKS basis
-            spent[name] = spent.get(name, 0.0) + sum(shape.seconds.get(part, 0.0) for part in parts)
-        spent["eigen"] = spent.get("eigen", 0.0) + shape.seconds["eigen"]
+    for i in range(len(ds.ids)):
+        shape_rows, shape_spent = per_shape.pop(i)
+        for name, row in shape_rows.items():
+            rows.setdefault(name, []).append(row)
+        for name, t in shape_spent.items():
+            spent[name] = spent.get(name, 0.0) + t
     n_dna = min(cfg.spectrum.n, min(int(nonzero_spectrum(e).sum()) for e in rows["shapedna"]))
     rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
     datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
@@ -233,7 +242,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     datasets |= {f"D/{name}": d for name, d in D.items()}
     info = {"descriptors": sorted(D), "alphas": alphas, "tuned_on": tuned_on, "label_rule": ds.rule,
             "protocols": sorted(protocols),
-            "aliases": aliases, "describe_alpha": describe_alpha, "passes": 1 if kept is not None else 2,
+            "aliases": aliases, "describe_alpha": describe_alpha,
             "metrics": {name: metric_of(name, cfg) for name in rows}, "shapedna_n": n_dna, "skipped": skipped,
             "fusion": fusion, "ranges_from": "training split" if len(ds.train) else "all shapes",
             "seconds_per_mesh": {name: t / len(ds.ids) for name, t in spent.items()},

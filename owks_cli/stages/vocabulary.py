@@ -18,6 +18,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
+from owks_cli.parallel import run_tasks
 from owks_cli.stages.describe import read_described
 
 #: Bag-of-features descriptors and the describe.h5 signature each quantises.
@@ -34,6 +35,17 @@ def vocabulary_key(ds: Dataset, workdir: Path, cfg: Config) -> str:
     train = training_shapes(ds)
     parents = [artefact_key(store.mesh(ds.ids[i], "describe"), "describe") or "missing" for i in train]
     return make_key("vocabulary", {"bof": cfg.view("bof"), "train": [ds.ids[i] for i in train]}, parents=parents)
+
+
+def _features_task(workdir: Path, mesh_id: str, samples: int, columns: int, j: int) -> tuple[int, dict]:
+    """The bag features of ``samples`` stride-sampled vertices of one training shape, per bag descriptor."""
+    derived = read_described(workdir, mesh_id)[2]
+    out = {}
+    for name, sig in BOF_SIGNATURES.items():
+        values = derived[sig]
+        step = max(1, len(values) // samples)
+        out[name] = bof_features(values[::step][:samples], columns)
+    return j, out
 
 
 def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, Vocabulary], float]:
@@ -56,13 +68,11 @@ def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[s
             pass  # a corrupt vocabulary is learnt again below
     t0 = time.perf_counter()
     b = cfg.bof
-    samples: dict[str, list[np.ndarray]] = {name: [] for name in BOF_SIGNATURES}
-    for i in training_shapes(ds):
-        derived = read_described(workdir, ds.ids[i])[2]
-        for name, sig in BOF_SIGNATURES.items():
-            values = derived[sig]
-            step = max(1, len(values) // b.samples)
-            samples[name].append(bof_features(values[::step][:b.samples], b.columns))
+    train = training_shapes(ds)
+    parts = dict(run_tasks(_features_task, [(workdir, ds.ids[i], b.samples, b.columns, j) for j, i in enumerate(train)],
+                           jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler, desc="vocabulary"))
+    # In the training order whatever order the workers finished in: k-means++ draws its seeds by index.
+    samples = {name: [parts[j][name] for j in range(len(train))] for name in BOF_SIGNATURES}
     vocabularies = {name: learn_vocabulary(np.concatenate(parts), b.words, seed=b.seed)
                     for name, parts in samples.items()}
     datasets = {}

@@ -16,8 +16,8 @@ from owks_cli.errors import ParameterError
 
 
 #: The discriminative fitness holds every shape's values of as many particles as fit in this many values
-#: (float32: 512 MB; 44 particles at a time for SHREC'11's 300 training shapes, all 100 for TOSCA's 43).
-DISCRIMINATIVE_VALUES = 128 * 2**20
+#: (float32: 256 MB; 22 particles at a time for SHREC'11's 300 training shapes, all 100 for TOSCA's 43).
+DISCRIMINATIVE_VALUES = 64 * 2**20
 
 
 def _histogram_mse(v1, w1, v2, w2, bins: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
