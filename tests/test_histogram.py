@@ -122,7 +122,7 @@ def test_pooled_row_quantile_is_numpy_quantile_bit_for_bit(sizes, q, seed, ties,
     parts = [(rng.integers(0, 5, (3, n)) if ties else rng.random((3, n))).astype(np.float32) for n in sizes]
     if skewed:  # one part holds the whole top: its proportional share of the tail is too short
         parts[0] = parts[0] + 10.0
-    got = pooled_row_quantile(parts, q)
+    got = pooled_row_quantile(lambda j: parts[j], sizes, q)
     want = np.quantile(np.concatenate(parts, axis=1).astype(float), q, axis=1)
     np.testing.assert_array_equal(got, want)
 

@@ -162,29 +162,31 @@ def _lerp(below: np.ndarray, above: np.ndarray, gamma: float) -> np.ndarray:
 TAIL_SAFETY = 3
 
 
-def pooled_row_quantile(parts: list[np.ndarray], quantile: float) -> np.ndarray:
+def pooled_row_quantile(part, sizes: list[int], quantile: float) -> np.ndarray:
     """``np.quantile`` (linear) of each row pooled over several parts, from a few of each part's largest values.
 
     Each part contributes its ``TAIL_SAFETY`` times proportional share of the pooled tail; the result is exact
     when every truncated part's smallest kept value is at most the order statistic found (then no value
-    left out can rank above it), and rows where that fails are recomputed from all values.
+    left out can rank above it); rows where that fails take every value above that (lower) bound from one more
+    call of every part. Only the tails are held, so the parts may be computed one at a time (the discriminative fitness: 300 shapes' OWKS).
 
     Parameters
     ----------
-    parts : list of (S, n_i) float arrays
+    part : callable, ``part(j)`` -> (S, n_j) float array, the same each call; called once per part, and once
+        more per part for the rows that need all values
+    sizes : list of int, n_j
     quantile : float in (0.5, 1]
 
     Returns
     -------
     (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts, axis=1), quantile, axis=1)`` in float64
     """
-    sizes = [p.shape[1] for p in parts]
     N = int(sum(sizes))
     h = (N - 1) * float(quantile)
     low = int(np.floor(h))
     r = N - 1 - low
     counts = [min(n, int(np.ceil(TAIL_SAFETY * (r + 2) * n / N)) + 2) for n in sizes]
-    tails = [top_values(p, c, axis=1) for p, c in zip(parts, counts)]
+    tails = [top_values(part(j), c, axis=1) for j, c in enumerate(counts)]
     # Two order statistics of the merged tails (300 SHREC'11 shapes: ~86k values a row): a partition, not a sort.
     merged = np.concatenate(tails, axis=1).astype(float, copy=False)
     M = merged.shape[1]
@@ -195,8 +197,21 @@ def pooled_row_quantile(parts: list[np.ndarray], quantile: float) -> np.ndarray:
     for t, c, n in zip(tails, counts, sizes):
         if c < n:
             exact &= t[:, -1] <= below
-    for i in np.flatnonzero(~exact):
-        out[i] = np.quantile(np.concatenate([p[i] for p in parts]).astype(float), quantile)
+    bad = np.flatnonzero(~exact)
+    if len(bad):
+        # The tails' order statistic is a lower bound of the pooled one (a subset's r-th largest value is at most
+        # the whole set's): every value at or above it, from every part, holds the pooled statistics exactly.
+        floor_ = below[bad]
+        kept: list[list[np.ndarray]] = [[] for _ in bad]
+        for j in range(len(sizes)):
+            rows = part(j)[bad]
+            for b, row in enumerate(rows):
+                kept[b].append(row[row >= floor_[b]])
+        for b, i in enumerate(bad):
+            values = np.concatenate(kept[b]).astype(float)
+            m = len(values)
+            values = np.partition(values, [m - 1 - r] + ([m - r] if r >= 1 else []))
+            out[i] = _lerp(values[m - 1 - r], values[m - r] if r >= 1 else values[m - 1 - r], h - low)
     return out
 
 

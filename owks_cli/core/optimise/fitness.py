@@ -15,11 +15,6 @@ from owks_cli.core.signatures.wks import Spectrum
 from owks_cli.errors import ParameterError
 
 
-#: The discriminative fitness holds every shape's values of as many particles as fit in this many values
-#: (float32: 256 MB; 22 particles at a time for SHREC'11's 300 training shapes, all 100 for TOSCA's 43).
-DISCRIMINATIVE_VALUES = 64 * 2**20
-
-
 def _histogram_mse(v1, w1, v2, w2, bins: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """MSE between two shapes' histograms for each of S alphas; v1 (S, n1), v2 (S, n2) -> (S,)."""
     return np.mean((row_histograms(v1, w1, bins, lo, hi) - row_histograms(v2, w2, bins, lo, hi)) ** 2, axis=1)
@@ -96,19 +91,20 @@ class DiscriminativeFitness:
         self.bins, self.quantile, self.weighted = bins, quantile, weighted
 
     def histograms(self, alphas: np.ndarray) -> np.ndarray:
-        """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes."""
-        values = [s.owks_rows(alphas) for s in self.shapes]
-        hi = pooled_row_quantile(values, self.quantile)  # WKS >= 0: lo = 0
-        return np.stack([row_histograms(v, s.mass if self.weighted else None, self.bins, np.zeros_like(hi), hi)
-                         for v, s in zip(values, self.shapes)], axis=1)
+        """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes.
+
+        Each shape's OWKS is computed again where needed (for the range's tails, for rows whose tails fell short,
+        for the histograms) rather than held: 300 SHREC'11 shapes' values of 100 particles would take 1.1 GB.
+        Measured there, one call: 9.7 s, three products a shape; the same values in chunks of 22 particles
+        that fit 256 MB: ~9.4-13 s.
+        """
+        values = lambda j: self.shapes[j].owks_rows(alphas)  # noqa: E731
+        hi = pooled_row_quantile(values, [s.phi2.shape[0] for s in self.shapes], self.quantile)  # WKS >= 0: lo = 0
+        return np.stack([row_histograms(values(j), s.mass if self.weighted else None, self.bins, np.zeros_like(hi),
+                                        hi) for j, s in enumerate(self.shapes)], axis=1)
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        alphas = _alphas(X)
-        chunk = max(1, DISCRIMINATIVE_VALUES // sum(s.phi2.shape[0] for s in self.shapes))
-        return np.concatenate([self._ratio(alphas[i:i + chunk]) for i in range(0, len(alphas), chunk)])
-
-    def _ratio(self, alphas: np.ndarray) -> np.ndarray:
-        H = self.histograms(alphas)
+        H = self.histograms(_alphas(X))
         N = H.shape[1]
         # Row by row: the (S, N, N, b) differences at once would take 300 shapes' 7 GB.
         D = np.concatenate([np.mean((H[:, i, None, :] - H[:, i + 1:, :]) ** 2, axis=-1) for i in range(N - 1)],
