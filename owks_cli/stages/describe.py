@@ -3,8 +3,8 @@
 Holds what the retrieval descriptors are built from: the eigenvalues (ShapeDNA), the surface area before the
 normalisation to unit area (an isometry invariant, the shape's size), and the per-vertex signatures
 OWKS at the alpha used, WKS at alpha = 7 (first energy), SI-HKS, the GPS pair distances, and the OWKS
-keypoints. The multi-scale WKS and HKS (:data:`RECOMPUTED`) are not stored: :func:`read_described` computes
-them from the eigenpairs where they are needed.
+keypoints. The multi-scale WKS and HKS are not stored: :func:`read_described` computes them from the eigenpairs
+where they are needed (:func:`recomputed_signatures`).
 Histograms depend on the collection (their bin ranges are shared), so the retrieve stage builds them.
 """
 
@@ -24,11 +24,6 @@ from owks_cli.io.artefacts import Artefact, make_key, read_artefact
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome, ensure, load_eigen
 
-#: Signatures computed from the eigenpairs where they are needed instead of stored: each takes ~15 ms at 9.5k
-#: vertices, about what reading its compressed (n, 100) float32 columns took, and together they were 4.5 of
-#: describe.h5's 5.2 MB a SHREC'11 mesh.
-RECOMPUTED = ("wks_multiscale", "hks")
-
 
 def describe_params(cfg: Config, alpha: float) -> dict:
     b = cfg.baselines
@@ -47,8 +42,10 @@ def _timer(seconds: dict[str, float]):
     return timed
 
 
-def recomputed_signatures(eig: dict, p: dict, basis: Spectrum | None = None) -> tuple[dict, dict]:
-    """The :data:`RECOMPUTED` signatures of one shape at the describe parameters ``p``, and the seconds each took.
+def recomputed_signatures(eig: dict, p: dict) -> tuple[dict, dict]:
+    """The signatures computed from the eigenpairs where they are needed instead of stored, at the describe
+    parameters ``p``, and the seconds each took: each takes ~15 ms at 9.5k vertices, about what reading its
+    compressed (n, 100) float32 columns took, and together they were 4.5 of describe.h5's 5.2 MB a SHREC'11 mesh.
 
     Returns
     -------
@@ -59,8 +56,7 @@ def recomputed_signatures(eig: dict, p: dict, basis: Spectrum | None = None) -> 
     seconds: dict[str, float] = {}
     timed = _timer(seconds)
     evals, evecs = eig["evals"], eig["evecs"]
-    if basis is None:
-        basis = timed("wks", lambda: Spectrum.from_eigen(evals, evecs, eig["mass"], p["n_energies"]))
+    basis = timed("wks", lambda: Spectrum.from_eigen(evals, evecs, eig["mass"], p["n_energies"]))
     data = {
         "wks_multiscale": timed("wks_multiscale", lambda: basis.multiscale(STANDARD_ALPHA).astype(np.float32)),
         "hks": timed("hks", lambda: hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32)),
@@ -69,8 +65,8 @@ def recomputed_signatures(eig: dict, p: dict, basis: Spectrum | None = None) -> 
 
 
 def read_described(workdir: Path, mesh_id: str) -> tuple[Artefact, dict, dict, dict]:
-    """A mesh's verified describe artefact, its eigenpairs (:func:`load_eigen`), and the :data:`RECOMPUTED`
-    signatures at the artefact's parameters with the seconds they took."""
+    """A mesh's verified describe artefact, its eigenpairs (:func:`load_eigen`), and the
+    :func:`recomputed_signatures` at the artefact's parameters with the seconds they took."""
     art = read_artefact(Store(workdir).mesh(mesh_id, "describe"), "describe")
     eig = load_eigen(workdir, mesh_id)
     data, seconds = recomputed_signatures(eig, art.attrs["params"])

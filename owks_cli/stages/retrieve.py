@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from owks_cli.config import Config
 from owks_cli.core.histogram import shared_ranges, weighted_histograms
@@ -29,7 +28,7 @@ from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.core.signatures.shapedna import shape_dna
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum, nonzero_spectrum
 from owks_cli.errors import ArtefactError, OwksError
-from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
+from owks_cli.io.artefacts import artefact_key, make_key, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
