@@ -142,20 +142,32 @@ def pooled_quantile_from_tails(tails: list[np.ndarray], sizes: list[int], quanti
     -------
     (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts), quantile, axis=0)`` in float64
     """
-    N = int(sum(sizes))
-    h = (N - 1) * float(quantile)
-    low = int(np.floor(h))
-    merged = -np.sort(-np.concatenate(tails, axis=0).astype(float, copy=False), axis=0)  # descending
-    r = N - 1 - low  # rank from the top of the order statistic at `low`
+    r, gamma = _rank(int(sum(sizes)), quantile)
+    merged = np.concatenate(tails, axis=0)
     if r >= merged.shape[0]:
         raise ParameterError(f"tails: need the {r + 1} largest values, got {merged.shape[0]}")
-    return _lerp(merged[r], merged[r - 1] if r >= 1 else merged[r], h - low)
+    return _top_statistic(merged.T, r, gamma)[1]
 
 
-def _lerp(below: np.ndarray, above: np.ndarray, gamma: float) -> np.ndarray:
-    """numpy's quantile interpolation, operation for operation (so that the results agree bit for bit)."""
+def _rank(N: int, quantile: float) -> tuple[int, float]:
+    """Where numpy's linear ``quantile`` of N values sits: the rank from the top of the lower order statistic,
+    and the interpolation weight towards the next larger one."""
+    h = (N - 1) * float(quantile)
+    low = int(np.floor(h))
+    return N - 1 - low, h - low
+
+
+def _top_statistic(merged: np.ndarray, r: int, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The r-th largest value of each row of ``merged`` (S, M), and the quantile interpolated from it towards the
+    (r - 1)-th with numpy's formula, operation for operation (so that the results agree bit for bit)."""
+    merged = np.asarray(merged, dtype=float)
+    M = merged.shape[1]
+    # Two order statistics: a partition, not a sort (300 SHREC'11 shapes' tails: ~86k values a row).
+    merged = np.partition(merged, [M - 1 - r] + ([M - r] if r >= 1 else []), axis=1)
+    below = merged[:, M - 1 - r]
+    above = merged[:, M - r] if r >= 1 else below
     d = above - below
-    return above - d * (1 - gamma) if gamma >= 0.5 else below + d * gamma
+    return below, (above - d * (1 - gamma) if gamma >= 0.5 else below + d * gamma)
 
 
 #: Safety factor of :func:`pooled_row_quantile`'s tails over each part's share of the pooled tail.
@@ -182,17 +194,10 @@ def pooled_row_quantile(part, sizes: list[int], quantile: float) -> np.ndarray:
     (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts, axis=1), quantile, axis=1)`` in float64
     """
     N = int(sum(sizes))
-    h = (N - 1) * float(quantile)
-    low = int(np.floor(h))
-    r = N - 1 - low
+    r, gamma = _rank(N, quantile)
     counts = [min(n, int(np.ceil(TAIL_SAFETY * (r + 2) * n / N)) + 2) for n in sizes]
     tails = [top_values(part(j), c, axis=1) for j, c in enumerate(counts)]
-    # Two order statistics of the merged tails (300 SHREC'11 shapes: ~86k values a row): a partition, not a sort.
-    merged = np.concatenate(tails, axis=1).astype(float, copy=False)
-    M = merged.shape[1]
-    merged = np.partition(merged, [M - 1 - r] + ([M - r] if r >= 1 else []), axis=1)
-    below = merged[:, M - 1 - r]
-    out = _lerp(below, merged[:, M - r] if r >= 1 else below, h - low)
+    below, out = _top_statistic(np.concatenate(tails, axis=1), r, gamma)
     exact = np.ones(len(out), dtype=bool)
     for t, c, n in zip(tails, counts, sizes):
         if c < n:
@@ -208,10 +213,7 @@ def pooled_row_quantile(part, sizes: list[int], quantile: float) -> np.ndarray:
             for b, row in enumerate(rows):
                 kept[b].append(row[row >= floor_[b]])
         for b, i in enumerate(bad):
-            values = np.concatenate(kept[b]).astype(float)
-            m = len(values)
-            values = np.partition(values, [m - 1 - r] + ([m - r] if r >= 1 else []))
-            out[i] = _lerp(values[m - 1 - r], values[m - r] if r >= 1 else values[m - 1 - r], h - low)
+            out[i] = _top_statistic(np.concatenate(kept[b])[None, :], r, gamma)[1][0]
     return out
 
 
