@@ -4,7 +4,7 @@ Holds what the retrieval descriptors are built from: the eigenvalues (ShapeDNA),
 normalisation to unit area (an isometry invariant, the shape's size), and the per-vertex signatures
 OWKS at the alpha used, WKS at alpha = 7 (first energy), SI-HKS, the GPS pair distances, and the OWKS
 keypoints. The multi-scale WKS and HKS are not stored: :func:`read_described` computes them from the eigenpairs
-where they are needed (:func:`recomputed_signatures`).
+where they are needed.
 Histograms depend on the collection (their bin ranges are shared), so the retrieve stage builds them.
 """
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,17 +43,27 @@ def _timer(seconds: dict[str, float]):
     return timed
 
 
-def recomputed_signatures(eig: dict, p: dict) -> tuple[dict, dict]:
-    """The signatures computed from the eigenpairs where they are needed instead of stored, at the describe
-    parameters ``p``, and the seconds each took: each takes ~15 ms at 9.5k vertices, about what reading its
-    compressed (n, 100) float32 columns took, and together they were 4.5 of describe.h5's 5.2 MB a SHREC'11 mesh.
+class Described(NamedTuple):
+    """What :func:`read_described` returns for one mesh."""
 
-    Returns
-    -------
-    data : dict with ``wks_multiscale`` (n, M) (alpha = 7) and ``hks`` (n, T), float32 (as describe stored
-        them before schema 3, so descriptors built from them did not change)
-    seconds : dict
+    art: Artefact  #: the verified describe.h5
+    eig: dict  #: its eigenpairs (:func:`load_eigen`)
+    basis: Spectrum  #: the WKS basis at the artefact's n_energies (float64)
+    signatures: dict  #: ``wks_multiscale`` (n, M) at alpha = 7 and ``hks`` (n, T), float32
+    seconds: dict  #: the seconds the basis (``wks``) and each signature took
+
+
+def read_described(workdir: Path, mesh_id: str) -> Described:
+    """A mesh's describe artefact with what describe no longer stores: the multi-scale WKS and HKS, computed
+    from the eigenpairs at the artefact's parameters.
+
+    Each takes ~15 ms at 9.5k vertices, about what reading its compressed (n, 100) float32 columns took, and
+    together they were 4.5 of describe.h5's 5.2 MB a SHREC'11 mesh. They are rounded to float32 as describe
+    stored them before schema 3, so the descriptors built from them did not change.
     """
+    art = read_artefact(Store(workdir).mesh(mesh_id, "describe"), "describe")
+    eig = load_eigen(workdir, mesh_id)
+    p = art.attrs["params"]
     seconds: dict[str, float] = {}
     timed = _timer(seconds)
     evals, evecs = eig["evals"], eig["evecs"]
@@ -61,16 +72,7 @@ def recomputed_signatures(eig: dict, p: dict) -> tuple[dict, dict]:
         "wks_multiscale": timed("wks_multiscale", lambda: basis.multiscale(STANDARD_ALPHA).astype(np.float32)),
         "hks": timed("hks", lambda: hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32)),
     }
-    return data, seconds
-
-
-def read_described(workdir: Path, mesh_id: str) -> tuple[Artefact, dict, dict, dict]:
-    """A mesh's verified describe artefact, its eigenpairs (:func:`load_eigen`), and the
-    :func:`recomputed_signatures` at the artefact's parameters with the seconds they took."""
-    art = read_artefact(Store(workdir).mesh(mesh_id, "describe"), "describe")
-    eig = load_eigen(workdir, mesh_id)
-    data, seconds = recomputed_signatures(eig, art.attrs["params"])
-    return art, eig, data, seconds
+    return Described(art, eig, basis, data, seconds)
 
 
 def signatures(eig: dict, p: dict) -> tuple[dict, dict]:

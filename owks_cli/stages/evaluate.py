@@ -355,11 +355,11 @@ def _keypoint_figures(store: Store, ids: list[str], labels: np.ndarray) -> Path 
     vectors, owner = [], []
     for mid in members:
         try:
-            art, _, derived, _ = read_described(store.root, mid)
+            described = read_described(store.root, mid)
         except ArtefactError:
             continue
-        kp = np.asarray(art["keypoints"], dtype=int)
-        vectors.append(derived["wks_multiscale"][kp])
+        kp = np.asarray(described.art["keypoints"], dtype=int)
+        vectors.append(described.signatures["wks_multiscale"][kp])
         owner += [mid] * len(kp)
     if sum(len(v) for v in vectors) < 3:
         return None

@@ -26,7 +26,7 @@ from owks_cli.core.histogram import shared_ranges, weighted_histograms
 from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features
 from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.core.signatures.shapedna import shape_dna
-from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum, nonzero_spectrum
+from owks_cli.core.signatures.wks import STANDARD_ALPHA, nonzero_spectrum
 from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import artefact_key, make_key, write_artefact
 from owks_cli.io.dataset import Dataset
@@ -97,7 +97,8 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
                 describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config) -> _Shape:
     """Shape i's :class:`_Shape` from its describe.h5 (and its eigenpairs when a protocol needs OWKS at
     another alpha); nothing for the ``aliases``."""
-    art, eig, derived, derived_seconds = read_described(workdir, ds.ids[i])
+    described = read_described(workdir, ds.ids[i])
+    art, eig, derived = described.art, described.eig, described.signatures
     if art.attrs["params"]["alpha"] != describe_alpha:
         raise ArtefactError(f"{ds.ids[i]}: described at alpha {art.attrs['params']['alpha']}, the others at "
                             f"{describe_alpha}")
@@ -111,14 +112,13 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
     cols = {name: c for name, c in cols.items() if name not in aliases}
     protocols = {name: a for name, a in protocols.items() if name not in aliases}
     if protocols:
-        basis = Spectrum.from_eigen(eig["evals"], eig["evecs"], eig["mass"], art.attrs["params"]["n_energies"])
         for name, a in protocols.items():
             alpha = a[i] if name == "owks-paper" else a
-            cols[name] = (basis.owks(np.atleast_1d(np.asarray(alpha, float))), True)
+            cols[name] = (described.basis.owks(np.atleast_1d(np.asarray(alpha, float))), True)
     # The whole spectrum: the length N common to every shape is known once all are read.
     vectors = {"shapedna": np.asarray(art["evals"], float), "area": np.log([float(art["area"])])}
     info = art.attrs["info"]
-    seconds = dict(info.get("signature_seconds", {}), eigen=info.get("eigen_seconds") or 0.0) | derived_seconds
+    seconds = dict(info.get("signature_seconds", {}), eigen=info.get("eigen_seconds") or 0.0) | described.seconds
     for name, voc in vocabularies.items():
         t0 = time.perf_counter()
         vectors[name] = voc.histogram(bof_features(derived[BOF_SIGNATURES[name]], cfg.bof.columns), eig["mass"])

@@ -39,7 +39,7 @@ def vocabulary_key(ds: Dataset, workdir: Path, cfg: Config) -> str:
 
 def _features_task(workdir: Path, mesh_id: str, samples: int, columns: int, j: int) -> tuple[int, dict]:
     """The bag features of ``samples`` stride-sampled vertices of one training shape, per bag descriptor."""
-    derived = read_described(workdir, mesh_id)[2]
+    derived = read_described(workdir, mesh_id).signatures
     out = {}
     for name, sig in BOF_SIGNATURES.items():
         values = derived[sig]
