@@ -71,8 +71,10 @@ def optimize_key(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: s
 def reusable_result(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str) -> tuple[dict | None, str]:
     """``target``'s stored result when it is fresh (with ``reused=True``), else None and why it was not reusable
     ("" when there was none)."""
-    key = optimize_key(ds, workdir, cfg, target, subset)[0]
-    json_path = Store(workdir).optimize(target, subset)[1]
+    return _stored_result(Store(workdir).optimize(target, subset)[1], optimize_key(ds, workdir, cfg, target, subset)[0])
+
+
+def _stored_result(json_path: Path, key: str) -> tuple[dict | None, str]:
     if not json_path.exists():
         return None, ""
     try:
@@ -106,12 +108,12 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset
     Returns the JSON summary written to ``W/optimize/<subset>/<target>.json``; ``replaced`` says why an existing
     result was not reused ("" when there was none).
     """
-    found, replaced = reusable_result(ds, workdir, cfg, target, subset)
+    key, idx, params = optimize_key(ds, workdir, cfg, target, subset)
+    h5_path, json_path = Store(workdir).optimize(target, subset)
+    found, replaced = _stored_result(json_path, key)
     if found is not None:
         return found
-    key, idx, params = optimize_key(ds, workdir, cfg, target, subset)
     m, seeds = params["mpso"], params["seeds"]
-    h5_path, json_path = Store(workdir).optimize(target, subset)
     fitness = _fitness(ds, target, idx, bases if bases is not None else load_bases(ds, workdir, idx, cfg), cfg)
     t0 = time.perf_counter()
     params_ = cfg.mpso.params()
