@@ -116,15 +116,39 @@ def test_top_values_descending():
 @given(st.lists(st.integers(1, 400), min_size=1, max_size=5), st.sampled_from([0.51, 0.9, 0.99, 1.0]),
        st.integers(0, 10_000), st.booleans(), st.booleans())
 def test_pooled_row_quantile_is_numpy_quantile_bit_for_bit(sizes, q, seed, ties, skewed):
-    from owks_cli.core.histogram import pooled_row_quantile
+    from owks_cli.core.histogram import PooledRowQuantile
 
     rng = np.random.default_rng(seed)
-    parts = [(rng.integers(0, 5, (3, n)) if ties else rng.random((3, n))).astype(np.float32) for n in sizes]
-    if skewed:  # one part holds the whole top: its proportional share of the tail is too short
-        parts[0] = parts[0] + 10.0
-    got = pooled_row_quantile(lambda j: parts[j], sizes, q)
-    want = np.quantile(np.concatenate(parts, axis=1).astype(float), q, axis=1)
-    np.testing.assert_array_equal(got, want)
+    quantile = PooledRowQuantile(sizes, q)
+    for _ in range(3):  # later calls run with the tail lengths the earlier ones learned
+        parts = [(rng.integers(0, 5, (3, n)) if ties else rng.random((3, n))).astype(np.float32) for n in sizes]
+        if skewed:  # one part holds the whole top: its proportional share of the tail is too short
+            parts[0] = parts[0] + 10.0
+        got = quantile(lambda j: parts[j])
+        want = np.quantile(np.concatenate(parts, axis=1).astype(float), q, axis=1)
+        np.testing.assert_array_equal(got, want)
+
+
+def test_pooled_row_quantile_recomputes_only_the_parts_that_fell_short():
+    from owks_cli.core.histogram import PooledRowQuantile
+
+    rng = np.random.default_rng(0)
+    sizes = [2000] * 6
+    parts = [rng.random((4, n)) for n in sizes]
+    parts[2] = parts[2] + 1.0  # part 2 holds the whole top 1 %: six times its proportional share
+    calls = []
+
+    def part(j):
+        calls.append(j)
+        return parts[j]
+
+    quantile = PooledRowQuantile(sizes, 0.99)
+    want = np.quantile(np.concatenate(parts, axis=1), 0.99, axis=1)
+    np.testing.assert_array_equal(quantile(part), want)
+    assert calls == [0, 1, 2, 3, 4, 5, 2]
+    calls.clear()
+    np.testing.assert_array_equal(quantile(part), want)  # the longer tail of part 2 now suffices
+    assert calls == [0, 1, 2, 3, 4, 5]
 
 
 def test_quantile_from_tails_is_numpy_quantile_bit_for_bit():

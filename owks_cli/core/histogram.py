@@ -170,51 +170,64 @@ def _top_statistic(merged: np.ndarray, r: int, gamma: float) -> tuple[np.ndarray
     return below, (above - d * (1 - gamma) if gamma >= 0.5 else below + d * gamma)
 
 
-#: Safety factor of :func:`pooled_row_quantile`'s tails over each part's share of the pooled tail.
+#: Safety factor of :class:`PooledRowQuantile`'s first tails over each part's share of the pooled tail.
 TAIL_SAFETY = 3
+#: A part whose tail fell short next keeps this many times the values it turned out to need.
+TAIL_GROWTH = 1.5
 
 
-def pooled_row_quantile(part, sizes: list[int], quantile: float) -> np.ndarray:
+class PooledRowQuantile:
     """``np.quantile`` (linear) of each row pooled over several parts, from a few of each part's largest values.
 
-    Each part contributes its ``TAIL_SAFETY`` times proportional share of the pooled tail; the result is exact
-    when every truncated part's smallest kept value is at most the order statistic found (then no value
-    left out can rank above it); rows where that fails take every value above that (lower) bound from one more
-    call of every part. Only the tails are held, so the parts may be computed one at a time (the discriminative fitness: 300 shapes' OWKS).
+    Each part first contributes ``TAIL_SAFETY`` times its proportional share of the pooled tail. The result is
+    exact where every truncated part's smallest kept value is at most the order statistic found (no value left
+    out can then rank above it). Where a part's tail fell short in some row, only that part is computed again,
+    for the values above the tails' statistic (a lower bound of the pooled one), and it keeps a longer tail on
+    later calls: parts are computed about once a call even when a few of them hold most of the top (SHREC'11's
+    300 shapes' OWKS, the discriminative fitness). The tail lengths change only the work, never the result.
 
     Parameters
     ----------
-    part : callable, ``part(j)`` -> (S, n_j) float array, the same each call; called once per part, and once
-        more per part for the rows that need all values
-    sizes : list of int, n_j
+    sizes : list of int, n_j, the parts' lengths along axis 1
     quantile : float in (0.5, 1]
-
-    Returns
-    -------
-    (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts, axis=1), quantile, axis=1)`` in float64
     """
-    N = int(sum(sizes))
-    r, gamma = _rank(N, quantile)
-    counts = [min(n, int(np.ceil(TAIL_SAFETY * (r + 2) * n / N)) + 2) for n in sizes]
-    tails = [top_values(part(j), c, axis=1) for j, c in enumerate(counts)]
-    below, out = _top_statistic(np.concatenate(tails, axis=1), r, gamma)
-    exact = np.ones(len(out), dtype=bool)
-    for t, c, n in zip(tails, counts, sizes):
-        if c < n:
-            exact &= t[:, -1] <= below
-    bad = np.flatnonzero(~exact)
-    if len(bad):
-        # The tails' order statistic is a lower bound of the pooled one (a subset's r-th largest value is at most
-        # the whole set's): every value at or above it, from every part, holds the pooled statistics exactly.
+
+    def __init__(self, sizes: list[int], quantile: float):
+        self.sizes = [int(n) for n in sizes]
+        N = sum(self.sizes)
+        self.r, self.gamma = _rank(N, quantile)
+        self.counts = [min(n, int(np.ceil(TAIL_SAFETY * (self.r + 2) * n / N)) + 2) for n in self.sizes]
+
+    def __call__(self, part) -> np.ndarray:
+        """The quantile of each row; ``part(j)`` -> (S, n_j) float array, the same each call.
+
+        Returns
+        -------
+        (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts, axis=1), quantile, axis=1)`` in
+        float64
+        """
+        r, gamma = self.r, self.gamma
+        tails = [top_values(part(j), c, axis=1) for j, c in enumerate(self.counts)]
+        below, out = _top_statistic(np.concatenate(tails, axis=1), r, gamma)
+        # short[j, b]: part j may have left out a value >= below[b] (values left out are <= its smallest kept one).
+        short = np.array([(t[:, -1] >= below) & (c < n) for t, c, n in zip(tails, self.counts, self.sizes)])
+        bad = np.flatnonzero(short.any(axis=0))
+        if not len(bad):
+            return out
+        # Every value >= below, from every part, holds the pooled order statistics; for the parts that are not short
+        # in a row their tails already hold all of those.
         floor_ = below[bad]
-        kept: list[list[np.ndarray]] = [[] for _ in bad]
-        for j in range(len(sizes)):
+        kept = [[t[i][t[i] >= floor_[b]] for t in tails] for b, i in enumerate(bad)]
+        for j in np.flatnonzero(short[:, bad].any(axis=1)):
             rows = part(j)[bad]
+            needed = 0
             for b, row in enumerate(rows):
-                kept[b].append(row[row >= floor_[b]])
+                kept[b][j] = row[row >= floor_[b]]
+                needed = max(needed, len(kept[b][j]))
+            self.counts[j] = min(self.sizes[j], max(self.counts[j], int(np.ceil(TAIL_GROWTH * needed)) + 2))
         for b, i in enumerate(bad):
             out[i] = _top_statistic(np.concatenate(kept[b])[None, :], r, gamma)[1][0]
-    return out
+        return out
 
 
 def weighted_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo: np.ndarray,

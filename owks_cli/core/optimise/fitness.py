@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.histogram import pooled_quantile_from_tails, pooled_row_quantile, row_histograms, tail_length, top_values
+from owks_cli.core.histogram import (PooledRowQuantile, pooled_quantile_from_tails, row_histograms, tail_length,
+                                    top_values)
 from owks_cli.core.signatures.wks import Spectrum
 from owks_cli.errors import ParameterError
 
@@ -89,17 +90,16 @@ class DiscriminativeFitness:
             raise ParameterError("labels: the discriminative fitness needs two classes, one with >= 2 shapes")
         self.shapes, self.iu = shapes, iu
         self.bins, self.quantile, self.weighted = bins, quantile, weighted
+        self._range = PooledRowQuantile([s.phi2.shape[0] for s in shapes], quantile)
 
     def histograms(self, alphas: np.ndarray) -> np.ndarray:
         """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes.
 
-        Each shape's OWKS is computed again where needed (for the range's tails, for rows whose tails fell short,
-        for the histograms) rather than held: 300 SHREC'11 shapes' values of 100 particles would take 1.1 GB.
-        Measured there, one call: 9.7 s, three products a shape; the same values in chunks of 22 particles
-        that fit 256 MB: ~9.4-13 s.
+        Each shape's OWKS is computed again where needed (for the range's tails, for the shapes whose tails fell
+        short, for the histograms) rather than held: 300 SHREC'11 shapes' values of 100 particles would take 1.1 GB.
         """
         values = lambda j: self.shapes[j].owks_rows(alphas)  # noqa: E731
-        hi = pooled_row_quantile(values, [s.phi2.shape[0] for s in self.shapes], self.quantile)  # WKS >= 0: lo = 0
+        hi = self._range(values)  # WKS >= 0: lo = 0
         return np.stack([row_histograms(values(j), s.mass if self.weighted else None, self.bins, np.zeros_like(hi),
                                         hi) for j, s in enumerate(self.shapes)], axis=1)
 
