@@ -324,3 +324,27 @@ def test_every_tosca_mesh_is_certified(monkeypatch):
         residual, ortho = quality(L, mass, evals, evecs)
         assert residual <= 1e-9 and ortho <= 1e-10, f.name
     print(f"expanded Rayleigh-Ritz on {len(calls)} of 81 meshes")
+
+
+def test_a_null_space_at_the_rounding_floor_is_certified(sphere3, monkeypatch):
+    """A sliver (one edge shortened a million times) gives cotangent weights of 1e6, whose rounding leaves
+    lambda_0 a residual above RESIDUAL_TOL that no float64 solver can remove (SHREC'11's T132 at 6.7e4): the
+    fast solver accepts it up to the rounding floor, agreeing with the reference, and only up to there."""
+    V, F = sphere3
+    V = _bumped(V)
+    u, v = F[0, 0], F[0, 1]
+    V[v] = V[u] + 1e-6 * (V[v] - V[u])
+    L, mass = _operator(V, F)
+    assert L.diagonal().max() > 1e6
+    with monkeypatch.context() as m:  # the case is forced: without the floor the null space is rejected
+        m.setattr(ef, "_rounding_floor", lambda L, mass, evals, Phi: np.zeros(len(evals)))
+        with pytest.raises(NumericalError, match=r"residual .* \(pair 0;"):
+            ef.fast_solver(L, mass, 20)
+    evals, evecs = ef.fast_solver(L, mass, 20)
+    ref_evals, ref_evecs = reference_solver(L, mass, 20)
+    assert _rel(evals, np.sort(ref_evals)) <= 1e-9
+    residual, ortho = quality(L, mass, evals, evecs)
+    ref_residual, _ = quality(L, mass, ref_evals, ref_evecs)
+    assert residual <= max(ref_residual, 1e-9) and ortho <= 1e-11
+    floor = ef._rounding_floor(L, mass, evals[:1], evecs[:, :1])[0]
+    assert 1e-9 < floor < 1e-6

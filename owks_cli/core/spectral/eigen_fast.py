@@ -24,7 +24,8 @@ Certification (the result is returned only if all of these hold, otherwise Numer
    pivots as there are converged pairs below tau (and a test solve with it must be accurate, so the
    pivots are those of a nearby matrix).
 3. Accuracy: the residuals ``||L phi - lambda M phi|| / (max(|lambda|, 1) ||M phi||)`` of every pair below
-   tau, computed directly, are <= ``RESIDUAL_TOL`` and ``|Phi^T M Phi - I| <= ORTHO_TOL``; and the
+   tau, computed directly, are <= ``RESIDUAL_TOL`` or at most the rounding error of their own computation
+   (:func:`_rounding_floor`: no float64 solver can do better there), and ``|Phi^T M Phi - I| <= ORTHO_TOL``; and the
    Frobenius norm of the residual matrix ``M^{-1/2} (L Phi - M Phi Lambda)`` is below ``tau - lambda_last``,
    so (Kahan's theorem) the pairs below tau match the true eigenvalues below tau one to one, each within
    that norm.
@@ -139,15 +140,17 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int, seed: int) -> t
     evals, Phi, LPhi = _rayleigh_ritz(L, mass, X)
     del X
     residual, rnorm = _residuals(mass, evals, Phi, LPhi)
-    miss = np.flatnonzero(residual > RESIDUAL_TOL)
+    bound = _accepted(L, mass, evals, Phi, residual)
+    miss = np.flatnonzero(residual > bound)
     if len(miss):
         # On some real meshes pairs miss the bound by up to 20x (2 of 100 FAUST meshes, 1 of 154 others;
         # 179 pairs of TOSCA's 8_gorilla_03 by up to 7x): their errors lie in frequencies one step barely
         # damps. This costs a fraction of the reference the caller would fall back to.
         evals, Phi, LPhi = _expanded_rayleigh_ritz(L, mass, solve0, evals, Phi, LPhi, miss)
         residual, rnorm = _residuals(mass, evals, Phi, LPhi)
+        bound = _accepted(L, mass, evals, Phi, residual)
     count, tau = _cut(evals, k)
-    _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], rnorm[:count], tau)
+    _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], bound[:count], rnorm[:count], tau)
     return evals[:k], np.ascontiguousarray(Phi[:, :k])
 
 
@@ -210,6 +213,32 @@ def _residuals(mass, evals, Phi, LPhi) -> tuple[np.ndarray, np.ndarray]:
     R *= (1.0 / np.sqrt(mass))[:, None]
     mphi = np.sqrt(np.einsum("ij,ij,i->j", Phi, Phi, mass * mass))
     return np.sqrt(r2) / (np.maximum(np.abs(evals), 1.0) * mphi), np.sqrt(np.einsum("ij,ij->j", R, R))
+
+
+def _rounding_floor(L: sp.csc_matrix, mass: np.ndarray, evals: np.ndarray, Phi: np.ndarray) -> np.ndarray:
+    """Per pair, :func:`_residuals`'s residual that rounding alone leaves in computing ``L phi`` in float64:
+    ``gamma_d || |L| |phi| || / (max(|lambda|, 1) ||M phi||)``, ``gamma_d = d u / (1 - d u)`` with d the most
+    entries in a row of L (the classical bound on the rounding of d-term inner products).
+
+    Large cotangent weights raise it above RESIDUAL_TOL for the null space: SHREC'11's T132 (diagonal up to
+    6.7e4) has 3.0e-8 for lambda_0, whose exact constant eigenvector itself shows 3.1e-10 and the reference
+    solver's 5.1e-10; the fast solver's 5.8e-9 used to send the mesh to the reference.
+    """
+    d = int(np.diff(L.indptr).max())
+    gamma = d * np.finfo(float).eps / 2 / (1 - d * np.finfo(float).eps / 2)
+    absL = abs(L)
+    return gamma * np.linalg.norm(absL @ np.abs(Phi), axis=0) / (
+        np.maximum(np.abs(evals), 1.0) * np.linalg.norm(mass[:, None] * Phi, axis=0))
+
+
+def _accepted(L, mass, evals, Phi, residual) -> np.ndarray:
+    """Per pair, the largest residual certification accepts: RESIDUAL_TOL, or the pair's rounding floor where that is
+    larger (computed only for the pairs above RESIDUAL_TOL)."""
+    bound = np.full(len(evals), RESIDUAL_TOL)
+    over = np.flatnonzero(residual > RESIDUAL_TOL)
+    if len(over):
+        bound[over] = np.maximum(RESIDUAL_TOL, _rounding_floor(L, mass, evals[over], Phi[:, over]))
+    return bound
 
 
 def _validated(L, mass, k) -> tuple[sp.csc_matrix, np.ndarray, int]:
@@ -352,16 +381,18 @@ def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
     return count, 0.5 * (evals[count - 1] + evals[count])
 
 
-def _certify(L, mass, evals, Phi, residual, rnorm, tau) -> None:
-    """Checks 2 and 3 of the module docstring (``residual``, ``rnorm``: :func:`_residuals`); raises NumericalError."""
+def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau) -> None:
+    """Checks 2 and 3 of the module docstring (``residual``, ``rnorm``: :func:`_residuals`, ``bound``:
+    :func:`_accepted`); raises NumericalError."""
     DPhi = Phi * np.sqrt(mass)[:, None]
     G = DPhi.T @ DPhi
     G[np.diag_indices_from(G)] -= 1.0
     ortho = float(np.abs(G).max())
-    if not (residual.max() <= RESIDUAL_TOL and ortho <= ORTHO_TOL):
+    if not (np.all(residual <= bound) and ortho <= ORTHO_TOL):
+        i = int(np.argmax(residual / bound))
         raise NumericalError(
-            f"fast eigensolver: residual {residual.max():.2e} / orthogonality {ortho:.2e} exceed "
-            f"{RESIDUAL_TOL:.0e} / {ORTHO_TOL:.0e}"
+            f"fast eigensolver: residual {residual[i]:.2e} (pair {i}; accepted {bound[i]:.1e}) / orthogonality "
+            f"{ortho:.2e} (accepted {ORTHO_TOL:.0e})"
         )
     # Kahan: each Ritz value is within ||R||_2 <= ||R||_F (symmetric form) of a distinct eigenvalue, so
     # if that is below tau's distance to the last one, all matched eigenvalues lie below tau.
