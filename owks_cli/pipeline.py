@@ -116,24 +116,25 @@ def check_targets(ds: Dataset, targets: list[str], subset: str, summary: Summary
 
 
 def _optimize_task(ds: Dataset, workdir: str, cfg: Config, target: str, subset: str, bases=None,
-                   progress: bool = False) -> tuple[str, dict | str, float]:
+                   progress: bool = False, map_=map) -> tuple[str, dict | str, float]:
     """One target's result, or the message of the OwksError that stopped it (a failure does not stop the others).
 
     Workers draw no step bar of their own (it would interleave with the others'): the class bar counts them.
     """
     t0 = time.perf_counter()
     try:
-        res = optimize_target(ds, Path(workdir), cfg, target, subset, bases, progress=progress)
+        res = optimize_target(ds, Path(workdir), cfg, target, subset, bases, progress=progress, map_=map_)
     except OwksError as exc:
         return target, str(exc), time.perf_counter() - t0
     return target, res, time.perf_counter() - t0
 
 
 def _global_results(ds: Dataset, cfg: Config, targets: list[str], subset: str) -> list[tuple[str, dict | str, float]]:
-    """The global targets in this process, sharing one copy of their bases, on up to ``cfg.jobs`` threads.
+    """The global targets in this process, sharing one copy of their bases and one pool of ``cfg.jobs`` threads.
 
     The bases of every training shape (3.4 GB at SHREC'11's 300) are loaded once for both objectives instead of
-    once per worker; the products, quantiles and most array passes release the GIL.
+    once per worker. Both targets hand their classes or shapes to the one pool (the products, quantiles and most
+    array passes release the GIL), so no core idles once the faster target has finished.
     """
     todo = [t for t in targets if reusable_result(ds, Path(cfg.workdir), cfg, t, subset)[0] is None]
     bases = None
@@ -143,9 +144,10 @@ def _global_results(ds: Dataset, cfg: Config, targets: list[str], subset: str) -
             bases = load_bases(ds, Path(cfg.workdir), idx, cfg)
         except OwksError as exc:
             return [(t, str(exc), 0.0) for t in targets]
-    jobs = max(1, min(cfg.jobs, len(todo)))
-    with threadpool_limits(limits=1), ThreadPoolExecutor(jobs) as pool:
-        return list(pool.map(lambda t: _optimize_task(ds, cfg.workdir, cfg, t, subset, bases, True), targets))
+    with threadpool_limits(limits=1), ThreadPoolExecutor(max(1, cfg.jobs)) as pieces, \
+            ThreadPoolExecutor(max(1, len(targets))) as runs:
+        return list(runs.map(lambda t: _optimize_task(ds, cfg.workdir, cfg, t, subset, bases, True, pieces.map),
+                             targets))
 
 
 def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], subset: str) -> dict[str, dict]:

@@ -74,3 +74,20 @@ def test_bad_inputs(shapes):
         ClassFitness([b, b], reference=2)
     with pytest.raises(ParameterError, match="two classes"):
         DiscriminativeFitness([b, b], ["a", "a"])
+
+
+def test_a_thread_pool_gives_the_builtin_maps_results_bit_for_bit(shapes):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from owks_cli.core.optimise.fitness import MeanClassFitness
+
+    bases = [s[0][0] for s in shapes]
+    X = np.linspace(1.0, 30.0, 23)[:, None]
+    labels = ["a", "a", "b", "b"]
+    serial = [MeanClassFitness([ClassFitness(bases[:2]), ClassFitness(bases[2:])]), DiscriminativeFitness(bases, labels)]
+    with ThreadPoolExecutor(2) as pool:
+        threaded = [MeanClassFitness([ClassFitness(bases[:2]), ClassFitness(bases[2:])], pool.map),
+                    DiscriminativeFitness(bases, labels, map_=pool.map)]
+        for f, g in zip(serial, threaded):
+            for _ in range(2):  # the second call with the tail lengths the first one learned
+                np.testing.assert_array_equal(g(X), f(X))

@@ -7,8 +7,9 @@ import numpy as np
 from owks_cli.errors import ParameterError, check_array, check_int
 
 
-#: Values per block of :func:`row_histograms` (float64 temporaries of 256 KiB).
-HISTOGRAM_BLOCK = 32768
+#: Values per block of :func:`row_histograms` (float64 temporaries of 1 MiB: cache-sized, yet few enough calls that
+#: two threads do not queue for the GIL: 100 x 9.5k values, 2 threads: 1.46x one, 0.87x with 32k blocks).
+HISTOGRAM_BLOCK = 131072
 
 
 def shared_range(values_list, quantile: float = 0.99) -> tuple[float, float]:
@@ -198,8 +199,11 @@ class PooledRowQuantile:
         self.r, self.gamma = _rank(N, quantile)
         self.counts = [min(n, int(np.ceil(TAIL_SAFETY * (self.r + 2) * n / N)) + 2) for n in self.sizes]
 
-    def __call__(self, part) -> np.ndarray:
+    def __call__(self, part, map_=map) -> np.ndarray:
         """The quantile of each row; ``part(j)`` -> (S, n_j) float array, the same each call.
+
+        ``map_`` runs the parts' first pass (a thread pool's ``map`` spreads it over threads; the result does not
+        depend on it).
 
         Returns
         -------
@@ -207,7 +211,7 @@ class PooledRowQuantile:
         float64
         """
         r, gamma = self.r, self.gamma
-        tails = [top_values(part(j), c, axis=1) for j, c in enumerate(self.counts)]
+        tails = list(map_(lambda j: top_values(part(j), self.counts[j], axis=1), range(len(self.sizes))))
         below, out = _top_statistic(np.concatenate(tails, axis=1), r, gamma)
         # short[j, b]: part j may have left out a value >= below[b] (values left out are <= its smallest kept one).
         short = np.array([(t[:, -1] >= below) & (c < n) for t, c, n in zip(tails, self.counts, self.sizes)])

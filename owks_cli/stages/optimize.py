@@ -83,7 +83,7 @@ def _stored_result(json_path: Path, key: str) -> tuple[dict | None, str]:
         return None, str(exc)
 
 
-def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[Spectrum], cfg: Config):
+def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[Spectrum], cfg: Config, map_=map):
     fit_opts = _fitness_options(cfg)
     if target == "global":
         parts = []
@@ -91,19 +91,20 @@ def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[Spectrum], cf
             members = [j for j, i in enumerate(idx) if ds.labels[i] == c]
             if len(members) >= 2:
                 parts.append(ClassFitness([bases[j] for j in members], 0, **fit_opts))
-        return MeanClassFitness(parts)
+        return MeanClassFitness(parts, map_)
     if target == "global-discriminative":
-        return DiscriminativeFitness(bases, [ds.labels[i] for i in idx], **fit_opts)
+        return DiscriminativeFitness(bases, [ds.labels[i] for i in idx], **fit_opts, map_=map_)
     return ClassFitness(bases, 0, **fit_opts)
 
 
 def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str,
-                    bases: list[Spectrum] | None = None, progress: bool = True) -> dict:
+                    bases: list[Spectrum] | None = None, progress: bool = True, map_=map) -> dict:
     """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
 
     The R seeded runs advance in lockstep in this process (:func:`mpso_runs`): each step streams every shape's
     basis once for all R x S particles. ``bases``: those of :func:`target_members`, when the caller has
-    them already (the two global targets share theirs).
+    them already (the two global targets share theirs); ``map_``: how the global objectives evaluate their classes
+    or shapes (a thread pool's ``map``; the result does not depend on it).
 
     Returns the JSON summary written to ``W/optimize/<subset>/<target>.json``; ``replaced`` says why an existing
     result was not reused ("" when there was none).
@@ -114,7 +115,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset
     if found is not None:
         return found
     m, seeds = params["mpso"], params["seeds"]
-    fitness = _fitness(ds, target, idx, bases if bases is not None else load_bases(ds, workdir, idx, cfg), cfg)
+    fitness = _fitness(ds, target, idx, bases if bases is not None else load_bases(ds, workdir, idx, cfg), cfg, map_)
     t0 = time.perf_counter()
     params_ = cfg.mpso.params()
     with tqdm(total=params_.iterations + 1, desc=f"optimize {target}", unit="step", dynamic_ncols=True,

@@ -3,7 +3,9 @@ discriminative one.
 
 All evaluate WKS at the first energy only, from cached squared eigenvectors, for every particle of a call at
 once (the R lockstep runs' swarms, :func:`owks_cli.core.optimise.mpso.mpso_runs`): one truncated product per
-shape and call (:meth:`Spectrum.owks_rows`), then histograms along rows.
+shape and call (:meth:`Spectrum.owks_rows`), then histograms along rows. The objectives over many shapes take a
+``map_`` for their independent pieces (classes, shapes): a thread pool's ``map`` runs them on its threads, with
+results identical to the builtin ``map``'s.
 """
 
 from __future__ import annotations
@@ -60,26 +62,27 @@ class ClassFitness:
 
 
 class MeanClassFitness:
-    """Mean of the class fitness over several classes (the ``global`` objective of docs/method.md §9)."""
+    """Mean of the class fitness over several classes (the ``global`` objective of docs/method.md §9); ``map_``
+    evaluates the classes."""
 
-    def __init__(self, parts: list[ClassFitness]):
+    def __init__(self, parts: list[ClassFitness], map_=map):
         if not parts:
             raise ParameterError("parts: the mean class fitness needs at least one class with >= 2 shapes")
-        self.parts = parts
+        self.parts, self.map = parts, map_
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        return np.mean([f(X) for f in self.parts], axis=0)
+        return np.mean(list(self.map(lambda f: f(X), self.parts)), axis=0)
 
 
 class DiscriminativeFitness:
     """Mean within-class MSE divided by mean between-class MSE over all pairs of the given shapes.
 
     Histograms share the bin range of all shapes (docs/method.md §8). Lower is better; it cannot be won by flattening
-    every signature to a constant, unlike :class:`ClassFitness`.
+    every signature to a constant, unlike :class:`ClassFitness`. ``map_`` evaluates the shapes.
     """
 
     def __init__(self, shapes: list[Spectrum], labels, bins: int = 10, quantile: float = 0.99,
-                 weighted: bool = True):
+                 weighted: bool = True, map_=map):
         labels = np.asarray(labels)
         if len(labels) != len(shapes):
             raise ParameterError(f"labels: expected {len(shapes)} entries, got {len(labels)}")
@@ -91,6 +94,7 @@ class DiscriminativeFitness:
         self.shapes, self.iu = shapes, iu
         self.bins, self.quantile, self.weighted = bins, quantile, weighted
         self._range = PooledRowQuantile([s.phi2.shape[0] for s in shapes], quantile)
+        self.map = map_
 
     def histograms(self, alphas: np.ndarray) -> np.ndarray:
         """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes.
@@ -99,9 +103,10 @@ class DiscriminativeFitness:
         short, for the histograms) rather than held: 300 SHREC'11 shapes' values of 100 particles would take 1.1 GB.
         """
         values = lambda j: self.shapes[j].owks_rows(alphas)  # noqa: E731
-        hi = self._range(values)  # WKS >= 0: lo = 0
-        return np.stack([row_histograms(values(j), s.mass if self.weighted else None, self.bins, np.zeros_like(hi),
-                                        hi) for j, s in enumerate(self.shapes)], axis=1)
+        hi = self._range(values, self.map)  # WKS >= 0: lo = 0
+        lo = np.zeros_like(hi)
+        return np.stack(list(self.map(lambda j: row_histograms(values(j), self.shapes[j].mass if self.weighted else None,
+                                                               self.bins, lo, hi), range(len(self.shapes)))), axis=1)
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         H = self.histograms(_alphas(X))
