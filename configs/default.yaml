@@ -36,7 +36,7 @@ baselines:
   gps_bins: 32
   seed: 0
 keypoints:               # W/keypoints/<id>.ply (always) and .png, written by every describe
-  pictures: true         # the PNG (~0.5 s a mesh at 9.5k vertices); false on big collections
+  pictures: true         # the PNG (~0.25 s a mesh at 9.5k vertices); false on big collections
 mpso:                    # the paper's Table 1
   swarm_size: 10
   iterations: 50

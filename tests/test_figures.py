@@ -312,3 +312,27 @@ def test_ranked_lists_picture_is_quick_for_10k_vertex_meshes(tmp_path):
     t = time.perf_counter()
     _png_ok(figures.ranked_lists_picture(queries, tmp_path / "big.png"), 20000)
     assert time.perf_counter() - t < 10  # about 1-2 s on one core
+
+
+def test_keypoint_views_show_the_near_half_of_the_surface():
+    """Painter's views from both ends of the thinnest axis: the front draws only faces of the half facing it (back
+    faces culled on a consistently oriented mesh), the back only the other half; keypoints are filled on the
+    viewer's half."""
+    from matplotlib.collections import PathCollection, TriMesh
+
+    V, F = icosphere(3)
+    V = V * [3.0, 2.0, 1.0]
+    z = figures._principal_frame(V)[:, 2]
+    kp = np.array([int(np.argmax(z)), int(np.argmin(z))])
+    fig = figures.keypoint_figure(V, F, z, kp)
+    try:
+        front, back = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+        for ax, sign in ((front, 1), (back, -1)):
+            (mesh,) = [c for c in ax.collections if isinstance(c, TriMesh)]
+            drawn = mesh.get_array()
+            assert 0.4 * len(F) * 3 < len(drawn) < 0.6 * len(F) * 3  # about half the faces, three vertices each
+            assert np.all(sign * drawn > -0.05)
+            filled, hollow = [c for c in ax.collections if isinstance(c, PathCollection)]
+            assert len(filled.get_offsets()) == 1 and len(hollow.get_offsets()) == 1
+    finally:
+        plt.close(fig)

@@ -89,3 +89,12 @@ def test_argument_checks():
         sihks(evals, evecs, base=1.0)
     with pytest.raises(ParameterError, match="n_times"):
         hks_times(evals, n_times=0)
+
+
+def test_sihks_is_the_fft_of_the_log_derivative(bumpy):
+    """The folded transform against the definition written out: forward differences of log h, then numpy's FFT."""
+    evals, evecs, _ = spectrum(*bumpy, 60)
+    taus = np.arange(-24.0, 8.0 + 1 / 32, 1 / 16)
+    d = np.diff(np.log(hks(evals, evecs, 2.0**taus, scaled=False)), axis=1) * 16
+    want = np.abs(np.fft.fft(d, axis=1)[:, :6]) / 16
+    np.testing.assert_allclose(sihks(evals, evecs), want, rtol=1e-9, atol=1e-12)

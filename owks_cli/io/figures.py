@@ -237,36 +237,31 @@ def _principal_frame(V: np.ndarray) -> np.ndarray:
 def keypoint_figure(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints: np.ndarray, title: str = "",
                     value_label: str = "OWKS(s, e1)"):
     """Figure of :func:`keypoint_picture` (not saved)."""
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
     values = np.asarray(values, dtype=float)
     keypoints = np.asarray(keypoints, dtype=int)
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     face_val = values[F].mean(axis=1)
     vmin, vmax = (float(q) for q in np.quantile(values, [0.01, 0.99]))
     if not vmax > vmin:  # constant values: a colour bar still needs a range
         vmin, vmax = vmin - 0.5 * max(abs(vmin), 1e-12), vmax + 0.5 * max(abs(vmax), 1e-12)
     norm = plt.Normalize(vmin, vmax)
     cmap = plt.get_cmap("viridis")
-    colours = cmap(norm(face_val))
     # Principal axes: the two largest extents span the picture, seen along the thinnest one from both sides.
     P = _principal_frame(V)
-    lo, hi = P.min(0), P.max(0)
     fig = plt.figure(figsize=(10.8, 5), layout="constrained")
     axes = []
     k = P[keypoints].reshape(-1, 3)
-    for j, (elev, side) in enumerate(((90, "front"), (-90, "back"))):
-        # Keypoints drawn over the surface (mplot3d's depth sort would hide them behind it at random): filled on
-        # the half facing the viewer (the thinnest axis' sign), hollow on the far half.
-        ax = fig.add_subplot(1, 2, j + 1, projection="3d", computed_zorder=False)
-        ax.add_collection3d(Poly3DCollection(P[F], facecolors=colours, edgecolor="none", zorder=1))
-        near = k[:, 2] * np.sign(elev) >= 0
-        ax.scatter(*k[near].T, color="red", edgecolors="white", linewidths=0.6, s=34, depthshade=False, zorder=3)
-        ax.scatter(*k[~near].T, facecolors="none", edgecolors="red", linewidths=1.0, s=26, depthshade=False,
-                   zorder=2)
-        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
-        ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-9)))
-        ax.view_init(elev=elev, azim=-90)
-        ax.set_axis_off()
+    for j, (toward, side) in enumerate(((1, "front"), (-1, "back"))):
+        ax = fig.add_subplot(1, 2, j + 1)
+        # The back is the front turned about the vertical axis: x mirrored.
+        flip = np.array([toward, 1.0])
+        _painted(ax, P, F, toward, flip, face_val, cmap, (vmin, vmax))
+        # Keypoints over the surface: filled on the half facing the viewer (the thinnest axis' sign), hollow on the
+        # far half.
+        near = k[:, 2] * toward >= 0
+        ax.scatter(*(k[near, :2] * flip).T, color="red", edgecolors="white", linewidths=0.6, s=34, zorder=3)
+        ax.scatter(*(k[~near, :2] * flip).T, facecolors="none", edgecolors="red", linewidths=1.0, s=26, zorder=2)
+        _bare(ax, P[:, :2] * flip)
         ax.set_title(side, fontsize=9)
         axes.append(ax)
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
@@ -312,35 +307,53 @@ def draw_mesh(ax, V: np.ndarray, F: np.ndarray, colour=(0.72, 0.72, 0.72)) -> No
     """The mesh on 2-D axes, seen along its thinnest principal axis: grey faces flat-shaded by the face normal.
 
     Orthographic projection, two-sided lighting (|n . l|: face orientation does not matter), painter's
-    algorithm (faces drawn far to near; back faces skipped when the orientation is consistent). Drawn as one
-    Gouraud triangle mesh with a constant colour per face (one call, no path per face): about 15x quicker to
-    build than a PolyCollection and far quicker than mplot3d, for thumbnails of 10k-vertex meshes.
+    algorithm (:func:`_painted`).
     """
-    from matplotlib.collections import TriMesh
     from matplotlib.colors import LinearSegmentedColormap
-    from matplotlib.tri import Triangulation
 
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     P = _principal_frame(V)
-    T = P[F]  # (nF, 3, 3)
+    T = P[F]
     n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
     length = np.linalg.norm(n, axis=1)
-    shade = np.abs(n @ _LIGHT) / np.where(length > 0, length, 1.0)
-    shade = 0.18 + 0.82 * np.where(length > 0, shade, 0.0)
-    order = np.argsort(T[:, :, 2].mean(1), kind="stable")  # the viewer is at +z: far faces first
+    shade = 0.18 + 0.82 * np.abs(n @ _LIGHT) / np.where(length > 0, length, 1.0)
+    cmap = LinearSegmentedColormap.from_list("shade", [(0, 0, 0), tuple(colour)])
+    _painted(ax, P, F, 1, np.ones(2), shade, cmap, (0.0, 1.0))
+    _bare(ax, P[:, :2])
+
+
+def _painted(ax, P: np.ndarray, F: np.ndarray, toward: int, flip: np.ndarray, face_values: np.ndarray, cmap,
+             clim: tuple[float, float]) -> None:
+    """Faces ``F`` of the points ``P`` (n, 3) seen orthographically from ``z = toward * inf``, coloured by
+    ``face_values`` (nF,), on 2-D axes at ``(x, y) * flip``.
+
+    Painter's algorithm: faces drawn far to near; faces turned away from the viewer skipped when the orientation is
+    consistent (:func:`_outward`); degenerate faces skipped. Drawn as one Gouraud triangle mesh with a constant
+    value per face (one call, no path per face): about 15x quicker to build than a PolyCollection and far quicker
+    than mplot3d (a 9.5k-vertex keypoint picture: 0.9 s with mplot3d).
+    """
+    from matplotlib.collections import TriMesh
+    from matplotlib.tri import Triangulation
+
+    T = P[F]  # (nF, 3, 3)
+    n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    order = np.argsort(toward * T[:, :, 2].mean(1), kind="stable")  # far faces first
     side = _outward(P, F)
-    if side:  # consistently oriented: faces turned away from the viewer are hidden; skip them
-        order = order[side * n[order, 2] >= 0]
-    order = order[length[order] > 0]
-    if len(order):
-        xy = T[order, :, :2].reshape(-1, 2)
-        tri = Triangulation(xy[:, 0], xy[:, 1], np.arange(len(xy)).reshape(-1, 3))
-        cmap = LinearSegmentedColormap.from_list("shade", [(0, 0, 0), tuple(colour)])
-        mesh = TriMesh(tri, array=np.repeat(shade[order], 3), cmap=cmap, antialiased=False)
-        mesh.set_clim(0, 1)
-        ax.add_collection(mesh, autolim=False)
-    lo, hi = P[:, :2].min(0), P[:, :2].max(0)
-    ax.update_datalim(np.array([lo, hi]))
+    if side:
+        order = order[side * toward * n[order, 2] >= 0]
+    order = order[np.linalg.norm(n[order], axis=1) > 0]
+    if not len(order):
+        return
+    xy = (T[order, :, :2] * flip).reshape(-1, 2)
+    tri = Triangulation(xy[:, 0], xy[:, 1], np.arange(len(xy)).reshape(-1, 3))
+    mesh = TriMesh(tri, array=np.repeat(face_values[order], 3), cmap=cmap, antialiased=False)
+    mesh.set_clim(*clim)
+    ax.add_collection(mesh, autolim=False)
+
+
+def _bare(ax, xy: np.ndarray) -> None:
+    """Equal-aspect axes around the points ``xy`` (n, 2), without ticks or spines."""
+    ax.update_datalim(np.array([xy.min(0), xy.max(0)]))
     ax.margins(0.04)
     ax.autoscale_view()
     ax.set_aspect("equal", adjustable="datalim")
