@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.signatures.wks import nonzero_spectrum
+from owks_cli.core.signatures.wks import in_precision, nonzero_spectrum
 from owks_cli.errors import NumericalError, ParameterError, check_array, check_int
 
 LN10 = float(np.log(10.0))
@@ -69,7 +69,7 @@ def hks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray, scaled: bool = 
     evals, evecs = _check_pairs(evals, evecs)
     times = _check_times(times)
     W = np.exp(-np.outer(evals, times))
-    H = (evecs**2) @ W
+    H = (evecs**2) @ in_precision(W, np.result_type(evecs.dtype, W.dtype))
     return H / W.sum(axis=0) if scaled else H
 
 

@@ -180,18 +180,19 @@ def wks(phi2: np.ndarray, log_E: np.ndarray, energies, sigmas) -> np.ndarray:
     if not (energies.size == sigmas.size or 1 in (energies.size, sigmas.size)):
         raise ParameterError(f"energies, sigmas: expected equal lengths or one of length 1, got {energies.size} "
                              f"and {sigmas.size}")
-    return phi2 @ _in_precision(_weights(log_E, energies, sigmas), phi2.dtype)
+    return phi2 @ in_precision(_weights(log_E, energies, sigmas), phi2.dtype)
 
 
-def _in_precision(W: np.ndarray, dtype) -> np.ndarray:
-    """W cast to the basis precision, with the weights that would be subnormal there set to 0.
+def in_precision(W: np.ndarray, dtype) -> np.ndarray:
+    """Spectral weights W (>= 0) cast to the basis precision, with those that would be subnormal there set to 0.
 
-    Subnormal operands slow the float32 product ~13x (SHREC'11, 9.5k x 299 by 100 columns: 76 ms against
-    5.7 ms); a flushed weight is below 1.2e-38, so a value changes only if it is itself below ~1e-31.
+    Subnormal operands slow OpenBLAS's products ~10x: SHREC'11, 9.5k x 299 by 100 columns in float32: 76 ms
+    against 5.7 ms; the float64 HKS at 100 times (209 subnormal weights of 30k): 69 ms against ~8. A flushed weight
+    is below the smallest normal (1.2e-38, 2.2e-308), so a value changes only if it is itself ~1e7 times that:
+    no signature owks computes is (each has a term of the first eigenvalues of order 1).
     """
-    W = W.astype(dtype, copy=False)
-    if np.dtype(dtype) != np.float64:
-        W[W < np.finfo(dtype).tiny] = 0.0
+    W = W.astype(dtype, copy=True)
+    W[W < np.finfo(dtype).tiny] = 0.0
     return W
 
 
@@ -268,7 +269,7 @@ class Spectrum:
         """
         W = _weights(self.log_E, self.e1, self.sigma(alphas))
         k = truncation(W, self.colmax)
-        return _in_precision(W[:k].T, self.phi2.dtype) @ self.phi2[:, :k].T
+        return in_precision(W[:k].T, self.phi2.dtype) @ self.phi2[:, :k].T
 
     def multiscale(self, alpha: float = STANDARD_ALPHA) -> np.ndarray:
         """WKS at every energy of the grid, one alpha: (n, M)."""
