@@ -141,6 +141,22 @@ def test_spectral_basis_drops_near_zero_modes():
     np.testing.assert_array_equal(nonzero_spectrum(evals), [False, False, True, True, True])
 
 
+@pytest.mark.parametrize("evals", [np.array([0.0, 2.0, 3.0, 5.0]), np.array([0.0, 1e-12, 3.0, 5.0])],
+                         ids=["one-component", "two-components"])
+def test_spectral_basis_in_float32_is_the_float64_square_rounded(evals):
+    rng = np.random.default_rng(0)
+    evecs = rng.standard_normal((50, 4)).astype(np.float32)
+    keep = nonzero_spectrum(evals)
+    _, phi2 = spectral_basis(evals, evecs, dtype=np.float32)
+    assert phi2.dtype == np.float32 and phi2.flags.c_contiguous
+    np.testing.assert_array_equal(phi2, (evecs.astype(np.float64)[:, keep] ** 2).astype(np.float32))
+    _, phi2_64 = spectral_basis(evals, evecs)
+    np.testing.assert_array_equal(phi2_64, evecs.astype(np.float64)[:, keep] ** 2)
+    wide = rng.standard_normal((50, 4))  # float64 eigenvectors: squared in float64, then rounded once
+    np.testing.assert_array_equal(spectral_basis(evals, wide, dtype=np.float32)[1],
+                                  (wide[:, keep] ** 2).astype(np.float32))
+
+
 @pytest.mark.parametrize(
     "evals",
     [np.array([0.0, 1e-12, 5.0]), np.array([0.5, 2.0, 3.0]), np.array([-1.0, 2.0, 3.0]), np.array([0.0, 3.0, 2.0])],

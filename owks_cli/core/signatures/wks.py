@@ -63,7 +63,8 @@ def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
     return evals > tol
 
 
-def spectral_basis(evals: np.ndarray, evecs: np.ndarray, rel_eps: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:
+def spectral_basis(evals: np.ndarray, evecs: np.ndarray, rel_eps: float = 1e-8,
+                   dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
     """Log of the nonzero eigenvalues and the squared eigenvectors that go with them.
 
     Parameters
@@ -72,13 +73,14 @@ def spectral_basis(evals: np.ndarray, evecs: np.ndarray, rel_eps: float = 1e-8) 
     evecs : (n, k) float array, M-orthonormal columns
     rel_eps : float
         See :func:`nonzero_spectrum`.
+    dtype : float64 or float32, the precision of phi2
 
     Returns
     -------
     log_E : (K,) float array
         ``log(E_1) <= ... <= log(E_K)`` of the kept eigenvalues.
-    phi2 : (n, K) float array, C-contiguous float64
-        ``evecs[:, kept] ** 2``.
+    phi2 : (n, K) float array, C-contiguous, ``dtype``
+        ``evecs[:, kept] ** 2``, each value the square rounded once to ``dtype``.
 
     Raises
     ------
@@ -92,8 +94,13 @@ def spectral_basis(evals: np.ndarray, evecs: np.ndarray, rel_eps: float = 1e-8) 
     if keep.sum() < 2:
         raise ParameterError(f"evals: expected at least 2 nonzero eigenvalues, got {int(keep.sum())}")
     log_E = np.log(np.asarray(evals, dtype=float)[keep])
-    phi2 = np.ascontiguousarray(np.asarray(evecs, dtype=np.float64)[:, keep] ** 2)
-    return log_E, phi2
+    # Float32 eigenvectors (as eigen.h5 stores them) squared straight in float32, with no float64 copy between: the
+    # square is rounded once, so it equals the float64 square (exact) rounded to float32. A kept suffix (lambda_0
+    # alone dropped) is a view, not a copy.
+    first = int(np.argmax(keep))
+    kept = evecs[:, first:] if keep[first:].all() else evecs[:, keep]
+    phi2 = np.square(kept, dtype=np.result_type(kept.dtype, dtype)).astype(dtype, copy=False)
+    return log_E, np.ascontiguousarray(phi2)
 
 
 def energy_grid(log_E: np.ndarray, n_energies: int = 100) -> tuple[np.ndarray, float]:
@@ -237,9 +244,9 @@ class Spectrum:
     def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray | None = None,
                    n_energies: int = 100, dtype=np.float64) -> "Spectrum":
         """``dtype=np.float32`` halves the memory traffic of :meth:`owks` (the optimiser's choice)."""
-        log_E, phi2 = spectral_basis(evals, evecs)
+        log_E, phi2 = spectral_basis(evals, evecs, dtype=dtype)
         energies, delta = energy_grid(log_E, n_energies)
-        return cls(phi2.astype(dtype, copy=False), log_E, energies, float(delta),
+        return cls(phi2, log_E, energies, float(delta),
                    None if mass is None else np.asarray(mass, dtype=float))
 
     @property
