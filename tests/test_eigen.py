@@ -121,3 +121,19 @@ def test_auto_uses_fast_and_falls_back_to_reference(sphere_pairs, monkeypatch):
     fell_back = eigenpairs(L, m, k=36, solver="auto")
     assert fell_back.solver == "reference (fast: cannot certify)"
     np.testing.assert_array_equal(fell_back.evals, res.evals)
+
+
+def test_canonicalize_by_hand():
+    """Ascending pairs; each column flipped so that its largest-magnitude entry, the first one on ties, is positive."""
+    from owks_cli.core.spectral.eigen import canonicalize
+
+    evecs = np.array([[0.5, -0.5, 0.0, 0.2],
+                      [-0.5, 0.5, 0.0, -0.9],
+                      [0.1, 0.1, 0.0, 0.3]])
+    evals = np.array([1.0, 2.0, 3.0, 0.5])
+    got_vals, got = canonicalize(evals, evecs)
+    np.testing.assert_array_equal(got_vals, [0.5, 1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(got, [[-0.2, 0.5, 0.5, 0.0], [0.9, -0.5, -0.5, 0.0], [-0.3, 0.1, -0.1, 0.0]])
+    assert evecs[0, 1] == -0.5  # the input is not modified
+    _, same = canonicalize(evals[:3], evecs[:, :3])  # already ascending: the plain-copy path
+    np.testing.assert_array_equal(same, [[0.5, 0.5, 0.0], [-0.5, -0.5, 0.0], [0.1, -0.1, 0.0]])

@@ -79,10 +79,15 @@ def canonicalize(evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.n
     """Sort pairs ascending and flip each eigenvector so its largest-magnitude entry is positive."""
     order = np.argsort(evals, kind="stable")
     evals = np.asarray(evals, dtype=float)[order]
-    evecs = np.array(evecs[:, order], dtype=float, order="C")
-    idx = np.argmax(np.abs(evecs), axis=0)
-    signs = np.sign(evecs[idx, np.arange(evecs.shape[1])])
-    signs[signs == 0] = 1.0
+    # A copy (the caller's is not modified); a plain one when the pairs come ascending (column indexing is 4x slower).
+    evecs = np.asarray(evecs, dtype=float)
+    evecs = evecs.copy(order="C") if np.array_equal(order, np.arange(len(order))) else np.ascontiguousarray(evecs[:, order])
+    # The largest-magnitude entry's sign from each column's max and min (row-wise reductions, ~10x quicker than an
+    # argmax down the columns); a column whose max and -min tie takes the sign of the first of them, as argmax would.
+    top, bottom = evecs.max(axis=0), evecs.min(axis=0)
+    signs = np.where(top >= -bottom, 1.0, -1.0)
+    for j in np.flatnonzero((top == -bottom) & (top > 0)):
+        signs[j] = np.sign(evecs[np.argmax(np.abs(evecs[:, j])), j])
     evecs *= signs
     return evals, evecs
 
@@ -94,11 +99,15 @@ def quality(L: sp.spmatrix, mass: np.ndarray, evals: np.ndarray, evecs: np.ndarr
     keeps lambda_0 ~ 0 from dividing by zero while staying relative for every other pair of a unit-area
     mesh (lambda_1 > 1 there).
     """
+    # Column norms by einsum and in-place updates: the plain expressions' temporaries and strided norms took twice
+    # as long at 9.5k x 300.
     Mphi = evecs * mass[:, None]
-    R = L @ evecs - Mphi * evals[None, :]
-    denom = np.maximum(np.abs(evals), 1.0) * np.linalg.norm(Mphi, axis=0)
-    residual = float(np.max(np.linalg.norm(R, axis=0) / denom))
-    G = evecs.T @ Mphi
+    R = L @ evecs
+    R -= Mphi * evals
+    denom = np.maximum(np.abs(evals), 1.0) * np.sqrt(np.einsum("ij,ij->j", Mphi, Mphi))
+    residual = float(np.max(np.sqrt(np.einsum("ij,ij->j", R, R)) / denom))
+    D = evecs * np.sqrt(mass)[:, None]
+    G = D.T @ D  # symmetric: numpy hands A^T A to BLAS's rank-k update, half the product's work
     G[np.diag_indices_from(G)] -= 1.0
     return residual, float(np.abs(G).max())
 
