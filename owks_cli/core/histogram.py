@@ -144,10 +144,10 @@ def pooled_quantile_from_tails(tails: list[np.ndarray], sizes: list[int], quanti
     (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts), quantile, axis=0)`` in float64
     """
     r, gamma = _rank(int(sum(sizes)), quantile)
-    merged = np.concatenate(tails, axis=0)
-    if r >= merged.shape[0]:
-        raise ParameterError(f"tails: need the {r + 1} largest values, got {merged.shape[0]}")
-    return _top_statistic(merged.T, r, gamma)[1]
+    merged = np.concatenate([np.asarray(t).T for t in tails], axis=1)  # (S, sum t_i), a fresh array
+    if r >= merged.shape[1]:
+        raise ParameterError(f"tails: need the {r + 1} largest values, got {merged.shape[1]}")
+    return _top_statistic(merged, r, gamma)[1]
 
 
 def _rank(N: int, quantile: float) -> tuple[int, float]:
@@ -160,13 +160,16 @@ def _rank(N: int, quantile: float) -> tuple[int, float]:
 
 def _top_statistic(merged: np.ndarray, r: int, gamma: float) -> tuple[np.ndarray, np.ndarray]:
     """The r-th largest value of each row of ``merged`` (S, M), and the quantile interpolated from it towards the
-    (r - 1)-th with numpy's formula, operation for operation (so that the results agree bit for bit)."""
-    merged = np.asarray(merged, dtype=float)
+    (r - 1)-th with numpy's formula, operation for operation (so that the results agree bit for bit).
+
+    ``merged`` is the caller's scratch: partitioned in place, in its own precision (order statistics are exact in
+    any), only the two values per row taken to float64 (300 SHREC'11 shapes' float32 tails: 60 MB, where a float64
+    copy and a partitioned copy of it took 240 MB more).
+    """
     M = merged.shape[1]
-    # Two order statistics: a partition, not a sort (300 SHREC'11 shapes' tails: ~86k values a row).
-    merged = np.partition(merged, [M - 1 - r] + ([M - r] if r >= 1 else []), axis=1)
-    below = merged[:, M - 1 - r]
-    above = merged[:, M - r] if r >= 1 else below
+    merged.partition([M - 1 - r] + ([M - r] if r >= 1 else []), axis=1)  # a partition, not a sort
+    below = merged[:, M - 1 - r].astype(float)
+    above = merged[:, M - r].astype(float) if r >= 1 else below
     d = above - below
     return below, (above - d * (1 - gamma) if gamma >= 0.5 else below + d * gamma)
 
