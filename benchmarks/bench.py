@@ -54,12 +54,13 @@ def stage_table(files: list[Path], k: int) -> None:
         V, polys = read_mesh(f)
         mesh = clean_mesh(f, V, polys)
         t1 = time.perf_counter()
-        Vn, _, _ = normalize_unit_area(mesh.V, mesh.F)
+        Vn, _, scale = normalize_unit_area(mesh.V, mesh.F)
         L, m = cotangent_laplacian(Vn, mesh.F)
         t2 = time.perf_counter()
         res = eigenpairs(L, m, k=k)
         t3 = time.perf_counter()
-        signatures({"evals": res.evals, "evecs": res.evecs, "mass": m, "F": mesh.F}, describe_params(cfg, 7.0))
+        signatures({"evals": res.evals, "evecs": res.evecs, "mass": m, "F": mesh.F, "area": scale ** -2},
+                   describe_params(cfg, 7.0))
         t4 = time.perf_counter()
         for name, dt in zip(rows, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
             rows[name].append(dt)

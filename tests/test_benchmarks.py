@@ -1,0 +1,26 @@
+"""The benchmark scripts still run (their smoke modes, seconds): `make bench` is not part of the tests, and a
+change of a stage's inputs once broke bench.py's stage table unseen. Nothing here is timed."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("script, expect", [
+    ("bench.py", ["## one MPSO class budget", "lockstep"]),
+    ("bench_eigen.py", ["t_fast", "quick"]),
+])
+def test_benchmark_smoke_run(script, expect):
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--quick"], capture_output=True,
+                         text=True, timeout=600, env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+                                                      "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    for text in expect:
+        assert text in out.stdout, out.stdout[-2000:]
