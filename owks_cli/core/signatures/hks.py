@@ -138,7 +138,7 @@ def sihks(
     # The transform of the differences is linear in log h: one (n, T) x (T, 2 n_freqs) product of log h with the
     # differencing folded into the DFT's first n_freqs columns (N = T - 1), so the tau_step factors cancel:
     # sum_j (x_{j+1} - x_j) w^(f j) = sum_m x_m (w^(f (m - 1)) [m >= 1] - w^(f m) [m <= N - 1]), w = exp(-2 pi i / N).
-    # It replaces a copy of the differences and full-length FFTs (SHREC'11 mesh: 0.40 -> 0.13 s).
+    # It replaces a copy of the differences and full-length FFTs (a SHREC'11 mesh, side by side: 0.54 -> 0.30 s).
     N = taus.size - 1
     m = np.arange(N + 1)[:, None]
     angle = -2 * np.pi * np.arange(n_freqs)[None, :] / N

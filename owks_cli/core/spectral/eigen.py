@@ -81,7 +81,8 @@ def canonicalize(evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.n
     evals = np.asarray(evals, dtype=float)[order]
     # A copy (the caller's is not modified); a plain one when the pairs come ascending (column indexing is 4x slower).
     evecs = np.asarray(evecs, dtype=float)
-    evecs = evecs.copy(order="C") if np.array_equal(order, np.arange(len(order))) else np.ascontiguousarray(evecs[:, order])
+    ascending = np.array_equal(order, np.arange(len(order)))
+    evecs = evecs.copy(order="C") if ascending else np.ascontiguousarray(evecs[:, order])
     # The largest-magnitude entry's sign from each column's max and min (row-wise reductions, ~10x quicker than an
     # argmax down the columns); a column whose max and -min tie takes the sign of the first of them, as argmax would.
     top, bottom = evecs.max(axis=0), evecs.min(axis=0)
