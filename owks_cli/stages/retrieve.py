@@ -126,10 +126,11 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
     return _Shape(eig["mass"], cols, vectors, seconds)
 
 
-def _samples_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg, i: int) -> dict:
+def _samples_task(ds, workdir, protocols, aliases, describe_alpha, cfg, i: int) -> dict:
     """Pass 1 of :func:`build_retrieval` for shape i: each column's strided sample (``RANGE_SAMPLE`` rows, in
-    the values' own precision: float32 for the multi-scale signatures, half the memory of 300 shapes' samples)."""
-    shape = _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, vocabularies, cfg)
+    the values' own precision: float32 for the multi-scale signatures, half the memory of 300 shapes' samples).
+    No vocabularies: the bags of features are whole-shape vectors, with no range to sample."""
+    shape = _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, {}, cfg)
     return {name: np.asarray(vals[::max(1, len(vals) // RANGE_SAMPLE)]) for name, (vals, _) in shape.columns.items()}
 
 
@@ -203,16 +204,16 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     # Pass 1: pooled samples of the training shapes' columns, for the bin ranges; pass 2: every shape's
     # descriptors over those ranges. Each pass reads the shapes on the workers (a shape's multi-scale signatures
     # are recomputed from its eigenpairs, ~0.1 s at 9.5k vertices), so memory stays at a mesh's values per worker.
-    shared = (ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg)
+    shape_args = (ds, workdir, protocols, aliases, describe_alpha)
     run = dict(jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler, progress=progress)
     samples: dict[str, list[np.ndarray]] = {}
-    for part in run_tasks(_samples_task, [(*shared, i) for i in train], desc="ranges", **run):
+    for part in run_tasks(_samples_task, [(*shape_args, cfg, i) for i in train], desc="ranges", **run):
         for name, values in part.items():
             samples.setdefault(name, []).append(values)
     ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
     del samples
-    per_shape = dict(run_tasks(_rows_task, [(*shared, ranges, i) for i in range(len(ds.ids))], desc="descriptors",
-                               **run))
+    per_shape = dict(run_tasks(_rows_task, [(*shape_args, vocabularies, cfg, ranges, i) for i in range(len(ds.ids))],
+                               desc="descriptors", **run))
     rows: dict[str, list[np.ndarray]] = {}
     spent: dict[str, float] = {}  # seconds per descriptor, summed over the shapes: signatures and this stage
     for i in range(len(ds.ids)):
