@@ -57,9 +57,10 @@ def read_described(workdir: Path, mesh_id: str) -> Described:
     """A mesh's describe artefact with what describe no longer stores: the multi-scale WKS and HKS, computed
     from the eigenpairs at the artefact's parameters.
 
-    They take ~19 ms (WKS) and ~30 ms (HKS) at 9.5k vertices (median of 5 SHREC'11 meshes), about what reading their
-    compressed (n, 100) float32 columns took, and together they were 4.5 of describe.h5's 5.2 MB a SHREC'11 mesh. They are rounded to float32 as describe
-    stored them before schema 3, so the descriptors built from them did not change.
+    They take ~19 ms (WKS) and ~30 ms (HKS) at 9.5k vertices (median of 5 SHREC'11 meshes), about what reading
+    their compressed (n, 100) float32 columns took, and together they were 4.5 of describe.h5's 5.2 MB a SHREC'11
+    mesh. They are rounded to float32 as describe stored them before schema 3, so the descriptors built from them
+    did not change.
     """
     art = read_artefact(Store(workdir).mesh(mesh_id, "describe"), "describe")
     eig = load_eigen(workdir, mesh_id)

@@ -146,7 +146,8 @@ def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cf
         t0 = time.perf_counter()
         bins = h.bins if per_vertex else cfg.baselines.gps_bins
         w = shape.mass if (per_vertex and h.weighted) else None
-        rows[name] = weighted_histograms(np.asarray(vals, float), w, bins, *ranges[name]).ravel()
+        # In the values' own precision: the histogram computes its bin indices in float64 whatever it is given.
+        rows[name] = weighted_histograms(vals, w, bins, *ranges[name]).ravel()
         spent[name] = time.perf_counter() - t0
     rows |= shape.vectors
     for name in rows:
