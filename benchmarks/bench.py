@@ -6,13 +6,15 @@ Prints medians and ratios measured in this run, on one BLAS thread:
 - OWKS for a new alpha: the single-energy path (one (n, K) @ (K,) product) against building the full
   n x M WKS matrix and taking its first column, at about 9.4k vertices;
 - one MPSO class budget (24 shapes at ~9.4k vertices, 10 particles x 50 iterations x 10 runs): the R runs in
-  lockstep and one at a time, against evaluating particles one at a time (timed on a fraction, extrapolated).
+  lockstep and one at a time on the rank-r OWKS bases, the lockstep on the full phi^2 product, against evaluating
+  particles one at a time through the full product (timed on a fraction, extrapolated).
 The eigensolver comparison lives in benchmarks/bench_eigen.py (``make bench`` runs both).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -30,6 +32,7 @@ from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_are
 from owks_cli.core.mesh.validate import clean_mesh  # noqa: E402
 from owks_cli.core.optimise.fitness import ClassFitness  # noqa: E402
 from owks_cli.core.optimise.mpso import MPSOParams, mpso, mpso_runs  # noqa: E402
+from owks_cli.core.signatures.owks_basis import OwksBasis  # noqa: E402
 from owks_cli.core.signatures.wks import Spectrum  # noqa: E402
 from owks_cli.core.spectral.eigen import eigenpairs  # noqa: E402
 from owks_cli.io.mesh_io import read_mesh  # noqa: E402
@@ -95,40 +98,60 @@ def hot_path(basis: Spectrum, repeat: int) -> None:
     print(f"| single energy (owks) | {t_single * 1e3:.3f} | {t_full / t_single:.0f}x faster |")
 
 
+class FullProduct:
+    """The plain reference of :meth:`OwksBasis.owks_rows`: the whole float32 (n, K) phi^2 times the weights."""
+
+    def __init__(self, spectrum: Spectrum):
+        self.spectrum, self.n, self.mass = spectrum, spectrum.phi2.shape[0], spectrum.mass
+
+    def owks_rows(self, alphas):
+        return np.ascontiguousarray(self.spectrum.owks(alphas).T)
+
+
 def mpso_budget(basis64: Spectrum, shapes: int, runs: int) -> None:
     rng = np.random.default_rng(0)
-    # The optimiser's own precision (owks_cli/stages/optimize.py): float32 phi^2.
+    # The optimiser's own precision (owks_cli/stages/optimize.py): float32 phi^2, then its rank-r basis.
     basis = Spectrum(basis64.phi2.astype(np.float32), basis64.log_E, basis64.energies, basis64.delta, basis64.mass)
-    bases = [basis]
+    t0 = time.perf_counter()
+    fitted = OwksBasis.from_spectrum(basis, (1.0, 30.0))
+    fit_s = time.perf_counter() - t0
+    spectra, bases = [basis], [fitted]
     for _ in range(shapes - 1):  # same cost as distinct shapes: permuted vertices
         p = rng.permutation(basis.phi2.shape[0])
-        bases.append(Spectrum(basis.phi2[p], basis.log_E, basis.energies, basis.delta, basis.mass[p]))
-    f = ClassFitness(bases)
+        spectra.append(dataclasses.replace(basis, phi2=basis.phi2[p], mass=basis.mass[p]))
+        bases.append(dataclasses.replace(fitted, Bt=np.ascontiguousarray(fitted.Bt[:, p]), mass=basis.mass[p]))
+    f, f_full = ClassFitness(bases), ClassFitness([FullProduct(s) for s in spectra])
     params = MPSOParams()
-    t0 = time.perf_counter()
-    lockstep = mpso_runs(f, params, seeds=range(runs), vectorized=True)
-    together = (time.perf_counter() - t0) * 10 / runs
-    t0 = time.perf_counter()
-    alone = [mpso(f, params, seed=s, vectorized=True) for s in range(runs)]
-    separate = (time.perf_counter() - t0) * 10 / runs
-    # Reference: particles one at a time, timed on one iteration's worth of evaluations.
+
+    def timed(fn):
+        t0 = time.perf_counter()
+        out = fn()
+        return out, (time.perf_counter() - t0) * 10 / runs
+
+    full, t_full = timed(lambda: mpso_runs(f_full, params, seeds=range(runs), vectorized=True))
+    lockstep, together = timed(lambda: mpso_runs(f, params, seeds=range(runs), vectorized=True))
+    alone, separate = timed(lambda: [mpso(f, params, seed=s, vectorized=True) for s in range(runs)])
+    # Reference: particles one at a time through the full product, timed on one iteration's worth of evaluations.
     X = rng.uniform(1, 30, size=(params.swarm_size, 1))
     t0 = time.perf_counter()
     for x in X:
-        f(x[None, :])
-    per_iter = time.perf_counter() - t0
-    single = per_iter * (params.iterations + 1) * 10
+        f_full(x[None, :])
+    single = (time.perf_counter() - t0) * (params.iterations + 1) * 10
     same = sum(np.array_equal(a.positions, b.positions) for a, b in zip(lockstep, alone))
-    print(f"\n## one MPSO class budget ({shapes} shapes x n = {basis.phi2.shape[0]}, 10 particles x 50 iterations "
-          f"x 10 runs, one core)")
+    same_full = sum(np.array_equal(a.positions, b.positions) for a, b in zip(lockstep, full))
+    gap = max(abs(a.best_position[0] - b.best_position[0]) for a, b in zip(lockstep, full))
+    n, K = basis.phi2.shape
+    print(f"\n## one MPSO class budget ({shapes} shapes x n = {n}, 10 particles x 50 iterations x 10 runs, one core)")
     print("| fitness evaluation | s (10 runs) | ratio |\n|---|---|---|")
-    print(f"| one particle at a time (reference, extrapolated from one iteration) | {single:.1f} | 1.0 |")
-    print(f"| swarm-batched, one run at a time ({runs} runs, scaled to 10) | {separate:.1f} | "
+    print(f"| one particle at a time, full phi^2 product (reference, extrapolated from one iteration) | {single:.1f} | "
+          "1.0 |")
+    print(f"| lockstep, full (n, {K}) phi^2 product | {t_full:.1f} | {single / t_full:.1f}x faster |")
+    print(f"| rank-{fitted.rank} basis, one run at a time ({runs} runs, scaled to 10) | {separate:.1f} | "
           f"{single / separate:.1f}x faster |")
-    print(f"| lockstep: the runs' swarms in one call per step ({runs} runs, scaled to 10) | {together:.1f} | "
-          f"{single / together:.1f}x faster ({separate / together:.1f}x the one-run-at-a-time) |")
-    print(f"(traces identical to the lone runs' in {same} of {runs} runs: the truncation follows the call's largest "
-          "alpha, see docs/method.md §4)")
+    print(f"| rank-{fitted.rank} basis, lockstep: the runs' swarms in one call per step ({runs} runs, scaled to 10) | "
+          f"{together:.1f} | {single / together:.1f}x faster ({t_full / together:.1f}x the full product's) |")
+    print(f"(fitting the basis: {fit_s * 1e3:.0f} ms a shape; lockstep traces identical to the lone runs' in {same} of "
+          f"{runs}, to the full product's in {same_full} of {runs}, best alphas within {gap:.2e})")
 
 
 def main() -> None:

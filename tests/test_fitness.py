@@ -5,6 +5,7 @@ from conftest import icosphere
 from owks_cli.core.histogram import shared_range, weighted_histogram
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness
+from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.core.signatures.wks import Spectrum, energy_grid, spectral_basis
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
@@ -27,6 +28,11 @@ def shapes():
     return out
 
 
+def fitted(shapes, span=(1.0, 30.0)):
+    """The shapes' OWKS bases as the optimiser fits them."""
+    return [OwksBasis.from_spectrum(s[0][0], span) for s in shapes]
+
+
 def test_basis_owks_matches_the_direct_formula(shapes):
     (b, r, _), _, _ = shapes[2]
     got = b.owks(np.array([3.0, 7.0]))
@@ -38,10 +44,10 @@ def test_basis_owks_matches_the_direct_formula(shapes):
 
 
 def test_class_fitness_is_mean_pair_mse_over_pair_ranges(shapes):
-    bases = [s[0][0] for s in shapes]
+    bases = fitted(shapes)
     f = ClassFitness(bases, reference=1, bins=10)
     alpha = 9.0
-    vals = [b.owks(np.array([alpha]))[:, 0] for b in bases]
+    vals = [s[0][0].owks(np.array([alpha]))[:, 0] for s in shapes]  # the exact float64 values
     expected = []
     for i in (0, 2, 3):  # the reference (1) against each other member, each pair over its own range
         rng = shared_range([vals[1], vals[i]])
@@ -51,13 +57,13 @@ def test_class_fitness_is_mean_pair_mse_over_pair_ranges(shapes):
 
 
 def test_identical_shapes_have_zero_fitness(shapes):
-    b = shapes[0][0][0]
+    b = fitted(shapes[:1])[0]
     f = ClassFitness([b, b, b])
     np.testing.assert_array_equal(f(np.array([[2.0], [7.0], [25.0]])), 0.0)
 
 
 def test_discriminative_fitness_separates_classes(shapes):
-    bases = [s[0][0] for s in shapes]
+    bases = fitted(shapes)
     f = DiscriminativeFitness(bases, ["a", "a", "b", "b"])
     v = f(np.array([[5.0], [15.0]]))
     assert np.all(np.isfinite(v)) and np.all(v >= 0)
@@ -67,7 +73,7 @@ def test_discriminative_fitness_separates_classes(shapes):
 
 
 def test_bad_inputs(shapes):
-    b = shapes[0][0][0]
+    b = fitted(shapes[:1])[0]
     with pytest.raises(ParameterError, match="at least 2"):
         ClassFitness([b])
     with pytest.raises(ParameterError, match="reference"):
@@ -81,7 +87,7 @@ def test_a_thread_pool_gives_the_builtin_maps_results_bit_for_bit(shapes):
 
     from owks_cli.core.optimise.fitness import MeanClassFitness
 
-    bases = [s[0][0] for s in shapes]
+    bases = fitted(shapes)
     X = np.linspace(1.0, 30.0, 23)[:, None]
     labels = ["a", "a", "b", "b"]
     serial = [MeanClassFitness([ClassFitness(bases[:2]), ClassFitness(bases[2:])]), DiscriminativeFitness(bases, labels)]

@@ -196,32 +196,13 @@ def _random_basis(rng, n=400, K=60, dtype=np.float64):
     return Spectrum.from_eigen(evals, evecs, mass, 100, dtype)
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_truncated_owks_stays_within_its_bound_of_the_full_product(seed):
-    from owks_cli.core.signatures.wks import TRUNCATION_BOUND, _weights, truncation
-
-    rng = np.random.default_rng(seed)
-    b = _random_basis(rng)
-    for alphas in (np.array([1.0, 2.0]), rng.uniform(1, 30, 7), np.array([30.0])):
-        full = b.owks(alphas).T
-        rows = b.owks_rows(alphas)
-        assert rows.shape == full.shape
-        assert np.abs(rows - full).max() <= TRUNCATION_BOUND * (1 + 1e-9)
-        k = truncation(_weights(b.log_E, b.e1, b.sigma(alphas)), b.colmax)
-        # the bound is what it claims: the left-out columns' largest possible contribution
-        W = _weights(b.log_E, b.e1, b.sigma(alphas))
-        assert (b.phi2[:, k:] @ W[k:]).max() <= TRUNCATION_BOUND
-    assert truncation(_weights(b.log_E, b.e1, b.sigma([1.0])), b.colmax) < b.phi2.shape[1] // 2
-    assert truncation(_weights(b.log_E, b.e1, b.sigma([30.0])), b.colmax, bound=0.0) == b.phi2.shape[1]
-
-
-def test_float32_owks_rows_flush_subnormal_weights_without_changing_values():
+def test_float32_owks_flushes_subnormal_weights_without_changing_values():
     rng = np.random.default_rng(1)
     b64 = _random_basis(rng)
-    from owks_cli.core.signatures.wks import Spectrum, TRUNCATION_BOUND
+    from owks_cli.core.signatures.wks import Spectrum
 
     b32 = Spectrum(b64.phi2.astype(np.float32), b64.log_E, b64.energies, b64.delta, b64.mass)
     alphas = np.linspace(1, 30, 20)
-    got = b32.owks_rows(alphas)
+    got = b32.owks(alphas)
     assert got.dtype == np.float32
-    np.testing.assert_allclose(got, b64.owks(alphas).T, rtol=1e-5, atol=2 * TRUNCATION_BOUND)
+    np.testing.assert_allclose(got, b64.owks(alphas), rtol=1e-5, atol=1e-7)

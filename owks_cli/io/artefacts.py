@@ -30,7 +30,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 3, "describe": 3, "optimize": 3, "retrieve": 2, "vocabulary": 1,
+SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 3, "describe": 3, "optimize": 4, "retrieve": 2, "vocabulary": 1,
                    "fusion": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")

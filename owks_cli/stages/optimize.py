@@ -17,6 +17,7 @@ from tqdm import tqdm
 from owks_cli.config import Config
 from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, MeanClassFitness
 from owks_cli.core.optimise.mpso import mpso_runs, summarize_runs
+from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
 from owks_cli.errors import ArtefactError, ParameterError
 from owks_cli.io.artefacts import artefact_key, make_key, read_optimize_result, write_artefact
@@ -29,15 +30,18 @@ from owks_cli.stages.common import load_eigen
 GLOBAL = RESERVED
 
 
-def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[Spectrum]:
-    """The float32 bases of the shapes ``idx`` as the fitness reads them (one eigen artefact read at a time)."""
-    # float32: the fitness streams phi^2 once per shape and swarm step; its rounding (1e-7) is far below the
-    # histogram bin widths, and the result stays bit-reproducible. One float64 artefact at a time is held: the
-    # 300 training shapes of SHREC'11 would otherwise need 6.6 GB of them at once beside their 3.4 GB bases.
+def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[OwksBasis]:
+    """The OWKS bases of the shapes ``idx`` as the fitness reads them (one eigen artefact read at a time), fitted to the
+    search range of alpha and the default alpha (the summary's fitness there)."""
+    # One float64 artefact and its float32 phi^2 at a time: the 300 training shapes of SHREC'11 would otherwise need
+    # 6.6 GB of artefacts (3.4 GB of phi^2); their rank-r bases take ~0.6 GB.
+    lo, hi = (float(b) for b in cfg.mpso.bounds)
+    span = (min(lo, STANDARD_ALPHA), max(hi, STANDARD_ALPHA))
     out = []
     for i in idx:
         e = load_eigen(workdir, ds.ids[i])
-        out.append(Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg.wks.n_energies, np.float32))
+        spectrum = Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg.wks.n_energies, np.float32)
+        out.append(OwksBasis.from_spectrum(spectrum, span))
     return out
 
 
@@ -83,7 +87,7 @@ def _stored_result(json_path: Path, key: str) -> tuple[dict | None, str]:
         return None, str(exc)
 
 
-def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[Spectrum], cfg: Config, map_=map):
+def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[OwksBasis], cfg: Config, map_=map):
     fit_opts = _fitness_options(cfg)
     if target == "global":
         parts = []
@@ -98,7 +102,7 @@ def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[Spectrum], cf
 
 
 def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str,
-                    bases: list[Spectrum] | None = None, progress: bool = True, map_=map) -> dict:
+                    bases: list[OwksBasis] | None = None, progress: bool = True, map_=map) -> dict:
     """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
 
     The R seeded runs advance in lockstep in this process (:func:`mpso_runs`): each step streams every shape's

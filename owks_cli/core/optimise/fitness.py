@@ -1,9 +1,9 @@
 """Objectives for tuning the WKS variance alpha: the paper's class fitness, its mean over classes, and a
 discriminative one.
 
-All evaluate WKS at the first energy only, from cached squared eigenvectors, for every particle of a call at
-once (the R lockstep runs' swarms, :func:`owks_cli.core.optimise.mpso.mpso_runs`): one truncated product per
-shape and call (:meth:`Spectrum.owks_rows`), then histograms along rows. The objectives over many shapes take a
+All evaluate WKS at the first energy only, for every particle of a call at once (the R lockstep runs' swarms,
+:func:`owks_cli.core.optimise.mpso.mpso_runs`): one rank-r product per shape and call
+(:meth:`OwksBasis.owks_rows`), then histograms along rows. The objectives over many shapes take a
 ``map_`` for their independent pieces (classes, shapes): a thread pool's ``map`` runs them on its threads, with
 results identical to the builtin ``map``'s.
 """
@@ -14,7 +14,7 @@ import numpy as np
 
 from owks_cli.core.histogram import (PooledRowQuantile, pooled_quantile_from_tails, row_histograms, tail_length,
                                     top_values)
-from owks_cli.core.signatures.wks import Spectrum
+from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.errors import ParameterError
 
 
@@ -34,7 +34,7 @@ class ClassFitness:
     ``(S, 1)`` alphas in, ``(S,)`` fitness out.
     """
 
-    def __init__(self, shapes: list[Spectrum], reference: int = 0, bins: int = 10, quantile: float = 0.99,
+    def __init__(self, shapes: list[OwksBasis], reference: int = 0, bins: int = 10, quantile: float = 0.99,
                  weighted: bool = True):
         if len(shapes) < 2:
             raise ParameterError(f"shapes: the class fitness needs at least 2 shapes, got {len(shapes)}")
@@ -81,7 +81,7 @@ class DiscriminativeFitness:
     every signature to a constant, unlike :class:`ClassFitness`. ``map_`` evaluates the shapes.
     """
 
-    def __init__(self, shapes: list[Spectrum], labels, bins: int = 10, quantile: float = 0.99,
+    def __init__(self, shapes: list[OwksBasis], labels, bins: int = 10, quantile: float = 0.99,
                  weighted: bool = True, map_=map):
         labels = np.asarray(labels)
         if len(labels) != len(shapes):
@@ -93,7 +93,7 @@ class DiscriminativeFitness:
             raise ParameterError("labels: the discriminative fitness needs two classes, one with >= 2 shapes")
         self.shapes, self.iu = shapes, iu
         self.bins, self.quantile, self.weighted = bins, quantile, weighted
-        self._range = PooledRowQuantile([s.phi2.shape[0] for s in shapes], quantile)
+        self._range = PooledRowQuantile([s.n for s in shapes], quantile)
         self.map = map_
 
     def histograms(self, alphas: np.ndarray) -> np.ndarray:

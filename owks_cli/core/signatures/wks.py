@@ -8,7 +8,6 @@ the input and dropped here; ``delta = (e_max - e_min) / M`` (the paper's, not Au
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
@@ -17,10 +16,6 @@ from owks_cli.errors import ParameterError, check_array, check_int
 
 #: The paper's "standard WKS" variance factor (sigma = 7 delta): the WKS baseline and the default alpha.
 STANDARD_ALPHA = 7.0
-
-#: Largest change of any vertex's value that :meth:`Spectrum.owks_rows` allows itself by leaving out the
-#: eigenvalues far above e_1: half the float32 spacing at 1, the area-weighted mean of every WKS (§4).
-TRUNCATION_BOUND = 2.0 ** -24
 
 
 def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
@@ -203,26 +198,6 @@ def in_precision(W: np.ndarray, dtype) -> np.ndarray:
     return W
 
 
-def truncation(W: np.ndarray, colmax: np.ndarray, bound: float = TRUNCATION_BOUND) -> int:
-    """How many leading eigenvalues a WKS product must keep so that no value moves by more than ``bound``.
-
-    The columns left out are a suffix k..K-1, and every value of every column p of ``phi2 @ W`` then moves by
-    ``sum_{j >= k} phi2[s, j] W[j, p] <= sum_{j >= k} colmax[j] max_p W[j, p] <= bound``.
-
-    Parameters
-    ----------
-    W : (K, P) float array, >= 0, WKS weights (:func:`_weights`)
-    colmax : (K,) float array, ``phi2.max(axis=0)``
-    bound : float, >= 0
-
-    Returns
-    -------
-    k : int, 1 <= k <= K
-    """
-    tail = np.cumsum((W.max(axis=1) * colmax)[::-1])[::-1]  # tail[j] = the bound's sum from j on
-    return max(1, int(np.count_nonzero(tail > bound)))
-
-
 @dataclass(frozen=True)
 class Spectrum:
     """What the signatures need of one shape; the one place where alpha becomes sigma (``alpha * delta``).
@@ -243,7 +218,7 @@ class Spectrum:
     @classmethod
     def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray | None = None,
                    n_energies: int = 100, dtype=np.float64) -> "Spectrum":
-        """``dtype=np.float32`` halves the memory traffic of :meth:`owks` (the optimiser's choice)."""
+        """``dtype=np.float32`` halves phi2's memory (the optimiser's choice, before its :class:`OwksBasis`)."""
         log_E, phi2 = spectral_basis(evals, evecs, dtype=dtype)
         energies, delta = energy_grid(log_E, n_energies)
         return cls(phi2, log_E, energies, float(delta),
@@ -260,23 +235,6 @@ class Spectrum:
     def owks(self, alphas) -> np.ndarray:
         """OWKS = WKS(., e_1) for each alpha: (n, S) (alpha = 7: the paper's standard WKS)."""
         return wks(self.phi2, self.log_E, self.e1, self.sigma(alphas))
-
-    @cached_property
-    def colmax(self) -> np.ndarray:
-        """Largest value of each column of phi2, (K,) float64 (the bound of :func:`truncation`)."""
-        return self.phi2.max(axis=0).astype(float)
-
-    def owks_rows(self, alphas) -> np.ndarray:
-        """OWKS for each alpha as rows, (S, n) in phi2's precision: the optimiser's fast path.
-
-        At e_1 the weights fall off as a Gaussian in log E, so the product keeps only the leading eigenvalues
-        :func:`truncation` needs for the largest alpha: every value is within ``TRUNCATION_BOUND`` of
-        :meth:`owks` (plus the product's own rounding). Rows: the histograms and tail selections that
-        follow run along contiguous memory.
-        """
-        W = _weights(self.log_E, self.e1, self.sigma(alphas))
-        k = truncation(W, self.colmax)
-        return in_precision(W[:k].T, self.phi2.dtype) @ self.phi2[:, :k].T
 
     def multiscale(self, alpha: float = STANDARD_ALPHA) -> np.ndarray:
         """WKS at every energy of the grid, one alpha: (n, M)."""
