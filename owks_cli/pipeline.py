@@ -5,6 +5,7 @@ Meshes that fail a stage are reported and left out of the later stages; the rest
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -23,7 +24,7 @@ from owks_cli.parallel import run_tasks
 from owks_cli.stages.common import Outcome, guarded
 from owks_cli.stages.describe import ensure_describe
 from owks_cli.stages.evaluate import Evaluation, evaluate
-from owks_cli.stages.optimize import GLOBAL, load_bases, optimize_target, reusable_result, target_members
+from owks_cli.stages.optimize import GLOBAL, optimize_target, target_members
 from owks_cli.stages.retrieve import build_retrieval
 from owks_cli.stages.spectral import ensure_spectral, spectral_task
 
@@ -115,53 +116,42 @@ def check_targets(ds: Dataset, targets: list[str], subset: str, summary: Summary
     return without(ds, set(ds.ids) - needed), runnable
 
 
-def _optimize_task(ds: Dataset, workdir: str, cfg: Config, target: str, subset: str, bases=None,
-                   progress: bool = False, map_=map) -> tuple[str, dict | str, float]:
+def _optimize_task(ds: Dataset, workdir: str, cfg: Config, target: str, subset: str, threads: int = 1,
+                   progress: bool = False) -> tuple[str, dict | str, float]:
     """One target's result, or the message of the OwksError that stopped it (a failure does not stop the others).
 
-    Workers draw no step bar of their own (it would interleave with the others'): the class bar counts them.
+    ``threads`` > 1: the global objectives hand their classes or shapes to a pool of that many threads (results
+    identical to one thread's). Workers draw no step bar of their own (it would interleave with the others'): the
+    target bar counts them.
     """
     t0 = time.perf_counter()
     try:
-        res = optimize_target(ds, Path(workdir), cfg, target, subset, bases, progress=progress, map_=map_)
+        with contextlib.ExitStack() as stack:
+            map_ = stack.enter_context(ThreadPoolExecutor(threads)).map if threads > 1 else map
+            res = optimize_target(ds, Path(workdir), cfg, target, subset, progress=progress, map_=map_)
     except OwksError as exc:
         return target, str(exc), time.perf_counter() - t0
     return target, res, time.perf_counter() - t0
 
 
-def _global_results(ds: Dataset, cfg: Config, targets: list[str], subset: str) -> list[tuple[str, dict | str, float]]:
-    """The global targets in this process, sharing one copy of their bases and one pool of ``cfg.jobs`` threads.
-
-    The bases of every training shape (3.4 GB at SHREC'11's 300) are loaded once for both objectives instead of
-    once per worker. Both targets hand their classes or shapes to the one pool (the products, quantiles and most
-    array passes release the GIL), so no core idles once the faster target has finished.
-    """
-    todo = [t for t in targets if reusable_result(ds, Path(cfg.workdir), cfg, t, subset)[0] is None]
-    bases = None
-    if todo:
-        try:
-            idx = target_members(ds, todo[0], subset)  # every global target reads the same shapes
-            bases = load_bases(ds, Path(cfg.workdir), idx, cfg)
-        except OwksError as exc:
-            return [(t, str(exc), 0.0) for t in targets]
-    with threadpool_limits(limits=1), ThreadPoolExecutor(max(1, cfg.jobs)) as pieces, \
-            ThreadPoolExecutor(max(1, len(targets))) as runs:
-        return list(runs.map(lambda t: _optimize_task(ds, cfg.workdir, cfg, t, subset, bases, True, pieces.map),
-                             targets))
-
-
 def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], subset: str) -> dict[str, dict]:
     """Run MPSO for each target (class names, ``global``, ``global-discriminative``), reporting failures.
 
-    Classes go to ``cfg.jobs`` workers, one target each; the global targets then run here (:func:`_global_results`).
+    Targets go to ``cfg.jobs`` workers, one each, the global ones first: they read every training shape (SHREC'11:
+    ~3 min each, a class ~7 s), so the classes fill in around them. Each worker loads the bases it needs; at rank r
+    ~25 (docs/method.md §4) SHREC'11's 300 training shapes take ~0.6 GB, so two workers can each hold them.
+    Workers left over when there are fewer targets than jobs become threads of the global objectives.
     """
-    classes = [t for t in targets if t not in GLOBAL]
-    if len(classes) == 1 or cfg.jobs == 1:  # here, with a bar counting the swarm's steps
-        done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, progress=True) for t in classes]
+    firsts = [t for t in targets if t in GLOBAL]
+    ordered = firsts + [t for t in targets if t not in GLOBAL]
+    threads = max(1, cfg.jobs // max(1, len(ordered)))
+    if len(ordered) == 1 or cfg.jobs == 1:  # here, with a bar counting the swarm's steps
+        with threadpool_limits(limits=1):
+            done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, threads, progress=True) for t in ordered]
     else:
-        done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset) for t in classes], jobs=cfg.jobs,
-                              backend=cfg.backend, scheduler=cfg.scheduler, desc="optimize classes", unit="class"))
-    done += _global_results(ds, cfg, [t for t in targets if t in GLOBAL], subset)
+        done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset, threads) for t in ordered],
+                              jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler,
+                              desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize", unit="target"))
     by_target = {target: (res, seconds) for target, res, seconds in done}
     results = {}
     for target in targets:

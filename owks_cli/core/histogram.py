@@ -7,8 +7,8 @@ import numpy as np
 from owks_cli.errors import ParameterError, check_array, check_int
 
 
-#: Values per block of :func:`row_histograms` (float64 temporaries of 1 MiB: cache-sized, yet few enough calls that
-#: two threads do not queue for the GIL: 100 x 9.5k values, 2 threads: 1.46x one, 0.87x with 32k blocks).
+#: Values per block of :func:`row_histograms`: float64 temporaries of 1 MiB, cache-sized (with 32k-value blocks two
+#: threads queued for the GIL on the many small calls: 0.87x one thread, against 1.46x with these).
 HISTOGRAM_BLOCK = 131072
 
 
@@ -275,8 +275,7 @@ def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo
     scale = bins / (hi - lo)
     signed = bool(np.any(lo))
     rows = max(1, HISTOGRAM_BLOCK // n)
-    w = None if weights is None else np.tile(np.asarray(weights, float), min(rows, S))
-    offsets = (np.arange(rows) * bins)[:, None]
+    w = None if weights is None else np.asarray(weights, float)
     counts = np.empty((S, bins))
     for i in range(0, S, rows):
         j = min(i + rows, S)
@@ -285,10 +284,10 @@ def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo
             x *= scale[i:j, None]
         else:  # v - 0 is v: one pass fewer
             x = np.multiply(values[i:j], scale[i:j, None], dtype=np.float64)
-        # Truncation is floor at and above 0; below 0 both land in bin 0 after the clip.
-        idx = x.astype(np.intp)
-        np.clip(idx, 0, bins - 1, out=idx)
-        idx += offsets[:j - i]
-        counts[i:j] = np.bincount(idx.ravel(), weights=None if w is None else w[:(j - i) * n],
-                                  minlength=(j - i) * bins).reshape(j - i, bins)
+        # Clipped in float, then truncated (floor at and above 0), one bincount a row: the integer clip, per-row
+        # offsets into one bincount and tiled weights took 4.1 ms against 3.2-3.7 (100 x 9.6k float32 values, the same
+        # counts bit for bit).
+        np.clip(x, 0, bins - 1, out=x)
+        for r, idx in enumerate(x.astype(np.intp)):
+            counts[i + r] = np.bincount(idx, weights=w, minlength=bins)
     return counts / counts.sum(axis=1, keepdims=True)

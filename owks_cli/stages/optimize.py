@@ -72,12 +72,6 @@ def optimize_key(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: s
     return make_key("optimize", params, parents=eig_keys), idx, params
 
 
-def reusable_result(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str) -> tuple[dict | None, str]:
-    """``target``'s stored result when it is fresh (with ``reused=True``), else None and why it was not reusable
-    ("" when there was none)."""
-    return _stored_result(Store(workdir).optimize(target, subset)[1], optimize_key(ds, workdir, cfg, target, subset)[0])
-
-
 def _stored_result(json_path: Path, key: str) -> tuple[dict | None, str]:
     if not json_path.exists():
         return None, ""
@@ -101,14 +95,13 @@ def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[OwksBasis], c
     return ClassFitness(bases, 0, **fit_opts)
 
 
-def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str,
-                    bases: list[OwksBasis] | None = None, progress: bool = True, map_=map) -> dict:
+def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str, progress: bool = True,
+                    map_=map) -> dict:
     """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
 
     The R seeded runs advance in lockstep in this process (:func:`mpso_runs`): each step streams every shape's
-    basis once for all R x S particles. ``bases``: those of :func:`target_members`, when the caller has
-    them already (the two global targets share theirs); ``map_``: how the global objectives evaluate their classes
-    or shapes (a thread pool's ``map``; the result does not depend on it).
+    basis once for all R x S particles. ``map_``: how the global objectives evaluate their classes or shapes (a
+    thread pool's ``map``; the result does not depend on it).
 
     Returns the JSON summary written to ``W/optimize/<subset>/<target>.json``; ``replaced`` says why an existing
     result was not reused ("" when there was none).
@@ -119,7 +112,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset
     if found is not None:
         return found
     m, seeds = params["mpso"], params["seeds"]
-    fitness = _fitness(ds, target, idx, bases if bases is not None else load_bases(ds, workdir, idx, cfg), cfg, map_)
+    fitness = _fitness(ds, target, idx, load_bases(ds, workdir, idx, cfg), cfg, map_)
     t0 = time.perf_counter()
     params_ = cfg.mpso.params()
     with tqdm(total=params_.iterations + 1, desc=f"optimize {target}", unit="step", dynamic_ncols=True,
