@@ -56,6 +56,18 @@ def test_fitness_is_one_minus_the_training_score(stack):
     assert f[0] < f[1]  # the less noisy descriptor scores better
 
 
+def test_a_thread_pool_scores_the_particles_as_the_builtin_map(stack):
+    from concurrent.futures import ThreadPoolExecutor
+
+    Ds, labels = stack
+    scales = robust_scales(Ds, np.arange(20))
+    X = np.random.default_rng(1).uniform(0, 2, (40, 3))
+    X[3] = 0.0
+    with ThreadPoolExecutor(2) as pool:
+        np.testing.assert_array_equal(FusionFitness(Ds, labels, scales, map_=pool.map)(X),
+                                      FusionFitness(Ds, labels, scales)(X))
+
+
 def test_fusion_errors(stack):
     Ds, labels = stack
     with pytest.raises(ParameterError, match="objective"):

@@ -11,9 +11,11 @@ robust scales; its key is the retrieval key it was tuned for.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from owks_cli.config import Config
 from owks_cli.core.optimise.mpso import mpso_runs
@@ -60,11 +62,13 @@ def fuse(D: dict[str, np.ndarray], ds: Dataset, workdir: Path, cfg: Config, alia
     t0 = time.perf_counter()
     stack = np.stack([D[n] for n in names])
     scales = robust_scales(stack, train)
-    fitness = FusionFitness(stack[:, train][:, :, train], labels, scales, cfg.fusion.objective)
     m, f = len(names), cfg.fusion
     params = cfg.mpso.params(bounds=((0.0,) * m, (f.weight_max,) * m))
     seeds = list(range(cfg.mpso.seed, cfg.mpso.seed + cfg.mpso.runs))
-    runs = mpso_runs(fitness, params, seeds, dim=m, vectorized=True)
+    # The particles on cfg.jobs threads: a SHREC'11 call of 100 particles took 0.92 s on one thread, 0.43 s on two.
+    with threadpool_limits(limits=1), ThreadPoolExecutor(max(1, cfg.jobs)) as pool:
+        fitness = FusionFitness(stack[:, train][:, :, train], labels, scales, cfg.fusion.objective, pool.map)
+        runs = mpso_runs(fitness, params, seeds, dim=m, vectorized=True)
     best_run = min(runs, key=lambda r: r.best_fitness)
     candidates = {"mean of the runs": np.mean([r.best_position for r in runs], axis=0),
                   "best run": best_run.best_position}

@@ -8,9 +8,11 @@ keys and nothing of the test shapes, so a test shape cannot change a vocabulary.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from owks_cli.config import Config
 from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features, learn_vocabulary
@@ -73,8 +75,10 @@ def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[s
                            jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler, desc="vocabulary"))
     # In the training order whatever order the workers finished in: k-means++ draws its seeds by index.
     samples = {name: [parts[j][name] for j in range(len(train))] for name in BOF_SIGNATURES}
-    vocabularies = {name: learn_vocabulary(np.concatenate(parts), b.words, seed=b.seed)
-                    for name, parts in samples.items()}
+    # One k-means per thread, each with its own seeded generator (SHREC'11's two: 21.6 s one after the other, 15.2 s).
+    with threadpool_limits(limits=1), ThreadPoolExecutor(max(1, min(cfg.jobs, len(samples)))) as pool:
+        learnt = pool.map(lambda parts: learn_vocabulary(np.concatenate(parts), b.words, seed=b.seed), samples.values())
+        vocabularies = dict(zip(samples, learnt))
     datasets = {}
     for name, v in vocabularies.items():
         datasets |= {f"{name}/words": v.words, f"{name}/mean": v.mean, f"{name}/scale": v.scale,

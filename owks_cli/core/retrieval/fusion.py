@@ -62,15 +62,18 @@ class FusionFitness:
     labels : (t,) array, the training shapes' classes
     scales : (m,) float array, > 0
     objective : one of :data:`OBJECTIVES`: FT, DCG or their mean
+    map_ : evaluates the particles (a thread pool's ``map`` spreads them over its threads: the sorts and products
+        release the GIL; the results do not depend on it)
     """
 
-    def __init__(self, Ds: np.ndarray, labels, scales: np.ndarray, objective: str = "ft+dcg"):
+    def __init__(self, Ds: np.ndarray, labels, scales: np.ndarray, objective: str = "ft+dcg", map_=map):
         if objective not in OBJECTIVES:
             raise ParameterError(f"objective: expected one of {OBJECTIVES}, got {objective!r}")
         Ds = check_array("Ds", Ds, ndim=3)
         if len(np.asarray(labels)) != Ds.shape[1]:
             raise ParameterError(f"labels: expected {Ds.shape[1]} entries, got {len(labels)}")
         self.Ds, self.labels, self.scales, self.objective = Ds, np.asarray(labels), np.asarray(scales, float), objective
+        self.map = map_
 
     def score(self, weights: np.ndarray) -> float:
         """The objective's retrieval score (higher is better) at one weight vector (m,)."""
@@ -79,4 +82,4 @@ class FusionFitness:
         return float(np.mean([m[k] for k in keys]))
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        return np.array([1.0 - self.score(w) if np.any(w > 0) else 1.0 for w in np.asarray(X, float)])
+        return np.array(list(self.map(lambda w: 1.0 - self.score(w) if np.any(w > 0) else 1.0, np.asarray(X, float))))
