@@ -248,11 +248,12 @@ def keypoint_figure(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints:
     cmap = plt.get_cmap("viridis")
     # Principal axes: the two largest extents span the picture, seen along the thinnest one from both sides.
     P = _principal_frame(V)
-    fig = plt.figure(figsize=(10.8, 5), layout="constrained")
-    axes = []
+    # A fixed layout: the constrained one and a tight bounding box (a second draw) were 0.24 of the 0.43 s a SHREC'11
+    # picture took, drawn for every mesh.
+    fig = plt.figure(figsize=(10.8, 5))
     k = P[keypoints].reshape(-1, 3)
     for j, (toward, side) in enumerate(((1, "front"), (-1, "back"))):
-        ax = fig.add_subplot(1, 2, j + 1)
+        ax = fig.add_axes((0.01 + 0.43 * j, 0.1, 0.42, 0.8))
         # The back is the front turned about the vertical axis: x mirrored.
         flip = np.array([toward, 1.0])
         _painted(ax, P, F, toward, flip, face_val, cmap, (vmin, vmax))
@@ -263,16 +264,15 @@ def keypoint_figure(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints:
         ax.scatter(*(k[~near, :2] * flip).T, facecolors="none", edgecolors="red", linewidths=1.0, s=26, zorder=2)
         _bare(ax, P[:, :2] * flip)
         ax.set_title(side, fontsize=9)
-        axes.append(ax)
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-    cb = fig.colorbar(sm, ax=axes, shrink=0.7, pad=0.02, aspect=25)
+    cb = fig.colorbar(sm, cax=fig.add_axes((0.88, 0.2, 0.016, 0.6), label="<colorbar>"))
     cb.set_label(f"{value_label} (per vertex; 1st-99th percentile)" if value_label else "value per vertex")
     fig.legend(handles=[Line2D([], [], ls="none", marker="o", color="red", mec="white", ms=6,
                                label="keypoint (near side)"),
                         Line2D([], [], ls="none", marker="o", mfc="none", mec="red", ms=5,
                                label="keypoint (far side)")],
-               loc="outside lower center", fontsize=8, frameon=False, ncol=2)
-    fig.suptitle(title or f"{len(keypoints)} keypoints")
+               loc="lower center", bbox_to_anchor=(0.44, 0.0), fontsize=8, frameon=False, ncol=2)
+    fig.suptitle(title or f"{len(keypoints)} keypoints", x=0.44)
     return fig
 
 
@@ -282,7 +282,7 @@ def keypoint_picture(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints
 
     value_label : the name of ``values`` on the colour bar beside the two views
     """
-    return _save(keypoint_figure(V, F, values, keypoints, title, value_label), path)
+    return _save(keypoint_figure(V, F, values, keypoints, title, value_label), path, tight=False)
 
 
 _LIGHT = np.array([-0.35, 0.45, 1.0]) / np.linalg.norm([-0.35, 0.45, 1.0])
