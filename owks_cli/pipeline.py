@@ -139,7 +139,7 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
 
     Targets go to ``cfg.jobs`` workers, one each, the global ones first: they read every training shape (SHREC'11:
     ~3 min each, a class ~7 s), so the classes fill in around them. Each worker loads the bases it needs; at rank r
-    ~25 (docs/method.md §4) SHREC'11's 300 training shapes take ~0.6 GB, so two workers can each hold them.
+    ~21 (docs/method.md §4) SHREC'11's 300 training shapes take ~0.5 GB, so two workers can each hold them.
     Workers left over when there are fewer targets than jobs become threads of the global objectives.
     """
     firsts = [t for t in targets if t in GLOBAL]

@@ -34,7 +34,7 @@ def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[
     """The OWKS bases of the shapes ``idx`` as the fitness reads them (one eigen artefact read at a time), fitted to the
     search range of alpha and the default alpha (the summary's fitness there)."""
     # One float64 artefact and its float32 phi^2 at a time: the 300 training shapes of SHREC'11 would otherwise need
-    # 6.6 GB of artefacts (3.4 GB of phi^2); their rank-r bases take ~0.6 GB.
+    # 6.6 GB of artefacts (3.4 GB of phi^2); their rank-r bases take ~0.5 GB.
     lo, hi = (float(b) for b in cfg.mpso.bounds)
     span = (min(lo, STANDARD_ALPHA), max(hi, STANDARD_ALPHA))
     out = []

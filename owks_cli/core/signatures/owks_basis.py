@@ -1,7 +1,7 @@
 """OWKS for any alpha of a range from a rank-r basis of the WKS weights: the optimiser's fast path (docs/method.md §4).
 
 At e_1 the WKS weights ``w(alpha) = g / sum g``, ``g_k = exp(-(e_1 - log E_k)^2 / (2 alpha^2 delta^2))``, form a
-one-parameter family of vectors that is numerically of low rank: on SHREC'11, 24 to 26 orthonormal vectors U
+one-parameter family of vectors that is numerically of low rank: on SHREC'11, 16 to 25 orthonormal vectors U
 reproduce every ``D w(alpha)``, alpha in [1, 30], to 1e-9 in the norm below (D = diag of the largest value of each
 column of phi^2). So ``phi2 @ w ~ B @ (U^T D w)`` with ``B = phi2 D^{-1} U``, (n, r), computed once per shape: each
 particle then costs r multiply-adds per vertex instead of K (299), and the shape's phi^2 (n, K) need not be held.
