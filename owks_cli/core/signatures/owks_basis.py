@@ -92,6 +92,7 @@ class OwksBasis:
 
     @property
     def rank(self) -> int:
+        """r, the number of basis vectors."""
         return self.Bt.shape[0]
 
     def owks_rows(self, alphas, bound: float = PROJECTION_BOUND) -> np.ndarray:
