@@ -249,6 +249,26 @@ def test_optimize_is_bit_reproducible_and_writes_table_and_traces(tiny, tmp_path
     assert "| [snake](mpso_snake.png) |" in (folder / "summary.md").read_text() and (folder / "mpso_snake.png").exists()
 
 
+def test_targets_on_workers_equal_one_process_and_the_range_may_exclude_alpha_7(tiny, tmp_path):
+    import shutil
+
+    root, cfg, _ = tiny
+    out = {}
+    for jobs in (1, 2):  # one process (step bars) against the targets on two workers, the global ones first
+        w = tmp_path / f"jobs{jobs}"
+        shutil.copytree(root / "work" / "meshes", w / "meshes")  # the eigenpairs, reused
+        r = owks("optimize", root / "data", "-c", cfg, "--global", "--class", "star", "--train-split", "-j", str(jobs),
+                 "--set", "mpso.bounds=[10.0, 20.0]", "-w", w)
+        assert r.returncode == 0, r.stderr
+        out[jobs] = {t: json.loads((w / "optimize" / "train" / f"{t}.json").read_text())
+                     for t in ("global", "global-discriminative", "star")}
+    for t, res in out[1].items():
+        assert res["alpha_runs"] == out[2][t]["alpha_runs"] and res["fitness_runs"] == out[2][t]["fitness_runs"]
+        assert all(10.0 <= a <= 20.0 for a in res["alpha_runs"])
+        # the summary's fitness at alpha = 7, outside the search range: the bases were fitted to cover it
+        assert res["fitness_at_default_alpha"] == out[2][t]["fitness_at_default_alpha"] >= 0
+
+
 def test_optimize_flat_fitness_and_single_shape_class(tmp_path):
     from conftest import icosphere, write_off
 
