@@ -12,7 +12,9 @@ from owks_cli.errors import ParameterError
 from owks_cli.io.artefacts import make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
-from owks_cli.stages.vocabulary import ensure_vocabularies, vocabulary_key
+from owks_cli.stages.describe import read_described
+from owks_cli.stages.vocabulary import (bag_features, learn_vocabularies, stored_vocabularies, training_shapes,
+                                        vocabulary_key)
 
 
 def clusters(rng, centres, per=200, spread=0.05):
@@ -69,6 +71,16 @@ def fake_describe(store: Store, mesh_id: str, rng, scale: float = 1.0) -> None:
             "wks7": rng.random(n), "sihks": rng.random((n, 6)), "gps_distances": rng.random(50)}
     write_artefact(store.mesh(mesh_id, "describe"), "describe", make_key("describe", {"id": mesh_id, "s": scale}),
                    data, params={"n_energies": 100, "hks_times": 100})
+
+
+def ensure_vocabularies(ds, root, cfg):
+    """What retrieve does: the stored vocabularies when fresh, else learnt from the training shapes' features."""
+    stored = stored_vocabularies(ds, root, cfg)
+    if stored is not None:
+        return stored
+    features = [bag_features(read_described(root, ds.ids[i]).signatures, cfg.bof.samples, cfg.bof.columns)
+                for i in training_shapes(ds)]
+    return learn_vocabularies(ds, root, cfg, features, 0.0)
 
 
 def test_a_test_only_outlier_leaves_the_vocabulary_unchanged(tmp_path):

@@ -35,7 +35,8 @@ from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
 from owks_cli.stages.describe import read_described
 from owks_cli.stages.fusion import fuse
-from owks_cli.stages.vocabulary import BOF_SIGNATURES, ensure_vocabularies, training_shapes, vocabulary_key
+from owks_cli.stages.vocabulary import (BOF_SIGNATURES, bag_features, learn_vocabularies, stored_vocabularies,
+                                        training_shapes, vocabulary_key)
 
 #: Values per training shape and column pooled to find the shared bin range (a deterministic stride sample).
 RANGE_SAMPLE = 4096
@@ -86,11 +87,13 @@ SIGNATURES_OF = {"owks": ("wks", "owks"), "wks": ("wks", "owks"), "wks-multiscal
 
 class _Shape:
     """One shape's inputs to the descriptors: vertex areas (n,), per-vertex or sampled ``columns``
-    (name -> (values (n, c) or (p, 1), per-vertex?)) to histogram, finished descriptor ``vectors``, and the
-    seconds its signatures took (describe's ``signature_seconds`` and the eigenpairs' ``eigen``)."""
+    (name -> (values (n, c) or (p, 1), per-vertex?)) to histogram, finished descriptor ``vectors``, the
+    seconds its signatures took (describe's ``signature_seconds`` and the eigenpairs' ``eigen``) and the
+    recomputed ``signatures`` (:func:`read_described`)."""
 
-    def __init__(self, mass: np.ndarray, columns: dict, vectors: dict, seconds: dict):
+    def __init__(self, mass: np.ndarray, columns: dict, vectors: dict, seconds: dict, signatures: dict):
         self.mass, self.columns, self.vectors, self.seconds = mass, columns, vectors, seconds
+        self.signatures = signatures
 
 
 def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], aliases: dict[str, str],
@@ -123,15 +126,19 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
         t0 = time.perf_counter()
         vectors[name] = voc.histogram(bof_features(derived[BOF_SIGNATURES[name]], cfg.bof.columns), eig["mass"])
         seconds[name] = time.perf_counter() - t0
-    return _Shape(eig["mass"], cols, vectors, seconds)
+    return _Shape(eig["mass"], cols, vectors, seconds, derived)
 
 
-def _samples_task(ds, workdir, protocols, aliases, describe_alpha, cfg, i: int) -> dict:
-    """Pass 1 of :func:`build_retrieval` for shape i: each column's strided sample (``RANGE_SAMPLE`` rows, in
-    the values' own precision: float32 for the multi-scale signatures, half the memory of 300 shapes' samples).
-    No vocabularies: the bags of features are whole-shape vectors, with no range to sample."""
+def _samples_task(ds, workdir, protocols, aliases, describe_alpha, cfg, bof: bool, i: int) -> tuple[int, dict, tuple]:
+    """Pass 1 of :func:`build_retrieval` for training shape i: each column's strided sample (``RANGE_SAMPLE`` rows,
+    in the values' own precision: float32 for the multi-scale signatures, half the memory of 300 shapes' samples);
+    with ``bof``, also its bag features for the vocabularies and the seconds they took (else None, 0)."""
     shape = _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, {}, cfg)
-    return {name: np.asarray(vals[::max(1, len(vals) // RANGE_SAMPLE)]) for name, (vals, _) in shape.columns.items()}
+    samples = {name: np.asarray(vals[::max(1, len(vals) // RANGE_SAMPLE)]) for name, (vals, _) in shape.columns.items()}
+    if not bof:
+        return i, samples, (None, 0.0)
+    t0 = time.perf_counter()
+    return i, samples, (bag_features(shape.signatures, cfg.bof.samples, cfg.bof.columns), time.perf_counter() - t0)
 
 
 def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg, ranges,
@@ -199,20 +206,27 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     h = cfg.histogram
     protocols, skipped = _protocol_alphas(ds, alphas)
     aliases = _aliases(float(describe_alpha), protocols)
-    vocabularies, vocabulary_seconds = ensure_vocabularies(ds, workdir, cfg)
+    stored = stored_vocabularies(ds, workdir, cfg)
     train = training_shapes(ds)
 
-    # Pass 1: pooled samples of the training shapes' columns, for the bin ranges; pass 2: every shape's
-    # descriptors over those ranges. Each pass reads the shapes on the workers (a shape's multi-scale signatures
-    # are recomputed from its eigenpairs, ~0.1 s at 9.5k vertices), so memory stays at a mesh's values per worker.
+    # Pass 1: pooled samples of the training shapes' columns, for the bin ranges, and their bag features when the
+    # vocabularies are to be learnt; pass 2: every shape's descriptors over those ranges. Each pass reads the shapes
+    # on the workers (a shape's multi-scale signatures are recomputed from its eigenpairs, ~0.1 s at 9.5k vertices),
+    # so memory stays at a mesh's values per worker.
     shape_args = (ds, workdir, protocols, aliases, describe_alpha)
     run = dict(jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler, progress=progress)
     samples: dict[str, list[np.ndarray]] = {}
-    for part in run_tasks(_samples_task, [(*shape_args, cfg, i) for i in train], desc="ranges", **run):
+    features: dict[int, tuple] = {}
+    for i, part, bags in run_tasks(_samples_task, [(*shape_args, cfg, stored is None, i) for i in train],
+                                   desc="ranges", **run):
         for name, values in part.items():
             samples.setdefault(name, []).append(values)
+        features[i] = bags
     ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
     del samples
+    vocabularies, vocabulary_seconds = stored or learn_vocabularies(
+        ds, workdir, cfg, [features[i][0] for i in train], sum(t for _, t in features.values()))
+    del features
     per_shape = dict(run_tasks(_rows_task, [(*shape_args, vocabularies, cfg, ranges, i) for i in range(len(ds.ids))],
                                desc="descriptors", **run))
     rows: dict[str, list[np.ndarray]] = {}

@@ -8,11 +8,9 @@ keys and nothing of the test shapes, so a test shape cannot change a vocabulary.
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from owks_cli.config import Config
 from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features, learn_vocabulary
@@ -21,7 +19,6 @@ from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_a
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.describe import read_described
 
 #: Bag-of-features descriptors and the describe.h5 signature each quantises.
 BOF_SIGNATURES = {"bof-wks": "wks_multiscale", "bof-hks": "hks"}
@@ -39,51 +36,60 @@ def vocabulary_key(ds: Dataset, workdir: Path, cfg: Config) -> str:
     return make_key("vocabulary", {"bof": cfg.view("bof"), "train": [ds.ids[i] for i in train]}, parents=parents)
 
 
-def _features_task(workdir: Path, mesh_id: str, samples: int, columns: int, j: int) -> tuple[int, dict]:
-    """The bag features of ``samples`` stride-sampled vertices of one training shape, per bag descriptor."""
-    derived = read_described(workdir, mesh_id).signatures
+def bag_features(signatures: dict, samples: int, columns: int) -> dict[str, np.ndarray]:
+    """The bag features of ``samples`` stride-sampled vertices of one shape (its ``read_described`` signatures),
+    per bag descriptor."""
     out = {}
     for name, sig in BOF_SIGNATURES.items():
-        values = derived[sig]
+        values = signatures[sig]
         step = max(1, len(values) // samples)
         out[name] = bof_features(values[::step][:samples], columns)
-    return j, out
+    return out
 
 
-def ensure_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, Vocabulary], float]:
-    """The vocabularies of :data:`BOF_SIGNATURES` and the seconds learning them took (when they were learnt, for
-    a reused artefact too): reused when the key matches, else learnt.
-
-    Each training shape gives ``cfg.bof.samples`` vertices (an even stride through its vertex order,
-    deterministic) to the k-means.
-    """
-    store = Store(workdir)
-    path = store.vocabulary()
+def stored_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, Vocabulary], float] | None:
+    """The vocabularies of ``W/retrieval/vocabulary.h5`` and the seconds learning them took, when its key matches
+    and it reads back whole; else None (a corrupt one is learnt again)."""
+    path = Store(workdir).vocabulary()
     key = vocabulary_key(ds, workdir, cfg)
-    if artefact_key(path, "vocabulary") == key:
-        try:
-            art = read_artefact(path, "vocabulary", key=key)
-            words = {name: Vocabulary(art[name]["words"], art[name]["mean"], art[name]["scale"],
-                                      float(art[name]["sigma"])) for name in BOF_SIGNATURES}
-            return words, art.attrs["info"].get("seconds", 0.0)
-        except ArtefactError:
-            pass  # a corrupt vocabulary is learnt again below
+    if artefact_key(path, "vocabulary") != key:
+        return None
+    try:
+        art = read_artefact(path, "vocabulary", key=key)
+    except ArtefactError:
+        return None
+    words = {name: Vocabulary(art[name]["words"], art[name]["mean"], art[name]["scale"], float(art[name]["sigma"]))
+             for name in BOF_SIGNATURES}
+    return words, art.attrs["info"].get("seconds", 0.0)
+
+
+def _learn_task(name: str, samples: np.ndarray, words: int, seed: int) -> tuple[str, Vocabulary]:
+    return name, learn_vocabulary(samples, words, seed=seed)
+
+
+def learn_vocabularies(ds: Dataset, workdir: Path, cfg: Config, features: list[dict],
+                       feature_seconds: float) -> tuple[dict[str, Vocabulary], float]:
+    """Learn the vocabularies from the training shapes' :func:`bag_features` (in :func:`training_shapes` order:
+    k-means++ draws its seeds by index) and store them; also the seconds spent (``feature_seconds`` for the
+    features, plus the k-means).
+
+    Each training shape gives ``cfg.bof.samples`` vertices (an even stride through its vertex order, deterministic)
+    to the k-means; ``retrieve`` computes them in its pass over the training shapes for the bin ranges.
+    """
     t0 = time.perf_counter()
     b = cfg.bof
-    train = training_shapes(ds)
-    parts = dict(run_tasks(_features_task, [(workdir, ds.ids[i], b.samples, b.columns, j) for j, i in enumerate(train)],
-                           jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler, desc="vocabulary"))
-    # In the training order whatever order the workers finished in: k-means++ draws its seeds by index.
-    samples = {name: [parts[j][name] for j in range(len(train))] for name in BOF_SIGNATURES}
-    # One k-means per thread, each with its own seeded generator (SHREC'11's two: 21.6 s one after the other, 15.2 s).
-    with threadpool_limits(limits=1), ThreadPoolExecutor(max(1, min(cfg.jobs, len(samples)))) as pool:
-        learnt = pool.map(lambda parts: learn_vocabulary(np.concatenate(parts), b.words, seed=b.seed), samples.values())
-        vocabularies = dict(zip(samples, learnt))
+    # One k-means per worker, each with its own seeded generator: in processes, their temporaries (~0.3 GB each for
+    # SHREC'11's 300 x 1000 features) stay out of this one, which holds the retrieval's samples.
+    tasks = [(name, np.concatenate([f[name] for f in features]), b.words, b.seed) for name in BOF_SIGNATURES]
+    learnt = dict(run_tasks(_learn_task, tasks, jobs=min(cfg.jobs, len(tasks)), backend=cfg.backend,
+                            scheduler=cfg.scheduler, desc="vocabulary", unit="k-means"))
+    vocabularies = {name: learnt[name] for name in BOF_SIGNATURES}
     datasets = {}
     for name, v in vocabularies.items():
         datasets |= {f"{name}/words": v.words, f"{name}/mean": v.mean, f"{name}/scale": v.scale,
                      f"{name}/sigma": np.float64(v.sigma)}
-    seconds = round(time.perf_counter() - t0, 3)
-    write_artefact(path, "vocabulary", key, datasets, params={"bof": cfg.view("bof")},
+    seconds = round(feature_seconds + time.perf_counter() - t0, 3)
+    write_artefact(Store(workdir).vocabulary(), "vocabulary", vocabulary_key(ds, workdir, cfg), datasets,
+                   params={"bof": cfg.view("bof")},
                    info={"train": [ds.ids[i] for i in training_shapes(ds)], "seconds": seconds})
     return vocabularies, seconds
