@@ -75,12 +75,13 @@ def fake_describe(store: Store, mesh_id: str, rng, scale: float = 1.0) -> None:
 
 def ensure_vocabularies(ds, root, cfg):
     """What retrieve does: the stored vocabularies when fresh, else learnt from the training shapes' features."""
-    stored = stored_vocabularies(ds, root, cfg)
+    key = vocabulary_key(ds, root, cfg)
+    stored = stored_vocabularies(root, key)
     if stored is not None:
         return stored
     features = [bag_features(read_described(root, ds.ids[i]).signatures, cfg.bof.samples, cfg.bof.columns)
                 for i in training_shapes(ds)]
-    return learn_vocabularies(ds, root, cfg, features, 0.0)
+    return learn_vocabularies(ds, root, cfg, key, features, 0.0)
 
 
 def test_a_test_only_outlier_leaves_the_vocabulary_unchanged(tmp_path):

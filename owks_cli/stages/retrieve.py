@@ -206,7 +206,8 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     h = cfg.histogram
     protocols, skipped = _protocol_alphas(ds, alphas)
     aliases = _aliases(float(describe_alpha), protocols)
-    stored = stored_vocabularies(ds, workdir, cfg)
+    vocabulary = vocabulary_key(ds, workdir, cfg)
+    stored = stored_vocabularies(workdir, vocabulary)
     train = training_shapes(ds)
 
     # Pass 1: pooled samples of the training shapes' columns, for the bin ranges, and their bag features when the
@@ -225,7 +226,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
     del samples
     vocabularies, vocabulary_seconds = stored or learn_vocabularies(
-        ds, workdir, cfg, [features[i][0] for i in train], sum(t for _, t in features.values()))
+        ds, workdir, cfg, vocabulary, [features[i][0] for i in train], sum(t for _, t in features.values()))
     del features
     per_shape = dict(run_tasks(_rows_task, [(*shape_args, vocabularies, cfg, ranges, i) for i in range(len(ds.ids))],
                                desc="descriptors", **run))

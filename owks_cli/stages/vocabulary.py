@@ -47,11 +47,10 @@ def bag_features(signatures: dict, samples: int, columns: int) -> dict[str, np.n
     return out
 
 
-def stored_vocabularies(ds: Dataset, workdir: Path, cfg: Config) -> tuple[dict[str, Vocabulary], float] | None:
-    """The vocabularies of ``W/retrieval/vocabulary.h5`` and the seconds learning them took, when its key matches
-    and it reads back whole; else None (a corrupt one is learnt again)."""
+def stored_vocabularies(workdir: Path, key: str) -> tuple[dict[str, Vocabulary], float] | None:
+    """The vocabularies of ``W/retrieval/vocabulary.h5`` and the seconds learning them took, when its key is ``key``
+    (:func:`vocabulary_key`) and it reads back whole; else None (a corrupt one is learnt again)."""
     path = Store(workdir).vocabulary()
-    key = vocabulary_key(ds, workdir, cfg)
     if artefact_key(path, "vocabulary") != key:
         return None
     try:
@@ -67,11 +66,11 @@ def _learn_task(name: str, samples: np.ndarray, words: int, seed: int) -> tuple[
     return name, learn_vocabulary(samples, words, seed=seed)
 
 
-def learn_vocabularies(ds: Dataset, workdir: Path, cfg: Config, features: list[dict],
+def learn_vocabularies(ds: Dataset, workdir: Path, cfg: Config, key: str, features: list[dict],
                        feature_seconds: float) -> tuple[dict[str, Vocabulary], float]:
     """Learn the vocabularies from the training shapes' :func:`bag_features` (in :func:`training_shapes` order:
-    k-means++ draws its seeds by index) and store them; also the seconds spent (``feature_seconds`` for the
-    features, plus the k-means).
+    k-means++ draws its seeds by index) and store them under ``key`` (:func:`vocabulary_key`); also the seconds
+    spent (``feature_seconds`` for the features, plus the k-means).
 
     Each training shape gives ``cfg.bof.samples`` vertices (an even stride through its vertex order, deterministic)
     to the k-means; ``retrieve`` computes them in its pass over the training shapes for the bin ranges.
@@ -89,7 +88,7 @@ def learn_vocabularies(ds: Dataset, workdir: Path, cfg: Config, features: list[d
         datasets |= {f"{name}/words": v.words, f"{name}/mean": v.mean, f"{name}/scale": v.scale,
                      f"{name}/sigma": np.float64(v.sigma)}
     seconds = round(feature_seconds + time.perf_counter() - t0, 3)
-    write_artefact(Store(workdir).vocabulary(), "vocabulary", vocabulary_key(ds, workdir, cfg), datasets,
+    write_artefact(Store(workdir).vocabulary(), "vocabulary", key, datasets,
                    params={"bof": cfg.view("bof")},
                    info={"train": [ds.ids[i] for i in training_shapes(ds)], "seconds": seconds})
     return vocabularies, seconds
