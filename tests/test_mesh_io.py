@@ -168,3 +168,78 @@ def test_broken_link_is_reported_not_skipped(tmp_path):
     assert mid == "gone"
     with pytest.raises(MeshError, match="gone.off: cannot read file"):
         read_mesh(path)
+
+
+def _off_variants():
+    """OFF texts the fast path reads, ones it hands on, and broken ones (name, text)."""
+    rng = np.random.default_rng(3)
+    V = rng.normal(size=(6, 3)) * 10.0 ** rng.integers(-8, 8, size=(6, 1))
+    F = [[0, 1, 2], [2, 1, 3], [3, 4, 5], [5, 0, 3]]
+    head = "OFF\n6 4 0\n"
+
+    def body(vfmt="{!r} {!r} {!r}", sep=" ", end="\n", faces=F):
+        verts = [vfmt.format(*map(float, v)).replace(" ", sep) for v in V]
+        return end.join(verts + [sep.join(map(str, [len(f), *f])) for f in faces]) + end
+
+    yield "repr floats", head + body()
+    yield "printf floats", head + body("{:.6f} {:.6e} {:+.3g}")
+    yield "tabs and spaces", head + body(sep=" \t  ")
+    yield "CRLF", head.replace("\n", "\r\n") + body(end="\r\n")
+    yield "no final newline", (head + body()).rstrip("\n")
+    yield "colour columns on vertices", head + body("{!r} {!r} {!r} 255 0 0")
+    yield "short and dotted floats", head + "\n".join([".5 5. +1.5", "-0 1e-3 1E+3", "nan inf -inf",
+                                                      "1_0 2 3", "0 0 0", "1 1 1"]) + "\n3 0 1 2\n3 2 1 3\n3 3 4 5\n3 5 0 3\n"
+    yield "colour columns on faces", head + body(faces=[f + [9, 9, 9] for f in F])
+    yield "a quad", "OFF\n6 3 0\n" + body(faces=[[0, 1, 2, 3], [3, 4, 5], [5, 0, 3]])
+    yield "counts without edges", "OFF\n6 4\n" + body()
+    yield "counts on the keyword's line", "OFF 6 4 0\n" + body()
+    yield "a blank line", head + body().replace("\n", "\n\n", 1)
+    yield "a comment", head + "# made by hand\n" + body()
+    yield "underscored index", head + body(faces=[[0, 1, 2], [2, 1, 3], [3, 4, 5], [5, 0, "0_3"]])
+    yield "index past int64", head + body(faces=F[:3] + [[5, 0, 2 ** 63]])
+    yield "index at -2^63", head + body(faces=F[:3] + [[5, 0, -2 ** 63]])
+    yield "index out of the mesh", head + body(faces=F[:3] + [[5, 0, 60]])
+    yield "float index", head + body(faces=F[:3] + [[5, 0, "3.0"]])
+    yield "a short vertex line", head + body().replace(f"{float(V[2, 2])!r}\n", "\n", 1)
+    yield "a word for a coordinate", head + body().replace(repr(float(V[1, 0])), "one", 1)
+    yield "more lines than declared", head + body() + "3 0 1 2\n"
+    yield "fewer lines than declared", "OFF\n7 4 0\n" + body()
+    yield "a face of 3 listing 2", head + body(faces=F[:3] + [[5, 0]]).replace("2 5 0", "3 5 0")
+
+
+@pytest.mark.parametrize("name, text", list(_off_variants()))
+def test_fast_off_path_reads_as_the_line_parser(tmp_path, monkeypatch, name, text):
+    """The numpy path for plain OFF files gives the line-by-line parser's arrays bit for bit, or hands the file on."""
+    import owks_cli.io.mesh_io as mesh_io
+
+    p = tmp_path / "m.off"
+    p.write_bytes(text.encode())
+
+    def outcome():
+        try:
+            V, polys = read_mesh(p)
+            return V, polys
+        except MeshError as exc:
+            return str(exc)
+
+    fast = outcome()
+    monkeypatch.setattr(mesh_io, "_parse_plain_off", lambda text, max_vertices: None)
+    slow = outcome()
+    if isinstance(slow, str):
+        assert fast == slow
+        return
+    np.testing.assert_array_equal(fast[0], slow[0])
+    assert fast[0].dtype == slow[0].dtype == float
+    assert [P.tolist() for P in fast[1]] == [P.tolist() for P in slow[1]]
+    assert all(P.dtype == np.int64 for P in fast[1])
+    monkeypatch.undo()
+    plain = mesh_io._parse_plain_off(text, None) is not None
+    assert plain == (name in {"repr floats", "printf floats", "tabs and spaces", "CRLF", "no final newline",
+                              "colour columns on vertices", "index out of the mesh"})
+
+
+def test_fast_off_path_honours_the_vertex_limit(tmp_path, sphere3):
+    V, F = sphere3
+    path = write_off(tmp_path / "s.off", V, F)
+    with pytest.raises(MeshError, match=f"{len(V)} vertices exceed the configured limit of 10"):
+        read_mesh(path, max_vertices=10)
