@@ -291,3 +291,67 @@ def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo
         for r, idx in enumerate(x.astype(np.intp)):
             counts[i + r] = np.bincount(idx, weights=w, minlength=bins)
     return counts / counts.sum(axis=1, keepdims=True)
+
+
+class SortedRows:
+    """Rows of values (S, n) sorted once, for many :func:`row_histograms` over different ranges.
+
+    The paper's class fitness bins the reference shape over a range of its own for every other member (docs/method.md
+    §7): 23 histograms of the same rows for SHREC'15-size classes. Sorted, each further histogram costs a search per
+    bin edge and one sum per bin instead of a pass over all n values: in the 24-shape class budget of
+    ``benchmarks/bench.py``, 100 x 9.6k values, argsort ~11 ms once, then ~1 ms a histogram against ~4.3 ms.
+
+    Every value lands in the bin :func:`row_histograms` gives it (the edges are found with its own float64
+    expression); each bin's weights are summed in ascending order of value rather than of vertex, so weighted bins
+    agree to float64 rounding (unweighted ones exactly).
+
+    Parameters
+    ----------
+    values : (S, n) float array
+    weights : (n,) float array, > 0, or None (validated by the caller)
+    """
+
+    def __init__(self, values: np.ndarray, weights: np.ndarray | None):
+        values = np.asarray(values)
+        order = np.argsort(values, axis=1)
+        self.sorted = np.sort(values, axis=1)  # the values at ``order``, quicker than gathering them
+        # Flat, and one zero further: the start of an empty last bin of the last row is then an index too.
+        self.weights = None if weights is None else np.append(np.asarray(weights, float)[order], 0.0)
+
+    def top(self, count: int) -> np.ndarray:
+        """:func:`top_values` of the rows (``axis=1``): (S, count), descending."""
+        return self.sorted[:, ::-1][:, :min(count, self.sorted.shape[1])].copy()
+
+    def histograms(self, bins: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """:func:`row_histograms` of the rows over the ranges ``lo``, ``hi`` (S,): (S, bins), rows summing to 1."""
+        S, n = self.sorted.shape
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        scale = bins / (hi - lo)
+        j = np.arange(1, bins)
+        # starts[s, j] = how many values of row s fall below bin j: row_histograms' bin index floor((v - lo) * scale)
+        # is a non-decreasing function of v (float rounding is monotone), so this is a search; a first guess from the
+        # edge lo + j / scale, then moved while the exact expression disagrees (a step or two at most).
+        starts = np.zeros((S, bins + 1), dtype=np.intp)
+        starts[:, -1] = n
+        for s in range(S):
+            starts[s, 1:-1] = np.searchsorted(self.sorted[s], lo[s] + j / scale[s])
+        rows = np.arange(S)[:, None]
+
+        def below(p):  # is sorted[s, p] below edge j (bin index < j)?  p in [0, n)
+            return (np.subtract(self.sorted[rows, p], lo[:, None], dtype=np.float64) * scale[:, None]) < j
+
+        inner = starts[:, 1:-1]
+        while True:
+            back = (inner > 0) & ~below(np.maximum(inner - 1, 0))
+            ahead = (inner < n) & below(np.minimum(inner, n - 1)) & ~back
+            if not (back.any() or ahead.any()):
+                break
+            inner -= back
+            inner += ahead
+        if self.weights is None:
+            counts = np.diff(starts, axis=1).astype(float)
+        else:
+            flat = (starts[:, :-1] + rows * n).ravel()
+            counts = np.add.reduceat(self.weights, flat).reshape(S, bins)
+            counts[np.diff(starts, axis=1) == 0] = 0.0  # reduceat gives an empty segment its first value
+        return counts / counts.sum(axis=1, keepdims=True)

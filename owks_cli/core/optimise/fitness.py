@@ -12,15 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.histogram import (PooledRowQuantile, pooled_quantile_from_tails, row_histograms, tail_length,
-                                    top_values)
+from owks_cli.core.histogram import (PooledRowQuantile, SortedRows, pooled_quantile_from_tails, row_histograms,
+                                    tail_length, top_values)
 from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.errors import ParameterError
-
-
-def _histogram_mse(v1, w1, v2, w2, bins: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """MSE between two shapes' histograms for each of S alphas; v1 (S, n1), v2 (S, n2) -> (S,)."""
-    return np.mean((row_histograms(v1, w1, bins, lo, hi) - row_histograms(v2, w2, bins, lo, hi)) ** 2, axis=1)
 
 
 def _alphas(X) -> np.ndarray:
@@ -48,16 +43,20 @@ class ClassFitness:
         values = [s.owks_rows(alphas) for s in self.shapes]
         weights = [s.mass if self.weighted else None for s in self.shapes]
         r, sizes = self.reference, [v.shape[1] for v in values]
+        # The reference is binned once per pair, over the pair's range: sorted once, for all of them.
+        reference = SortedRows(values[r], weights[r])
         # Each pair's range [0, q-quantile of both] comes from the shapes' largest values, found once per call
         # (an exact shortcut for np.quantile; WKS values are >= 0, so lo = 0).
         t = tail_length(sizes[r] + max(sizes), self.quantile)
-        tails = [top_values(v, t, axis=1).T for v in values]
+        tails = [reference.top(t).T if i == r else top_values(v, t, axis=1).T for i, v in enumerate(values)]
         out = np.zeros(len(alphas))
         for i in range(len(values)):
             if i == r:
                 continue
             hi = pooled_quantile_from_tails([tails[r], tails[i]], [sizes[r], sizes[i]], self.quantile)
-            out += _histogram_mse(values[r], weights[r], values[i], weights[i], self.bins, np.zeros_like(hi), hi)
+            lo = np.zeros_like(hi)
+            out += np.mean((reference.histograms(self.bins, lo, hi)
+                            - row_histograms(values[i], weights[i], self.bins, lo, hi)) ** 2, axis=1)
         return out / (len(values) - 1)
 
 
