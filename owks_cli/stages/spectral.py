@@ -93,9 +93,12 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
         # 6e-8 per entry) is far below every descriptor's resolution, and the swarm already works in float32.
         # The build returns what a reuse reads back, so a fresh and a resumed run describe the same numbers.
         evecs = res.evecs.astype(np.float32)
-        stored = evecs.astype(np.float64)  # the stored values' own M-orthonormality, measured in float64
+        # The stored values' own M-orthonormality, measured in float64 (D^T D: BLAS's rank-k update, half a product).
+        D = evecs.astype(np.float64) * np.sqrt(lap["mass"])[:, None]
+        G = D.T @ D
+        G[np.diag_indices_from(G)] -= 1.0
         info["stored"] = "float32"
-        info["float32_orthogonality"] = float(np.abs((stored.T * lap["mass"]) @ stored - np.eye(stored.shape[1])).max())
+        info["float32_orthogonality"] = float(np.abs(G).max())
         return {"evals": res.evals, "evecs": evecs}, info
 
     eig = ensure(store.mesh(mesh_id, "eigen"), "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path)

@@ -65,8 +65,10 @@ BLOCK = 8
 #: Stop criterion of a Ritz pair of S: ||S y - theta y|| <= KRYLOV_TOL |theta|.
 KRYLOV_TOL = 1e-10
 #: First convergence check at this many basis vectors per wanted pair, later ones at most 1 / CHECK_EVERY apart.
-CHECK_START = 1.6
-CHECK_EVERY = 10
+#: A check (a dense eigh of the basis' size) costs about five Lanczos steps at k = 300; 30 SHREC'11 and TOSCA meshes
+#: converged at 1.81-2.0 k (1.6 and 10: 3.2 checks a mesh, 15 meshes 1.36 s a mesh against 1.29 s with these).
+CHECK_START = 1.85
+CHECK_EVERY = 35
 #: Acceptance of the final pairs (the residual of docs/method.md §3, see module docstring).
 RESIDUAL_TOL = 1e-9
 ORTHO_TOL = 1e-11
