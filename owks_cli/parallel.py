@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 from typing import Any, Callable, Iterable, Iterator
 
 from joblib import Parallel, delayed, parallel_config
@@ -29,6 +31,7 @@ def run_tasks(
     2 workers each running a 2-thread BLAS on 2 cores was measured 3.7x slower than 1 thread each.
     """
     arglists = list(arglists)
+    reuse_freed_memory()
     bar = tqdm(total=len(arglists), desc=desc, unit=unit, disable=not progress or not arglists,
                dynamic_ncols=True, leave=True)
     try:
@@ -48,8 +51,37 @@ def run_tasks(
 
 
 def _one_thread(func: Callable[..., Any], args: tuple) -> Any:
+    reuse_freed_memory()
     with threadpool_limits(limits=1):
         return func(*args)
+
+
+#: glibc's mallopt parameters (malloc.h) and the values set: blocks up to 32 MiB (the documented maximum on 64-bit)
+#: from the heap, and up to 256 MiB of free heap kept.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD, _TRIM_THRESHOLD = 32 << 20, 256 << 20
+_malloc_tuned = False
+
+
+def reuse_freed_memory() -> None:
+    """Have glibc's malloc keep freed large blocks for reuse instead of handing them back to the kernel (once a process).
+
+    A SHREC'11 eigen solve allocates and frees dozens of (n, k) float64 arrays of ~23 MB; by default freed ones go
+    back to the kernel, which faults their pages in and zeroes them again on the next use: ~10k page faults and
+    0.11-0.13 s of system time a solve, against ~1.1k and 0.06 s with these settings (6 meshes, one process). Where
+    the C library is not glibc (no ``mallopt``), nothing changes: this is a speed setting, not a requirement.
+    """
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (macOS, musl): its own allocator's defaults stay
+        return
+    mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+    mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
 
 
 @contextlib.contextmanager

@@ -1,0 +1,33 @@
+"""The batch runner's process settings."""
+
+import platform
+import subprocess
+import sys
+
+import pytest
+
+FAULTS = """
+import resource, sys
+import numpy as np
+if sys.argv[1] == "tuned":
+    from owks_cli.parallel import reuse_freed_memory
+    reuse_freed_memory()
+    reuse_freed_memory()  # once a process: a second call changes nothing
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(20):  # what an eigen solve does dozens of times: several temporaries at once, written, freed
+    # 3.5 MB each: below the 4 MB from which numpy asks for huge pages, which would hide the faults
+    temporaries = [np.ones((9600, 48)) for _ in range(6)]
+    del temporaries
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="glibc's mallopt")
+def test_freed_arrays_are_reused_without_new_page_faults():
+    def faults(mode):
+        out = subprocess.run([sys.executable, "-c", FAULTS, mode], capture_output=True, text=True, check=True)
+        return int(out.stdout)
+
+    plain, tuned = faults("plain"), faults("tuned")
+    # 20 rounds of 6 x 3.5 MB are ~100k pages; reused, only the first round's ~5k fault.
+    assert tuned < 8000 and tuned * 5 < plain, (plain, tuned)
