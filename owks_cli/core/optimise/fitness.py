@@ -40,24 +40,26 @@ class ClassFitness:
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         alphas = _alphas(X)
-        values = [s.owks_rows(alphas) for s in self.shapes]
-        weights = [s.mass if self.weighted else None for s in self.shapes]
-        r, sizes = self.reference, [v.shape[1] for v in values]
+        r, shapes = self.reference, self.shapes
         # The reference is binned once per pair, over the pair's range: sorted once, for all of them.
-        reference = SortedRows(values[r], weights[r])
-        # Each pair's range [0, q-quantile of both] comes from the shapes' largest values, found once per call
-        # (an exact shortcut for np.quantile; WKS values are >= 0, so lo = 0).
-        t = tail_length(sizes[r] + max(sizes), self.quantile)
-        tails = [reference.top(t).T if i == r else top_values(v, t, axis=1).T for i, v in enumerate(values)]
+        reference = SortedRows(shapes[r].owks_rows(alphas), shapes[r].mass if self.weighted else None)
+        # Each pair's range [0, q-quantile of both] comes from the shapes' largest values (an exact shortcut for
+        # np.quantile; WKS values are >= 0, so lo = 0).
+        t = tail_length(shapes[r].n + max(s.n for s in shapes), self.quantile)
+        top = reference.top(t).T
         out = np.zeros(len(alphas))
-        for i in range(len(values)):
+        # One member at a time, its values used while they are in cache and then dropped.
+        for i, shape in enumerate(shapes):
             if i == r:
                 continue
-            hi = pooled_quantile_from_tails([tails[r], tails[i]], [sizes[r], sizes[i]], self.quantile)
+            values = shape.owks_rows(alphas)
+            hi = pooled_quantile_from_tails([top, top_values(values, t, axis=1).T], [shapes[r].n, shape.n],
+                                            self.quantile)
             lo = np.zeros_like(hi)
             out += np.mean((reference.histograms(self.bins, lo, hi)
-                            - row_histograms(values[i], weights[i], self.bins, lo, hi)) ** 2, axis=1)
-        return out / (len(values) - 1)
+                            - row_histograms(values, shape.mass if self.weighted else None, self.bins, lo, hi)) ** 2,
+                           axis=1)
+        return out / (len(shapes) - 1)
 
 
 class MeanClassFitness:
