@@ -219,6 +219,24 @@ def test_sorted_rows_bin_every_value_as_row_histograms(seed):
     assert rows.top(10 * n).shape == (S, n)
 
 
+def test_a_sorted_rows_histogram_depends_on_its_row_alone():
+    """The lockstep swarm's runs share a call: a row's bins must not change with its neighbours or its place (rows
+    of 9.6k values: np.add.reduceat over the flattened rows summed the bins of 5 of these 100 rows differently by
+    their offsets)."""
+    from owks_cli.core.histogram import SortedRows
+
+    rng = np.random.default_rng(7)
+    S = 100
+    V = rng.random((S, 9612)).astype(np.float32)
+    w = rng.uniform(0.1, 2, 9612)
+    hi = rng.uniform(0.05, 1.0, S)
+    stacked = SortedRows(V, w).histograms(10, np.zeros(S), hi)
+    flipped = SortedRows(V[::-1], w).histograms(10, np.zeros(S), hi[::-1])
+    for s in range(S):
+        np.testing.assert_array_equal(SortedRows(V[s:s + 1], w).histograms(10, np.zeros(1), hi[s:s + 1])[0], stacked[s])
+        np.testing.assert_array_equal(flipped[S - 1 - s], stacked[s])
+
+
 def test_sorted_rows_leave_empty_bins_empty():
     from owks_cli.core.histogram import SortedRows
 

@@ -302,8 +302,10 @@ class SortedRows:
     ``benchmarks/bench.py``, 100 x 9.6k values, argsort ~11 ms once, then ~1 ms a histogram against ~4.3 ms.
 
     Every value lands in the bin :func:`row_histograms` gives it (the edges are found with its own float64
-    expression); each bin's weights are summed in ascending order of value rather than of vertex, so weighted bins
-    agree to float64 rounding (unweighted ones exactly).
+    expression); a bin's mass is a difference of the row's cumulative masses in ascending order of value, so
+    weighted bins agree to float64 rounding (unweighted ones exactly). A row's histogram depends on that row alone,
+    not on its neighbours or its place in the array (the lockstep swarm needs it: ``np.add.reduceat`` over the flat
+    rows summed a segment differently by its offset).
 
     Parameters
     ----------
@@ -313,10 +315,12 @@ class SortedRows:
 
     def __init__(self, values: np.ndarray, weights: np.ndarray | None):
         values = np.asarray(values)
-        order = np.argsort(values, axis=1)
-        self.sorted = np.sort(values, axis=1)  # the values at ``order``, quicker than gathering them
-        # Flat, and one zero further: the start of an empty last bin of the last row is then an index too.
-        self.weights = None if weights is None else np.append(np.asarray(weights, float)[order], 0.0)
+        self.sorted = np.sort(values, axis=1)
+        self.cumulative = None  # (S, n + 1): the masses of each row's i smallest values
+        if weights is not None:
+            S, n = values.shape
+            self.cumulative = np.zeros((S, n + 1))
+            np.cumsum(np.asarray(weights, float)[np.argsort(values, axis=1)], axis=1, out=self.cumulative[:, 1:])
 
     def top(self, count: int) -> np.ndarray:
         """:func:`top_values` of the rows (``axis=1``): (S, count), descending."""
@@ -348,10 +352,8 @@ class SortedRows:
                 break
             inner -= back
             inner += ahead
-        if self.weights is None:
+        if self.cumulative is None:
             counts = np.diff(starts, axis=1).astype(float)
         else:
-            flat = (starts[:, :-1] + rows * n).ravel()
-            counts = np.add.reduceat(self.weights, flat).reshape(S, bins)
-            counts[np.diff(starts, axis=1) == 0] = 0.0  # reduceat gives an empty segment its first value
+            counts = np.diff(np.take_along_axis(self.cumulative, starts, axis=1), axis=1)
         return counts / counts.sum(axis=1, keepdims=True)
