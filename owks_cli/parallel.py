@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import functools
 from typing import Any, Callable, Iterable, Iterator
 
 from joblib import Parallel, delayed, parallel_config
@@ -56,34 +57,6 @@ def _one_thread(func: Callable[..., Any], args: tuple) -> Any:
         return func(*args)
 
 
-#: glibc's mallopt parameters (malloc.h) and the values set: blocks up to 32 MiB (the documented maximum on 64-bit)
-#: from the heap, and up to 256 MiB of free heap kept.
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-_MMAP_THRESHOLD, _TRIM_THRESHOLD = 32 << 20, 256 << 20
-_malloc_tuned = False
-
-
-def reuse_freed_memory() -> None:
-    """Have glibc's malloc keep freed large blocks for reuse instead of handing them back to the kernel (once a process).
-
-    A SHREC'11 eigen solve allocates and frees dozens of (n, k) float64 arrays of ~23 MB; by default freed ones go
-    back to the kernel, which faults their pages in and zeroes them again on the next use: ~10k page faults and
-    0.11-0.13 s of system time a solve, against ~1.1k and 0.06 s with these settings (6 meshes, one process). Where
-    the C library is not glibc (no ``mallopt``), nothing changes: this is a speed setting, not a requirement.
-    """
-    global _malloc_tuned
-    if _malloc_tuned:
-        return
-    _malloc_tuned = True
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):  # not glibc (macOS, musl): its own allocator's defaults stay
-        return
-    mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
-    mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
-
-
 @contextlib.contextmanager
 def _backend(backend: str, scheduler: str | None, jobs: int):
     if backend == "loky":
@@ -105,3 +78,45 @@ def _backend(backend: str, scheduler: str | None, jobs: int):
             yield
     finally:
         client.close()
+
+
+#: glibc's mallopt parameters (malloc.h) and the values set: blocks up to 32 MiB (the documented maximum on 64-bit)
+#: from the heap, and up to 256 MiB of free heap kept (64 MiB gave back the ~10k faults of an eigen solve).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD, _TRIM_THRESHOLD = 32 << 20, 256 << 20
+_malloc_tuned = False
+
+
+@functools.lru_cache(maxsize=1)
+def _glibc():
+    """The C library when it has glibc's ``mallopt`` and ``malloc_trim``, else None (macOS, musl: their allocators'
+    defaults stay; these are speed settings, not requirements)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    except OSError:
+        return None
+    return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
+
+
+def reuse_freed_memory() -> None:
+    """Have glibc's malloc keep freed large blocks for reuse instead of handing them back to the kernel (once a process).
+
+    A SHREC'11 eigen solve allocates and frees dozens of (n, k) float64 arrays of ~23 MB; by default freed ones go
+    back to the kernel, which faults their pages in and zeroes them again on the next use: ~10k page faults and
+    0.11-0.13 s of system time a solve, against ~1.1k and 0.06 s with these settings (6 meshes, one process).
+    """
+    global _malloc_tuned
+    libc = _glibc()
+    if _malloc_tuned or libc is None:
+        return
+    _malloc_tuned = True
+    libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+    libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
+
+
+def release_freed_memory() -> None:
+    """Hand every free block malloc holds back to the kernel, after a task that used far more memory than the next
+    ones will (:func:`reuse_freed_memory` keeps them otherwise)."""
+    libc = _glibc()
+    if libc is not None:
+        libc.malloc_trim(0)

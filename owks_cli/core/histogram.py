@@ -299,7 +299,7 @@ class SortedRows:
     The paper's class fitness bins the reference shape over a range of its own for every other member (docs/method.md
     §7): 23 histograms of the same rows for SHREC'15-size classes. Sorted, each further histogram costs a search per
     bin edge and one sum per bin instead of a pass over all n values: in the 24-shape class budget of
-    ``benchmarks/bench.py``, 100 x 9.6k values, argsort ~11 ms once, then ~1 ms a histogram against ~4.3 ms.
+    ``benchmarks/bench.py``, 100 x 9.6k values, sorting ~15 ms once, then 1-2 ms a histogram against ~4.3 ms.
 
     Every value lands in the bin :func:`row_histograms` gives it (the edges are found with its own float64
     expression); a bin's mass is a difference of the row's cumulative masses in ascending order of value, so
