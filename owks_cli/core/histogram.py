@@ -225,15 +225,19 @@ class PooledRowQuantile:
         # in a row their tails already hold all of those.
         floor_ = below[bad]
         kept = [[t[i][t[i] >= floor_[b]] for t in tails] for b, i in enumerate(bad)]
-        for j in np.flatnonzero(short[:, bad].any(axis=1)):
-            rows = part(j)[bad]
-            needed = 0
-            for b, row in enumerate(rows):
+        recomputed = np.flatnonzero(short[:, bad].any(axis=1))
+        for j in recomputed:
+            for b, row in enumerate(part(j)[bad]):
                 kept[b][j] = row[row >= floor_[b]]
-                needed = max(needed, len(kept[b][j]))
-            self.counts[j] = min(self.sizes[j], max(self.counts[j], int(np.ceil(TAIL_GROWTH * needed)) + 2))
+        statistic = np.empty(len(bad))
         for b, i in enumerate(bad):
-            out[i] = _top_statistic(np.concatenate(kept[b])[None, :], r, gamma)[1][0]
+            lower, value = _top_statistic(np.concatenate(kept[b])[None, :], r, gamma)
+            statistic[b], out[i] = lower[0], value[0]
+        # A part needs its values at or above the pooled statistic (not above the floor, which a short part holding
+        # much of the top pulls far down: every part then kept ~3 times its share for the rest of the run).
+        for j in recomputed:
+            needed = max(int(np.count_nonzero(kept[b][j] >= statistic[b])) for b in range(len(bad)))
+            self.counts[j] = min(self.sizes[j], max(self.counts[j], int(np.ceil(TAIL_GROWTH * needed)) + 2))
         return out
 
 
