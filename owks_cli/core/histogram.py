@@ -319,7 +319,7 @@ class SortedRows:
 
     def __init__(self, values: np.ndarray, weights: np.ndarray | None):
         values = np.asarray(values)
-        self.sorted = np.sort(values, axis=1)
+        self.sorted = np.sort(values, axis=1)  # sorted, not gathered at the argsort's order below: quicker
         self.cumulative = None  # (S, n + 1): the masses of each row's i smallest values
         if weights is not None:
             S, n = values.shape

@@ -11,7 +11,7 @@ import numpy as np
 from owks_cli.config import Config
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.mesh.validate import clean_mesh
-from owks_cli.core.spectral.eigen import eigenpairs
+from owks_cli.core.spectral.eigen import eigenpairs, orthogonality
 from owks_cli.io.artefacts import make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
 from owks_cli.io.store import Store
@@ -93,12 +93,8 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
         # 6e-8 per entry) is far below every descriptor's resolution, and the swarm already works in float32.
         # The build returns what a reuse reads back, so a fresh and a resumed run describe the same numbers.
         evecs = res.evecs.astype(np.float32)
-        # The stored values' own M-orthonormality, measured in float64 (D^T D: BLAS's rank-k update, half a product).
-        D = evecs.astype(np.float64) * np.sqrt(lap["mass"])[:, None]
-        G = D.T @ D
-        G[np.diag_indices_from(G)] -= 1.0
         info["stored"] = "float32"
-        info["float32_orthogonality"] = float(np.abs(G).max())
+        info["float32_orthogonality"] = orthogonality(evecs, lap["mass"])  # the stored values', in float64
         return {"evals": res.evals, "evecs": evecs}, info
 
     eig = ensure(store.mesh(mesh_id, "eigen"), "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path)

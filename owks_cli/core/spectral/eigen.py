@@ -107,10 +107,15 @@ def quality(L: sp.spmatrix, mass: np.ndarray, evals: np.ndarray, evecs: np.ndarr
     R -= Mphi * evals
     denom = np.maximum(np.abs(evals), 1.0) * np.sqrt(np.einsum("ij,ij->j", Mphi, Mphi))
     residual = float(np.max(np.sqrt(np.einsum("ij,ij->j", R, R)) / denom))
-    D = evecs * np.sqrt(mass)[:, None]
+    return residual, orthogonality(evecs, mass)
+
+
+def orthogonality(evecs: np.ndarray, mass: np.ndarray) -> float:
+    """``max |Phi^T M Phi - I|`` in float64, for ``evecs`` (n, k) in any float precision and ``mass`` (n,)."""
+    D = np.asarray(evecs, dtype=float) * np.sqrt(mass)[:, None]
     G = D.T @ D  # symmetric: numpy hands A^T A to BLAS's rank-k update, half the product's work
     G[np.diag_indices_from(G)] -= 1.0
-    return residual, float(np.abs(G).max())
+    return float(np.abs(G).max())
 
 
 def eigenpairs(

@@ -49,6 +49,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from owks_cli.core.spectral.eigen import orthogonality
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
 try:  # optional: scikit-sparse (CHOLMOD); its solves are ~1.5x faster than SuperLU's at n = 1e5
@@ -387,10 +388,7 @@ def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
 def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau) -> None:
     """Checks 2 and 3 of the module docstring (``residual``, ``rnorm``: :func:`_residuals`, ``bound``:
     :func:`_accepted`); raises NumericalError."""
-    DPhi = Phi * np.sqrt(mass)[:, None]
-    G = DPhi.T @ DPhi
-    G[np.diag_indices_from(G)] -= 1.0
-    ortho = float(np.abs(G).max())
+    ortho = orthogonality(Phi, mass)
     if not (np.all(residual <= bound) and ortho <= ORTHO_TOL):
         i = int(np.argmax(residual / bound))
         raise NumericalError(
