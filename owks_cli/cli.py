@@ -180,7 +180,7 @@ def optimize(
     results = pipeline.optimize(needed, cfg, summary, targets, subset)
     folder = Store(cfg.workdir).optimize_folder(subset)
     if results:
-        write_text(folder / "summary.md", optimize_summary(Path(cfg.workdir), folder, sorted(results)))
+        write_text(folder / "summary.md", optimize_summary(Path(cfg.workdir), folder, sorted(results), **cfg.workers))
     typer.echo(f"results in {folder} (summary.md, <target>.json, traces mpso_<target>.png)", err=True)
     _finish(summary)
 
@@ -239,7 +239,7 @@ def evaluate(
     from owks_cli.stages.evaluate import evaluate as run_evaluate
 
     cfg = _config(config, sets, workdir=workdir)
-    evaluation = run_evaluate(Path(cfg.workdir), cfg.published)
+    evaluation = run_evaluate(Path(cfg.workdir), cfg.published, **cfg.workers)
     typer.echo(evaluation.summary)
     typer.echo(f"report: {evaluation.report}", err=True)
 

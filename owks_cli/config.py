@@ -166,6 +166,11 @@ class Config:
         """A section as a plain dict (tuples as lists), e.g. ``cfg.view("eigen")``."""
         return _plain(getattr(self, section))
 
+    @property
+    def workers(self) -> dict[str, Any]:
+        """``jobs``, ``backend`` and ``scheduler``: the keywords of :func:`owks_cli.parallel.run_tasks`."""
+        return {"jobs": self.jobs, "backend": self.backend, "scheduler": self.scheduler}
+
 
 def _plain(obj) -> Any:
     if is_dataclass(obj):

@@ -61,8 +61,7 @@ def without(ds: Dataset, failed: set[str]) -> Dataset:
 def _per_mesh(ds: Dataset, cfg: Config, summary: Summary, func, extra: tuple, desc: str) -> Dataset:
     args = [(mid, str(p), cfg.workdir, cfg, *extra) for mid, p in zip(ds.ids, ds.paths)]
     before = summary.failed_ids()
-    for outcomes in run_tasks(func, args, jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler,
-                              desc=desc):
+    for outcomes in run_tasks(func, args, desc=desc, **cfg.workers):
         summary.add(outcomes)
     return without(ds, summary.failed_ids() - before)
 
@@ -155,8 +154,7 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
             done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, threads, progress=True) for t in ordered]
     else:
         done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset, threads) for t in ordered],
-                              jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler,
-                              desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize", unit="target"))
+                              **cfg.workers, desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize", unit="target"))
     by_target = {target: (res, seconds) for target, res, seconds in done}
     results = {}
     for target in targets:
@@ -213,6 +211,6 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     build_retrieval(ds, Path(cfg.workdir), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
     times["retrieve"] = time.perf_counter() - t
     t = time.perf_counter()
-    evaluation = evaluate(Path(cfg.workdir), cfg.published)
+    evaluation = evaluate(Path(cfg.workdir), cfg.published, **cfg.workers)
     times["evaluate"] = time.perf_counter() - t
     return RunResult(evaluation, summary, times, sorted(set(ds.classes) - set(tunable)))

@@ -125,6 +125,21 @@ def test_many_ties_against_python_sort():
         np.testing.assert_array_equal(ranked_list(D, q)[0], expected)
 
 
+def test_rows_with_and_without_ties_against_python_sort():
+    # Distinct rows take the unstable sort, rows with one tie (or 0.0 beside -0.0) the stable one: all must match.
+    n = 80
+    rng = np.random.default_rng(5)
+    D = rng.random((n, n))
+    D[3, 10] = D[3, 50]
+    D[7, [2, 9, 40]] = D[7, 60]
+    D[11, 20], D[11, 5] = -0.0, 0.0
+    D[12] = D[12, ::-1].copy()
+    order = rank_order(D)
+    for q in range(n):
+        expected = sorted((j for j in range(n) if j != q), key=lambda j: (D[q, j], j))
+        np.testing.assert_array_equal(order[q], expected)
+
+
 def test_ranked_list_validation():
     with pytest.raises(ParameterError, match="query"):
         ranked_list(D5, 5)

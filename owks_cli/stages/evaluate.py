@@ -165,9 +165,10 @@ class Evaluation:
     summary: str
 
 
-def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
+def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
     """Write ``W/evaluation/`` from the cached artefacts; ``published``: a key of :data:`PUBLISHED` whose
-    figures are printed beside ours."""
+    figures are printed beside ours; ``run``: :func:`owks_cli.parallel.run_tasks`' ``jobs``, ``backend`` and
+    ``scheduler``, for the MPSO figures."""
     from owks_cli.io import figures  # matplotlib: imported only when drawing, to keep the command line quick
 
     workdir = Path(workdir)
@@ -213,7 +214,7 @@ def evaluate(workdir: Path, published: str | None = None) -> Evaluation:
             scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
 
     kp_png = _keypoint_figures(store, ids, labels)
-    opt_md = optimize_summary(workdir, out, sorted(info.get("alphas", {})))
+    opt_md = optimize_summary(workdir, out, sorted(info.get("alphas", {})), **run)
     costs = {n: _costs(n, info, workdir) for n in names}
     extra = _labelled({n: (protocols[n], *costs[n]) for n in names}, aliases)
     heads = ("protocol", "s/mesh", "tuning s")

@@ -8,6 +8,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.safe_names import inside
 from owks_cli.io.store import SUBSETS, Store
+from owks_cli.parallel import run_tasks
 
 
 def _verified(workdir: Path, target: str) -> tuple[dict, dict]:
@@ -27,11 +28,12 @@ def _verified(workdir: Path, target: str) -> tuple[dict, dict]:
 PAPER_ALPHA = {"armadillo": 14.03, "elephant": 3.43, "centaur": 12.29, "cat": 15.93}
 
 
-def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
+def optimize_summary(workdir: Path, out: Path, targets: list[str], **run) -> str:
     """Table 3 (fitness at alpha = 7, mean fitness, mean alpha) as Markdown, and Fig. 7a/b per target in ``out``.
 
     Only verified results of ``targets`` are shown, of the training split where there is one (a missing or inconsistent one is named below the
     table). Returns the Markdown ("" when no target is given); image links are relative to ``out``.
+    ``run``: :func:`run_tasks`' ``jobs``, ``backend``, ``scheduler``, for the figures (SHREC'11's 32 take ~0.3 s each).
     """
     from owks_cli.io import figures
 
@@ -41,20 +43,22 @@ def optimize_summary(workdir: Path, out: Path, targets: list[str]) -> str:
             "| target | objective | fitness at alpha = 7 | mean fitness | mean alpha_opt (std) | best run: alpha, "
             "fitness | runs on a bound |" + (" paper alpha |" if paper_col else ""),
             "|---|---|---|---|---|---|---|" + ("---|" if paper_col else "")]
-    skipped = []
+    skipped, drawn = [], []
     for target in sorted(targets):
         try:
             s, trace = _verified(workdir, target)
         except ArtefactError as exc:
             skipped.append(f"- {target}: {exc}")
             continue
-        png = figures.mpso_traces(trace["gbest"], trace["best_fitness"], target, inside(out, f"mpso_{target}.png"),
-                                  bounds=tuple(s["bounds"]))
+        png = inside(out, f"mpso_{target}.png")
+        drawn.append((trace["gbest"], trace["best_fitness"], target, png, tuple(s["bounds"])))
         rows.append(f"| [{target}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
                     f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
                     f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
                     f"{sum(s['on_bound'])}/{len(s['on_bound'])} |"
                     + (f" {PAPER_ALPHA.get(target, '-')} |" if paper_col else ""))
+    for _ in run_tasks(figures.mpso_traces, drawn, desc="MPSO figures", unit="figure", **run):
+        pass
     if skipped:
         rows += ["", "Results not shown (rerun `owks optimize`):", *skipped]
     return "\n".join(rows) + "\n" if targets else ""

@@ -215,7 +215,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     # on the workers (a shape's multi-scale signatures are recomputed from its eigenpairs, ~0.1 s at 9.5k vertices),
     # so memory stays at a mesh's values per worker.
     shape_args = (ds, workdir, protocols, aliases, describe_alpha)
-    run = dict(jobs=cfg.jobs, backend=cfg.backend, scheduler=cfg.scheduler, progress=progress)
+    run = dict(cfg.workers, progress=progress)
     samples: dict[str, list[np.ndarray]] = {}
     features: dict[int, tuple] = {}
     for i, part, bags in run_tasks(_samples_task, [(*shape_args, cfg, stored is None, i) for i in train],

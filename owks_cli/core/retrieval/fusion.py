@@ -69,7 +69,9 @@ class FusionFitness:
     def __init__(self, Ds: np.ndarray, labels, scales: np.ndarray, objective: str = "ft+dcg", map_=map):
         if objective not in OBJECTIVES:
             raise ParameterError(f"objective: expected one of {OBJECTIVES}, got {objective!r}")
-        Ds = check_array("Ds", Ds, ndim=3)
+        # C-contiguous, so that each particle's tensordot reads the matrices in place: the training block of the
+        # whole collection's matrices (a fancy-indexed copy) is not, and tensordot copied its 6.5 MB per particle.
+        Ds = np.ascontiguousarray(check_array("Ds", Ds, ndim=3))
         if len(np.asarray(labels)) != Ds.shape[1]:
             raise ParameterError(f"labels: expected {Ds.shape[1]} entries, got {len(labels)}")
         self.Ds, self.labels, self.scales, self.objective = Ds, np.asarray(labels), np.asarray(scales, float), objective
