@@ -99,6 +99,57 @@ def test_group_members_are_shape_checked(tmp_path):
         read_artefact(write_artefact(tmp_path / "f.h5", "retrieve", "k", dict(good, test=np.array([3]))), "retrieve")
 
 
+def test_eigenvectors_as_byte_planes_round_trip_bit_for_bit(tmp_path):
+    from owks_cli.io.artefacts import PLANES_ENCODING, _from_planes
+
+    rng = np.random.default_rng(0)
+    # Every binade from subnormal to near the largest float32.
+    X = (rng.standard_normal((257, 33)) * 10.0 ** rng.integers(-44, 38, (257, 33))).astype(np.float32)
+    X[0, :6] = [0.0, -0.0, np.finfo(np.float32).tiny / 8, -np.finfo(np.float32).max, np.inf, np.nan]
+    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(33.0), "evecs": X})
+    with h5py.File(path) as h5:
+        g = h5["evecs"]
+        assert g.attrs["encoding"] == PLANES_ENCODING and g["top"].compression == "gzip"
+        assert g["low"].compression is None and g["low"].shape == (257, 33, 3)
+        # Independent of owks's reader: the planes are the bytes of the little-endian values.
+        b = X.astype("<f4").view(np.uint8).reshape(257, 33, 4)
+        np.testing.assert_array_equal(g["top"][()], b[..., 3])
+        np.testing.assert_array_equal(g["low"][()], b[..., :3])
+        Y = _from_planes(g)
+    assert Y.dtype == np.float32 and Y.shape == X.shape
+    np.testing.assert_array_equal(Y.view(np.uint32), X.view(np.uint32))  # NaN and -0.0 included
+    with pytest.raises(ArtefactError, match="evecs has NaN or inf"):
+        read_artefact(path, "eigen")
+    X[0, 4:6] = 1.0
+    art = read_artefact(write_artefact(tmp_path / "ok.h5", "eigen", "k", {"evals": np.arange(33.0), "evecs": X}), "eigen")
+    np.testing.assert_array_equal(art["evecs"], X)
+
+
+def test_byte_planes_of_mismatched_shapes_are_a_corrupt_artefact(tmp_path):
+    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(3.0), "evecs": np.ones((5, 3))})
+    with h5py.File(path, "a") as h5:
+        low = h5["evecs/low"][()]
+        del h5["evecs/low"]
+        h5["evecs/low"] = low[:4]
+    with pytest.raises(ArtefactError, match="corrupt artefact.*byte planes /evecs"):
+        read_artefact(path, "eigen")
+
+
+def test_eigenpairs_of_the_plain_float32_layout_are_rebuilt_with_a_note(tmp_path):
+    from owks_cli.stages.common import ensure
+
+    path = tmp_path / "eigen.h5"
+    with h5py.File(path, "w") as h5:  # eigen schema 3: evecs one gzip-compressed float32 dataset
+        h5.attrs["stage"], h5.attrs["schema_version"], h5.attrs["key"] = "eigen", 3, "k"
+        h5.create_dataset("evecs", data=np.ones((5, 3), np.float32), compression="gzip", shuffle=True)
+    assert artefact_key(path, "eigen") is None
+    outcomes = []
+    ensure(path, "eigen", "k", lambda: ({"evals": np.arange(3.0), "evecs": np.ones((5, 3))}, {}), {}, outcomes, "m",
+           "m.off")
+    assert outcomes[0].notes == ["rebuilt: written by an older owks (eigen schema 3, now 4)"]
+    assert read_artefact(path, "eigen", key="k")["evecs"].dtype == np.float32
+
+
 def test_an_artefact_of_an_older_schema_is_rebuilt_with_a_note(tmp_path):
     from owks_cli.stages.common import ensure
 

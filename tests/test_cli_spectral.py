@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import icosphere, needs_tosca, run_owks, tosca_files, write_off
+from owks_cli.io.artefacts import read_artefact
 
 
 owks = run_owks  # in-process
@@ -29,10 +30,10 @@ def test_eigen_builds_parents_reports_bad_mesh_and_resumes(dataset, tmp_path):
     assert "Traceback" not in r.stderr
     for mid in ["ball0", "poses/egg1"]:
         with h5py.File(w / "meshes" / mid / "eigen.h5") as h5:
-            assert h5["evals"].shape == (20,) and h5["evecs"].shape[1] == 20
+            assert h5["evals"].shape == (20,) and h5["evecs/top"].shape[1] == 20
             assert h5.attrs["stage"] == "eigen" and len(h5.attrs["key"]) == 64
-            phi = h5["evecs"][()]
             info = json.loads(h5.attrs["info"])
+        phi = read_artefact(w / "meshes" / mid / "eigen.h5", "eigen")["evecs"]
         assert phi.dtype == np.float32 and info["stored"] == "float32"  # half the disk of float64
         with h5py.File(w / "meshes" / mid / "laplacian.h5") as h5:
             m = h5["mass"][()]
@@ -106,10 +107,11 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
     w = tmp_path / "w"
     assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
     with h5py.File(w / "meshes/ball0/eigen.h5", "a") as h5:
-        evecs = h5["evecs"][()]
-        del h5["evecs"]
-        h5["evecs"] = np.full_like(evecs, np.nan) if damage == "nan" else evecs[:, :5]
+        for plane, fill in (("top", 0x7F), ("low", 0xFF)):  # all bits set but the sign: NaN
+            values = h5[f"evecs/{plane}"][()]
+            del h5[f"evecs/{plane}"]
+            h5[f"evecs/{plane}"] = np.full_like(values, fill) if damage == "nan" else values[:, :5]
     r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
     assert r.returncode == 0 and "replaced a corrupt artefact" in r.stderr and "eigen: 1 built" in r.stderr
-    with h5py.File(w / "meshes/ball0/eigen.h5") as h5:
-        assert h5["evecs"].shape[1] == 10 and np.isfinite(h5["evecs"][()]).all()
+    evecs = read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evecs"]
+    assert evecs.shape[1] == 10 and np.isfinite(evecs).all()

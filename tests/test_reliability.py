@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from owks_cli.demo.generator import generate_dataset
-from owks_cli.io.artefacts import artefact_key
+from owks_cli.io.artefacts import artefact_key, read_artefact
 
 CMD = [sys.executable, "-c", "from owks_cli.cli import main; main()"]
 
@@ -68,5 +68,5 @@ def test_full_disk_gives_a_clear_error_and_keeps_previous_artefacts(small):
     assert {f: f.read_bytes() for f in w.rglob("eigen.h5")} == before
     assert not list(w.rglob("*.tmp"))
     for f in before:
-        with h5py.File(f) as h5:
-            assert h5["evals"].shape == (10,) and np.isfinite(h5["evecs"][()]).all()
+        art = read_artefact(f, "eigen")
+        assert art["evals"].shape == (10,) and np.isfinite(art["evecs"]).all()

@@ -30,7 +30,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 3, "describe": 3, "optimize": 4, "retrieve": 2, "vocabulary": 1,
+SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 4, "describe": 3, "optimize": 4, "retrieve": 2, "vocabulary": 1,
                    "fusion": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
@@ -69,7 +69,10 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
     "eigen": {
         "evals": "(k,) eigenvalues of L phi = lambda M phi, ascending, lambda_0 ~ 0 (unit-area mesh)",
         "evecs": "(n, k) eigenvectors, float32 (rounded from float64 pairs whose residuals info records), "
-                 "M-orthonormal, largest-magnitude entry of each column positive",
+                 "M-orthonormal, largest-magnitude entry of each column positive; stored as byte planes (see "
+                 "the group's encoding): read with owks_cli.io.artefacts.read_artefact",
+        "evecs/top": "(n, k) uint8: byte 3 of each little-endian float32 eigenvector entry (sign, 7 exponent bits)",
+        "evecs/low": "(n, k, 3) uint8: bytes 0-2 of each little-endian float32 eigenvector entry",
     },
     "describe": {
         "evals": "(k,) eigenvalues, as in eigen.h5 (ShapeDNA reads them from here)",
@@ -208,7 +211,10 @@ def write_artefact(
         for k, v in (subject or {}).items():
             h5.attrs[k] = str(v)
         for name, value in datasets.items():
-            _put(h5, name, value, level=COMPRESSED.get(stage, {}).get(name))
+            if name in PLANES.get(stage, ()):
+                _put_planes(h5, name, value)
+            else:
+                _put(h5, name, value, level=COMPRESSED.get(stage, {}).get(name))
         h5.visititems(lambda name, node: _describe(stage, name, node))
     with replacing(path) as tmp, open(tmp, "wb") as f:
         f.write(buffer.getbuffer())
@@ -228,11 +234,17 @@ def _hdf5_io_errors():
 
 
 #: Datasets written gzip-compressed with HDF5's byte shuffle, and the level: the signatures (level 4); the
-#: mesh (triangle indices shrink to a third); the eigenvectors at level 1 (TOSCA 5k: 6.00 -> 5.15 MB for 0.13 s
-#: a write; level 4 gains 1 % more for 0.23 s).
+#: mesh (triangle indices shrink to a third).
 COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
-              "laplacian": {"V": 4, "F": 4, "mass": 4, "stiffness": 4},
-              "eigen": {"evecs": 1}}
+              "laplacian": {"V": 4, "F": 4, "mass": 4, "stiffness": 4}}
+#: Float32 datasets stored as byte planes: a group (attribute ``encoding`` = :data:`PLANES_ENCODING`) of ``top``, the
+#: byte of each little-endian value that holds its sign and 7 exponent bits, gzip level 1, and ``low``, its other
+#: three bytes, raw: only the top byte compresses (of the eigenvectors' next byte plane, gzip kept 2.807 of 2.806 MB).
+#: Four SHREC'11 meshes' eigenvectors: 9.03-9.82 MB, a write of 64-70 ms and a read of 31-42 ms, against 9.25-9.96 MB,
+#: 175-192 ms and 40-51 ms for gzip level 1 with the byte shuffle of the whole array (its deflate spent most of its
+#: time on the three bytes that do not compress).
+PLANES = {"eigen": ("evecs",)}
+PLANES_ENCODING = "float32 byte planes: value = (low[..., 0:3], top) as the 4 bytes of a little-endian float32"
 
 
 def _describe(stage: str, name: str, node) -> None:
@@ -259,6 +271,27 @@ def _put(h5: h5py.File, name: str, value: Any, level: int | None = None) -> None
             h5.create_dataset(name, data=arr, compression="gzip", compression_opts=level, shuffle=True)
         else:
             h5.create_dataset(name, data=arr)
+
+
+def _put_planes(h5: h5py.File, name: str, value: np.ndarray) -> None:
+    """``value`` as float32 byte planes (see :data:`PLANES`)."""
+    b = np.ascontiguousarray(value, dtype="<f4").view(np.uint8).reshape(np.shape(value) + (4,))
+    g = h5.create_group(name)
+    g.attrs["encoding"] = PLANES_ENCODING
+    if b.size:
+        g.create_dataset("top", data=b[..., 3], compression="gzip", compression_opts=1)
+    else:
+        g.create_dataset("top", data=b[..., 3])
+    g.create_dataset("low", data=b[..., :3])
+
+
+def _from_planes(node: h5py.Group) -> np.ndarray:
+    """The float32 array of a byte-plane group (see :data:`PLANES`)."""
+    top, low = node["top"][()], node["low"][()]
+    if top.dtype != np.uint8 or low.dtype != np.uint8 or low.shape != top.shape + (3,):
+        raise ValueError(f"byte planes {node.name}: expected uint8 top (...) and low (..., 3), got "
+                         f"{top.dtype} {top.shape} and {low.dtype} {low.shape}")
+    return np.concatenate([low, top[..., None]], axis=-1).view("<f4")[..., 0].astype(np.float32, copy=False)
 
 
 def artefact_key(path: str | os.PathLike, stage: str) -> str | None:
@@ -382,6 +415,8 @@ def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> dict[str, 
 
 def _get(node):
     if isinstance(node, h5py.Group):
+        if node.attrs.get("encoding") == PLANES_ENCODING:
+            return _from_planes(node)
         if node.attrs.get("sparse") == "csc":
             return sp.csc_matrix((node["data"][()], node["indices"][()], node["indptr"][()]), shape=tuple(node.attrs["shape"]))
         return {name: _get(node[name]) for name in node}
