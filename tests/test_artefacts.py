@@ -110,11 +110,12 @@ def test_eigenvectors_as_byte_planes_round_trip_bit_for_bit(tmp_path):
     with h5py.File(path) as h5:
         g = h5["evecs"]
         assert g.attrs["encoding"] == PLANES_ENCODING and g["top"].compression == "gzip"
-        assert g["low"].compression is None and g["low"].shape == (257, 33, 3)
+        assert g["low"].compression is None and g["mid"].compression is None and g["low"].shape == (257, 33)
         # Independent of owks's reader: the planes are the bytes of the little-endian values.
         b = X.astype("<f4").view(np.uint8).reshape(257, 33, 4)
         np.testing.assert_array_equal(g["top"][()], b[..., 3])
-        np.testing.assert_array_equal(g["low"][()], b[..., :3])
+        np.testing.assert_array_equal(g["mid"][()], b[..., 2])
+        np.testing.assert_array_equal(g["low"][()], b[..., 0] + 256 * b[..., 1].astype(np.uint16))
         Y = _from_planes(g)
     assert Y.dtype == np.float32 and Y.shape == X.shape
     np.testing.assert_array_equal(Y.view(np.uint32), X.view(np.uint32))  # NaN and -0.0 included

@@ -107,7 +107,7 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
     w = tmp_path / "w"
     assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
     with h5py.File(w / "meshes/ball0/eigen.h5", "a") as h5:
-        for plane, fill in (("top", 0x7F), ("low", 0xFF)):  # all bits set but the sign: NaN
+        for plane, fill in (("top", 0x7F), ("mid", 0xFF), ("low", 0xFFFF)):  # all bits set but the sign: NaN
             values = h5[f"evecs/{plane}"][()]
             del h5[f"evecs/{plane}"]
             h5[f"evecs/{plane}"] = np.full_like(values, fill) if damage == "nan" else values[:, :5]

@@ -72,7 +72,8 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
                  "M-orthonormal, largest-magnitude entry of each column positive; stored as byte planes (see "
                  "the group's encoding): read with owks_cli.io.artefacts.read_artefact",
         "evecs/top": "(n, k) uint8: byte 3 of each little-endian float32 eigenvector entry (sign, 7 exponent bits)",
-        "evecs/low": "(n, k, 3) uint8: bytes 0-2 of each little-endian float32 eigenvector entry",
+        "evecs/mid": "(n, k) uint8: byte 2 of each little-endian float32 eigenvector entry",
+        "evecs/low": "(n, k) little-endian uint16: bytes 0-1 of each little-endian float32 eigenvector entry",
     },
     "describe": {
         "evals": "(k,) eigenvalues, as in eigen.h5 (ShapeDNA reads them from here)",
@@ -238,13 +239,13 @@ def _hdf5_io_errors():
 COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
               "laplacian": {"V": 4, "F": 4, "mass": 4, "stiffness": 4}}
 #: Float32 datasets stored as byte planes: a group (attribute ``encoding`` = :data:`PLANES_ENCODING`) of ``top``, the
-#: byte of each little-endian value that holds its sign and 7 exponent bits, gzip level 1, and ``low``, its other
-#: three bytes, raw: only the top byte compresses (of the eigenvectors' next byte plane, gzip kept 2.807 of 2.806 MB).
-#: Four SHREC'11 meshes' eigenvectors: 9.03-9.82 MB, a write of 64-70 ms and a read of 31-42 ms, against 9.25-9.96 MB,
-#: 175-192 ms and 40-51 ms for gzip level 1 with the byte shuffle of the whole array (its deflate spent most of its
-#: time on the three bytes that do not compress).
+#: byte of each little-endian value that holds its sign and 7 exponent bits, gzip level 1, and ``mid`` (byte 2) and
+#: ``low`` (bytes 0-1, little-endian uint16), raw: only the top byte compresses (of the eigenvectors' byte 2, gzip
+#: kept 2.807 of 2.806 MB). Four SHREC'11 meshes' eigenvectors: 9.03-9.82 MB and a write of 64-70 ms, against
+#: 9.25-9.96 MB and 175-192 ms for gzip level 1 with the byte shuffle of the whole array (its deflate spent most of
+#: its time on the three bytes that do not compress); a read ~20 ms against 40-51.
 PLANES = {"eigen": ("evecs",)}
-PLANES_ENCODING = "float32 byte planes: value = (low[..., 0:3], top) as the 4 bytes of a little-endian float32"
+PLANES_ENCODING = "float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top of each <f4 value"
 
 
 def _describe(stage: str, name: str, node) -> None:
@@ -275,23 +276,30 @@ def _put(h5: h5py.File, name: str, value: Any, level: int | None = None) -> None
 
 def _put_planes(h5: h5py.File, name: str, value: np.ndarray) -> None:
     """``value`` as float32 byte planes (see :data:`PLANES`)."""
-    b = np.ascontiguousarray(value, dtype="<f4").view(np.uint8).reshape(np.shape(value) + (4,))
+    shape = np.shape(value)
+    b = np.ascontiguousarray(value, dtype="<f4").view(np.uint8).reshape(shape + (4,))
     g = h5.create_group(name)
     g.attrs["encoding"] = PLANES_ENCODING
     if b.size:
         g.create_dataset("top", data=b[..., 3], compression="gzip", compression_opts=1)
     else:
         g.create_dataset("top", data=b[..., 3])
-    g.create_dataset("low", data=b[..., :3])
+    g.create_dataset("mid", data=b[..., 2])
+    g.create_dataset("low", data=b.view("<u2").reshape(shape + (2,))[..., 0])
 
 
 def _from_planes(node: h5py.Group) -> np.ndarray:
     """The float32 array of a byte-plane group (see :data:`PLANES`)."""
-    top, low = node["top"][()], node["low"][()]
-    if top.dtype != np.uint8 or low.dtype != np.uint8 or low.shape != top.shape + (3,):
-        raise ValueError(f"byte planes {node.name}: expected uint8 top (...) and low (..., 3), got "
-                         f"{top.dtype} {top.shape} and {low.dtype} {low.shape}")
-    return np.concatenate([low, top[..., None]], axis=-1).view("<f4")[..., 0].astype(np.float32, copy=False)
+    top, mid, low = node["top"][()], node["mid"][()], node["low"][()]
+    if top.dtype != np.uint8 or mid.dtype != np.uint8 or low.dtype != np.dtype("<u2") or not (
+            top.shape == mid.shape == low.shape):
+        raise ValueError(f"byte planes {node.name}: expected uint8 top and mid and <u2 low of one shape, got "
+                         f"{top.dtype} {top.shape}, {mid.dtype} {mid.shape} and {low.dtype} {low.shape}")
+    out = np.empty(top.shape + (4,), np.uint8)
+    # Strided copies into one buffer: ~3 ms at 9.4k x 300, where concatenating the planes took ~13.
+    out.view("<u2").reshape(top.shape + (2,))[..., 0] = low
+    out[..., 2], out[..., 3] = mid, top
+    return out.view("<f4")[..., 0].astype(np.float32, copy=False)
 
 
 def artefact_key(path: str | os.PathLike, stage: str) -> str | None:
