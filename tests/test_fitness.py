@@ -72,6 +72,23 @@ def test_discriminative_fitness_separates_classes(shapes):
     assert np.all(g(np.array([[5.0], [15.0]])) > v)
 
 
+def test_discriminative_fitness_is_the_within_between_ratio_over_the_pooled_range(shapes):
+    # 70 particles: three blocks of rows (fitness.ROWS), against the definition on whole rows.
+    bases = fitted(shapes)
+    labels = ["a", "a", "b", "b"]
+    alphas = np.linspace(1.0, 30.0, 70)
+    got = DiscriminativeFitness(bases, labels)(alphas[:, None])
+    rows = [b.owks_rows(alphas) for b in bases]  # the values the fitness bins: float32
+    for s, alpha in enumerate(alphas):
+        hi = np.quantile(np.concatenate([r[s] for r in rows]).astype(float), 0.99)
+        H = [weighted_histogram(r[s], b.mass, 10, (0.0, hi)) for r, b in zip(rows, bases)]
+        mse = {(i, j): np.mean((H[i] - H[j]) ** 2) for i in range(4) for j in range(i + 1, 4)}
+        within = np.mean([v for (i, j), v in mse.items() if labels[i] == labels[j]])
+        between = np.mean([v for (i, j), v in mse.items() if labels[i] != labels[j]])
+        # All histograms equal (0 / 0): no discrimination, the fitness of a random descriptor.
+        assert got[s] == pytest.approx(within / between if between > 0 else 1.0, rel=1e-12), alpha
+
+
 def test_bad_inputs(shapes):
     b = fitted(shapes[:1])[0]
     with pytest.raises(ParameterError, match="at least 2"):

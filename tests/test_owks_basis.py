@@ -39,6 +39,22 @@ def test_rows_stay_within_the_bound_of_the_exact_product(seed):
         assert np.all(np.abs(rows - exact) <= PROJECTION_BOUND * (1 + 1e-6) + 2.0 ** -24 * np.abs(exact))
 
 
+def test_a_row_depends_on_its_own_coefficients_only():
+    # What the discriminative fitness's blocks of rows rely on: any subset of columns gives the same rows, bit for bit.
+    from owks_cli.core.optimise.fitness import _blocks
+
+    b = OwksBasis.from_spectrum(_random_spectrum(np.random.default_rng(7), n=3000), (1.0, 30.0))
+    for S in (1, 2, 31, 33, 64, 65, 100):
+        C = b.coefficients(np.geomspace(1.0, 30.0, S))
+        full = b.rows(C)
+        blocks = _blocks(S)
+        assert [x for blk in blocks for x in range(S)[blk]] == list(range(S))
+        assert S == 1 or min(blk.stop - blk.start for blk in blocks) >= 2
+        for blk in blocks:
+            np.testing.assert_array_equal(b.rows(C[:, blk]), full[blk])
+        np.testing.assert_array_equal(b.rows(C[:, S // 2:S // 2 + 1]), full[S // 2:S // 2 + 1])
+
+
 def test_the_bound_holds_the_projections_true_error(bumpy_sphere):
     s = bumpy_sphere
     b = OwksBasis.from_spectrum(s, (1.0, 30.0))

@@ -423,7 +423,9 @@ def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> dict[str, 
 
 def _get(node):
     if isinstance(node, h5py.Group):
-        if node.attrs.get("encoding") == PLANES_ENCODING:
+        if "encoding" in node.attrs:
+            if node.attrs["encoding"] != PLANES_ENCODING:
+                raise ValueError(f"{node.name}: unknown encoding {str(node.attrs['encoding'])[:80]!r}")
             return _from_planes(node)
         if node.attrs.get("sparse") == "csc":
             return sp.csc_matrix((node["data"][()], node["indices"][()], node["indptr"][()]), shape=tuple(node.attrs["shape"]))

@@ -3,9 +3,9 @@ discriminative one.
 
 All evaluate WKS at the first energy only, for every particle of a call at once (the R lockstep runs' swarms,
 :func:`owks_cli.core.optimise.mpso.mpso_runs`): one rank-r product per shape and call
-(:meth:`OwksBasis.owks_rows`), then histograms along rows. The objectives over many shapes take a
-``map_`` for their independent pieces (classes, shapes): a thread pool's ``map`` runs them on its threads, with
-results identical to the builtin ``map``'s.
+(:meth:`OwksBasis.owks_rows`), then histograms along rows. The objectives over many shapes take a ``map_`` for their
+independent pieces (classes, shapes): a thread pool's ``map`` runs them on its threads, with results identical to
+the builtin ``map``'s.
 """
 
 from __future__ import annotations
@@ -18,8 +18,36 @@ from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.errors import ParameterError
 
 
+#: Most particles per block of the discriminative fitness's rows: a (32, 9.6k) float32 block is 1.2 MB, still in cache
+#: when its tails are taken or it is binned (TOSCA's 38 training shapes, 100 particles, interleaved: 5-11 % a call, the
+#: same results bit for bit; the class fitness, whose members' rows are used once each, gained nothing).
+ROWS = 32
+
+
 def _alphas(X) -> np.ndarray:
     return np.asarray(X, float).reshape(len(X), -1)[:, 0]
+
+
+def _blocks(S: int) -> list[slice]:
+    """S particles in blocks of at most :data:`ROWS`, of nearly equal sizes (no block of one row alone where S > 1,
+    so each block's product stays a matrix product)."""
+    count = -(-S // ROWS)
+    edges = np.linspace(0, S, count + 1).round().astype(int)
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _top_rows(shape: OwksBasis, C: np.ndarray, count: int) -> np.ndarray:
+    """(S, count) largest OWKS values of each particle's row (coefficients ``C`` (r, S)), descending."""
+    return np.concatenate([top_values(shape.rows(C[:, b]), count, axis=1) for b in _blocks(C.shape[1])])
+
+
+def _histogram_rows(shape: OwksBasis, C: np.ndarray, weights, bins: int, lo: np.ndarray,
+                    hi: np.ndarray) -> np.ndarray:
+    """(S, bins) :func:`row_histograms` of each particle's OWKS row (coefficients ``C`` (r, S)), block by block."""
+    out = np.empty((C.shape[1], bins))
+    for b in _blocks(C.shape[1]):
+        out[b] = row_histograms(shape.rows(C[:, b]), weights, bins, lo[b], hi[b])
+    return out
 
 
 class ClassFitness:
@@ -101,13 +129,16 @@ class DiscriminativeFitness:
         """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes.
 
         Each shape's OWKS is computed again where needed (for the range's tails, for the shapes whose tails fell
-        short, for the histograms) rather than held: 300 SHREC'11 shapes' values of 100 particles would take 1.1 GB.
+        short, for the histograms), a block of particles at a time, rather than held: 300 SHREC'11 shapes' values of
+        100 particles would take 1.1 GB.
         """
-        values = lambda j: self.shapes[j].owks_rows(alphas)  # noqa: E731
-        hi = self._range(values, self.map)  # WKS >= 0: lo = 0
+        C = list(self.map(lambda s: s.coefficients(alphas), self.shapes))
+        hi = self._range(lambda j: self.shapes[j].rows(C[j]), self.map,
+                         top=lambda j, count: _top_rows(self.shapes[j], C[j], count))  # WKS >= 0: lo = 0
         lo = np.zeros_like(hi)
-        return np.stack(list(self.map(lambda j: row_histograms(values(j), self.shapes[j].mass if self.weighted else None,
-                                                               self.bins, lo, hi), range(len(self.shapes)))), axis=1)
+        return np.stack(list(self.map(
+            lambda j: _histogram_rows(self.shapes[j], C[j], self.shapes[j].mass if self.weighted else None, self.bins,
+                                      lo, hi), range(len(self.shapes)))), axis=1)
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         H = self.histograms(_alphas(X))

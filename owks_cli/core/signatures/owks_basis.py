@@ -99,11 +99,17 @@ class OwksBasis:
         """OWKS for each alpha as rows, (S, n) float32: each value within ``bound`` of the exact
         :meth:`Spectrum.owks` (with the basis's phi^2), plus the rounding of a float64 product rounded to float32.
 
+        ``rows(coefficients(alphas))``: callers that bin the rows a block at a time take the two steps themselves.
+
         Raises
         ------
         NumericalError
             When an alpha's weights lie farther than ``bound`` from the basis's span (outside ``alpha_range``).
         """
+        return self.rows(self.coefficients(alphas, bound))
+
+    def coefficients(self, alphas, bound: float = PROJECTION_BOUND) -> np.ndarray:
+        """(r, S) float64: each alpha's coordinates ``U^T D w(alpha)`` in the basis (see :meth:`owks_rows`)."""
         alphas = _positive("alpha", alphas)
         DW = _weights(self.log_E, self.e1, alphas * self.delta) * self.colmax[:, None]
         C = self.U.T @ DW
@@ -114,6 +120,11 @@ class OwksBasis:
             raise NumericalError(
                 f"alpha = {alphas[i]:.6g}: the OWKS basis fitted to alpha in [{lo:.6g}, {hi:.6g}] moves values by up "
                 f"to {err[i]:.2e}, above the bound {bound:.2e}")
+        return C
+
+    def rows(self, C: np.ndarray) -> np.ndarray:
+        """(S, n) float32 OWKS rows of coefficients ``C`` (r, S) from :meth:`coefficients` (any subset of its
+        columns: a row depends on its own column only)."""
         return (C.T @ self.Bt).astype(np.float32)
 
 
