@@ -6,6 +6,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import functools
+import os
 from typing import Any, Callable, Iterable, Iterator
 
 from joblib import Parallel, delayed, parallel_config
@@ -53,8 +54,40 @@ def run_tasks(
 
 def _one_thread(func: Callable[..., Any], args: tuple) -> Any:
     reuse_freed_memory()
-    with threadpool_limits(limits=1):
-        return func(*args)
+    try:
+        with threadpool_limits(limits=1):
+            return func(*args)
+    finally:
+        _hand_back_if_grown()
+
+
+#: A worker hands its free memory back to the kernel after a task that leaves it this much larger than its first task
+#: did. loky restarts a worker that grew by 300 MB over that, with a UserWarning about a memory leak, and one worker
+#: runs every stage of ``owks run``: SHREC'11, a reused eigen check left a worker at ~115 MB, a describe task at
+#: 300-410 MB, ~160 of them free heap that :func:`reuse_freed_memory` keeps (a worker was restarted in two full runs).
+#: Below this, the heap stays for the next task: trimming after every task gave an eigen solve its ~10k faults back.
+HAND_BACK_ABOVE = 128 << 20
+_first_size: int | None = None
+
+
+def _resident_bytes() -> int | None:
+    """This process's resident set size (Linux: /proc/self/statm), else None."""
+    try:
+        with open("/proc/self/statm", "rb") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _hand_back_if_grown() -> None:
+    global _first_size
+    size = _resident_bytes()
+    if size is None:
+        return
+    if _first_size is None:
+        _first_size = size
+    elif size - _first_size > HAND_BACK_ABOVE:
+        release_freed_memory()
 
 
 @contextlib.contextmanager
@@ -115,8 +148,8 @@ def reuse_freed_memory() -> None:
 
 
 def release_freed_memory() -> None:
-    """Hand every free block malloc holds back to the kernel, after a task that used far more memory than the next
-    ones will (:func:`reuse_freed_memory` keeps them otherwise)."""
+    """Hand every free block malloc holds back to the kernel, after a task that left far more free memory than the
+    next ones need (:func:`reuse_freed_memory` keeps it otherwise)."""
     libc = _glibc()
     if libc is not None:
         libc.malloc_trim(0)

@@ -20,7 +20,7 @@ from owks_cli.errors import ConfigError, OwksError
 from owks_cli.io.dataset import Dataset, load_dataset
 from owks_cli.io.exports import export_keypoints
 from owks_cli.io.mesh_io import discover
-from owks_cli.parallel import release_freed_memory, run_tasks
+from owks_cli.parallel import run_tasks
 from owks_cli.stages.common import Outcome, guarded
 from owks_cli.stages.describe import ensure_describe
 from owks_cli.stages.evaluate import Evaluation, evaluate
@@ -76,8 +76,8 @@ def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, alph
     .png); picklable for the workers."""
     def work(out: list[Outcome]) -> None:
         eig = ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out)
-        ensure_describe(mesh_id, eig, Path(workdir), cfg, alpha, out)
-        export_keypoints(Path(workdir), mesh_id, picture=cfg.keypoints.pictures)
+        art = ensure_describe(mesh_id, eig, Path(workdir), cfg, alpha, out)
+        export_keypoints(Path(workdir), mesh_id, picture=cfg.keypoints.pictures, held=(eig["V"], eig["F"], art))
 
     return guarded("describe", mesh_id, mesh_path, work)
 
@@ -130,11 +130,6 @@ def _optimize_task(ds: Dataset, workdir: str, cfg: Config, target: str, subset: 
             res = optimize_target(ds, Path(workdir), cfg, target, subset, progress=progress, map_=map_)
     except OwksError as exc:
         return target, str(exc), time.perf_counter() - t0
-    finally:
-        # The bases the target read are freed: their memory goes back to the kernel, else loky, which restarts a
-        # worker whose resident size grew by 300 MB over that after its first task, takes it for a leak (a worker
-        # restart and a UserWarning after a global target in every SHREC'11 run).
-        release_freed_memory()
     return target, res, time.perf_counter() - t0
 
 

@@ -60,3 +60,34 @@ def test_memory_kept_for_reuse_is_released_after_a_big_task():
     out = subprocess.run([sys.executable, "-c", RELEASE], capture_output=True, text=True, check=True)
     held, after = map(int, out.stdout.split())
     assert held > 300e6 and after < 80e6, (held, after)  # 40 MB of the blocks are still in use
+
+
+WORKER = """
+import os, sys
+import numpy as np
+from owks_cli.parallel import _one_thread
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+def task(mb):
+    # mb MB in 4 MB blocks (the heap), every tenth kept: the freed ones are holes no automatic trim returns
+    blocks = [np.ones(512 * 1024) for _ in range(mb // 4)]
+    return blocks[::10]
+_one_thread(task, (8,))  # a worker's first task: the size later ones are compared with
+base = rss()
+kept = _one_thread(task, (int(sys.argv[1]),))
+print(rss() - base)
+"""
+
+
+@pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="glibc's malloc_trim")
+def test_a_worker_hands_memory_back_only_after_a_task_that_left_it_much_larger():
+    """loky restarts a worker 300 MB larger than after its first task (and warns of a leak): a task that leaves more
+    than HAND_BACK_ABOVE (128 MB) of growth is trimmed; a smaller one keeps its free heap for the next task."""
+    def grown(mb):
+        out = subprocess.run([sys.executable, "-c", WORKER, str(mb)], capture_output=True, text=True, check=True)
+        return int(out.stdout)
+
+    small, big = grown(100), grown(400)
+    assert small > 80e6, small  # kept for reuse
+    assert big < 80e6, big  # 40 MB still in use, the freed 360 MB handed back

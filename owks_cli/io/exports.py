@@ -14,9 +14,13 @@ from owks_cli.io.mesh_io import write_ply
 from owks_cli.io.store import Store
 
 
-def export_keypoints(workdir: Path, mesh_id: str, picture: bool = True) -> list[Path] | None:
+def export_keypoints(workdir: Path, mesh_id: str, picture: bool = True, held=None) -> list[Path] | None:
     """``W/keypoints/<id>.ply`` (grey mesh, keypoints red) and, with ``picture``, ``<id>.png`` (OWKS colours,
-    keypoints), unless they are newer than the mesh's describe.h5 (then None: nothing to redo)."""
+    keypoints), unless they are newer than the mesh's describe.h5 (then None: nothing to redo).
+
+    ``held``: the mesh's vertices, triangles and describe artefact, (V, F, art), where the caller has them (else they
+    are read).
+    """
     from owks_cli.io import figures
 
     store = Store(workdir)
@@ -25,14 +29,16 @@ def export_keypoints(workdir: Path, mesh_id: str, picture: bool = True) -> list[
     wanted = [ply, png] if picture else [ply]
     if all(f.exists() and f.stat().st_mtime >= source.stat().st_mtime for f in wanted):
         return None
-    lap = read_artefact(store.mesh(mesh_id, "laplacian"), "laplacian")
-    art = read_artefact(source, "describe")
+    if held is None:
+        lap = read_artefact(store.mesh(mesh_id, "laplacian"), "laplacian")
+        held = lap["V"], lap["F"], read_artefact(source, "describe")
+    V, F, art = held
     kp = np.asarray(art["keypoints"], dtype=int)
-    colours = np.full((len(lap["V"]), 3), 190, dtype=np.uint8)
+    colours = np.full((len(V), 3), 190, dtype=np.uint8)
     colours[kp] = (220, 20, 20)
-    write_ply(ply, lap["V"], lap["F"], colours)
+    write_ply(ply, V, F, colours)
     if picture:
-        figures.keypoint_picture(lap["V"], lap["F"], art["owks"], kp, png,
+        figures.keypoint_picture(V, F, art["owks"], kp, png,
                                  f"{mesh_id}: OWKS(s, e1), alpha {art.attrs['info']['alpha']:.3g}, {len(kp)} keypoints")
     return wanted
 

@@ -104,9 +104,9 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
 
 
 def ensure_describe(mesh_id: str, eig: dict, workdir: Path, cfg: Config, alpha: float,
-                    outcomes: list[Outcome]) -> None:
-    """Bring describe.h5 of one mesh up to date from its eigenpairs (see :func:`joined_eigen`)."""
+                    outcomes: list[Outcome]) -> Artefact:
+    """Bring describe.h5 of one mesh up to date from its eigenpairs (see :func:`joined_eigen`); returns it."""
     p = describe_params(cfg, alpha)
     key = make_key("describe", p, parents=[eig["eigen_key"]])
-    ensure(Store(workdir).mesh(mesh_id, "describe"), "describe", key, lambda: signatures(eig, p), p,
-           outcomes, mesh_id, eig["source"])
+    return ensure(Store(workdir).mesh(mesh_id, "describe"), "describe", key, lambda: signatures(eig, p), p,
+                  outcomes, mesh_id, eig["source"])

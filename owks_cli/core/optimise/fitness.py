@@ -3,9 +3,9 @@ discriminative one.
 
 All evaluate WKS at the first energy only, for every particle of a call at once (the R lockstep runs' swarms,
 :func:`owks_cli.core.optimise.mpso.mpso_runs`): one rank-r product per shape and call
-(:meth:`OwksBasis.owks_rows`), then histograms along rows. The objectives over many shapes take a ``map_`` for their
-independent pieces (classes, shapes): a thread pool's ``map`` runs them on its threads, with results identical to
-the builtin ``map``'s.
+(:meth:`OwksBasis.owks_rows`), then histograms along rows. The objectives over many shapes take a
+``map_`` for their independent pieces (classes, shapes): a thread pool's ``map`` runs them on its threads, with
+results identical to the builtin ``map``'s.
 """
 
 from __future__ import annotations
