@@ -243,7 +243,8 @@ COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
 #: ``low`` (bytes 0-1, little-endian uint16), raw: only the top byte compresses (of the eigenvectors' byte 2, gzip
 #: kept 2.807 of 2.806 MB). Four SHREC'11 meshes' eigenvectors: 9.03-9.82 MB and a write of 64-70 ms, against
 #: 9.25-9.96 MB and 175-192 ms for gzip level 1 with the byte shuffle of the whole array (its deflate spent most of
-#: its time on the three bytes that do not compress); a read ~20 ms against 40-51.
+#: its time on the three bytes that do not compress); read_artefact of the whole eigen.h5 24-28 ms, where h5py's read of
+#: that gzip array alone took 41-52 ms.
 PLANES = {"eigen": ("evecs",)}
 PLANES_ENCODING = "float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top of each <f4 value"
 
