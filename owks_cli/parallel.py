@@ -29,10 +29,12 @@ def run_tasks(
     """Yield ``func(*args)`` for every argument tuple, as they finish, with a progress bar counting ``unit``s
     (what one task is: a mesh, an MPSO run).
 
-    ``jobs == 1`` or backend ``sequential`` runs in this process. Workers get one BLAS thread each:
-    2 workers each running a 2-thread BLAS on 2 cores was measured 3.7x slower than 1 thread each.
+    ``jobs == 1``, a single task or backend ``sequential`` runs in this process (loky starts no more workers than
+    there are tasks). Workers get one BLAS thread each: 2 workers each running a 2-thread BLAS on 2 cores was
+    measured 3.7x slower than 1 thread each.
     """
     arglists = list(arglists)
+    jobs = max(1, min(jobs, len(arglists)))
     reuse_freed_memory()
     bar = tqdm(total=len(arglists), desc=desc, unit=unit, disable=not progress or not arglists,
                dynamic_ncols=True, leave=True)

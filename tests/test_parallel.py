@@ -91,3 +91,19 @@ def test_a_worker_hands_memory_back_only_after_a_task_that_left_it_much_larger()
     small, big = grown(100), grown(400)
     assert small > 80e6, small  # kept for reuse
     assert big < 80e6, big  # 40 MB still in use, the freed 360 MB handed back
+
+
+def _pid(_):
+    import os
+
+    return os.getpid()
+
+
+def test_a_single_task_runs_in_this_process_and_workers_never_outnumber_tasks():
+    import os
+
+    from owks_cli.parallel import run_tasks
+
+    assert list(run_tasks(_pid, [(0,)], jobs=2, progress=False)) == [os.getpid()]
+    assert list(run_tasks(_pid, [], jobs=2, progress=False)) == []
+    assert os.getpid() not in set(run_tasks(_pid, [(i,) for i in range(4)], jobs=2, progress=False))

@@ -57,8 +57,6 @@ def optimize_summary(workdir: Path, out: Path, targets: list[str], **run) -> str
                     f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
                     f"{sum(s['on_bound'])}/{len(s['on_bound'])} |"
                     + (f" {PAPER_ALPHA.get(target, '-')} |" if paper_col else ""))
-    # One figure (``owks optimize --class X``) is drawn here: starting workers for it would take longer.
-    run = dict(run, jobs=min(run.get("jobs", 1), len(drawn)) or 1)
     for _ in run_tasks(figures.mpso_traces, drawn, desc="MPSO figures", unit="figure", **run):
         pass
     if skipped:

@@ -80,8 +80,7 @@ def learn_vocabularies(ds: Dataset, workdir: Path, cfg: Config, key: str, featur
     # One k-means per worker, each with its own seeded generator: in processes their temporaries stay out of this
     # one, which holds the retrieval's range samples (on two threads here, SHREC'11's peak rose from 1.92 to 2.34 GB).
     tasks = [(name, np.concatenate([f[name] for f in features]), b.words, b.seed) for name in BOF_SIGNATURES]
-    learnt = dict(run_tasks(_learn_task, tasks, **(cfg.workers | {"jobs": min(cfg.jobs, len(tasks))}),
-                            desc="vocabulary", unit="k-means"))
+    learnt = dict(run_tasks(_learn_task, tasks, desc="vocabulary", unit="k-means", **cfg.workers))
     vocabularies = {name: learnt[name] for name in BOF_SIGNATURES}
     datasets = {}
     for name, v in vocabularies.items():
