@@ -149,7 +149,8 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
             done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, threads, progress=True) for t in ordered]
     else:
         done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset, threads) for t in ordered],
-                              **cfg.workers, desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize", unit="target"))
+                              desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize", unit="target",
+                              **cfg.workers))
     by_target = {target: (res, seconds) for target, res, seconds in done}
     results = {}
     for target in targets:

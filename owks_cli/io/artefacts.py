@@ -281,12 +281,9 @@ def _put_planes(h5: h5py.File, name: str, value: np.ndarray) -> None:
     b = np.ascontiguousarray(value, dtype="<f4").view(np.uint8).reshape(shape + (4,))
     g = h5.create_group(name)
     g.attrs["encoding"] = PLANES_ENCODING
-    if b.size:
-        g.create_dataset("top", data=b[..., 3], compression="gzip", compression_opts=1)
-    else:
-        g.create_dataset("top", data=b[..., 3])
-    g.create_dataset("mid", data=b[..., 2])
-    g.create_dataset("low", data=b.view("<u2").reshape(shape + (2,))[..., 0])
+    _put(g, "top", b[..., 3], level=1)
+    _put(g, "mid", b[..., 2])
+    _put(g, "low", b.view("<u2").reshape(shape + (2,))[..., 0])
 
 
 def _from_planes(node: h5py.Group) -> np.ndarray:
