@@ -314,3 +314,42 @@ def test_lockstep_scalar_fitness_sees_every_particle_of_every_run():
     runs = mpso_runs(lambda x: seen.append(x.copy()) or float(x[0]), p, seeds=[5, 6])
     assert len(seen) == 2 * 3 * 5
     assert_results_identical(runs[1], mpso(lambda x: float(x[0]), p, seed=6))
+
+
+@pytest.mark.parametrize("vectorized", [False, True])
+def test_equal_positions_are_evaluated_once_and_every_particle_gets_its_own_fitness(vectorized):
+    # Minimised at the lower bound: particles pile up there, on the same float.
+    seen = []
+
+    def f(X):
+        X = np.atleast_2d(X)
+        seen.append(X.copy())
+        out = X[:, 0] ** 2 + np.sin(3 * X[:, 0])
+        return out if vectorized else float(out[0])
+
+    p = MPSOParams(swarm_size=8, iterations=30)
+    runs = mpso_runs(f, p, seeds=[1, 2, 3], vectorized=vectorized)
+    rows = np.concatenate(seen)
+    assert len(rows) < 3 * 8 * 31  # the pile-up was evaluated once a step
+    for r in runs:
+        x = r.positions[..., 0]
+        assert np.array_equal(r.fitness, x ** 2 + np.sin(3 * x))
+        assert np.count_nonzero(x == 1.0) > 8
+    if vectorized:
+        assert len(seen) == 31
+        assert all(len(np.unique(X, axis=0)) == len(X) for X in seen)
+
+
+def test_repeats_are_found_bit_for_bit_and_keep_their_order():
+    from owks_cli.core.optimise.mpso import _evaluate
+
+    seen = []
+
+    def sign(X):
+        seen.append(X.copy())
+        return np.copysign(1.0, X[:, 0]) * (1 + X[:, 1])
+
+    X = np.array([[0.0, 2.0], [-0.0, 2.0], [0.0, 2.0], [3.0, 1.0], [-0.0, 2.0]])
+    assert _evaluate(sign, X, vectorized=True).tolist() == [3.0, -3.0, 3.0, 2.0, -3.0]
+    assert len(seen) == 1 and seen[0].tolist() == [[0.0, 2.0], [-0.0, 2.0], [3.0, 1.0]]
+    assert np.signbit(seen[0][1, 0]) and not np.signbit(seen[0][0, 0])
