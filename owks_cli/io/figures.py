@@ -54,12 +54,14 @@ def class_style(j: int) -> tuple[str, str]:
     return PALETTE[j % len(PALETTE)], MARKERS[j % len(MARKERS)]
 
 
-def _save(fig, path: Path, dpi: int = 110, tight: bool = True) -> Path:
-    """Write ``fig`` as a PNG atomically and close it; ``tight=False`` skips the extra draw of a tight box."""
+def _save(fig, path: Path, dpi: int = 110, tight: bool = True, compress_level: int = 6) -> Path:
+    """Write ``fig`` as a PNG atomically and close it; ``tight=False`` skips the extra draw of a tight box,
+    ``compress_level`` is zlib's (1: about half the encoding time of 6, files ~20 % larger)."""
     path = Path(path)
     try:
         with replacing(path) as tmp:
-            fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None, format="png")
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None, format="png",
+                        pil_kwargs={"compress_level": compress_level})
     finally:
         plt.close(fig)
     return path
@@ -252,11 +254,12 @@ def keypoint_figure(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints:
     # picture took, drawn for every mesh.
     fig = plt.figure(figsize=(10.8, 5))
     k = P[keypoints].reshape(-1, 3)
+    outward = _outward(P, F)
     for j, (toward, side) in enumerate(((1, "front"), (-1, "back"))):
         ax = fig.add_axes((0.01 + 0.43 * j, 0.1, 0.42, 0.8))
         # The back is the front turned about the vertical axis: x mirrored.
         flip = np.array([toward, 1.0])
-        _painted(ax, P, F, toward, flip, face_val, cmap, (vmin, vmax))
+        _painted(ax, P, F, toward, flip, face_val, cmap, (vmin, vmax), outward)
         # Keypoints over the surface: filled on the half facing the viewer (the thinnest axis' sign), hollow on the
         # far half.
         near = k[:, 2] * toward >= 0
@@ -282,7 +285,8 @@ def keypoint_picture(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints
 
     value_label : the name of ``values`` on the colour bar beside the two views
     """
-    return _save(keypoint_figure(V, F, values, keypoints, title, value_label), path, tight=False)
+    # Drawn for every mesh of a collection: the quicker zlib level (SHREC'11: 40 -> 20 ms, 161 -> 196 kB a picture).
+    return _save(keypoint_figure(V, F, values, keypoints, title, value_label), path, tight=False, compress_level=1)
 
 
 _LIGHT = np.array([-0.35, 0.45, 1.0]) / np.linalg.norm([-0.35, 0.45, 1.0])
@@ -318,17 +322,17 @@ def draw_mesh(ax, V: np.ndarray, F: np.ndarray, colour=(0.72, 0.72, 0.72)) -> No
     length = np.linalg.norm(n, axis=1)
     shade = 0.18 + 0.82 * np.abs(n @ _LIGHT) / np.where(length > 0, length, 1.0)
     cmap = LinearSegmentedColormap.from_list("shade", [(0, 0, 0), tuple(colour)])
-    _painted(ax, P, F, 1, np.ones(2), shade, cmap, (0.0, 1.0))
+    _painted(ax, P, F, 1, np.ones(2), shade, cmap, (0.0, 1.0), _outward(P, F))
     _bare(ax, P[:, :2])
 
 
 def _painted(ax, P: np.ndarray, F: np.ndarray, toward: int, flip: np.ndarray, face_values: np.ndarray, cmap,
-             clim: tuple[float, float]) -> None:
+             clim: tuple[float, float], side: int) -> None:
     """Faces ``F`` of the points ``P`` (n, 3) seen orthographically from ``z = toward * inf``, coloured by
     ``face_values`` (nF,), on 2-D axes at ``(x, y) * flip``.
 
     Painter's algorithm: faces drawn far to near; faces turned away from the viewer skipped when the orientation is
-    consistent (:func:`_outward`); degenerate faces skipped. Drawn as one Gouraud triangle mesh with a constant
+    consistent (``side``, :func:`_outward` of the faces, nonzero); degenerate faces skipped. Drawn as one Gouraud triangle mesh with a constant
     value per face (one call, no path per face): about 15x quicker to build than a PolyCollection and far quicker
     than mplot3d (a 9.5k-vertex keypoint picture: 0.9 s with mplot3d).
     """
@@ -338,7 +342,6 @@ def _painted(ax, P: np.ndarray, F: np.ndarray, toward: int, flip: np.ndarray, fa
     T = P[F]  # (nF, 3, 3)
     n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
     order = np.argsort(toward * T[:, :, 2].mean(1), kind="stable")  # far faces first
-    side = _outward(P, F)
     if side:
         order = order[side * toward * n[order, 2] >= 0]
     order = order[np.linalg.norm(n[order], axis=1) > 0]
@@ -357,10 +360,11 @@ def _bare(ax, xy: np.ndarray) -> None:
     ax.margins(0.04)
     ax.autoscale_view()
     ax.set_aspect("equal", adjustable="datalim")
+    # No ticks (else placing the title measures them) and no axis drawn (the empty axes took ~35 ms of a keypoint
+    # picture's draw).
     ax.set_xticks([])
     ax.set_yticks([])
-    for spine in ax.spines.values():
-        spine.set_visible(False)
+    ax.set_axis_off()
 
 
 def _frame(ax, colour, gid: str, lw: float = 2.6) -> Rectangle:
