@@ -348,3 +348,25 @@ def test_a_null_space_at_the_rounding_floor_is_certified(sphere3, monkeypatch):
     assert residual <= max(ref_residual, 1e-9) and ortho <= 1e-11
     floor = ef._rounding_floor(L, mass, evals[:1], evecs[:, :1])[0]
     assert 1e-9 < floor < 1e-6
+
+
+def test_measured_quality_is_that_of_the_returned_pairs(op4, monkeypatch):
+    """What the certification measured (in the shuffled order) is eigen.quality of the pairs returned: the caller
+    records it instead of computing it again."""
+    import owks_cli.core.spectral.eigen as eigen
+
+    L, mass = op4
+    evals, evecs, (residual, ortho) = ef.measured_solver(L, mass, 150)
+    want_residual, want_ortho = quality(L, mass, evals, evecs)
+    assert residual == pytest.approx(want_residual, rel=1e-3)
+    assert abs(ortho - want_ortho) <= 1e-13 and ortho <= ef.ORTHO_TOL
+    assert np.array_equal(evals, ef.fast_solver(L, mass, 150)[0])
+
+    def not_again(*args):
+        raise AssertionError("quality computed again")
+
+    monkeypatch.setattr(eigen, "quality", not_again)
+    res = eigen.eigenpairs(L, mass, k=150, solver="fast")
+    assert (res.residual, res.orthogonality) == (residual, ortho)
+    with pytest.raises(AssertionError, match="again"):  # the reference solver measures nothing itself
+        eigen.eigenpairs(L, mass, k=20, solver="reference")

@@ -9,6 +9,7 @@ file and an interrupted run leaves at worst a stray ``.tmp`` file that the next 
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import io
 import json
@@ -161,7 +162,13 @@ def make_key(stage: str, params: dict, parents: Iterable[str] = (), inputs: Iter
 
 
 def versions() -> dict[str, str]:
-    """owks, Python and dependency versions, for provenance."""
+    """owks, Python and dependency versions, for provenance (a fresh dict each call)."""
+    return dict(_versions())
+
+
+@functools.lru_cache(maxsize=None)
+def _versions() -> dict[str, str]:
+    # Once a process: the modules it imported stay those versions, and the metadata lookups took ~7 ms an artefact.
     out = {"owks": __version__, "python": platform.python_version()}
     for dist in _DEPENDENCIES:
         try:

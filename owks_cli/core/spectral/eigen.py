@@ -56,9 +56,9 @@ def reference_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) ->
 
 
 def _fast(L, mass, k, seed=0):
-    from owks_cli.core.spectral.eigen_fast import fast_solver
+    from owks_cli.core.spectral.eigen_fast import measured_solver
 
-    return fast_solver(L, mass, k, seed=seed)
+    return measured_solver(L, mass, k, seed=seed)
 
 
 def _solver_label(solver: str) -> str:
@@ -70,8 +70,10 @@ def _solver_label(solver: str) -> str:
     return f"fast ({eigen_fast.BACKEND})"
 
 
-#: ``auto`` is not a solver of its own: :func:`eigenpairs` tries ``fast`` and falls back to ``reference``.
-SOLVERS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {"reference": reference_solver, "fast": _fast}
+#: ``auto`` is not a solver of its own: :func:`eigenpairs` tries ``fast`` and falls back to ``reference``. Each returns
+#: (evals, evecs) or (evals, evecs, measured): measured, (residual, orthogonality) of :func:`quality` for the returned
+#: pairs as the solver's own checks found them, or None (then :func:`quality` computes them).
+SOLVERS: dict[str, Callable[..., tuple]] = {"reference": reference_solver, "fast": _fast}
 SOLVER_CHOICES = ("auto", *SOLVERS)
 
 
@@ -112,10 +114,15 @@ def quality(L: sp.spmatrix, mass: np.ndarray, evals: np.ndarray, evecs: np.ndarr
 
 def orthogonality(evecs: np.ndarray, mass: np.ndarray) -> float:
     """``max |Phi^T M Phi - I|`` in float64, for ``evecs`` (n, k) in any float precision and ``mass`` (n,)."""
+    return float(gram_deviation(evecs, mass).max())
+
+
+def gram_deviation(evecs: np.ndarray, mass: np.ndarray) -> np.ndarray:
+    """``|Phi^T M Phi - I|``, (k, k) float64, for ``evecs`` (n, k) in any float precision and ``mass`` (n,)."""
     D = np.asarray(evecs, dtype=float) * np.sqrt(mass)[:, None]
     G = D.T @ D  # symmetric: numpy hands A^T A to BLAS's rank-k update, half the product's work
     G[np.diag_indices_from(G)] -= 1.0
-    return float(np.abs(G).max())
+    return np.abs(G, out=G)
 
 
 def eigenpairs(
@@ -164,8 +171,9 @@ def eigenpairs(
 
 
 def _solve(L, mass, k: int, solver: str, seed: int, tol: float) -> EigenResult:
-    evals, evecs = canonicalize(*SOLVERS[solver](L, mass, k, seed=seed))
-    residual, ortho = quality(L, mass, evals, evecs)
+    evals, evecs, *measured = SOLVERS[solver](L, mass, k, seed=seed)
+    evals, evecs = canonicalize(evals, evecs)  # sorting and sign flips change neither measure
+    residual, ortho = measured[0] if measured and measured[0] is not None else quality(L, mass, evals, evecs)
     if not (residual <= tol and ortho <= tol):
         raise NumericalError(
             f"eigenpairs ({solver}): residual {residual:.2e} / orthogonality {ortho:.2e} exceed tolerance {tol:.0e}"

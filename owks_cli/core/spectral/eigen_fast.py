@@ -49,7 +49,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from owks_cli.core.spectral.eigen import orthogonality
+from owks_cli.core.spectral.eigen import gram_deviation
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
 try:  # optional: scikit-sparse (CHOLMOD); its solves are ~1.5x faster than SuperLU's at n = 1e5
@@ -108,9 +108,17 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     NumericalError
         When the pairs cannot be certified (the caller may fall back to the reference solver).
     """
+    return measured_solver(L, mass, k, seed)[:2]
+
+
+def measured_solver(L: sp.spmatrix, mass: np.ndarray, k: int,
+                    seed: int = 0) -> tuple[np.ndarray, np.ndarray, tuple[float, float] | None]:
+    """:func:`fast_solver`'s pairs and what its certification measured of them: the largest residual and
+    ``max |Phi^T M Phi - I|`` of the k returned pairs, as :func:`owks_cli.core.spectral.eigen.quality` defines them
+    (None where LAPACK solved a small problem without certification)."""
     L, mass, k = _validated(L, mass, k)
     if 3 * k + 2 * BLOCK >= L.shape[0]:
-        return _dense(L, mass, k)
+        return *_dense(L, mass, k), None
     if BACKEND == "cholmod":  # CHOLMOD orders each factor itself (AMD), whatever the vertex order
         return _certified_pairs(L, mass, k, seed)
     # SuperLU's MMD ordering is slow on some vertex orders (a loop-subdivided sphere in subdivision order:
@@ -119,14 +127,15 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
     # as robust and faster: TOSCA 4.3k vertices 0.78 s vs 0.96 s per mesh, 10k 1.86 vs 1.95 s, 41k in
     # subdivision order 9.9 vs 10.6 s (one core, k = 300).
     order = np.random.default_rng(seed).permutation(L.shape[0])
-    evals, Phi = _certified_pairs(L[order][:, order].tocsc(), mass[order], k, seed)
+    evals, Phi, measured = _certified_pairs(L[order][:, order].tocsc(), mass[order], k, seed)
     evecs = np.empty_like(Phi)
     evecs[order] = Phi
-    return evals, evecs
+    return evals, evecs, measured
 
 
-def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`fast_solver` on validated arguments, in the vertex order the factors get (see :func:`_factor`)."""
+def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
+                     seed: int) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """:func:`measured_solver` on validated arguments, in the vertex order the factors get (see :func:`_factor`)."""
     n = L.shape[0]
     d = np.sqrt(mass)
     sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
@@ -153,8 +162,10 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int, seed: int) -> t
         residual, rnorm = _residuals(mass, evals, Phi, LPhi)
         bound = _accepted(L, mass, evals, Phi, residual)
     count, tau = _cut(evals, k)
-    _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], bound[:count], rnorm[:count], tau)
-    return evals[:k], np.ascontiguousarray(Phi[:, :k])
+    G = _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], bound[:count], rnorm[:count], tau)
+    # The caller's check of the k pairs (eigen.quality: another L product and Gram matrix, ~55 ms at 9.5k x 300)
+    # is this, row permutation aside: the residuals' values and the leading block of the Gram matrix.
+    return evals[:k], np.ascontiguousarray(Phi[:, :k]), (float(residual[:k].max()), float(G[:k, :k].max()))
 
 
 def _block_solve(solve, R: np.ndarray) -> np.ndarray:
@@ -385,10 +396,11 @@ def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
     return count, 0.5 * (evals[count - 1] + evals[count])
 
 
-def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau) -> None:
+def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau) -> np.ndarray:
     """Checks 2 and 3 of the module docstring (``residual``, ``rnorm``: :func:`_residuals`, ``bound``:
-    :func:`_accepted`); raises NumericalError."""
-    ortho = orthogonality(Phi, mass)
+    :func:`_accepted`); raises NumericalError. Returns ``|Phi^T M Phi - I|`` (:func:`gram_deviation`)."""
+    G = gram_deviation(Phi, mass)
+    ortho = float(G.max())
     if not (np.all(residual <= bound) and ortho <= ORTHO_TOL):
         i = int(np.argmax(residual / bound))
         raise NumericalError(
@@ -413,3 +425,4 @@ def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau) -> None:
         raise NumericalError(
             f"fast eigensolver: {below_tau} eigenvalues lie below {tau:.6g} but {len(evals)} were found"
         )
+    return G
