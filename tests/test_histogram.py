@@ -242,3 +242,34 @@ def test_sorted_rows_leave_empty_bins_empty():
 
     got = SortedRows(np.array([[0.05, 0.05, 0.95]]), np.array([1.0, 2.0, 5.0])).histograms(4, np.zeros(1), np.ones(1))
     np.testing.assert_array_equal(got, [[3 / 8, 0, 0, 5 / 8]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(0, 300), min_size=1, max_size=6).filter(any), st.sampled_from([0.51, 0.9, 0.99, 1.0]),
+       st.integers(0, 10_000), st.sampled_from([np.float32, np.float64]), st.booleans())
+def test_shared_row_ranges_are_numpy_quantiles_of_the_pooled_rows(sizes, q, seed, dtype, skewed):
+    from owks_cli.core.histogram import RANGE_ROWS, shared_ranges, shared_row_ranges
+
+    rng = np.random.default_rng(seed)
+    S = RANGE_ROWS + 5  # two passes, the second one short
+    parts = [(rng.random((S, n)) * 4).astype(dtype) for n in sizes]
+    if skewed:  # one part holds the whole top of every row
+        parts[int(np.argmax(sizes))] += 10
+    for p in parts:  # signed rows (both ends pooled), ties, a constant-but-for-one row
+        p[3] -= 2.0
+        p[7] = np.round(p[7])
+        p[9] = 1.0
+    parts[int(np.argmax(sizes))][9, 0] = 2.0
+    pooled = np.concatenate(parts, axis=1).astype(float)  # independent truth: numpy's quantile of all values
+    want_hi = np.quantile(pooled, q, axis=1)
+    want_lo = np.where(pooled.min(axis=1) < 0, np.quantile(pooled, 1 - q, axis=1), 0.0)
+    if not np.all(want_hi > want_lo):  # e.g. row 9's quantile at its constant: an empty range is refused
+        with pytest.raises(ParameterError, match="is empty"):
+            shared_row_ranges(parts, q)
+        return
+    lo, hi = shared_row_ranges(parts, q)
+    np.testing.assert_array_equal(hi, want_hi)
+    np.testing.assert_array_equal(lo, want_lo)
+    lo_c, hi_c = shared_ranges([p.T for p in parts], q)  # the column layout gives the same
+    np.testing.assert_array_equal(hi_c, hi)
+    np.testing.assert_array_equal(lo_c, lo)

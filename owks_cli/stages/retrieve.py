@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from owks_cli.config import Config
-from owks_cli.core.histogram import shared_ranges, weighted_histograms
+from owks_cli.core.histogram import shared_row_ranges, weighted_histograms
 from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features
 from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.core.signatures.shapedna import shape_dna
@@ -130,11 +130,13 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
 
 
 def _samples_task(ds, workdir, protocols, aliases, describe_alpha, cfg, bof: bool, i: int) -> tuple[int, dict, tuple]:
-    """Pass 1 of :func:`build_retrieval` for training shape i: each column's strided sample (``RANGE_SAMPLE`` rows,
-    in the values' own precision: float32 for the multi-scale signatures, half the memory of 300 shapes' samples);
-    with ``bof``, also its bag features for the vocabularies and the seconds they took (else None, 0)."""
+    """Pass 1 of :func:`build_retrieval` for training shape i: each column's strided sample (``RANGE_SAMPLE`` values),
+    as one row a column (:func:`shared_row_ranges`' layout), in the values' own precision (float32 for the multi-scale
+    signatures, half the memory of 300 shapes' samples); with ``bof``, also its bag features for the vocabularies
+    and the seconds they took (else None, 0)."""
     shape = _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, {}, cfg)
-    samples = {name: np.asarray(vals[::max(1, len(vals) // RANGE_SAMPLE)]) for name, (vals, _) in shape.columns.items()}
+    samples = {name: np.ascontiguousarray(vals[::max(1, len(vals) // RANGE_SAMPLE)].T)
+               for name, (vals, _) in shape.columns.items()}
     if not bof:
         return i, samples, (None, 0.0)
     t0 = time.perf_counter()
@@ -223,7 +225,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         for name, values in part.items():
             samples.setdefault(name, []).append(values)
         features[i] = bags
-    ranges = {name: shared_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
+    ranges = {name: shared_row_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
     del samples
     vocabularies, vocabulary_seconds = stored or learn_vocabularies(
         ds, workdir, cfg, vocabulary, [features[i][0] for i in train], sum(t for _, t in features.values()))
