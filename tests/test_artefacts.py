@@ -100,6 +100,8 @@ def test_group_members_are_shape_checked(tmp_path):
 
 
 def test_eigenvectors_as_byte_planes_round_trip_bit_for_bit(tmp_path):
+    import zlib
+
     from owks_cli.io.artefacts import PLANES_ENCODING, _from_planes
 
     rng = np.random.default_rng(0)
@@ -109,11 +111,11 @@ def test_eigenvectors_as_byte_planes_round_trip_bit_for_bit(tmp_path):
     path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(33.0), "evecs": X})
     with h5py.File(path) as h5:
         g = h5["evecs"]
-        assert g.attrs["encoding"] == PLANES_ENCODING and g["top"].compression == "gzip"
+        assert g.attrs["encoding"] == PLANES_ENCODING and g["top"].compression is None
         assert g["low"].compression is None and g["mid"].compression is None and g["low"].shape == (257, 33)
-        # Independent of owks's reader: the planes are the bytes of the little-endian values.
+        # Independent of owks's reader: the planes are the bytes of the little-endian values (top: a zlib stream).
         b = X.astype("<f4").view(np.uint8).reshape(257, 33, 4)
-        np.testing.assert_array_equal(g["top"][()], b[..., 3])
+        assert zlib.decompress(g["top"][()].tobytes()) == np.ascontiguousarray(b[..., 3]).tobytes()
         np.testing.assert_array_equal(g["mid"][()], b[..., 2])
         np.testing.assert_array_equal(g["low"][()], b[..., 0] + 256 * b[..., 1].astype(np.uint16))
         Y = _from_planes(g)
@@ -124,6 +126,47 @@ def test_eigenvectors_as_byte_planes_round_trip_bit_for_bit(tmp_path):
     X[0, 4:6] = 1.0
     art = read_artefact(write_artefact(tmp_path / "ok.h5", "eigen", "k", {"evals": np.arange(33.0), "evecs": X}), "eigen")
     np.testing.assert_array_equal(art["evecs"], X)
+
+
+def test_byte_planes_with_a_gzip_top_plane_still_read_bit_for_bit(tmp_path):
+    """eigen.h5 files of the same schema written before the Huffman-coded top plane: top is the uint8 plane itself,
+    gzip-compressed by HDF5 (built here by hand)."""
+    from owks_cli.io.artefacts import PLANES_ENCODING_GZIP
+
+    rng = np.random.default_rng(1)
+    X = (rng.standard_normal((40, 7)) * 10.0 ** rng.integers(-30, 30, (40, 7))).astype(np.float32)
+    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(7.0), "evecs": X})
+    b = X.astype("<f4").view(np.uint8).reshape(40, 7, 4)
+    with h5py.File(path, "a") as h5:
+        g = h5["evecs"]
+        g.attrs["encoding"] = PLANES_ENCODING_GZIP
+        del g["top"]
+        g.create_dataset("top", data=b[..., 3], compression="gzip", compression_opts=1)
+    np.testing.assert_array_equal(read_artefact(path, "eigen")["evecs"].view(np.uint32), X.view(np.uint32))
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "too long", "gzip encoding"])
+def test_a_damaged_top_plane_is_a_corrupt_artefact(tmp_path, damage):
+    import zlib
+
+    from owks_cli.io.artefacts import PLANES_ENCODING_GZIP
+
+    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(3.0), "evecs": np.ones((50, 3))})
+    with h5py.File(path, "a") as h5:
+        g = h5["evecs"]
+        stream = g["top"][()]
+        del g["top"]
+        if damage == "garbage":
+            g["top"] = np.frombuffer(b"not a zlib stream", np.uint8)
+        elif damage == "truncated":
+            g["top"] = stream[:len(stream) // 2]
+        elif damage == "too long":  # a stream of a million bytes, 150 expected: read no further than that
+            g["top"] = np.frombuffer(zlib.compress(bytes(10 ** 6)), np.uint8)
+        else:  # the stream under the earlier encoding's name: a 1-D plane of the wrong shape
+            g["top"] = stream
+            g.attrs["encoding"] = PLANES_ENCODING_GZIP
+    with pytest.raises(ArtefactError, match="corrupt artefact.*byte planes /evecs"):
+        read_artefact(path, "eigen")
 
 
 def test_byte_planes_of_mismatched_shapes_are_a_corrupt_artefact(tmp_path):

@@ -1,6 +1,7 @@
 """The laplacian and eigen commands, run in-process through main() (exit codes, stderr), and the artefacts."""
 
 import json
+import zlib
 
 import h5py
 import numpy as np
@@ -30,7 +31,7 @@ def test_eigen_builds_parents_reports_bad_mesh_and_resumes(dataset, tmp_path):
     assert "Traceback" not in r.stderr
     for mid in ["ball0", "poses/egg1"]:
         with h5py.File(w / "meshes" / mid / "eigen.h5") as h5:
-            assert h5["evals"].shape == (20,) and h5["evecs/top"].shape[1] == 20
+            assert h5["evals"].shape == (20,) and h5["evecs/mid"].shape[1] == 20
             assert h5.attrs["stage"] == "eigen" and len(h5.attrs["key"]) == 64
             info = json.loads(h5.attrs["info"])
         phi = read_artefact(w / "meshes" / mid / "eigen.h5", "eigen")["evecs"]
@@ -107,10 +108,14 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
     w = tmp_path / "w"
     assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
     with h5py.File(w / "meshes/ball0/eigen.h5", "a") as h5:
+        shape = h5["evecs/mid"].shape
+        top = np.frombuffer(zlib.decompress(h5["evecs/top"][()].tobytes()), np.uint8).reshape(shape)
         for plane, fill in (("top", 0x7F), ("mid", 0xFF), ("low", 0xFFFF)):  # all bits set but the sign: NaN
-            values = h5[f"evecs/{plane}"][()]
+            values = top if plane == "top" else h5[f"evecs/{plane}"][()]
             del h5[f"evecs/{plane}"]
-            h5[f"evecs/{plane}"] = np.full_like(values, fill) if damage == "nan" else values[:, :5]
+            values = np.full_like(values, fill) if damage == "nan" else np.ascontiguousarray(values[:, :5])
+            # the top plane as the writer stores it: a zlib stream of its bytes
+            h5[f"evecs/{plane}"] = np.frombuffer(zlib.compress(values.tobytes()), np.uint8) if plane == "top" else values
     r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
     assert r.returncode == 0 and "replaced a corrupt artefact" in r.stderr and "eigen: 1 built" in r.stderr
     evecs = read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evecs"]

@@ -18,6 +18,7 @@ import os
 import platform
 import re
 import time
+import zlib
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterable
@@ -72,7 +73,9 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
         "evecs": "(n, k) eigenvectors, float32 (rounded from float64 pairs whose residuals info records), "
                  "M-orthonormal, largest-magnitude entry of each column positive; stored as byte planes (see "
                  "the group's encoding): read with owks_cli.io.artefacts.read_artefact",
-        "evecs/top": "(n, k) uint8: byte 3 of each little-endian float32 eigenvector entry (sign, 7 exponent bits)",
+        "evecs/top": "uint8 zlib stream (Huffman-only deflate) of the (n, k) byte 3 of each little-endian float32 "
+                     "eigenvector entry (sign, 7 exponent bits); (n, k) uint8 itself, gzip-compressed, where the "
+                     "group's encoding is the earlier one",
         "evecs/mid": "(n, k) uint8: byte 2 of each little-endian float32 eigenvector entry",
         "evecs/low": "(n, k) little-endian uint16: bytes 0-1 of each little-endian float32 eigenvector entry",
     },
@@ -246,14 +249,19 @@ def _hdf5_io_errors():
 COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
               "laplacian": {"V": 4, "F": 4, "mass": 4, "stiffness": 4}}
 #: Float32 datasets stored as byte planes: a group (attribute ``encoding`` = :data:`PLANES_ENCODING`) of ``top``, the
-#: byte of each little-endian value that holds its sign and 7 exponent bits, gzip level 1, and ``mid`` (byte 2) and
-#: ``low`` (bytes 0-1, little-endian uint16), raw: only the top byte compresses (of the eigenvectors' byte 2, gzip
-#: kept 2.807 of 2.806 MB). Four SHREC'11 meshes' eigenvectors: 9.03-9.82 MB and a write of 64-70 ms, against
-#: 9.25-9.96 MB and 175-192 ms for gzip level 1 with the byte shuffle of the whole array (its deflate spent most of
-#: its time on the three bytes that do not compress); read_artefact of the whole eigen.h5 24-28 ms, where h5py's read of
-#: that gzip array alone took 41-52 ms.
+#: byte of each little-endian value that holds its sign and 7 exponent bits, as a zlib stream of Huffman-only
+#: deflate, and ``mid`` (byte 2) and ``low`` (bytes 0-1, little-endian uint16), raw: only the top byte compresses (of
+#: the eigenvectors' byte 2, gzip kept 2.807 of 2.806 MB), and it has ~3.4 bits of entropy but few repeated
+#: strings, so the Huffman code alone beats deflate's string search (a SHREC'11 mesh's 2.85 MB top plane: 0.95 MB in
+#: 21 ms against HDF5's gzip level 1, 1.21 MB in 42 ms). Four SHREC'11 meshes' eigenvectors: 9.03-9.82 MB and a
+#: write of 64-70 ms with the gzip top plane, against 9.25-9.96 MB and 175-192 ms for gzip level 1 with the byte
+#: shuffle of the whole array.
 PLANES = {"eigen": ("evecs",)}
-PLANES_ENCODING = "float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top of each <f4 value"
+PLANES_ENCODING = ("float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top (a zlib stream) of each "
+                   "<f4 value")
+#: The encoding of eigen.h5 files written before the Huffman-coded top plane (the same schema): ``top`` is the (n, k)
+#: uint8 plane itself, HDF5 gzip level 1. Still read.
+PLANES_ENCODING_GZIP = "float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top of each <f4 value"
 
 
 def _describe(stage: str, name: str, node) -> None:
@@ -288,14 +296,27 @@ def _put_planes(h5: h5py.File, name: str, value: np.ndarray) -> None:
     b = np.ascontiguousarray(value, dtype="<f4").view(np.uint8).reshape(shape + (4,))
     g = h5.create_group(name)
     g.attrs["encoding"] = PLANES_ENCODING
-    _put(g, "top", b[..., 3], level=1)
+    huffman = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_HUFFMAN_ONLY)
+    top = np.ascontiguousarray(b[..., 3])
+    _put(g, "top", np.frombuffer(huffman.compress(top) + huffman.flush(), np.uint8))
     _put(g, "mid", b[..., 2])
     _put(g, "low", b.view("<u2").reshape(shape + (2,))[..., 0])
 
 
 def _from_planes(node: h5py.Group) -> np.ndarray:
-    """The float32 array of a byte-plane group (see :data:`PLANES`)."""
-    top, mid, low = node["top"][()], node["mid"][()], node["low"][()]
+    """The float32 array of a byte-plane group (see :data:`PLANES`), of either encoding."""
+    mid, low = node["mid"][()], node["low"][()]
+    top = node["top"][()]
+    if node.attrs["encoding"] == PLANES_ENCODING:
+        stream = zlib.decompressobj()
+        try:  # never more than the plane's size, whatever a damaged stream claims
+            plane = stream.decompress(np.ascontiguousarray(top, np.uint8).tobytes(), mid.size + 1)
+        except zlib.error as exc:
+            raise ValueError(f"byte planes {node.name}: the top plane's stream is damaged ({exc})") from None
+        if len(plane) != mid.size or not stream.eof:
+            raise ValueError(f"byte planes {node.name}: the top plane's stream holds {len(plane)}"
+                             f"{'' if stream.eof else '+'} bytes, expected {mid.size}")
+        top = np.frombuffer(plane, np.uint8).reshape(mid.shape)
     if top.dtype != np.uint8 or mid.dtype != np.uint8 or low.dtype != np.dtype("<u2") or not (
             top.shape == mid.shape == low.shape):
         raise ValueError(f"byte planes {node.name}: expected uint8 top and mid and <u2 low of one shape, got "
@@ -429,7 +450,7 @@ def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> dict[str, 
 def _get(node):
     if isinstance(node, h5py.Group):
         if "encoding" in node.attrs:
-            if node.attrs["encoding"] != PLANES_ENCODING:
+            if node.attrs["encoding"] not in (PLANES_ENCODING, PLANES_ENCODING_GZIP):
                 raise ValueError(f"{node.name}: unknown encoding {str(node.attrs['encoding'])[:80]!r}")
             return _from_planes(node)
         if node.attrs.get("sparse") == "csc":
