@@ -69,3 +69,18 @@ def test_warnings_for_open_nonmanifold_and_components():
     fin = np.vstack([V, [[1, 1, 1.0]]])
     nm = clean_mesh("nm.off", fin, [np.vstack([F, [[1, 2, 4]]])])
     assert "1 non-manifold edges" in nm.warnings
+
+
+@pytest.mark.parametrize("n", [7, 50_000, 3_000_000])  # the last: n^3 overflows int64, numpy's row unique is used
+def test_unique_rows_are_numpy_unique_rows(n):
+    from owks_cli.core.mesh.validate import _unique_rows
+
+    rng = np.random.default_rng(n)
+    for w in (2, 3):
+        rows = np.sort(rng.integers(0, n, (4000, w)), axis=1)
+        rows[::7] = rows[3]  # repeats
+        rows[:, -1][::11] = n - 1  # the largest index
+        for kwargs in ({"return_index": True}, {"return_counts": True}):
+            got, want = _unique_rows(rows, n, **kwargs), np.unique(rows, axis=0, **kwargs)
+            np.testing.assert_array_equal(got[1], want[1])
+            assert len(got[0]) == len(want[0])
