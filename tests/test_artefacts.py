@@ -88,6 +88,20 @@ def test_index_datasets_are_range_checked(tmp_path, F, ok):
             read_artefact(path, "laplacian")
 
 
+def test_only_some_datasets_are_loaded_and_checked(tmp_path):
+    lap = _laplacian([[0, 1, 2], [1, 2, 3]])
+    path = write_artefact(tmp_path / "l.h5", "laplacian", "k", lap)
+    art = read_artefact(path, "laplacian", only=("mass",))
+    assert list(art) == ["mass"] and art.attrs["key"] == "k"
+    np.testing.assert_array_equal(art["mass"], lap["mass"])
+    with pytest.raises(ArtefactError, match="dataset mass has NaN"):
+        read_artefact(write_artefact(tmp_path / "n.h5", "laplacian", "k", dict(lap, mass=np.full(4, np.nan))),
+                      "laplacian", only=("mass",))
+    without_f = {k: v for k, v in lap.items() if k != "F"}
+    with pytest.raises(ArtefactError, match="missing datasets F"):  # the layout's datasets must all be there
+        read_artefact(write_artefact(tmp_path / "f.h5", "laplacian", "k", without_f), "laplacian", only=("mass",))
+
+
 def test_group_members_are_shape_checked(tmp_path):
     good = {"ids": np.array(["a", "b", "c"]), "labels": np.array(["x", "x", "y"]), "train": np.array([0]),
             "test": np.array([1, 2]), "D/wks": np.zeros((3, 3))}

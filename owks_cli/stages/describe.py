@@ -63,7 +63,7 @@ def read_described(workdir: Path, mesh_id: str) -> Described:
     did not change.
     """
     art = read_artefact(Store(workdir).mesh(mesh_id, "describe"), "describe")
-    eig = load_eigen(workdir, mesh_id)
+    eig = load_eigen(workdir, mesh_id, mesh=False)
     p = art.attrs["params"]
     seconds: dict[str, float] = {}
     timed = _timer(seconds)

@@ -39,7 +39,7 @@ def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[
     span = (min(lo, STANDARD_ALPHA), max(hi, STANDARD_ALPHA))
     out = []
     for i in idx:
-        e = load_eigen(workdir, ds.ids[i])
+        e = load_eigen(workdir, ds.ids[i], mesh=False)
         spectrum = Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg.wks.n_energies, np.float32)
         out.append(OwksBasis.from_spectrum(spectrum, span))
     return out
