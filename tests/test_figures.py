@@ -318,7 +318,7 @@ def test_keypoint_views_show_the_near_half_of_the_surface():
     """Painter's views from both ends of the thinnest axis: the front draws only faces of the half facing it (back
     faces culled on a consistently oriented mesh), the back only the other half; keypoints are filled on the
     viewer's half."""
-    from matplotlib.collections import PathCollection, TriMesh
+    from matplotlib.collections import TriMesh
 
     V, F = icosphere(3)
     V = V * [3.0, 2.0, 1.0]
@@ -332,7 +332,9 @@ def test_keypoint_views_show_the_near_half_of_the_surface():
             drawn = mesh.get_array()
             assert 0.4 * len(F) * 3 < len(drawn) < 0.6 * len(F) * 3  # about half the faces, three vertices each
             assert np.all(sign * drawn > -0.05)
-            filled, hollow = [c for c in ax.collections if isinstance(c, PathCollection)]
-            assert len(filled.get_offsets()) == 1 and len(hollow.get_offsets()) == 1
+            (filled,) = [line for line in ax.lines if line.get_gid() == figures.GID_NEAR]
+            (hollow,) = [line for line in ax.lines if line.get_gid() == figures.GID_FAR]
+            assert len(filled.get_xdata()) == 1 and len(hollow.get_xdata()) == 1
+            assert filled.get_markerfacecolor() != "none" and hollow.get_markerfacecolor() == "none"
     finally:
         plt.close(fig)

@@ -42,6 +42,8 @@ GID_BOUND = "search-bound"
 GID_WRONG = "wrong-class"
 GID_RIGHT = "right-class"
 GID_QUERY = "query"
+GID_NEAR = "keypoint-near"
+GID_FAR = "keypoint-far"
 
 
 def curve_style(i: int) -> tuple[str, object, str]:
@@ -263,8 +265,12 @@ def keypoint_figure(V: np.ndarray, F: np.ndarray, values: np.ndarray, keypoints:
         # Keypoints over the surface: filled on the half facing the viewer (the thinnest axis' sign), hollow on the
         # far half.
         near = k[:, 2] * toward >= 0
-        ax.scatter(*(k[near, :2] * flip).T, color="red", edgecolors="white", linewidths=0.6, s=34, zorder=3)
-        ax.scatter(*(k[~near, :2] * flip).T, facecolors="none", edgecolors="red", linewidths=1.0, s=26, zorder=2)
+        # Marker lines, not scatter collections (a quarter of the figure's build time): sizes are diameters, sqrt of
+        # scatter's areas 34 and 26.
+        ax.plot(*(k[near, :2] * flip).T, ls="none", marker="o", ms=5.8, mfc="red", mec="white", mew=0.6, zorder=3,
+                gid=GID_NEAR)
+        ax.plot(*(k[~near, :2] * flip).T, ls="none", marker="o", ms=5.1, mfc="none", mec="red", mew=1.0, zorder=2,
+                gid=GID_FAR)
         _bare(ax, P[:, :2] * flip)
         ax.set_title(side, fontsize=9)
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
