@@ -115,7 +115,8 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
             del h5[f"evecs/{plane}"]
             values = np.full_like(values, fill) if damage == "nan" else np.ascontiguousarray(values[:, :5])
             # the top plane as the writer stores it: a zlib stream of its bytes
-            h5[f"evecs/{plane}"] = np.frombuffer(zlib.compress(values.tobytes()), np.uint8) if plane == "top" else values
+            h5[f"evecs/{plane}"] = (np.frombuffer(zlib.compress(values.tobytes()), np.uint8) if plane == "top"
+                                    else values)
     r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
     assert r.returncode == 0 and "replaced a corrupt artefact" in r.stderr and "eigen: 1 built" in r.stderr
     evecs = read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evecs"]

@@ -253,9 +253,9 @@ COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
 #: deflate, and ``mid`` (byte 2) and ``low`` (bytes 0-1, little-endian uint16), raw: only the top byte compresses (of
 #: the eigenvectors' byte 2, gzip kept 2.807 of 2.806 MB), and it has ~3.4 bits of entropy but few repeated
 #: strings, so the Huffman code alone beats deflate's string search (a SHREC'11 mesh's 2.85 MB top plane: 0.95 MB in
-#: 21 ms against HDF5's gzip level 1, 1.21 MB in 42 ms). Four SHREC'11 meshes' eigenvectors: 9.03-9.82 MB and a
-#: write of 64-70 ms with the gzip top plane, against 9.25-9.96 MB and 175-192 ms for gzip level 1 with the byte
-#: shuffle of the whole array.
+#: 21 ms against HDF5's gzip level 1, 1.21 MB in 42 ms). Four SHREC'11 meshes' eigen.h5: 9.46 MB and a write of
+#: 46-47 ms on average, against 9.63 MB and 66-71 ms with the gzip top plane and 175-192 ms for gzip level 1 with the
+#: byte shuffle of the whole array; read_artefact 23-25 ms either way.
 PLANES = {"eigen": ("evecs",)}
 PLANES_ENCODING = ("float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top (a zlib stream) of each "
                    "<f4 value")

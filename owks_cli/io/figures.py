@@ -338,9 +338,9 @@ def _painted(ax, P: np.ndarray, F: np.ndarray, toward: int, flip: np.ndarray, fa
     ``face_values`` (nF,), on 2-D axes at ``(x, y) * flip``.
 
     Painter's algorithm: faces drawn far to near; faces turned away from the viewer skipped when the orientation is
-    consistent (``side``, :func:`_outward` of the faces, nonzero); degenerate faces skipped. Drawn as one Gouraud triangle mesh with a constant
-    value per face (one call, no path per face): about 15x quicker to build than a PolyCollection and far quicker
-    than mplot3d (a 9.5k-vertex keypoint picture: 0.9 s with mplot3d).
+    consistent (``side``, :func:`_outward` of the faces, nonzero); degenerate faces skipped. Drawn as one Gouraud
+    triangle mesh with a constant value per face (one call, no path per face): about 15x quicker to build than a
+    PolyCollection and far quicker than mplot3d (a 9.5k-vertex keypoint picture: 0.9 s with mplot3d).
     """
     from matplotlib.collections import TriMesh
     from matplotlib.tri import Triangulation
