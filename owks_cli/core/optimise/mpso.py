@@ -124,8 +124,8 @@ def _evaluate(fitness: Callable, X: np.ndarray, vectorized: bool) -> np.ndarray:
 
     Rows equal bit for bit are evaluated once (the fitness is a function of the position): particles pinned at a
     bound share its exact value (``make bench``'s class budget: 3643 of 5100 evaluations left; SHREC'11's alien
-    class 2741, its global objectives all 5100). The distinct rows keep
-    their order of first appearance, so a call without repeats is the call itself.
+    class 2741, its global objectives all 5100). The distinct rows keep their order of first appearance, so a call
+    without repeats is the call itself.
     """
     keys = np.ascontiguousarray(X).view(np.dtype((np.void, X.dtype.itemsize * X.shape[1])))[:, 0]
     _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
@@ -202,9 +202,9 @@ def mpso_runs(
 
     With ``vectorized=True`` each step makes one fitness call on the distinct rows of the (R * S, d) positions of
     all runs (run r's particles are rows ``r * S .. r * S + S - 1``, repeats dropped), so a fitness that streams
-    per-shape data reads it once per step for all runs. Every run keeps its own generator and the update arithmetic is elementwise,
-    so each run's trace is bit-identical to running it alone whenever the fitness of a row does not depend
-    on the other rows it is evaluated with (tests).
+    per-shape data reads it once per step for all runs. Every run keeps its own generator and the update arithmetic
+    is elementwise, so each run's trace is bit-identical to running it alone whenever the fitness of a row does not
+    depend on the other rows it is evaluated with (tests).
 
     ``on_step(t)`` is called after step t's evaluations (t = 0 for the initial swarm, then 1..T): progress.
 

@@ -55,6 +55,10 @@ def reference_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) ->
     return sla.eigsh(L.tocsc(), k=k, M=M, sigma=REFERENCE_SIGMA, which="LM", v0=v0)
 
 
+def _reference(L, mass, k, seed=0):
+    return *reference_solver(L, mass, k, seed=seed), None
+
+
 def _fast(L, mass, k, seed=0):
     from owks_cli.core.spectral.eigen_fast import measured_solver
 
@@ -71,9 +75,9 @@ def _solver_label(solver: str) -> str:
 
 
 #: ``auto`` is not a solver of its own: :func:`eigenpairs` tries ``fast`` and falls back to ``reference``. Each returns
-#: (evals, evecs) or (evals, evecs, measured): measured, (residual, orthogonality) of :func:`quality` for the returned
-#: pairs as the solver's own checks found them, or None (then :func:`quality` computes them).
-SOLVERS: dict[str, Callable[..., tuple]] = {"reference": reference_solver, "fast": _fast}
+#: (evals, evecs, measured): measured, (residual, orthogonality) of :func:`quality` for the returned pairs as the
+#: solver's own checks found them, or None (then :func:`quality` computes them).
+SOLVERS: dict[str, Callable[..., tuple]] = {"reference": _reference, "fast": _fast}
 SOLVER_CHOICES = ("auto", *SOLVERS)
 
 
@@ -171,9 +175,9 @@ def eigenpairs(
 
 
 def _solve(L, mass, k: int, solver: str, seed: int, tol: float) -> EigenResult:
-    evals, evecs, *measured = SOLVERS[solver](L, mass, k, seed=seed)
+    evals, evecs, measured = SOLVERS[solver](L, mass, k, seed=seed)
     evals, evecs = canonicalize(evals, evecs)  # sorting and sign flips change neither measure
-    residual, ortho = measured[0] if measured and measured[0] is not None else quality(L, mass, evals, evecs)
+    residual, ortho = measured or quality(L, mass, evals, evecs)
     if not (residual <= tol and ortho <= tol):
         raise NumericalError(
             f"eigenpairs ({solver}): residual {residual:.2e} / orthogonality {ortho:.2e} exceed tolerance {tol:.0e}"
