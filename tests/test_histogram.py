@@ -160,8 +160,7 @@ def test_quantile_from_tails_is_numpy_quantile_bit_for_bit():
         np.testing.assert_array_equal(got, np.quantile(np.concatenate(parts), q, axis=0))
 
 
-def test_row_histograms_equal_numpy_histograms_in_blocks():
-    from owks_cli.core import histogram
+def test_row_histograms_equal_numpy_histograms():
     from owks_cli.core.histogram import row_histograms
 
     rng = np.random.default_rng(0)
@@ -172,16 +171,34 @@ def test_row_histograms_equal_numpy_histograms_in_blocks():
     for i in range(7):
         h, _ = np.histogram(np.minimum(V[i].astype(float), hi[i] * (1 - 1e-12)), bins=10, range=(0, hi[i]), weights=w)
         np.testing.assert_allclose(got[i], h / h.sum(), rtol=1e-12)
-    old = histogram.HISTOGRAM_BLOCK
-    try:
-        histogram.HISTOGRAM_BLOCK = 3000  # three rows a block, the last one short
-        np.testing.assert_array_equal(row_histograms(V, w, 10, np.zeros(7), hi), got)
-        lo = -np.ones(7)
-        signed = row_histograms(V - 0.5, None, 4, lo, hi)
-        histogram.HISTOGRAM_BLOCK = 10**6
-        np.testing.assert_array_equal(row_histograms(V - 0.5, None, 4, lo, hi), signed)
-    finally:
-        histogram.HISTOGRAM_BLOCK = old
+
+
+def _numpy_counts(values, weights, bins, lo, hi):
+    """The bin counts of row_histograms written with numpy's passes: scale, clip, truncate, weighted bincount."""
+    x = np.subtract(values, lo[:, None], dtype=np.float64) * (bins / (hi - lo))[:, None]
+    idx = np.clip(x, 0, bins - 1).astype(np.intp)
+    return np.array([np.bincount(r, weights=weights, minlength=bins) for r in idx], dtype=float)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("signed", [False, True])
+def test_row_histograms_count_bit_for_bit_as_numpy(dtype, signed):
+    """The compiled loop against numpy's passes: values on the edges, below and above the range, strided rows,
+    weighted and not; equal bit for bit (the counts, hence the normalised rows)."""
+    from owks_cli.core.histogram import row_histograms
+
+    rng = np.random.default_rng(7)
+    S, n, bins = 6, 3001, 7
+    V = (rng.random((S, n)) * 4 - (2 if signed else 0)).astype(dtype)
+    lo = rng.uniform(-1.5, -0.5, S) if signed else np.zeros(S)
+    hi = rng.uniform(1.0, 1.8, S)
+    V[:, :50] = (lo + (hi - lo) * rng.integers(0, bins + 1, (50, 1)) / bins).T  # exactly on edges
+    w = rng.uniform(0.1, 3.0, n)
+    for values in (V, np.asfortranarray(V), V[:, ::-1]):
+        for weights in (w, None):
+            counts = _numpy_counts(values, weights, bins, lo, hi)
+            np.testing.assert_array_equal(row_histograms(values, weights, bins, lo, hi),
+                                          counts / counts.sum(axis=1, keepdims=True))
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -7,11 +7,6 @@ import numpy as np
 from owks_cli.errors import ParameterError, check_array, check_int
 
 
-#: Values per block of :func:`row_histograms`: float64 temporaries of 1 MiB, cache-sized (with 32k-value blocks two
-#: threads queued for the GIL on the many small calls: 0.87x one thread, against 1.46x with these).
-HISTOGRAM_BLOCK = 131072
-
-
 def shared_range(values_list, quantile: float = 0.99) -> tuple[float, float]:
     """Bin range common to several shapes: ``[0, q-quantile]`` of all their values pooled (docs/method.md §7).
 
@@ -301,34 +296,20 @@ def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo
                    hi: np.ndarray) -> np.ndarray:
     """:func:`weighted_histograms` of the rows of ``values`` (S, n): the optimiser's layout, one row a particle.
 
-    The bin index is ``floor((v - lo) * (bins / (hi - lo)))`` in float64, whatever the values' precision.
-    Rows go through in blocks of about ``HISTOGRAM_BLOCK`` values, so that the temporaries stay in cache
-    (half the time of whole-array passes at 100 x 9.5k values).
+    The bin index is ``floor((v - lo) * (bins / (hi - lo)))`` in float64, whatever the values' precision, clipped
+    into the first and last bins; the compiled loop of :mod:`owks_cli.core.binning` counts them.
 
     Returns
     -------
     (S, bins) float array, each row >= 0 and summing to 1
     """
-    S, n = values.shape
+    from owks_cli.core.binning import bin_rows  # here, not at the top: the command line starts without numba
+
+    values = np.asarray(values)
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    scale = bins / (hi - lo)
-    signed = bool(np.any(lo))
-    rows = max(1, HISTOGRAM_BLOCK // n)
-    w = None if weights is None else np.asarray(weights, float)
-    counts = np.empty((S, bins))
-    for i in range(0, S, rows):
-        j = min(i + rows, S)
-        if signed:
-            x = np.subtract(values[i:j], lo[i:j, None], dtype=np.float64)
-            x *= scale[i:j, None]
-        else:  # v - 0 is v: one pass fewer
-            x = np.multiply(values[i:j], scale[i:j, None], dtype=np.float64)
-        # Clipped in float, then truncated (floor at and above 0), one bincount a row: the integer clip, per-row
-        # offsets into one bincount and tiled weights took 4.1 ms against 3.2-3.7 (100 x 9.6k float32 values, the same
-        # counts bit for bit).
-        np.clip(x, 0, bins - 1, out=x)
-        for r, idx in enumerate(x.astype(np.intp)):
-            counts[i + r] = np.bincount(idx, weights=w, minlength=bins)
+    w = np.ones(values.shape[1]) if weights is None else np.asarray(weights, float)
+    counts = np.empty((values.shape[0], bins))
+    bin_rows(values, lo, bins / (hi - lo), w, bins, counts)
     return counts / counts.sum(axis=1, keepdims=True)
 
 
