@@ -290,3 +290,21 @@ def test_shared_row_ranges_are_numpy_quantiles_of_the_pooled_rows(sizes, q, seed
     lo_c, hi_c = shared_ranges([p.T for p in parts], q)  # the column layout gives the same
     np.testing.assert_array_equal(hi_c, hi)
     np.testing.assert_array_equal(lo_c, lo)
+
+
+def test_row_histograms_work_where_numba_cannot_cache(tmp_path):
+    """Where numba finds no folder to cache the compiled loop in (a read-only installation and home folder), the
+    loop is compiled in the process instead of failing."""
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "nowhere.py").write_text("class Never:\n    @classmethod\n    def from_function(cls, func, path):\n"
+                                         "        return None\n")
+    code = ("import numpy as np; from owks_cli.core.histogram import row_histograms; "
+            "print(row_histograms(np.array([[0.1, 0.6, 0.9]]), None, 2, np.zeros(1), np.ones(1)).tolist())")
+    env = dict(os.environ, NUMBA_CACHE_LOCATOR_CLASSES="nowhere.Never",
+               PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == str([[1 / 3, 2 / 3]])

@@ -7,8 +7,8 @@ order, so the counts agree bit for bit (100 rows x 9.6k float32 values: 4.3 ms -
 Python lock: the thread pools of the global objectives run it in parallel.
 
 numba compiles it on first use and caches the machine code on disk (next to this file, or in the user's cache
-folder where that is read-only); the module is imported only where histograms are binned, so that the command
-line starts without numba.
+folder where that is read-only; where neither can be written, each process compiles it again, ~2 s); the module is
+imported only where histograms are binned, so that the command line starts without numba.
 """
 
 from __future__ import annotations
@@ -17,7 +17,17 @@ import numba
 import numpy as np
 
 
-@numba.njit(nogil=True, cache=True)
+def _compiled(func):
+    """``numba.njit`` without the lock, its machine code cached on disk where numba finds a folder to write."""
+    try:
+        return numba.njit(nogil=True, cache=True)(func)
+    except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available for file ..."
+        if "no locator available" not in str(exc):
+            raise
+        return numba.njit(nogil=True)(func)
+
+
+@_compiled
 def bin_rows(values, lo, scale, weights, bins, out):  # pragma: no cover (compiled; tested through row_histograms)
     """Weighted bin counts of each row of ``values`` (S, n) into ``out`` (S, bins), float64.
 

@@ -35,7 +35,7 @@ from owks_cli.io.atomic import replacing
 SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 4, "describe": 3, "optimize": 4, "retrieve": 2, "vocabulary": 1,
                    "fusion": 1}
 
-_DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py")
+_DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py", "numba")
 
 #: Each stage's layout, verified on every read: dataset -> shape (ints fixed, strings named axes that must
 #: agree; ``G/*`` applies to every member of group G), and integer datasets -> the named axis they index.
