@@ -5,6 +5,8 @@ Prints medians and ratios measured in this run, on one BLAS thread:
   meshes when ../shared/data/tosca_5k exists, else on generated shapes;
 - OWKS for a new alpha: the single-energy path (one (n, K) @ (K,) product) against building the full
   n x M WKS matrix and taking its first column, at about 9.4k vertices;
+- histograms of rows (the fitness's inner loop, 100 particles x ~9.4k float32 values): the compiled loop of
+  ``owks_cli/core/binning.py`` against numpy's passes (scale, clip, truncate, one weighted bincount a row);
 - one MPSO class budget (24 shapes at ~9.4k vertices, 10 particles x 50 iterations x 10 runs): the R runs in
   lockstep and one at a time on the rank-r OWKS bases, the lockstep on the full phi^2 product, against evaluating
   particles one at a time through the full product (timed on a fraction, extrapolated).
@@ -30,6 +32,7 @@ TOSCA = ROOT.parent / "shared" / "data" / "tosca_5k"
 from owks_cli.config import Config  # noqa: E402
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
 from owks_cli.core.mesh.validate import clean_mesh  # noqa: E402
+from owks_cli.core.histogram import row_histograms  # noqa: E402
 from owks_cli.core.optimise.fitness import ClassFitness  # noqa: E402
 from owks_cli.core.optimise.mpso import MPSOParams, mpso, mpso_runs  # noqa: E402
 from owks_cli.core.signatures.owks_basis import OwksBasis  # noqa: E402
@@ -96,6 +99,30 @@ def hot_path(basis: Spectrum, repeat: int) -> None:
     print("| path | ms | ratio |\n|---|---|---|")
     print(f"| full n x M matrix, column 0 (reference) | {t_full * 1e3:.2f} | 1.0 |")
     print(f"| single energy (owks) | {t_single * 1e3:.3f} | {t_full / t_single:.0f}x faster |")
+
+
+def numpy_row_histograms(values, weights, bins, lo, hi):
+    """The plain reference of :func:`row_histograms`: numpy's passes, one weighted bincount a row."""
+    x = np.subtract(values, lo[:, None], dtype=np.float64) * (bins / (hi - lo))[:, None]
+    idx = np.clip(x, 0, bins - 1).astype(np.intp)
+    counts = np.array([np.bincount(r, weights=weights, minlength=bins) for r in idx])
+    return counts / counts.sum(axis=1, keepdims=True)
+
+
+def histogram_rows(basis: Spectrum, repeat: int) -> None:
+    fitted = OwksBasis.from_spectrum(basis, (1.0, 30.0))
+    rows = fitted.owks_rows(np.geomspace(1.0, 30.0, 100))
+    S, n = rows.shape
+    lo, hi = np.zeros(S), np.quantile(rows, 0.99, axis=1)
+    args = (rows, basis.mass, 10, lo, hi)
+    np.testing.assert_array_equal(row_histograms(*args), numpy_row_histograms(*args))  # compiles, and checks
+    t_numpy = median_time(lambda: numpy_row_histograms(*args), repeat)
+    t_loop = median_time(lambda: row_histograms(*args), repeat)
+    print(f"\n## histograms of rows ({S} OWKS rows x n = {n} float32, 10 bins, area weights, median of {repeat})")
+    print("| path | ms | ratio |\n|---|---|---|")
+    print(f"| numpy: scale, clip, truncate, weighted bincount a row (reference) | {t_numpy * 1e3:.2f} | 1.0 |")
+    print(f"| compiled loop (row_histograms), the same counts bit for bit | {t_loop * 1e3:.2f} | "
+          f"{t_numpy / t_loop:.1f}x faster |")
 
 
 class FullProduct:
@@ -168,6 +195,7 @@ def main() -> None:
         V, F = bumpy_sphere(12 if args.quick else 31)
         basis = basis_of(V, F, k)
         hot_path(basis, 20 if args.quick else 200)
+        histogram_rows(basis, 5 if args.quick else 50)
         mpso_budget(basis, 4 if args.quick else 24, 2 if args.quick else 10)
 
 

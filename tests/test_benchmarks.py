@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("script, expect", [
-    ("bench.py", ["## one MPSO class budget", "lockstep"]),
+    ("bench.py", ["## histograms of rows", "## one MPSO class budget", "lockstep"]),
     ("bench_eigen.py", ["t_fast", "quick"]),
 ])
 def test_benchmark_smoke_run(script, expect):
