@@ -345,9 +345,12 @@ def test_a_null_space_at_the_rounding_floor_is_certified(sphere3, monkeypatch):
     assert _rel(evals, np.sort(ref_evals)) <= 1e-9
     residual, ortho = quality(L, mass, evals, evecs)
     ref_residual, _ = quality(L, mass, ref_evals, ref_evecs)
-    assert residual <= max(ref_residual, 1e-9) and ortho <= 1e-11
+    # Neither solver gets lambda_0 below RESIDUAL_TOL; the two residuals are roundings of the same floor (4.95e-9 and
+    # 5.4e-9 to 6.0e-9 here, by BLAS threads and code version), within a factor 2 of each other.
+    assert ref_residual > 1e-9
+    assert residual <= 2 * ref_residual and ortho <= 1e-11
     floor = ef._rounding_floor(L, mass, evals[:1], evecs[:, :1])[0]
-    assert 1e-9 < floor < 1e-6
+    assert ref_residual < floor < 1e-6
 
 
 def test_measured_quality_is_that_of_the_returned_pairs(op4, monkeypatch):

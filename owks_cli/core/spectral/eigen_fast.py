@@ -5,9 +5,10 @@ Method: block Lanczos with full reorthogonalisation on the shift-inverted operat
 sparse LDL^T-type factorisation at an interior shift ``sigma = SHIFT_FRACTION * 4 pi k / area`` (Weyl's
 estimate of lambda_k). An interior shift maps both ends of [0, lambda_k] to the largest ``|theta|``, which
 converges in a smaller basis than the reference's shift near 0, where lambda_k's neighbours crowd at
-theta ~ 0. All Ritz vectors then get one block inverse-iteration step with a second, positive-definite
-factor near 0 (it removes the high-frequency solve errors that dominate the residual of pairs far from
-sigma, at n = 1e5 nearly all of them), followed by a Rayleigh-Ritz on the pencil; a third factorisation
+theta ~ 0. The Ritz vectors whose residual is not already well inside the bound (at 9.5k vertices a tenth
+of them, mostly the lowest; at n = 1e5 nearly all) then get one block inverse-iteration step with a second,
+positive-definite factor near 0 (it removes the high-frequency solve errors that dominate the residual of pairs
+far from sigma), followed by a Rayleigh-Ritz on the pencil; a third factorisation
 at the cut certifies completeness. Should some pairs still miss the residual bound, a Rayleigh-Ritz on the
 basis enlarged by their inverse-iteration corrections refines them before the certification. Spectrum
 slicing (two shifts, two half-size bases) was measured and rejected: each slice needed a basis of ~3x its
@@ -77,6 +78,9 @@ ORTHO_TOL = 1e-11
 MIN_GAP = 1e-6
 #: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
 SHIFT_FRACTION = 0.6
+#: Ritz pairs of the Lanczos basis with a residual (docs/method.md §3) above this get a step of inverse iteration
+#: before the Rayleigh-Ritz step; the others already meet RESIDUAL_TOL with this margin.
+REFINE_ABOVE = 0.1 * RESIDUAL_TOL
 #: Shift of the refinement factor, in units of -4 pi / area (Weyl's lambda_1): close to 0 for the null space,
 #: far enough for a well-conditioned positive-definite factor.
 REFINE_SHIFT = 0.05
@@ -142,15 +146,22 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     solve, below_sigma = _factor(L, mass, sigma, "shift")
     Y, theta = _lanczos(lambda Xt: np.ascontiguousarray((d[:, None] * solve(d[:, None] * Xt.T)).T),
                         n, k, sigma, below_sigma, seed)
-    # The Ritz vectors span the wanted subspace, but pairs far from sigma (small |theta|) carry solve errors
-    # in high frequencies, which L amplifies in the residual (docs/method.md §3's, floor 1, is strictest for
-    # lambda ~ 0). One step of block inverse iteration with a positive-definite factor near 0 damps each
-    # high frequency lambda_j by |lambda - s| / lambda_j; Rayleigh-Ritz on the pencil then separates the pairs.
-    solve0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement")
-    X = _block_solve(solve0, d[:, None] * Y)  # M (Y / d): column-major like Y, contiguous column blocks
+    # The Ritz vectors span the wanted subspace, but some pairs, mostly far from sigma (small |theta|), carry solve
+    # errors in high frequencies, which L amplifies in the residual (docs/method.md §3's, floor 1, is strictest for
+    # lambda ~ 0). One step of inverse iteration with a positive-definite factor near 0 damps each high frequency
+    # lambda_j by |lambda - s| / lambda_j; Rayleigh-Ritz on the pencil then separates the pairs. Only the pairs whose
+    # residual is above REFINE_ABOVE take the step: 7 to 79 of 305 on 24 SHREC'11 meshes, 7 to 212 on 21 TOSCA ones.
+    order = np.argsort(1.0 / theta)  # lambda = sigma + 1 / theta, ascending
+    B = np.ascontiguousarray(Y[:, order] / d[:, None])
     del Y
-    evals, Phi, LPhi = _rayleigh_ritz(L, mass, X)
-    del X
+    LB = L @ B
+    rough = np.flatnonzero(_residuals(mass, sigma + 1.0 / theta[order], B, LB)[0] > REFINE_ABOVE)
+    solve0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement")
+    if len(rough):
+        B[:, rough] = _block_solve(solve0, mass[:, None] * B[:, rough])
+        LB[:, rough] = L @ B[:, rough]
+    evals, Phi, LPhi = _rayleigh_ritz(L, mass, B, LB)
+    del B, LB
     residual, rnorm = _residuals(mass, evals, Phi, LPhi)
     bound = _accepted(L, mass, evals, Phi, residual)
     miss = np.flatnonzero(residual > bound)
@@ -184,10 +195,11 @@ def _sym(A: np.ndarray) -> np.ndarray:
     return 0.5 * (A + A.T)
 
 
-def _rayleigh_ritz(L: sp.csc_matrix, mass: np.ndarray, B: np.ndarray):
-    """Ritz pairs of the pencil (L, M) on span(B): ascending values, M-orthonormal vectors, L @ vectors."""
+def _rayleigh_ritz(L: sp.csc_matrix, mass: np.ndarray, B: np.ndarray, LB: np.ndarray | None = None):
+    """Ritz pairs of the pencil (L, M) on span(B): ascending values, M-orthonormal vectors, L @ vectors (``LB``:
+    ``L @ B`` where the caller has it)."""
     DB = np.sqrt(mass)[:, None] * B
-    evals, Z = la.eigh(_sym(B.T @ (L @ B)), DB.T @ DB)  # DB.T @ DB: symmetric rank-k update
+    evals, Z = la.eigh(_sym(B.T @ (L @ B if LB is None else LB)), DB.T @ DB)  # DB.T @ DB: symmetric rank-k update
     B = B @ Z
     return evals, B, L @ B
 
