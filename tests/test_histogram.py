@@ -308,3 +308,27 @@ def test_row_histograms_work_where_numba_cannot_cache(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == str([[1 / 3, 2 / 3]])
+
+
+def test_row_histograms_refuse_nan_and_mismatched_shapes():
+    """The compiled loop indexes without bounds checks: shapes are checked before it runs, and a NaN value (which numpy's
+    bincount refused, and which has no bin) is an error naming how many there were."""
+    from owks_cli.core.histogram import row_histograms
+
+    V = np.random.default_rng(1).random((3, 50))
+    ok = (V, np.ones(50), 4, np.zeros(3), np.ones(3))
+    row_histograms(*ok)
+    V[1, 7] = V[2, 9] = np.nan
+    with pytest.raises(ParameterError, match="values: expected finite values and ranges, 2 NaN of 150"):
+        row_histograms(V, *ok[1:])
+    for bad, match in (({1: np.ones(49)}, "weights: expected shape"), ({3: np.zeros(2)}, "lo: expected shape"),
+                       ({4: np.ones(4)}, "hi: expected shape"), ({0: V[0]}, "values: expected a 2-D array"),
+                       ({2: 0}, "bins: expected an integer")):
+        args = list(ok)
+        for i, v in bad.items():
+            args[i] = v
+        with pytest.raises(ParameterError, match=match):
+            row_histograms(*args)
+    # +-inf go to the end bins, as numpy's clip put them
+    W = np.array([[-np.inf, 0.2, np.inf, 0.9]])
+    np.testing.assert_array_equal(row_histograms(W, None, 2, np.zeros(1), np.ones(1)), [[0.5, 0.5]])

@@ -3,8 +3,10 @@
 numpy needs four passes a row (scale, clip, truncate to integers, a weighted ``np.bincount``) and float64
 temporaries between them; this loop takes each value once. Its arithmetic is numpy's, operation for operation:
 the bin index ``floor(clip((float64(v) - lo) * scale, 0, bins - 1))`` and each bin's weights summed in vertex
-order, so the counts agree bit for bit (100 rows x 9.6k float32 values: 4.3 ms -> 1.3 ms on one core). It holds no
-Python lock: the thread pools of the global objectives run it in parallel.
+order, so the counts agree bit for bit (one core, 100 rows x 9.6k float32 values: OWKS rows 5.1 -> 2.2 ms, random
+values 4.3 -> 1.3 ms; neighbouring vertices' values share a bin, and each addition to it waits for the previous one).
+It runs without the GIL: the thread pools of the global objectives run it in parallel. It indexes without bounds
+checks, so its caller checks the shapes, and it counts the NaN values it skips (numpy's bincount refused them).
 
 numba compiles it on first use and caches the machine code on disk (next to this file, or in the user's cache
 folder where that is read-only; where neither can be written, each process compiles it again, ~2 s); the module is
@@ -18,7 +20,7 @@ import numpy as np
 
 
 def _compiled(func):
-    """``numba.njit`` without the lock, its machine code cached on disk where numba finds a folder to write."""
+    """``numba.njit`` releasing the GIL, its machine code cached on disk where numba finds a folder to write."""
     try:
         return numba.njit(nogil=True, cache=True)(func)
     except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available for file ..."
@@ -29,7 +31,8 @@ def _compiled(func):
 
 @_compiled
 def bin_rows(values, lo, scale, weights, bins, out):  # pragma: no cover (compiled; tested through row_histograms)
-    """Weighted bin counts of each row of ``values`` (S, n) into ``out`` (S, bins), float64.
+    """Weighted bin counts of each row of ``values`` (S, n) into ``out`` (S, bins), float64; returns how many values
+    (or rows' ``lo``, ``scale``) were NaN and left out.
 
     Parameters
     ----------
@@ -41,6 +44,7 @@ def bin_rows(values, lo, scale, weights, bins, out):  # pragma: no cover (compil
     """
     S, n = values.shape
     top = bins - 1.0
+    nan = 0
     for s in range(S):
         for b in range(bins):
             out[s, b] = 0.0
@@ -51,4 +55,8 @@ def bin_rows(values, lo, scale, weights, bins, out):  # pragma: no cover (compil
                 x = 0.0
             elif x > top:
                 x = top
+            elif x != x:
+                nan += 1
+                continue
             out[s, int(x)] += weights[i]
+    return nan

@@ -305,11 +305,15 @@ def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo
     """
     from owks_cli.core.binning import bin_rows  # here, not at the top: the command line starts without numba
 
-    values = np.asarray(values)
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    w = np.ones(values.shape[1]) if weights is None else np.asarray(weights, float)
-    counts = np.empty((values.shape[0], bins))
-    bin_rows(values, lo, bins / (hi - lo), w, bins, counts)
+    values = check_array("values", values, ndim=2, finite=False)  # NaN: counted by the loop, no extra pass
+    S, n = values.shape
+    lo = check_array("lo", np.asarray(lo, float), shape=(S,))
+    hi = check_array("hi", np.asarray(hi, float), shape=(S,))
+    w = np.ones(n) if weights is None else check_array("weights", np.asarray(weights, float), shape=(n,))
+    counts = np.empty((S, check_int("bins", bins)))
+    nan = bin_rows(values, lo, bins / (hi - lo), w, bins, counts)
+    if nan:
+        raise ParameterError(f"values: expected finite values and ranges, {nan} NaN of {S * n}")
     return counts / counts.sum(axis=1, keepdims=True)
 
 
