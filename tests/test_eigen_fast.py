@@ -373,3 +373,20 @@ def test_measured_quality_is_that_of_the_returned_pairs(op4, monkeypatch):
     assert (res.residual, res.orthogonality) == (residual, ortho)
     with pytest.raises(AssertionError, match="again"):  # the reference solver measures nothing itself
         eigen.eigenpairs(L, mass, k=20, solver="reference")
+
+
+def test_the_refinement_selection_changes_the_work_not_the_pairs(op4, fast4, monkeypatch):
+    """Only the Ritz pairs above REFINE_ABOVE take the inverse-iteration step: stepping every pair (the bound at 0)
+    gives the same eigenvalues and equally certified pairs, with more solves."""
+    L, mass = op4
+    calls = []
+    real = ef._block_solve
+    monkeypatch.setattr(ef, "_block_solve", lambda solve, R: calls.append(R.shape[1]) or real(solve, R))
+    selective = ef.measured_solver(L, mass, 150)
+    monkeypatch.setattr(ef, "REFINE_ABOVE", 0.0)
+    everything = ef.measured_solver(L, mass, 150)
+    assert len(calls) == 2 and calls[0] < calls[1] and calls[1] >= 151  # pairs stepped: 1 of 169 here, then all
+    np.testing.assert_array_equal(selective[0], fast4[0])
+    assert _rel(selective[0], everything[0]) <= 1e-12
+    for _, _, (residual, ortho) in (selective, everything):
+        assert residual <= ef.RESIDUAL_TOL and ortho <= ef.ORTHO_TOL
