@@ -158,8 +158,12 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     rough = np.flatnonzero(_residuals(mass, sigma + 1.0 / theta[order], B, LB)[0] > REFINE_ABOVE)
     solve0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement")
     if len(rough):
-        B[:, rough] = _block_solve(solve0, mass[:, None] * B[:, rough])
-        LB[:, rough] = L @ B[:, rough]
+        X = _block_solve(solve0, mass[:, None] * B[:, rough])
+        # Unit M-norm, as the other columns: the step scales pair i by ~1 / (lambda_i - s); on SHREC'11's T258
+        # (cotangent weights up to 4e4) the largest residual was 5.0e-9 unscaled, 2.1e-9 scaled.
+        X /= np.sqrt(np.einsum("ij,ij,i->j", X, X, mass))
+        B[:, rough] = X
+        LB[:, rough] = L @ X
     evals, Phi, LPhi = _rayleigh_ritz(L, mass, B, LB)
     del B, LB
     residual, rnorm = _residuals(mass, evals, Phi, LPhi)
