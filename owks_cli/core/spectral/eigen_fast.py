@@ -160,7 +160,7 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     if len(rough):
         X = _block_solve(solve0, mass[:, None] * B[:, rough])
         # Unit M-norm, as the other columns: the step scales pair i by ~1 / (lambda_i - s); on SHREC'11's T258
-        # (cotangent weights up to 4e4) the largest residual was 5.0e-9 unscaled, 2.1e-9 scaled.
+        # (cotangent weights up to 4e4) the largest residual was 5.3e-9 unscaled, 2.2e-9 scaled.
         X /= np.sqrt(np.einsum("ij,ij,i->j", X, X, mass))
         B[:, rough] = X
         LB[:, rough] = L @ X
