@@ -89,6 +89,18 @@ def test_discriminative_fitness_is_the_within_between_ratio_over_the_pooled_rang
         assert got[s] == pytest.approx(within / between if between > 0 else 1.0, rel=1e-12), alpha
 
 
+def test_the_held_rows_budget_changes_the_blocks_not_the_fitness(shapes, monkeypatch):
+    """Blocks of one particle (a budget below one row of every shape) give the default blocks' values bit for bit."""
+    import owks_cli.core.optimise.fitness as fitness
+
+    bases = fitted(shapes)
+    labels = ["a", "a", "b", "b"]
+    X = np.linspace(1.0, 30.0, 70)[:, None]
+    whole = DiscriminativeFitness(bases, labels)(X)
+    monkeypatch.setattr(fitness, "HELD_BYTES", 1)
+    np.testing.assert_array_equal(DiscriminativeFitness(bases, labels)(X), whole)
+
+
 def test_bad_inputs(shapes):
     b = fitted(shapes[:1])[0]
     with pytest.raises(ParameterError, match="at least 2"):

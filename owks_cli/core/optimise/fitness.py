@@ -22,32 +22,20 @@ from owks_cli.errors import ParameterError
 #: when its tails are taken or it is binned (TOSCA's 38 training shapes, 100 particles, interleaved: 5-11 % a call, the
 #: same results bit for bit; the class fitness, whose members' rows are used once each, gained nothing).
 ROWS = 32
+#: Most bytes of float32 OWKS rows the discriminative fitness holds at once (one block of particles, every shape).
+HELD_BYTES = 512 << 20
 
 
 def _alphas(X) -> np.ndarray:
     return np.asarray(X, float).reshape(len(X), -1)[:, 0]
 
 
-def _blocks(S: int) -> list[slice]:
-    """S particles in blocks of at most :data:`ROWS`, of nearly equal sizes (no block of one row alone where S > 1,
-    so each block's product stays a matrix product)."""
-    count = -(-S // ROWS)
+def _blocks(S: int, most: int = ROWS) -> list[slice]:
+    """S particles in blocks of at most ``min(most, ROWS)``, of nearly equal sizes (no block of one row alone where
+    S > 1 and ``most`` > 1, so each block's product stays a matrix product)."""
+    count = -(-S // max(1, min(most, ROWS)))
     edges = np.linspace(0, S, count + 1).round().astype(int)
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
-
-
-def _top_rows(shape: OwksBasis, C: np.ndarray, count: int) -> np.ndarray:
-    """(S, count) largest OWKS values of each particle's row (coefficients ``C`` (r, S)), descending."""
-    return np.concatenate([top_values(shape.rows(C[:, b]), count, axis=1) for b in _blocks(C.shape[1])])
-
-
-def _histogram_rows(shape: OwksBasis, C: np.ndarray, weights, bins: int, lo: np.ndarray,
-                    hi: np.ndarray) -> np.ndarray:
-    """(S, bins) :func:`row_histograms` of each particle's OWKS row (coefficients ``C`` (r, S)), block by block."""
-    out = np.empty((C.shape[1], bins))
-    for b in _blocks(C.shape[1]):
-        out[b] = row_histograms(shape.rows(C[:, b]), weights, bins, lo[b], hi[b])
-    return out
 
 
 class ClassFitness:
@@ -128,17 +116,21 @@ class DiscriminativeFitness:
     def histograms(self, alphas: np.ndarray) -> np.ndarray:
         """(S, N, b) histograms of every shape for every alpha, over the range shared by all shapes.
 
-        Each shape's OWKS is computed again where needed (for the range's tails, for the shapes whose tails fell
-        short, for the histograms), a block of particles at a time, rather than held: 300 SHREC'11 shapes' values of
-        100 particles would take 1.1 GB.
+        A block of particles at a time (:func:`_blocks`, at most :data:`HELD_BYTES` of rows): every shape's OWKS rows
+        of the block are computed once and held for both the range's tails and the histograms (SHREC'11's 300
+        training shapes: 25 particles' rows take 285 MB; all 100 particles' would take 1.1 GB).
         """
         C = list(self.map(lambda s: s.coefficients(alphas), self.shapes))
-        hi = self._range(lambda j: self.shapes[j].rows(C[j]), self.map,
-                         top=lambda j, count: _top_rows(self.shapes[j], C[j], count))  # WKS >= 0: lo = 0
-        lo = np.zeros_like(hi)
-        return np.stack(list(self.map(
-            lambda j: _histogram_rows(self.shapes[j], C[j], self.shapes[j].mass if self.weighted else None, self.bins,
-                                      lo, hi), range(len(self.shapes)))), axis=1)
+        weights = [s.mass if self.weighted else None for s in self.shapes]
+        out = np.empty((len(alphas), len(self.shapes), self.bins))
+        for b in _blocks(len(alphas), max(1, HELD_BYTES // (4 * sum(s.n for s in self.shapes)))):
+            rows = list(self.map(lambda j: self.shapes[j].rows(C[j][:, b]), range(len(self.shapes))))
+            hi = self._range(lambda j: rows[j], self.map)  # WKS >= 0: lo = 0
+            lo = np.zeros_like(hi)
+            out[b] = np.stack(list(self.map(lambda j: row_histograms(rows[j], weights[j], self.bins, lo, hi),
+                                            range(len(self.shapes)))), axis=1)
+            del rows
+        return out
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         H = self.histograms(_alphas(X))
