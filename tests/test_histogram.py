@@ -201,64 +201,22 @@ def test_row_histograms_count_bit_for_bit_as_numpy(dtype, signed):
                                           counts / counts.sum(axis=1, keepdims=True))
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_sorted_rows_bin_every_value_as_row_histograms(seed):
-    """Sorted once, binned over many ranges: the same bins as row_histograms, for values on and beside the edges,
-    ties, values outside the range, signed ranges, float32 and float64; unweighted exactly, weighted to rounding."""
-    from owks_cli.core.histogram import SortedRows, row_histograms
-
-    rng = np.random.default_rng(seed)
-    dtype = np.float32 if seed % 2 else np.float64
-    S, n, bins = 5, 400, 3 + seed
-    V = (rng.random((S, n)) * 3).astype(dtype)
-    V[:, : n // 4] = np.round(V[:, : n // 4] * 4) / 4  # ties
-    signed = seed >= 3
-    lo = rng.uniform(-1, 0, S) if signed else np.zeros(S)
-    V -= 1.0 if signed else 0.0
-    w = rng.uniform(0.1, 2, n)
-    rows = SortedRows(V, w)
-    plain = SortedRows(V, None)
-    for _ in range(8):
-        hi = rng.uniform(0.2, 2.5, S)
-        edges = lo[:, None] + np.arange(bins + 1) * ((hi - lo) / bins)[:, None]
-        W = V.copy()
-        for s in range(S):  # values exactly at the edges (in the values' precision) and one ulp either side
-            at = edges[s].astype(dtype)
-            k = rng.choice(n, 3 * len(at), replace=False)
-            W[s, k] = np.concatenate([at, np.nextafter(at, dtype(np.inf)), np.nextafter(at, dtype(-np.inf))])
-        np.testing.assert_array_equal(SortedRows(W, None).histograms(bins, lo, hi), row_histograms(W, None, bins, lo, hi))
-        np.testing.assert_allclose(SortedRows(W, w).histograms(bins, lo, hi), row_histograms(W, w, bins, lo, hi),
-                                   rtol=1e-13, atol=1e-16)
-        np.testing.assert_array_equal(plain.histograms(bins, lo, hi), row_histograms(V, None, bins, lo, hi))
-        np.testing.assert_allclose(rows.histograms(bins, lo, hi), row_histograms(V, w, bins, lo, hi), rtol=1e-13,
-                                   atol=1e-16)
-    np.testing.assert_array_equal(rows.top(7), top_values(V, 7, axis=1))
-    assert rows.top(10 * n).shape == (S, n)
-
-
-def test_a_sorted_rows_histogram_depends_on_its_row_alone():
+def test_a_row_histogram_depends_on_its_row_alone():
     """The lockstep swarm's runs share a call: a row's bins must not change with its neighbours or its place (rows
-    of 9.6k values: np.add.reduceat over the flattened rows summed the bins of 5 of these 100 rows differently by
+    of 9.6k values: np.add.reduceat over the flattened rows once summed the bins of 5 of these 100 rows differently by
     their offsets)."""
-    from owks_cli.core.histogram import SortedRows
+    from owks_cli.core.histogram import row_histograms
 
     rng = np.random.default_rng(7)
     S = 100
     V = rng.random((S, 9612)).astype(np.float32)
     w = rng.uniform(0.1, 2, 9612)
     hi = rng.uniform(0.05, 1.0, S)
-    stacked = SortedRows(V, w).histograms(10, np.zeros(S), hi)
-    flipped = SortedRows(V[::-1], w).histograms(10, np.zeros(S), hi[::-1])
+    stacked = row_histograms(V, w, 10, np.zeros(S), hi)
+    flipped = row_histograms(V[::-1], w, 10, np.zeros(S), hi[::-1])
     for s in range(S):
-        np.testing.assert_array_equal(SortedRows(V[s:s + 1], w).histograms(10, np.zeros(1), hi[s:s + 1])[0], stacked[s])
+        np.testing.assert_array_equal(row_histograms(V[s:s + 1], w, 10, np.zeros(1), hi[s:s + 1])[0], stacked[s])
         np.testing.assert_array_equal(flipped[S - 1 - s], stacked[s])
-
-
-def test_sorted_rows_leave_empty_bins_empty():
-    from owks_cli.core.histogram import SortedRows
-
-    got = SortedRows(np.array([[0.05, 0.05, 0.95]]), np.array([1.0, 2.0, 5.0])).histograms(4, np.zeros(1), np.ones(1))
-    np.testing.assert_array_equal(got, [[3 / 8, 0, 0, 5 / 8]])
 
 
 @settings(max_examples=40, deadline=None)

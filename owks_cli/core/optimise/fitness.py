@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.histogram import (PooledRowQuantile, SortedRows, pooled_quantile_from_tails, row_histograms,
-                                    tail_length, top_values)
+from owks_cli.core.histogram import (PooledRowQuantile, pooled_quantile_from_tails, row_histograms, tail_length,
+                                    top_values)
 from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.errors import ParameterError
 
@@ -57,14 +57,15 @@ class ClassFitness:
     def __call__(self, X: np.ndarray) -> np.ndarray:
         alphas = _alphas(X)
         r, shapes = self.reference, self.shapes
-        # The reference is binned once per pair, over the pair's range: sorted once, for all of them.
-        reference = SortedRows(shapes[r].owks_rows(alphas), shapes[r].mass if self.weighted else None)
+        reference = shapes[r].owks_rows(alphas)
+        weights = [s.mass if self.weighted else None for s in shapes]
         # Each pair's range [0, q-quantile of both] comes from the shapes' largest values (an exact shortcut for
         # np.quantile; WKS values are >= 0, so lo = 0).
         t = tail_length(shapes[r].n + max(s.n for s in shapes), self.quantile)
-        top = reference.top(t).T
+        top = top_values(reference, t, axis=1).T
         out = np.zeros(len(alphas))
-        # One member at a time, its values used while they are in cache and then dropped.
+        # One member at a time, its values used while they are in cache and then dropped; the reference is binned
+        # again over each pair's range (a pass of the compiled loop is quicker than searching sorted rows was).
         for i, shape in enumerate(shapes):
             if i == r:
                 continue
@@ -72,9 +73,8 @@ class ClassFitness:
             hi = pooled_quantile_from_tails([top, top_values(values, t, axis=1).T], [shapes[r].n, shape.n],
                                             self.quantile)
             lo = np.zeros_like(hi)
-            out += np.mean((reference.histograms(self.bins, lo, hi)
-                            - row_histograms(values, shape.mass if self.weighted else None, self.bins, lo, hi)) ** 2,
-                           axis=1)
+            out += np.mean((row_histograms(reference, weights[r], self.bins, lo, hi)
+                            - row_histograms(values, weights[i], self.bins, lo, hi)) ** 2, axis=1)
         return out / (len(shapes) - 1)
 
 
