@@ -201,6 +201,33 @@ def test_row_histograms_count_bit_for_bit_as_numpy(dtype, signed):
                                           counts / counts.sum(axis=1, keepdims=True))
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_row_histograms_over_several_ranges_a_row_are_the_one_range_histograms_bit_for_bit(dtype):
+    """(S, R) ranges, one pass (the class fitness's reference over every pair's range): each of the R histograms equals
+    row_histograms over that range alone, for values on the edges, below and above, signed ranges, weighted or not."""
+    from owks_cli.core.histogram import row_histograms
+
+    rng = np.random.default_rng(11)
+    S, n, bins, R = 5, 2003, 6, 4
+    V = (rng.random((S, n)) * 4 - 1).astype(dtype)
+    lo = rng.uniform(-1.5, 0.5, (S, R))
+    hi = lo + rng.uniform(0.5, 3.0, (S, R))
+    V[:, :R * (bins + 1)] = (lo[:, :, None] + (hi - lo)[:, :, None] * np.arange(bins + 1) / bins).reshape(S, -1)
+    w = rng.uniform(0.1, 3.0, n)
+    for weights in (w, None):
+        got = row_histograms(V, weights, bins, lo, hi)
+        assert got.shape == (S, R, bins)
+        for q in range(R):
+            np.testing.assert_array_equal(got[:, q], row_histograms(V, weights, bins, lo[:, q], hi[:, q]))
+    V[2, 5] = np.nan
+    with pytest.raises(ParameterError, match=f"values: expected finite values and ranges, {R} NaN of {S * R * n}"):
+        row_histograms(V, w, bins, lo, hi)
+    with pytest.raises(ParameterError, match="hi: expected shape"):
+        row_histograms(V, w, bins, lo, hi[:, :2])
+    with pytest.raises(ParameterError, match="lo: expected shape"):
+        row_histograms(V, w, bins, lo[None], hi[None])
+
+
 def test_a_row_histogram_depends_on_its_row_alone():
     """The lockstep swarm's runs share a call: a row's bins must not change with its neighbours or its place (rows
     of 9.6k values: np.add.reduceat over the flattened rows once summed the bins of 5 of these 100 rows differently by

@@ -297,21 +297,30 @@ def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo
     """:func:`weighted_histograms` of the rows of ``values`` (S, n): the optimiser's layout, one row a particle.
 
     The bin index is ``floor((v - lo) * (bins / (hi - lo)))`` in float64, whatever the values' precision, clipped
-    into the first and last bins; the compiled loop of :mod:`owks_cli.core.binning` counts them.
+    into the first and last bins; the compiled loops of :mod:`owks_cli.core.binning` count them.
+
+    Parameters
+    ----------
+    values : (S, n) float array
+    weights : (n,) float array, > 0, or None
+    bins : int
+    lo, hi : (S,) float arrays, lo < hi: one range a row; or (S, R): R ranges a row, binned in one pass
 
     Returns
     -------
-    (S, bins) float array, each row >= 0 and summing to 1
+    (S, bins) float array, or (S, R, bins) for (S, R) ranges; each histogram >= 0 and summing to 1
     """
-    from owks_cli.core.binning import bin_rows  # here, not at the top: the command line starts without numba
+    from owks_cli.core.binning import bin_rows, bin_rows_over  # here: the command line starts without numba
 
     values = check_array("values", values, ndim=2, finite=False)  # NaN: counted by the loop, no extra pass
     S, n = values.shape
-    lo = check_array("lo", np.asarray(lo, float), shape=(S,))
-    hi = check_array("hi", np.asarray(hi, float), shape=(S,))
+    lo = check_array("lo", np.asarray(lo, float))
+    if lo.ndim not in (1, 2) or lo.shape[0] != S:
+        raise ParameterError(f"lo: expected shape ({S},) or ({S}, R), got {lo.shape}")
+    hi = check_array("hi", np.asarray(hi, float), shape=lo.shape)
     w = np.ones(n) if weights is None else check_array("weights", np.asarray(weights, float), shape=(n,))
-    counts = np.empty((S, check_int("bins", bins)))
-    nan = bin_rows(values, lo, bins / (hi - lo), w, bins, counts)
+    counts = np.empty((*lo.shape, check_int("bins", bins)))
+    nan = (bin_rows if lo.ndim == 1 else bin_rows_over)(values, lo, bins / (hi - lo), w, bins, counts)
     if nan:
-        raise ParameterError(f"values: expected finite values and ranges, {nan} NaN of {S * n}")
-    return counts / counts.sum(axis=1, keepdims=True)
+        raise ParameterError(f"values: expected finite values and ranges, {nan} NaN of {counts.size // bins * n}")
+    return counts / counts.sum(axis=-1, keepdims=True)

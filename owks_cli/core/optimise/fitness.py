@@ -63,18 +63,21 @@ class ClassFitness:
         # np.quantile; WKS values are >= 0, so lo = 0).
         t = tail_length(shapes[r].n + max(s.n for s in shapes), self.quantile)
         top = top_values(reference, t, axis=1).T
-        out = np.zeros(len(alphas))
-        # One member at a time, its values used while they are in cache and then dropped; the reference is binned
-        # again over each pair's range (a pass of the compiled loop is quicker than searching sorted rows was).
-        for i, shape in enumerate(shapes):
-            if i == r:
-                continue
-            values = shape.owks_rows(alphas)
-            hi = pooled_quantile_from_tails([top, top_values(values, t, axis=1).T], [shapes[r].n, shape.n],
+        # One member at a time, its values used while they are in cache and then dropped; then the reference over
+        # every pair's range in one pass (docs/method.md §8).
+        members = [i for i in range(len(shapes)) if i != r]
+        his, histograms = [], []
+        for i in members:
+            values = shapes[i].owks_rows(alphas)
+            hi = pooled_quantile_from_tails([top, top_values(values, t, axis=1).T], [shapes[r].n, shapes[i].n],
                                             self.quantile)
-            lo = np.zeros_like(hi)
-            out += np.mean((row_histograms(reference, weights[r], self.bins, lo, hi)
-                            - row_histograms(values, weights[i], self.bins, lo, hi)) ** 2, axis=1)
+            his.append(hi)
+            histograms.append(row_histograms(values, weights[i], self.bins, np.zeros_like(hi), hi))
+        his = np.stack(his, axis=1)  # (S, members)
+        ref = row_histograms(reference, weights[r], self.bins, np.zeros_like(his), his)
+        out = np.zeros(len(alphas))
+        for j, h in enumerate(histograms):
+            out += np.mean((ref[:, j] - h) ** 2, axis=1)
         return out / (len(shapes) - 1)
 
 
