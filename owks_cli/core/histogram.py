@@ -230,12 +230,11 @@ class PooledRowQuantile:
         self.r, self.gamma = _rank(N, quantile)
         self.counts = [min(n, int(np.ceil(TAIL_SAFETY * (self.r + 2) * n / N)) + 2) for n in self.sizes]
 
-    def __call__(self, part, map_=map, top=None) -> np.ndarray:
+    def __call__(self, part, map_=map) -> np.ndarray:
         """The quantile of each row; ``part(j)`` -> (S, n_j) float array, the same each call.
 
         ``map_`` runs the parts' first pass (a thread pool's ``map`` spreads it over threads; the result does not
-        depend on it). ``top(j, count)``: the (S, count) largest values of each row of ``part(j)``, descending
-        (default :func:`top_values` of it), for a caller that computes them without the whole part at once.
+        depend on it).
 
         Returns
         -------
@@ -243,8 +242,7 @@ class PooledRowQuantile:
         float64
         """
         r, gamma = self.r, self.gamma
-        top = top or (lambda j, count: top_values(part(j), count, axis=1))
-        tails = list(map_(lambda j: top(j, self.counts[j]), range(len(self.sizes))))
+        tails = list(map_(lambda j: top_values(part(j), self.counts[j], axis=1), range(len(self.sizes))))
         below, out = _top_statistic(np.concatenate(tails, axis=1), r, gamma)
         # short[j, b]: part j may have left out a value >= below[b] (values left out are <= its smallest kept one).
         short = np.array([(t[:, -1] >= below) & (c < n) for t, c, n in zip(tails, self.counts, self.sizes)])
