@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.signatures.wks import in_precision, nonzero_spectrum
+from owks_cli.core.signatures.heat_diagonal import heat_diagonal_blocks
+from owks_cli.core.signatures.wks import nonzero_spectrum
 from owks_cli.errors import NumericalError, ParameterError, check_array, check_int
 
 LN10 = float(np.log(10.0))
@@ -51,7 +52,8 @@ def hks_times(evals: np.ndarray, n_times: int = 100) -> np.ndarray:
 
 
 def hks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray, scaled: bool = True) -> np.ndarray:
-    """HKS ``h(s, t) = sum_k exp(-lambda_k t) phi_k(s)^2``, divided by the heat trace ``sum_k exp(-lambda_k t)``.
+    """HKS ``h(s, t) = sum_k exp(-lambda_k t) phi_k(s)^2``, divided by the heat trace ``sum_k exp(-lambda_k t)``;
+    each value within ``HEAT_BOUND`` (1e-10) relative of the full sum (:mod:`~owks_cli.core.signatures.heat_diagonal`).
 
     Parameters
     ----------
@@ -68,9 +70,10 @@ def hks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray, scaled: bool = 
     """
     evals, evecs = _check_pairs(evals, evecs)
     times = _check_times(times)
-    W = np.exp(-np.outer(evals, times))
-    H = (evecs**2) @ in_precision(W, np.result_type(evecs.dtype, W.dtype))
-    return H / W.sum(axis=0) if scaled else H
+    H = np.empty((evecs.shape[0], times.size))
+    for block, values in heat_diagonal_blocks(evals, evecs, times):
+        H[block] = values
+    return H / np.exp(-np.outer(evals, times)).sum(axis=0) if scaled else H
 
 
 def sihks(
@@ -130,18 +133,26 @@ def sihks(
         raise ParameterError(f"tau_step: expected at most (tau_max - tau_min) / 2 = {(hi - lo) / 2}, got {tau_step}")
     n_avail = (taus.size - 1) // 2 + 1
     check_int("n_freqs", n_freqs, 1, n_avail)
-    # With lambda_0 ~ 0 present h >= phi_0(s)^2 at every t, so only a vertex where all modes vanish gives 0.
-    H = hks(evals, evecs, base**taus, scaled=False)
-    if not np.all(H > 0):
-        bad = int(np.sum(~np.all(H > 0, axis=1)))
-        raise NumericalError(f"sihks: the heat kernel diagonal is 0 at {bad} vertices (every eigenvector vanishes there)")
     # The transform of the differences is linear in log h: one (n, T) x (T, 2 n_freqs) product of log h with the
     # differencing folded into the DFT's first n_freqs columns (N = T - 1), so the tau_step factors cancel:
     # sum_j (x_{j+1} - x_j) w^(f j) = sum_m x_m (w^(f (m - 1)) [m >= 1] - w^(f m) [m <= N - 1]), w = exp(-2 pi i / N).
-    # It replaces a copy of the differences and full-length FFTs (a SHREC'11 mesh, side by side: 0.54 -> 0.30 s).
+    # It replaces a copy of the differences and full-length FFTs (a SHREC'11 mesh, side by side: 0.54 -> 0.30 s);
+    # a block of h at a time, while it is in cache (with the low-rank heat weights: 90 -> 40-44 ms, docs/method.md §5).
     N = taus.size - 1
     m = np.arange(N + 1)[:, None]
     angle = -2 * np.pi * np.arange(n_freqs)[None, :] / N
     C = np.where(m >= 1, np.exp(1j * angle * (m - 1)), 0) - np.where(m <= N - 1, np.exp(1j * angle * m), 0)
-    X = np.log(H) @ np.hstack([C.real, C.imag])
+    C = np.hstack([C.real, C.imag])
+    X = np.empty((evecs.shape[0], 2 * n_freqs))
+    vanishing = 0
+    for block, H in heat_diagonal_blocks(evals, evecs, base**taus):
+        # With lambda_0 ~ 0 present h >= phi_0(s)^2 at every t, so only a vertex where all modes vanish gives 0.
+        positive = H > 0
+        if not positive.all():
+            vanishing += int(np.sum(~positive.all(axis=1)))
+            continue
+        X[block] = np.log(H) @ C
+    if vanishing:
+        raise NumericalError(f"sihks: the heat kernel diagonal is 0 at {vanishing} vertices (every eigenvector vanishes "
+                             "there)")
     return np.hypot(X[:, :n_freqs], X[:, n_freqs:])
