@@ -390,3 +390,17 @@ def test_the_refinement_selection_changes_the_work_not_the_pairs(op4, fast4, mon
     assert _rel(selective[0], everything[0]) <= 1e-12
     for _, _, (residual, ortho) in (selective, everything):
         assert residual <= ef.RESIDUAL_TOL and ortho <= ef.ORTHO_TOL
+
+
+def test_the_second_pass_skips_the_old_basis_only_while_the_sketch_allows(op4, fast4, monkeypatch):
+    """Every pass over the whole basis (ORTHO_SKIP = 0) gives the same pairs; never one (the sketch ignored) loses the
+    orthogonality that the Krylov recurrence assumes, and the solver refuses rather than return wrong pairs."""
+    L, mass = op4
+    monkeypatch.setattr(ef, "ORTHO_SKIP", 0.0)
+    evals, evecs = ef.fast_solver(L, mass, 150)
+    assert _rel(fast4[0], evals) <= 1e-12
+    residual, ortho = quality(L, mass, *fast4)
+    assert residual <= 1e-9 and ortho <= 1e-10
+    monkeypatch.setattr(ef, "ORTHO_SKIP", np.inf)
+    with pytest.raises(NumericalError):
+        ef.fast_solver(L, mass, 150)

@@ -1,6 +1,7 @@
 """Fast certified solver for the k smallest pairs of ``L phi = lambda M phi`` (docs/method.md §3).
 
-Method: block Lanczos with full reorthogonalisation on the shift-inverted operator
+Method: block Lanczos, its basis kept within ~1e-9 of orthogonal (a second Gram-Schmidt pass over the whole basis
+where a random sketch shows it needed, docs/method.md §3), on the shift-inverted operator
 ``S = M^{1/2} (L - sigma M)^{-1} M^{1/2}`` (symmetric, so Euclidean BLAS-3 Gram-Schmidt suffices), using one
 sparse LDL^T-type factorisation at an interior shift ``sigma = SHIFT_FRACTION * 4 pi k / area`` (Weyl's
 estimate of lambda_k). An interior shift maps both ends of [0, lambda_k] to the largest ``|theta|``, which
@@ -66,6 +67,12 @@ BACKEND = "cholmod" if _cholmod_ldl is not None else "superlu"
 BLOCK = 8
 #: Stop criterion of a Ritz pair of S: ||S y - theta y|| <= KRYLOV_TOL |theta|.
 KRYLOV_TOL = 1e-10
+#: The second Gram-Schmidt pass of a Lanczos step covers only the last two blocks when the new block's estimated loss of
+#: orthogonality to the basis, ``||Q^T w|| / ||w||`` per column, is at most this (else every basis vector).
+ORTHO_SKIP = 1e-9
+#: Random combinations of the basis vectors that estimate that loss: each gives ``N(0, ||Q^T w||^2)``, so with 8 an
+#: estimate below a tenth of the true loss has a chance of ~1e-8.
+PROBES = 8
 #: First convergence check at this many basis vectors per wanted pair, later ones at most 1 / CHECK_EVERY apart.
 #: A check (a dense eigh of the basis' size) costs about five Lanczos steps at k = 300; 30 SHREC'11 and TOSCA meshes
 #: converged at 1.81-2.0 k (1.6 and 10: 3.2 checks a mesh, 15 meshes 1.36 s a mesh against 1.29 s with these).
@@ -343,22 +350,29 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
     # Basis vectors as rows: OpenBLAS runs the (b, n) x (n, j) products about 1.5x faster than (j, n) x (n, b).
     Qt = np.empty((m_max + b, n))
     T = np.zeros((m_max + b, m_max + b))
-    start = np.random.default_rng(seed).standard_normal((n, b))
-    Qt[:b] = np.linalg.qr(start)[0].T
+    rng = np.random.default_rng(seed)
+    Qt[:b] = np.linalg.qr(rng.standard_normal((n, b)))[0].T
+    # Random combinations of the basis vectors so far: sketch @ w estimates ||Q^T w|| (module docstring).
+    probes = rng.standard_normal((PROBES, b))
+    sketch = probes @ Qt[:b]
     j = 0
     next_check = int(CHECK_START * k)
     last = None
     while j + b <= m_max:
         W = op(Qt[j:j + b])
-        # Three-term recurrence, then one full classical Gram-Schmidt pass: "twice is enough".
+        # Three-term recurrence, then a second classical Gram-Schmidt pass ("twice is enough"): over every basis vector
+        # unless the sketch shows W already within ORTHO_SKIP of orthogonal to them, then over the last two blocks.
         lo = max(j - b, 0)
         C = W @ Qt[lo:j + b].T
         W -= C @ Qt[lo:j + b]
-        C2 = W @ Qt[:j + b].T
-        W -= C2 @ Qt[:j + b]
-        T[j:j + b, j:j + b] = (C[:, j - lo:] + C2[:, j:j + b]).T
+        loss = np.linalg.norm(sketch @ W.T, axis=0) / (np.sqrt(PROBES) * np.linalg.norm(W, axis=1))
+        first = lo if loss.max() <= ORTHO_SKIP else 0
+        C2 = W @ Qt[first:j + b].T
+        W -= C2 @ Qt[first:j + b]
+        T[j:j + b, j:j + b] = (C[:, j - lo:] + C2[:, j - first:]).T
         Qn, R = np.linalg.qr(W.T)
         Qt[j + b:j + 2 * b] = Qn.T
+        sketch += rng.standard_normal((PROBES, b)) @ Qt[j + b:j + 2 * b]
         T[j + b:j + 2 * b, j:j + b] = R
         T[j:j + b, j + b:j + 2 * b] = R.T
         j += b
