@@ -33,6 +33,19 @@ def test_words_land_on_well_separated_clusters_and_are_seeded():
     assert np.array_equal(voc.words, again.words) and voc.sigma == again.sigma
 
 
+@pytest.mark.parametrize("seed", [0, 1, 7])
+def test_the_words_are_scipys_kmeans_plus_plus_bit_for_bit(seed):
+    """The running-minimum k-means++ start against scipy's own (which recomputes every word's distances)."""
+    from scipy.cluster.vq import kmeans2
+
+    rng = np.random.default_rng(seed)
+    X = np.concatenate([rng.normal(c, 1.0, (300, 5)) for c in (-4.0, 0.0, 3.0, 9.0)])
+    vocabulary = learn_vocabulary(X, 12, seed=seed, iterations=7)
+    Z = (X - X.mean(axis=0)) / X.std(axis=0)
+    words, _ = kmeans2(Z, 12, iter=7, minit="++", seed=seed)
+    np.testing.assert_array_equal(vocabulary.words, words)
+
+
 def test_histogram_is_area_weighted_and_sums_to_one():
     rng = np.random.default_rng(1)
     centres = np.array([[0.0, 0.0], [5.0, 5.0]])  # apart in every (standardised) coordinate

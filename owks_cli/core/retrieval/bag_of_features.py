@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.cluster.vq import kmeans2
+from scipy.spatial.distance import cdist
 
 from owks_cli.errors import NumericalError, ParameterError, check_array, check_int
 
@@ -56,7 +57,8 @@ def _squared_distances(Z: np.ndarray, C: np.ndarray) -> np.ndarray:
 
 
 def learn_vocabulary(samples: np.ndarray, n_words: int, seed: int = 0, iterations: int = 30) -> Vocabulary:
-    """k-means (k-means++ start, ``scipy.cluster.vq.kmeans2``, seeded) on standardised training features.
+    """k-means (k-means++ start, ``scipy.cluster.vq.kmeans2``, seeded) on standardised training features: the words of
+    ``kmeans2(Z, n_words, iter=iterations, minit="++", seed=seed)``, bit for bit (:func:`_kmeans_pp`).
 
     Parameters
     ----------
@@ -77,10 +79,29 @@ def learn_vocabulary(samples: np.ndarray, n_words: int, seed: int = 0, iteration
     scale = X.std(axis=0)
     scale[scale == 0] = 1.0
     Z = (X - mean) / scale
-    words, _ = kmeans2(Z, n_words, iter=check_int("iterations", iterations), minit="++", seed=seed)
+    words, _ = kmeans2(Z, _kmeans_pp(Z, n_words, seed), iter=check_int("iterations", iterations), minit="matrix")
     near = np.sqrt(_squared_distances(Z, words).min(axis=1))
     sigma = float(np.median(near))
     if not sigma > 0:
         raise NumericalError("samples: half the training features coincide with a word (sigma = 0); "
                              "the signatures are degenerate")
     return Vocabulary(words, mean, scale, sigma)
+
+
+def _kmeans_pp(Z: np.ndarray, k: int, seed: int) -> np.ndarray:
+    """The k-means++ start of ``kmeans2(Z, k, minit="++", seed=seed)``, bit for bit: (k, f) float array.
+
+    scipy recomputes every chosen word's distances to all the points for each new word (k^2 / 2 distance passes:
+    3.6 s of SHREC'11's 300 000 features, 64 words); the running minimum of each word's distances, taken once, is
+    the same minimum, and the draws are scipy's (a ``RandomState(seed)``, as ``check_random_state`` makes).
+    """
+    rng = np.random.RandomState(seed)
+    words = np.empty((k, Z.shape[1]))
+    words[0] = Z[rng.randint(Z.shape[0], dtype=np.int64)]
+    D2 = cdist(words[:1], Z, metric="sqeuclidean")[0]
+    for i in range(1, k):
+        if i > 1:
+            np.minimum(D2, cdist(words[i - 1:i], Z, metric="sqeuclidean")[0], out=D2)
+        cumprobs = (D2 / D2.sum()).cumsum()
+        words[i] = Z[int(np.searchsorted(cumprobs, rng.uniform()))]
+    return words
