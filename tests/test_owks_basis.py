@@ -75,6 +75,22 @@ def test_a_real_spectrum_needs_a_small_rank(bumpy_sphere):
     assert b.Bt.shape == (b.rank, b.n) and b.n == bumpy_sphere.phi2.shape[0]
 
 
+@pytest.mark.parametrize("span", [(1.0, 30.0), (3.0, 12.0), (7.0, 7.0)])
+def test_the_rank_is_the_smallest_that_meets_the_bound(bumpy_sphere, span):
+    """Ranks whose singular values rule them out are skipped: the one chosen is still the first of all that passes."""
+    from owks_cli.core.signatures.owks_basis import GRID, RANK_MARGIN
+
+    b = OwksBasis.from_spectrum(bumpy_sphere, span)
+    s = bumpy_sphere
+    colmax = np.maximum(s.phi2.max(axis=0).astype(float), np.finfo(float).tiny)
+    grid = np.geomspace(*span, GRID)
+    fit = _weights(s.log_E, s.e1, grid * s.delta) * colmax[:, None]
+    check = np.hstack([fit, _weights(s.log_E, s.e1, np.sqrt(grid[1:] * grid[:-1]) * s.delta) * colmax[:, None]])
+    U = np.linalg.svd(fit, full_matrices=False)[0]
+    passing = [r for r in range(1, U.shape[1] + 1) if _error(U[:, :r], check).max() <= PROJECTION_BOUND / RANK_MARGIN]
+    assert b.rank == passing[0]
+
+
 def test_the_rank_follows_the_range(bumpy_sphere):
     narrow = OwksBasis.from_spectrum(bumpy_sphere, (7.0, 7.0))
     wide = OwksBasis.from_spectrum(bumpy_sphere, (1.0, 30.0))

@@ -74,8 +74,13 @@ class OwksBasis:
         mids = np.sqrt(grid[1:] * grid[:-1])
         fit = _weights(log_E, spectrum.e1, grid * spectrum.delta) * colmax[:, None]
         check = np.hstack([fit, _weights(log_E, spectrum.e1, mids * spectrum.delta) * colmax[:, None]])
-        U = np.linalg.svd(fit, full_matrices=False)[0]
-        r = next((r for r in range(1, U.shape[1] + 1) if _error(U[:, :r], check).max() <= bound / RANK_MARGIN),
+        U, sv = np.linalg.svd(fit, full_matrices=False)[:2]
+        # A rank r leaves the fit's columns an error of Frobenius norm sqrt(sum_{i >= r} s_i^2), so one of them an l1
+        # norm of at least that / sqrt(GRID): ranks where this is twice the bound cannot pass and are not tried
+        # (SHREC'11: 3 or 4 ranks tried instead of 16-23, a basis 21 -> 14 ms; the rank chosen is the same).
+        tail = np.sqrt(np.cumsum((sv ** 2)[::-1])[::-1]) / np.sqrt(fit.shape[1])
+        first = 1 + int(np.count_nonzero(tail[1:] > 2 * bound / RANK_MARGIN))
+        r = next((r for r in range(first, U.shape[1] + 1) if _error(U[:, :r], check).max() <= bound / RANK_MARGIN),
                  U.shape[1])
         if r == U.shape[1] and r < len(log_E):  # fewer grid alphas than eigenvalues could not span the family
             U = np.eye(len(log_E))
