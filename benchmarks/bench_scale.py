@@ -91,13 +91,16 @@ def main() -> None:
         n = len(list(data.glob("*.off")))
         source = f"generated shapes at resolution 112, {n} meshes"
     common = ["-w", str(work), "-j", str(a.jobs)]
+    # No keypoint PNG per mesh, as configs/shrec11.yaml (the PLY files are written): describe draws them, and
+    # retrieve, which brings describe.h5 up to date first, would draw the missing ones.
+    no_png = ["--set", "keypoints.pictures=false"]
     stages = [
         ("laplacian", ["laplacian", str(data), *common]),
         ("eigen", ["eigen", str(data), *common]),
         ("optimize", ["optimize", str(data), "--all-classes", "--global", "--train-split", *common]),
         ("describe", ["describe", str(data), "--alpha-from", str(work / "optimize" / "train" / "global.json"),
-                      *common]),
-        ("retrieve", ["retrieve", str(data), *common]),
+                      *no_png, *common]),
+        ("retrieve", ["retrieve", str(data), *no_png, *common]),
         ("evaluate", ["evaluate", "-w", str(work)]),
     ]
     print(f"{source}; {a.jobs} workers; machine: {subprocess.run(['uname', '-srm'], capture_output=True, text=True).stdout.strip()}")
