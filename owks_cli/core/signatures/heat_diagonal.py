@@ -28,7 +28,7 @@ from owks_cli.core.signatures.wks import in_precision
 HEAT_BOUND = 1e-10
 #: Vertices per block: a (256, 513) float64 block of h is 1 MB, in cache while the caller turns it into its signature.
 ROWS = 256
-#: Columns of the random sketch of D W whose range the factor is sought in (SHREC'11: rank 36-44 needed).
+#: Columns of the random sketch of D W whose range the factor is sought in (SHREC'11 used ranks 34-43 of it).
 SKETCH = 64
 
 

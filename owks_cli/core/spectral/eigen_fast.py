@@ -71,7 +71,7 @@ KRYLOV_TOL = 1e-10
 #: orthogonality to the basis, ``||Q^T w|| / ||w||`` per column, is at most this (else every basis vector).
 ORTHO_SKIP = 1e-9
 #: Random combinations of the basis vectors that estimate that loss: each gives ``N(0, ||Q^T w||^2)``, so with 8 an
-#: estimate below a tenth of the true loss has a chance of ~1e-8.
+#: estimate below a tenth of the true loss has a chance of 1e-7 (chi-squared with 8 degrees below 0.08).
 PROBES = 8
 #: First convergence check at this many basis vectors per wanted pair, later ones at most 1 / CHECK_EVERY apart.
 #: A check (a dense eigh of the basis' size) costs about five Lanczos steps at k = 300; 30 SHREC'11 and TOSCA meshes
@@ -352,9 +352,8 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
     T = np.zeros((m_max + b, m_max + b))
     rng = np.random.default_rng(seed)
     Qt[:b] = np.linalg.qr(rng.standard_normal((n, b)))[0].T
-    # Random combinations of the basis vectors so far: sketch @ w estimates ||Q^T w|| (module docstring).
-    probes = rng.standard_normal((PROBES, b))
-    sketch = probes @ Qt[:b]
+    # Random combinations of the basis vectors so far: sketch @ w estimates ||Q^T w|| (docs/method.md §3).
+    sketch = rng.standard_normal((PROBES, b)) @ Qt[:b]
     j = 0
     next_check = int(CHECK_START * k)
     last = None
