@@ -98,10 +98,9 @@ def _kmeans_pp(Z: np.ndarray, k: int, seed: int) -> np.ndarray:
     rng = np.random.RandomState(seed)
     words = np.empty((k, Z.shape[1]))
     words[0] = Z[rng.randint(Z.shape[0], dtype=np.int64)]
-    D2 = cdist(words[:1], Z, metric="sqeuclidean")[0]
+    D2 = np.full(Z.shape[0], np.inf)
     for i in range(1, k):
-        if i > 1:
-            np.minimum(D2, cdist(words[i - 1:i], Z, metric="sqeuclidean")[0], out=D2)
+        np.minimum(D2, cdist(words[i - 1:i], Z, metric="sqeuclidean")[0], out=D2)
         cumprobs = (D2 / D2.sum()).cumsum()
         words[i] = Z[int(np.searchsorted(cumprobs, rng.uniform()))]
     return words

@@ -21,6 +21,7 @@ from typing import Iterator
 import numpy as np
 import scipy.linalg as la
 
+from owks_cli.core.signatures.owks_basis import _error
 from owks_cli.core.signatures.wks import in_precision
 
 #: Largest relative change of any value of h the low-rank factor is allowed (module docstring): 1/600 of float32's
@@ -74,7 +75,7 @@ def _factor(W: np.ndarray, colmax: np.ndarray, phi0_min: float) -> tuple[np.ndar
     while r <= len(s) and r * (K + T) < K * T:
         U = Q @ Ub[:, :r]
         C = U.T @ DW
-        if np.all(np.abs(DW - U @ C).sum(axis=0) <= allowed):
+        if np.all(_error(U, DW, C) <= allowed):
             return np.ascontiguousarray(U / colmax[:, None]), C
         r += 4
     return None
