@@ -1,10 +1,11 @@
 """Benchmark: reference ARPACK solver vs owks_cli.core.spectral.eigen_fast.fast_solver on one core, in several vertex orders.
 
 Each mesh and vertex order runs in its own subprocess (BLAS limited to one thread by environment and
-threadpoolctl), fast solver first, then the reference, in the same process. Vertex orders: ``subdivision``
-(as the mesh is built: face patch by face patch for the geodesic spheres, loop subdivision's for the
-icospheres and TOSCA; SuperLU's MMD ordering took 41 s per factor on ``ico41k`` in it), ``sorted-x`` (by the
-x coordinate) and ``random`` (a seeded permutation). Peak memory is the child's ``ru_maxrss``: read after
+threadpoolctl) with the memory settings of owks's own processes (owks_cli.parallel.tune_memory: malloc keeps
+freed blocks, numpy advises no huge pages), fast solver first, then the reference, in the same process. Vertex
+orders: ``subdivision`` (as the mesh is built: face patch by face patch for the geodesic spheres, loop
+subdivision's for the icospheres and TOSCA; SuperLU's MMD ordering took 41 s per factor on ``ico41k`` in it),
+``sorted-x`` (by the x coordinate) and ``random`` (a seeded permutation). Peak memory is the child's ``ru_maxrss``: read after
 the fast solver (mesh + fast) and again after the reference (the max of both), so the second value only
 differs when the reference needed more.
 
@@ -125,7 +126,9 @@ def child(name: str, order: str, k: int, repeat: int, with_ref: bool, backend: s
 
     from owks_cli.core.spectral.eigen import canonicalize, quality, reference_solver
     import owks_cli.core.spectral.eigen_fast as ef
+    from owks_cli.parallel import tune_memory
 
+    tune_memory()
     L, mass = operator(name, order)
     if backend != "auto":
         ef.BACKEND = backend
@@ -159,7 +162,9 @@ def worker(name: str, orders: list[str], k: int) -> None:
     from threadpoolctl import threadpool_limits
 
     import owks_cli.core.spectral.eigen_fast as ef
+    from owks_cli.parallel import tune_memory
 
+    tune_memory()
     problems = [operator(name, order) for order in orders]
     print("ready", flush=True)
     sys.stdin.readline()

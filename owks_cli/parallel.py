@@ -6,6 +6,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import functools
+import importlib
 import os
 from typing import Any, Callable, Iterable, Iterator
 
@@ -35,7 +36,7 @@ def run_tasks(
     """
     arglists = list(arglists)
     jobs = max(1, min(jobs, len(arglists)))
-    reuse_freed_memory()
+    tune_memory()
     bar = tqdm(total=len(arglists), desc=desc, unit=unit, disable=not progress or not arglists,
                dynamic_ncols=True, leave=True)
     try:
@@ -55,7 +56,7 @@ def run_tasks(
 
 
 def _one_thread(func: Callable[..., Any], args: tuple) -> Any:
-    reuse_freed_memory()
+    tune_memory()
     try:
         with threadpool_limits(limits=1):
             return func(*args)
@@ -66,7 +67,7 @@ def _one_thread(func: Callable[..., Any], args: tuple) -> Any:
 #: A worker hands its free memory back to the kernel after a task that leaves it this much larger than its first task
 #: did. loky restarts a worker that grew by 300 MB over that, with a UserWarning about a memory leak, and one worker
 #: runs every stage of ``owks run``: SHREC'11, a reused eigen check left a worker at ~115 MB, a describe task at
-#: 300-410 MB, ~160 of them free heap that :func:`reuse_freed_memory` keeps (a worker was restarted in two full runs).
+#: 300-410 MB, ~160 of them free heap that :func:`tune_memory` keeps (a worker was restarted in two full runs).
 #: Below this, the heap stays for the next task: trimming after every task gave an eigen solve its ~10k faults back.
 HAND_BACK_ABOVE = 128 << 20
 _first_size: int | None = None
@@ -119,7 +120,7 @@ def _backend(backend: str, scheduler: str | None, jobs: int):
 #: from the heap, and up to 256 MiB of free heap kept (64 MiB gave back the ~10k faults of an eigen solve).
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 _MMAP_THRESHOLD, _TRIM_THRESHOLD = 32 << 20, 256 << 20
-_malloc_tuned = False
+_memory_tuned = False
 
 
 @functools.lru_cache(maxsize=1)
@@ -133,25 +134,45 @@ def _glibc():
     return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
 
 
-def reuse_freed_memory() -> None:
-    """Have glibc's malloc keep freed large blocks for reuse instead of handing them back to the kernel (once a process).
+def _numpy_hugepage_setter():
+    """numpy's switch of its huge-page advice (``_set_madvise_hugepage``, numpy >= 1.20; what the environment variable
+    NUMPY_MADVISE_HUGEPAGE sets at import), else None: then numpy's default stays (a speed setting)."""
+    for module in ("numpy._core.multiarray", "numpy.core.multiarray"):
+        try:
+            return getattr(importlib.import_module(module), "_set_madvise_hugepage")
+        except (ImportError, AttributeError):
+            continue
+    return None
+
+
+def tune_memory() -> None:
+    """Have glibc's malloc keep freed large blocks for reuse instead of handing them back to the kernel, and numpy not
+    ask for transparent huge pages (once a process).
 
     A SHREC'11 eigen solve allocates and frees dozens of (n, k) float64 arrays of ~23 MB; by default freed ones go
     back to the kernel, which faults their pages in and zeroes them again on the next use: ~10k page faults and
-    0.11-0.13 s of system time a solve, against ~1.1k and 0.06 s with these settings (6 meshes, one process).
+    0.11-0.13 s of system time a solve, against ~1.1k and 0.06 s with the malloc settings (6 meshes, one process).
+    numpy advises huge pages (madvise) for every array of 4 MB or more, and where the kernel compacts memory to
+    satisfy such advice (``/sys/kernel/mm/transparent_hugepage/defrag`` = madvise, a common default) each first touch
+    of a fresh array can stall: a 40k-vertex solve spent 4.5-4.8 s of its 13.4-14.0 s in the kernel, 0.9 s
+    without the advice (wall 9.5-10.2 s; the reference solver 46.9 -> 43.6 s; one core).
     """
-    global _malloc_tuned
-    libc = _glibc()
-    if _malloc_tuned or libc is None:
+    global _memory_tuned
+    if _memory_tuned:
         return
-    _malloc_tuned = True
-    libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
-    libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
+    _memory_tuned = True
+    advice = _numpy_hugepage_setter()
+    if advice is not None:
+        advice(False)
+    libc = _glibc()
+    if libc is not None:
+        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+        libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
 
 
 def release_freed_memory() -> None:
     """Hand every free block malloc holds back to the kernel, after a task that left far more free memory than the
-    next ones need (:func:`reuse_freed_memory` keeps it otherwise)."""
+    next ones need (:func:`tune_memory` keeps it otherwise)."""
     libc = _glibc()
     if libc is not None:
         libc.malloc_trim(0)

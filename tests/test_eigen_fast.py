@@ -404,3 +404,22 @@ def test_the_second_pass_skips_the_old_basis_only_while_the_sketch_allows(op4, f
     monkeypatch.setattr(ef, "ORTHO_SKIP", np.inf)
     with pytest.raises(NumericalError):
         ef.fast_solver(L, mass, 150)
+
+
+@pytest.mark.parametrize("rank", [8, 5])
+def test_block_orthonormalisation_spans_the_block_with_orthonormal_rows(rank):
+    """Cholesky QR (full rank) and its Householder fallback (a block of rank 5 in 8 rows: Cholesky's pivots vanish)
+    both give orthonormal rows with ``W = R^T Qt``, R upper triangular; at full rank the same rows as Householder QR
+    up to signs."""
+    rng = np.random.default_rng(3)
+    W = rng.standard_normal((rank, 2000)) * np.geomspace(1, 1e-3, rank)[:, None]  # rows of unequal length
+    W = rng.standard_normal((8, rank)) @ W
+    Qt, R = ef._orthonormal_rows(W)
+    assert Qt.shape == (8, 2000) and R.shape == (8, 8)
+    assert np.abs(Qt @ Qt.T - np.eye(8)).max() <= 1e-14
+    assert np.abs(R.T @ Qt - W).max() <= 1e-13 * np.abs(W).max()
+    assert np.array_equal(R, np.triu(R))
+    if rank == 8:
+        Q, _ = np.linalg.qr(W.T)
+        signs = np.sign(np.sum(Q.T * Qt, axis=1))
+        assert np.abs(Q.T * signs[:, None] - Qt).max() <= 1e-10

@@ -1,5 +1,6 @@
 """The batch runner's process settings."""
 
+import os
 import platform
 import subprocess
 import sys
@@ -10,9 +11,9 @@ FAULTS = """
 import resource, sys
 import numpy as np
 if sys.argv[1] == "tuned":
-    from owks_cli.parallel import reuse_freed_memory
-    reuse_freed_memory()
-    reuse_freed_memory()  # once a process: a second call changes nothing
+    from owks_cli.parallel import tune_memory
+    tune_memory()
+    tune_memory()  # once a process: a second call changes nothing
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 for _ in range(20):  # what an eigen solve does dozens of times: several temporaries at once, written, freed
     # 3.5 MB each: below the 4 MB from which numpy asks for huge pages, which would hide the faults
@@ -33,14 +34,26 @@ def test_freed_arrays_are_reused_without_new_page_faults():
     assert tuned < 8000 and tuned * 5 < plain, (plain, tuned)
 
 
+def test_numpy_asks_for_no_huge_pages_once_tuned():
+    """Huge-page advice makes the kernel compact memory on first touch where its defrag setting says so: seconds of
+    system time in a 40k-vertex solve (owks_cli.parallel.tune_memory)."""
+    script = ("from owks_cli.parallel import _numpy_hugepage_setter, tune_memory\n"
+              "setter = _numpy_hugepage_setter()\n"
+              "tune_memory()\n"
+              "print(setter(False))")  # the setter returns the setting it replaces
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                         env={**os.environ, "NUMPY_MADVISE_HUGEPAGE": "1"})
+    assert out.stdout.strip() == "False"
+
+
 RELEASE = """
 import os
 import numpy as np
-from owks_cli.parallel import release_freed_memory, reuse_freed_memory
+from owks_cli.parallel import release_freed_memory, tune_memory
 def rss():
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-reuse_freed_memory()
+tune_memory()
 base = rss()
 # 400 MB in 4 MB blocks (the heap: under the mmap threshold); every tenth stays, so the freed ones are holes, which
 # no automatic trim of the heap's top returns

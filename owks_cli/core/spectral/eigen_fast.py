@@ -73,6 +73,9 @@ ORTHO_SKIP = 1e-9
 #: Random combinations of the basis vectors that estimate that loss: each gives ``N(0, ||Q^T w||^2)``, so with 8 an
 #: estimate below a tenth of the true loss has a chance of 1e-7 (chi-squared with 8 degrees below 0.08).
 PROBES = 8
+#: Smallest ratio of Cholesky pivots for which a Lanczos block is orthonormalised by Cholesky QR
+#: (:func:`_orthonormal_rows`); below it, Householder QR.
+CHOLQR_MIN = 1e-5
 #: First convergence check at this many basis vectors per wanted pair, later ones at most 1 / CHECK_EVERY apart.
 #: A check (a dense eigh of the basis' size) costs about five Lanczos steps at k = 300; 30 SHREC'11 and TOSCA meshes
 #: converged at 1.81-2.0 k (1.6 and 10: 3.2 checks a mesh, 15 meshes 1.36 s a mesh against 1.29 s with these).
@@ -369,8 +372,7 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
         C2 = W @ Qt[first:j + b].T
         W -= C2 @ Qt[first:j + b]
         T[j:j + b, j:j + b] = (C[:, j - lo:] + C2[:, j - first:]).T
-        Qn, R = np.linalg.qr(W.T)
-        Qt[j + b:j + 2 * b] = Qn.T
+        Qt[j + b:j + 2 * b], R = _orthonormal_rows(W)
         sketch += rng.standard_normal((PROBES, b)) @ Qt[j + b:j + 2 * b]
         T[j + b:j + 2 * b, j:j + b] = R
         T[j:j + b, j + b:j + 2 * b] = R.T
@@ -397,6 +399,26 @@ def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> t
     raise NumericalError(
         f"fast eigensolver: block Lanczos did not converge {k} pairs within a basis of {m_max} vectors"
     )
+
+
+def _orthonormal_rows(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal rows Qt spanning those of W (b, n), and the upper-triangular R with ``W = R^T Qt`` (``W^T = Q R``).
+
+    Cholesky QR twice (``W W^T = L L^T``, rows ``L^{-1} W``, then once more on those): its orthogonality is that of
+    Householder QR while W's rows are far from dependent, and it costs two (b, n) x (n, b) products and two
+    (b, b) x (b, n) ones: 0.22 ms against numpy's Householder QR's 1.2 ms at n = 9.5k, b = 8. Where Cholesky's
+    pivots show W nearly rank-deficient (a ratio below CHOLQR_MIN, so cond(W) > 1e5), Householder QR.
+    """
+    try:
+        L1 = np.linalg.cholesky(W @ W.T)
+    except np.linalg.LinAlgError:
+        L1 = None
+    if L1 is not None and np.diag(L1).min() > CHOLQR_MIN * np.diag(L1).max():
+        Q1 = np.linalg.inv(L1) @ W
+        L2 = np.linalg.cholesky(Q1 @ Q1.T)
+        return np.linalg.inv(L2) @ Q1, (L1 @ L2).T
+    Q, R = np.linalg.qr(W.T)
+    return Q.T, R
 
 
 def _wanted(theta: np.ndarray, converged: np.ndarray, sigma: float, below_sigma: int, k: int):
