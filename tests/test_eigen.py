@@ -137,3 +137,6 @@ def test_canonicalize_by_hand():
     assert evecs[0, 1] == -0.5  # the input is not modified
     _, same = canonicalize(evals[:3], evecs[:, :3])  # already ascending: the plain-copy path
     np.testing.assert_array_equal(same, [[0.5, 0.5, 0.0], [-0.5, -0.5, 0.0], [0.1, -0.1, 0.0]])
+    own = evecs[:, :3].copy()
+    _, flipped = canonicalize(evals[:3], own, copy=False)  # a solver's own array: flipped in place
+    assert flipped is own and np.array_equal(own, same)

@@ -81,14 +81,21 @@ SOLVERS: dict[str, Callable[..., tuple]] = {"reference": _reference, "fast": _fa
 SOLVER_CHOICES = ("auto", *SOLVERS)
 
 
-def canonicalize(evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sort pairs ascending and flip each eigenvector so its largest-magnitude entry is positive."""
+def canonicalize(evals: np.ndarray, evecs: np.ndarray, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Sort pairs ascending and flip each eigenvector so its largest-magnitude entry is positive.
+
+    ``copy=False``: ascending C-ordered float64 ``evecs`` are flipped in place (a solver's own array; the copy took
+    ~10 ms at 9.5k x 300).
+    """
     order = np.argsort(evals, kind="stable")
     evals = np.asarray(evals, dtype=float)[order]
-    # A copy (the caller's is not modified); a plain one when the pairs come ascending (column indexing is 4x slower).
+    # A copy unless told (the caller's is not modified); a plain one when the pairs come ascending (column indexing is
+    # 4x slower).
     evecs = np.asarray(evecs, dtype=float)
-    ascending = np.array_equal(order, np.arange(len(order)))
-    evecs = evecs.copy(order="C") if ascending else np.ascontiguousarray(evecs[:, order])
+    if not np.array_equal(order, np.arange(len(order))):
+        evecs = np.ascontiguousarray(evecs[:, order])
+    elif copy or not evecs.flags.c_contiguous:
+        evecs = evecs.copy(order="C")
     # The largest-magnitude entry's sign from each column's max and min (row-wise reductions, ~10x quicker than an
     # argmax down the columns); a column whose max and -min tie takes the sign of the first of them, as argmax would.
     top, bottom = evecs.max(axis=0), evecs.min(axis=0)
@@ -176,7 +183,7 @@ def eigenpairs(
 
 def _solve(L, mass, k: int, solver: str, seed: int, tol: float) -> EigenResult:
     evals, evecs, measured = SOLVERS[solver](L, mass, k, seed=seed)
-    evals, evecs = canonicalize(evals, evecs)  # sorting and sign flips change neither measure
+    evals, evecs = canonicalize(evals, evecs, copy=False)  # sorting and sign flips change neither measure
     residual, ortho = measured or quality(L, mass, evals, evecs)
     if not (residual <= tol and ortho <= tol):
         raise NumericalError(
