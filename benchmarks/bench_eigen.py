@@ -5,9 +5,9 @@ threadpoolctl) with the memory settings of owks's own processes (owks_cli.parall
 freed blocks, numpy advises no huge pages), fast solver first, then the reference, in the same process. Vertex
 orders: ``subdivision`` (as the mesh is built: face patch by face patch for the geodesic spheres, loop
 subdivision's for the icospheres and TOSCA; SuperLU's MMD ordering took 41 s per factor on ``ico41k`` in it),
-``sorted-x`` (by the x coordinate) and ``random`` (a seeded permutation). Peak memory is the child's ``ru_maxrss``: read after
-the fast solver (mesh + fast) and again after the reference (the max of both), so the second value only
-differs when the reference needed more.
+``sorted-x`` (by the x coordinate) and ``random`` (a seeded permutation). Peak memory is the child's
+``ru_maxrss``: read after the fast solver (mesh + fast) and again after the reference (the max of both), so the
+second value only differs when the reference needed more.
 
 ``--throughput`` instead solves 4 meshes with the fast solver in one worker, then 2 + 2 in two concurrent
 workers (one BLAS thread each), and prints meshes per second and the ratio (memory bandwidth is shared).

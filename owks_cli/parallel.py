@@ -135,7 +135,7 @@ def _glibc():
 
 
 def _numpy_hugepage_setter():
-    """numpy's switch of its huge-page advice (``_set_madvise_hugepage``, numpy >= 1.20; what the environment variable
+    """numpy's switch of its huge-page advice (``_set_madvise_hugepage``: what the environment variable
     NUMPY_MADVISE_HUGEPAGE sets at import), else None: then numpy's default stays (a speed setting)."""
     for module in ("numpy._core.multiarray", "numpy.core.multiarray"):
         try:
