@@ -423,3 +423,20 @@ def test_block_orthonormalisation_spans_the_block_with_orthonormal_rows(rank):
         Q, _ = np.linalg.qr(W.T)
         signs = np.sign(np.sum(Q.T * Qt, axis=1))
         assert np.abs(Q.T * signs[:, None] - Qt).max() <= 1e-10
+
+
+def test_residuals_are_the_plain_formulas():
+    """The compiled one-pass residuals against numpy's expressions of docs/method.md §3's residual and of
+    ``||M^{-1/2} (L phi - lambda M phi)||``; a shape mismatch is refused before the loop (it checks no bounds)."""
+    rng = np.random.default_rng(5)
+    n, p = 300, 7
+    Phi, LPhi = rng.standard_normal((n, p)), rng.standard_normal((n, p))
+    evals, mass = rng.uniform(-0.5, 40.0, p), rng.uniform(0.1, 2.0, n)
+    R = LPhi - mass[:, None] * Phi * evals
+    expected = np.linalg.norm(R, axis=0) / (np.maximum(np.abs(evals), 1.0)
+                                           * np.linalg.norm(mass[:, None] * Phi, axis=0))
+    residual, rnorm = ef._residuals(mass, evals, Phi, LPhi)
+    np.testing.assert_allclose(residual, expected, rtol=1e-13)
+    np.testing.assert_allclose(rnorm, np.linalg.norm(R / np.sqrt(mass)[:, None], axis=0), rtol=1e-13)
+    with pytest.raises(ParameterError, match="residuals"):
+        ef._residuals(mass[:-1], evals, Phi, LPhi)

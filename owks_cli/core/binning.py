@@ -8,28 +8,18 @@ values 4.3 -> 1.3 ms; neighbouring vertices' values share a bin, and each additi
 It runs without the GIL: the thread pools of the global objectives run it in parallel. It indexes without bounds
 checks, so its caller checks the shapes, and it counts the NaN values it skips (numpy's bincount refused them).
 
-numba compiles it on first use and caches the machine code on disk (next to this file, or in the user's cache
-folder where that is read-only; where neither can be written, each process compiles it again, ~2 s); the module is
+numba compiles it on first use (:func:`owks_cli.core.compiled.compiled`: machine code cached on disk); the module is
 imported only where histograms are binned, so that the command line starts without numba.
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-
-def _compiled(func):
-    """``numba.njit`` releasing the GIL, its machine code cached on disk where numba finds a folder to write."""
-    try:
-        return numba.njit(nogil=True, cache=True)(func)
-    except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available for file ..."
-        if "no locator available" not in str(exc):
-            raise
-        return numba.njit(nogil=True)(func)
+from owks_cli.core.compiled import compiled
 
 
-@_compiled
+@compiled
 def _clipped(x, top):  # pragma: no cover (compiled)
     """numpy's ``clip(x, 0, top)`` of a bin coordinate ``x = (v - lo) * scale`` (NaN stays NaN)."""
     if x < 0.0:
@@ -39,7 +29,7 @@ def _clipped(x, top):  # pragma: no cover (compiled)
     return x
 
 
-@_compiled
+@compiled
 def bin_rows(values, lo, scale, weights, bins, out):  # pragma: no cover (compiled; tested through row_histograms)
     """Weighted bin counts of each row of ``values`` (S, n) into ``out`` (S, bins), float64; returns how many values
     (or rows' ``lo``, ``scale``) were NaN and left out.
@@ -68,7 +58,7 @@ def bin_rows(values, lo, scale, weights, bins, out):  # pragma: no cover (compil
     return nan
 
 
-@_compiled
+@compiled
 def bin_rows_over(values, lo, scale, weights, bins, out):  # pragma: no cover (compiled; tested through row_histograms)
     """:func:`bin_rows` of each row over R ranges of its own, in one pass, into ``out`` (S, R, bins); the same counts
     bit for bit. Each value is read once for all R, and the R histograms' additions do not wait for each other (the

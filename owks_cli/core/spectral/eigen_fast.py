@@ -51,6 +51,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from owks_cli.core.compiled import compiled
 from owks_cli.core.spectral.eigen import gram_deviation
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
@@ -245,14 +246,40 @@ def _expanded_rayleigh_ritz(L, mass, solve0, evals, Phi, LPhi, miss):
 def _residuals(mass, evals, Phi, LPhi) -> tuple[np.ndarray, np.ndarray]:
     """Per pair, with r = L phi - lambda M phi: ``||r|| / (max(|lambda|, 1) ||M phi||)`` (docs/method.md §3)
     and ``||M^{-1/2} r||``."""
-    # In place and with einsum: at n = 1e5 the temporaries of the plain expression cost a second per call.
-    R = Phi * evals
-    R *= mass[:, None]
-    np.subtract(LPhi, R, out=R)
-    r2 = np.einsum("ij,ij->j", R, R)
-    R *= (1.0 / np.sqrt(mass))[:, None]
-    mphi = np.sqrt(np.einsum("ij,ij,i->j", Phi, Phi, mass * mass))
-    return np.sqrt(r2) / (np.maximum(np.abs(evals), 1.0) * mphi), np.sqrt(np.einsum("ij,ij->j", R, R))
+    n, p = np.shape(Phi)
+    if np.shape(LPhi) != (n, p) or np.shape(evals) != (p,) or np.shape(mass) != (n,):
+        raise ParameterError(f"residuals: expected Phi and L Phi of one shape (n, p), p eigenvalues and n masses, got "
+                             f"{np.shape(Phi)}, {np.shape(LPhi)}, {np.shape(evals)} and {np.shape(mass)}")
+    evals = np.asarray(evals, float)
+    r2, q2, m2 = _residual_sums(np.ascontiguousarray(LPhi, float), np.ascontiguousarray(Phi, float), evals,
+                                np.asarray(mass, float), 1.0 / np.sqrt(mass))
+    return np.sqrt(r2) / (np.maximum(np.abs(evals), 1.0) * np.sqrt(m2)), np.sqrt(q2)
+
+
+@compiled
+def _residual_sums(LPhi, Phi, evals, mass, inv_sqrt_mass):  # pragma: no cover (compiled; tested through _residuals)
+    """Per column j, in one pass over the rows: the sums over i of ``r_ij^2``, ``(r_ij inv_sqrt_mass_i)^2`` and
+    ``Phi_ij^2 mass_i^2``, ``r_ij = LPhi_ij - (Phi_ij evals_j) mass_i``.
+
+    numpy's in-place passes over (n, p) temporaries (the same operations in the same order, so the same sums bit for
+    bit) took 13 ms at 9.5k x 300 in isolation and ~20 ms inside a solve; this 2 ms.
+    """
+    n, p = Phi.shape
+    r2 = np.zeros(p)
+    q2 = np.zeros(p)
+    m2 = np.zeros(p)
+    for i in range(n):
+        mi = mass[i]
+        mm = mi * mi
+        si = inv_sqrt_mass[i]
+        for j in range(p):
+            phi = Phi[i, j]
+            r = LPhi[i, j] - (phi * evals[j]) * mi
+            r2[j] += r * r
+            q = r * si
+            q2[j] += q * q
+            m2[j] += phi * phi * mm
+    return r2, q2, m2
 
 
 def _rounding_floor(L: sp.csc_matrix, mass: np.ndarray, evals: np.ndarray, Phi: np.ndarray) -> np.ndarray:
