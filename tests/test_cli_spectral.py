@@ -40,7 +40,7 @@ def test_eigen_builds_parents_reports_bad_mesh_and_resumes(dataset, tmp_path):
             m = h5["mass"][()]
         # M-orthonormal to float32 rounding, checked here in float64 from the stored values.
         gram = (phi.astype(float).T * m) @ phi.astype(float)
-        assert np.abs(gram - np.eye(20)).max() < 1e-6 and info["float32_orthogonality"] < 1e-6
+        assert np.abs(gram - np.eye(20)).max() <= info["float32_orthogonality_bound"] < 1e-6
         with h5py.File(w / "meshes" / mid / "laplacian.h5") as h5:
             m = h5["mass"][()]
             assert m.sum() == pytest.approx(1.0) and h5["V"].shape[1] == 3 and "stiffness" in h5

@@ -140,3 +140,21 @@ def test_canonicalize_by_hand():
     own = evecs[:, :3].copy()
     _, flipped = canonicalize(evals[:3], own, copy=False)  # a solver's own array: flipped in place
     assert flipped is own and np.array_equal(own, same)
+
+
+def test_float32_orthogonality_bound_holds_for_rounded_eigenvectors():
+    """The bound stored for float32 eigenvectors (eigen.h5's info) against the Gram matrix of the rounded values,
+    measured in float64: M-orthonormal columns of uneven magnitude, some entries far below float32's normal range."""
+    from owks_cli.core.spectral.eigen import float32_orthogonality_bound, orthogonality
+
+    rng = np.random.default_rng(11)
+    n, k = 4000, 60
+    mass = rng.uniform(0.2, 2.0, n)
+    mass /= mass.sum()
+    X = rng.standard_normal((n, k)) * np.geomspace(1.0, 1e-45, n)[:, None] ** rng.uniform(0, 1, (n, 1))
+    Q, _ = np.linalg.qr(np.sqrt(mass)[:, None] * X)
+    phi = Q / np.sqrt(mass)[:, None]
+    bound = float32_orthogonality_bound(orthogonality(phi, mass), n)
+    measured = orthogonality(phi.astype(np.float32), mass)
+    assert measured <= bound < 2e-7
+    assert measured > 0  # the rounding shows: the bound is not vacuous against an exact copy

@@ -11,7 +11,7 @@ import numpy as np
 from owks_cli.config import Config
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.mesh.validate import clean_mesh
-from owks_cli.core.spectral.eigen import eigenpairs, orthogonality
+from owks_cli.core.spectral.eigen import eigenpairs, float32_orthogonality_bound
 from owks_cli.io.artefacts import make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
 from owks_cli.io.store import Store
@@ -94,7 +94,8 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
         # The build returns what a reuse reads back, so a fresh and a resumed run describe the same numbers.
         evecs = res.evecs.astype(np.float32)
         info["stored"] = "float32"
-        info["float32_orthogonality"] = orthogonality(evecs, lap["mass"])  # the stored values', in float64
+        # A bound, not a measurement: measuring (a Gram matrix of the rounded values) took ~30 ms a SHREC'11 mesh.
+        info["float32_orthogonality_bound"] = float32_orthogonality_bound(res.orthogonality, n)
         return {"evals": res.evals, "evecs": evecs}, info
 
     eig = ensure(store.mesh(mesh_id, "eigen"), "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path)

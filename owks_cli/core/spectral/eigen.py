@@ -128,6 +128,20 @@ def orthogonality(evecs: np.ndarray, mass: np.ndarray) -> float:
     return float(gram_deviation(evecs, mass).max())
 
 
+def float32_orthogonality_bound(orthogonality64: float, n: int) -> float:
+    """A bound of ``max |Phi32^T M Phi32 - I|`` for Phi32, M-orthonormal float64 eigenvectors rounded to float32, from
+    the float64 vectors' measured :func:`orthogonality` and the vertex count n.
+
+    Rounding to nearest moves each entry by at most ``u |phi|`` (u = 2^-24; below float32's smallest normal, by at
+    most 2^-150), so each Gram entry by at most ``(2u + u^2) ||phi_i||_M ||phi_j||_M`` (Cauchy-Schwarz), the norms
+    ``<= 1 + orthogonality64``; ``n`` float64 roundings of the measurement (``n eps``) and the subnormal entries
+    (``2^-140``, for any mesh of unit area) are added. About 1.2e-7; measured values are ~2e-8.
+    """
+    u = 2.0 ** -24
+    norms = 1.0 + float(orthogonality64)
+    return float(orthogonality64) + (2 * u + u * u) * norms * norms + n * np.finfo(float).eps + 2.0 ** -140
+
+
 def gram_deviation(evecs: np.ndarray, mass: np.ndarray) -> np.ndarray:
     """``|Phi^T M Phi - I|``, (k, k) float64, for ``evecs`` (n, k) in any float precision and ``mass`` (n,)."""
     D = np.asarray(evecs, dtype=float) * np.sqrt(mass)[:, None]
