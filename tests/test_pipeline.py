@@ -42,6 +42,7 @@ def metrics(workdir):
 def test_run_writes_every_result(tiny):
     root, _, first = tiny
     w = root / "work"
+    assert not (w / "cache" / "owks_basis").exists()  # the optimize stage's shared bases: removed when it ended
     m = metrics(w)
     assert set(m) == DESCRIPTORS
     for name, row in m.items():
@@ -422,3 +423,50 @@ def test_protocols_follow_the_subset_each_alpha_was_tuned_on():
     assert protocol_of("owks-fused", info) == TUNED_ALL  # built on owks, whose alpha saw the test split
     info["tuned_on"]["global"] = "train"
     assert protocol_of("owks-fused", info) == TUNED
+
+
+def test_optimize_bases_are_shared_through_the_cache_and_never_misread(tiny, tmp_path, monkeypatch):
+    """A shape's basis is built once for all targets of a stage (W/cache/owks_basis): read back bit for bit; a stale,
+    damaged or missing one is built again; a shape another process has claimed is built at the end if still
+    missing; the stage removes the folder when done."""
+    import shutil
+
+    from owks_cli.config import load_config
+    from owks_cli.io.store import Store
+    from owks_cli.pipeline import dataset_from
+    from owks_cli.stages import bases
+
+    root, cfg_path, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work" / "meshes", w / "meshes")
+    cfg = load_config(cfg_path, [f"workdir={w}"])
+    ds = dataset_from(cfg)
+    idx = [int(i) for i in ds.train]
+    built = []
+    real = bases._built
+    monkeypatch.setattr(bases, "_built", lambda mesh_id, *a: built.append(mesh_id) or real(mesh_id, *a))
+
+    first = bases.load_bases(ds, w, idx, cfg)
+    assert sorted(built) == sorted(ds.ids[i] for i in idx)
+    assert not list((w / "cache").rglob("*.claim"))
+    built.clear()
+    again = bases.load_bases(ds, w, idx, cfg)
+    assert built == []
+    for a, b in zip(first, again):
+        for name in ("Bt", "U", "colmax", "log_E", "mass"):
+            assert np.array_equal(getattr(a, name), getattr(b, name))
+        assert (a.e1, a.delta, a.alpha_range) == (b.e1, b.delta, b.alpha_range)
+
+    other = load_config(cfg_path, [f"workdir={w}", "wks.n_energies=50"])  # another energy grid: stale
+    bases.load_bases(ds, w, idx, other)
+    assert len(built) == len(idx)
+    built.clear()
+    damaged, claimed = (Store(w).basis_cache(ds.ids[i]) for i in idx[:2])
+    damaged.write_bytes(b"not a basis")
+    claimed.unlink()
+    claimed.with_name(claimed.name + ".claim").touch()  # as if another process were building it
+    out = bases.load_bases(ds, w, idx[:3], other)
+    assert built == [ds.ids[idx[0]], ds.ids[idx[1]]]  # the claimed one last
+    assert np.array_equal(out[1].Bt, bases.load_bases(ds, w, idx[1:2], other)[0].Bt)
+    bases.clear_bases(w)
+    assert not (w / "cache" / "owks_basis").exists()

@@ -9,6 +9,8 @@
     W/retrieval/vocabulary.h5, fusion.h5                       bag-of-features words, fusion weights and traces
     W/evaluation/<name>                                        metrics, figures, report.md
     W/keypoints/<id>.ply | .png                                keypoint exports
+    W/cache/owks_basis/<id>.npz                                OWKS bases shared by the targets of one optimize stage
+                                                               (removed when it ends)
 
 Results of the training split (what ``owks run`` tunes) and of all shapes (``owks optimize`` without
 ``--train-split``) live side by side, so neither replaces the other. Every path goes through
@@ -40,6 +42,14 @@ class Store:
         if stage not in MESH_STAGES:
             raise ValueError(f"stage: expected one of {', '.join(MESH_STAGES)}, got {stage!r}")
         return self.mesh_folder(mesh_id) / f"{stage}.h5"
+
+    def basis_cache_folder(self) -> Path:
+        return inside(self.root, "cache", "owks_basis")
+
+    def basis_cache(self, mesh_id: str) -> Path:
+        """``W/cache/owks_basis/<id>.npz``: a shape's OWKS basis while an optimize stage runs."""
+        *folder, name = mesh_id.split("/")
+        return inside(self.basis_cache_folder(), *folder, f"{name}.npz")
 
     def optimize_folder(self, subset: str) -> Path:
         if subset not in SUBSETS:

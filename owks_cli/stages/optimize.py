@@ -18,31 +18,16 @@ from owks_cli.config import Config
 from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, MeanClassFitness
 from owks_cli.core.optimise.mpso import mpso_runs, summarize_runs
 from owks_cli.core.signatures.owks_basis import OwksBasis
-from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
+from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ArtefactError, ParameterError
 from owks_cli.io.artefacts import artefact_key, make_key, read_optimize_result, write_artefact
 from owks_cli.io.atomic import write_text
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import SUBSETS, Store
-from owks_cli.stages.common import load_eigen
+from owks_cli.stages.bases import load_bases
 
 GLOBAL = RESERVED
-
-
-def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[OwksBasis]:
-    """The OWKS bases of the shapes ``idx`` as the fitness reads them (one eigen artefact read at a time), fitted to the
-    search range of alpha and the default alpha (the summary's fitness there)."""
-    # One float64 artefact and its float32 phi^2 at a time: the 300 training shapes of SHREC'11 would otherwise need
-    # 6.6 GB of artefacts (3.4 GB of phi^2); their rank-r bases take ~0.5 GB.
-    lo, hi = (float(b) for b in cfg.mpso.bounds)
-    span = (min(lo, STANDARD_ALPHA), max(hi, STANDARD_ALPHA))
-    out = []
-    for i in idx:
-        e = load_eigen(workdir, ds.ids[i], mesh=False)
-        spectrum = Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg.wks.n_energies, np.float32)
-        out.append(OwksBasis.from_spectrum(spectrum, span))
-    return out
 
 
 def target_members(ds: Dataset, target: str, subset: str) -> list[int]:

@@ -1,0 +1,129 @@
+"""The optimize stage's OWKS bases (docs/method.md §4): each shape's built once a stage and shared by its targets.
+
+On SHREC'11 three targets read every training shape (``global``, ``global-discriminative`` and, between them, the
+30 classes): 900 bases of ~60 ms each (reading eigen.h5, phi^2, the rank search), against ~1.3 ms to read a stored
+one. The first target to need a shape's basis builds it and leaves it in ``W/cache/owks_basis/<id>.npz`` for the
+others, keyed by the eigen artefact's key and the basis parameters; while one process builds a basis (a claim file
+beside it), the others go on with their other shapes and come back for it at the end (building it themselves if it
+is still missing: a claim left by a killed process only delays the shape). :func:`clear_bases` removes the folder
+when the stage ends, so it costs no disk beyond the stage (300 SHREC'11 bases: ~0.2-0.4 GB).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from owks_cli import __version__
+from owks_cli.config import Config
+from owks_cli.core.signatures import owks_basis
+from owks_cli.core.signatures.owks_basis import OwksBasis
+from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
+from owks_cli.io.artefacts import artefact_key, canonical_json
+from owks_cli.io.atomic import replacing
+from owks_cli.io.dataset import Dataset
+from owks_cli.io.store import Store
+from owks_cli.stages.common import load_eigen
+
+_ARRAYS = ("Bt", "U", "colmax", "log_E")
+
+
+def basis_span(cfg: Config) -> tuple[float, float]:
+    """The alphas a basis is fitted to: the search range of alpha and the default alpha (the summary's fitness)."""
+    lo, hi = (float(b) for b in cfg.mpso.bounds)
+    return min(lo, STANDARD_ALPHA), max(hi, STANDARD_ALPHA)
+
+
+def basis_key(eigen_key: str, cfg: Config) -> str:
+    """Content key of a shape's basis: its eigen artefact, the fit's parameters and the code's version."""
+    params = {"span": basis_span(cfg), "n_energies": cfg.wks.n_energies, "phi2": "float32",
+              "bound": owks_basis.PROJECTION_BOUND, "grid": owks_basis.GRID, "margin": owks_basis.RANK_MARGIN,
+              "owks": __version__}
+    return hashlib.sha256(canonical_json({"basis": params, "eigen": eigen_key}).encode()).hexdigest()
+
+
+def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[OwksBasis]:
+    """The OWKS bases of the shapes ``idx`` (module docstring), one eigen artefact read at a time.
+
+    One float64 artefact and its float32 phi^2 at a time: SHREC'11's 300 training shapes would otherwise need 6.6 GB
+    of artefacts (3.4 GB of phi^2); their rank-r bases take ~0.5 GB.
+    """
+    store = Store(workdir)
+    out: dict[int, OwksBasis] = {}
+    later = []
+    for i in idx:
+        path, key = store.basis_cache(ds.ids[i]), _key(store, ds.ids[i], cfg)
+        found = _read(path, key)
+        if found is not None:
+            out[i] = found
+        elif _claim(path):
+            try:
+                out[i] = _built(ds.ids[i], workdir, cfg, path, key)
+            finally:
+                _claim_file(path).unlink(missing_ok=True)
+        else:
+            later.append(i)
+    for i in later:  # claimed by another process: built by now, or built here
+        path, key = store.basis_cache(ds.ids[i]), _key(store, ds.ids[i], cfg)
+        found = _read(path, key)
+        out[i] = found if found is not None else _built(ds.ids[i], workdir, cfg, path, key)
+    return [out[i] for i in idx]
+
+
+def clear_bases(workdir: Path) -> None:
+    """Remove the stage's shared bases (``W/cache/owks_basis``), if any."""
+    folder = Store(workdir).basis_cache_folder()
+    if folder.is_dir():
+        shutil.rmtree(folder)
+
+
+def _key(store: Store, mesh_id: str, cfg: Config) -> str:
+    return basis_key(artefact_key(store.mesh(mesh_id, "eigen"), "eigen") or "missing", cfg)
+
+
+def _built(mesh_id: str, workdir: Path, cfg: Config, path: Path, key: str) -> OwksBasis:
+    e = load_eigen(workdir, mesh_id, mesh=False)
+    spectrum = Spectrum.from_eigen(e["evals"], e["evecs"], e["mass"], cfg.wks.n_energies, np.float32)
+    basis = OwksBasis.from_spectrum(spectrum, basis_span(cfg))
+    with replacing(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, key=np.array(key), scalars=np.array([basis.e1, basis.delta, *basis.alpha_range]),
+                 mass=np.empty(0) if basis.mass is None else basis.mass, has_mass=np.array(basis.mass is not None),
+                 **{name: getattr(basis, name) for name in _ARRAYS})
+    return basis
+
+
+def _read(path: Path, key: str) -> OwksBasis | None:
+    """The basis stored at ``path`` under ``key``; None when there is none, or another key, or a damaged file."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) != key:
+                return None
+            Bt, U, colmax, log_E = (z[name] for name in _ARRAYS)
+            e1, delta, lo, hi = (float(x) for x in z["scalars"])
+            mass = z["mass"] if bool(z["has_mass"]) else None
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+    r, n = Bt.shape if Bt.ndim == 2 else (-1, -1)
+    K = colmax.size
+    if U.shape != (K, r) or log_E.shape != (K,) or (mass is not None and mass.shape != (n,)):
+        return None
+    return OwksBasis(Bt, U, colmax, log_E, e1, delta, (lo, hi), mass)
+
+
+def _claim_file(path: Path) -> Path:
+    return path.with_name(path.name + ".claim")
+
+
+def _claim(path: Path) -> bool:
+    """Whether this process may build the basis at ``path`` (no other has claimed it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.close(os.open(_claim_file(path), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return False
+    return True
