@@ -42,7 +42,7 @@ def metrics(workdir):
 def test_run_writes_every_result(tiny):
     root, _, first = tiny
     w = root / "work"
-    assert not (w / "cache" / "owks_basis").exists()  # the optimize stage's shared bases: removed when it ended
+    assert not (w / "cache").exists()  # the optimize stage's shared bases: removed when it ended
     m = metrics(w)
     assert set(m) == DESCRIPTORS
     for name, row in m.items():
@@ -469,4 +469,4 @@ def test_optimize_bases_are_shared_through_the_cache_and_never_misread(tiny, tmp
     assert built == [ds.ids[idx[0]], ds.ids[idx[1]]]  # the claimed one last
     assert np.array_equal(out[1].Bt, bases.load_bases(ds, w, idx[1:2], other)[0].Bt)
     bases.clear_bases(w)
-    assert not (w / "cache" / "owks_basis").exists()
+    assert not (w / "cache").exists()

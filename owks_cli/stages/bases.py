@@ -6,7 +6,8 @@ one. The first target to need a shape's basis builds it and leaves it in ``W/cac
 others, keyed by the eigen artefact's key and the basis parameters; while one process builds a basis (a claim file
 beside it), the others go on with their other shapes and come back for it at the end (building it themselves if it
 is still missing: a claim left by a killed process only delays the shape). :func:`clear_bases` removes the folder
-when the stage ends, so it costs no disk beyond the stage (300 SHREC'11 bases: ~0.2-0.4 GB).
+when the stage ends, so it costs no disk beyond the stage (SHREC'11: 0.59 MB a basis on 40 training shapes, ~0.2 GB
+for the 300).
 """
 
 from __future__ import annotations
@@ -76,10 +77,12 @@ def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[
 
 
 def clear_bases(workdir: Path) -> None:
-    """Remove the stage's shared bases (``W/cache/owks_basis``), if any."""
+    """Remove the stage's shared bases (``W/cache/owks_basis``, and ``W/cache`` if that leaves it empty), if any."""
     folder = Store(workdir).basis_cache_folder()
     if folder.is_dir():
         shutil.rmtree(folder)
+    if folder.parent.is_dir() and not any(folder.parent.iterdir()):  # W/cache, when nothing else is cached
+        folder.parent.rmdir()
 
 
 def _key(store: Store, mesh_id: str, cfg: Config) -> str:
