@@ -7,6 +7,7 @@ computed here. Every metric is reported on the test split (the shapes no optimis
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -175,12 +176,33 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
     store = Store(workdir)
     art = read_artefact(store.retrieval(), "retrieve", require=("ids", "labels", "D", "test"))
     out = store.evaluation()
+    names = sorted(art["D"], key=lambda n: (not n.startswith("owks"), n))
+    info = art.attrs["info"]
+    aliases = info.get("aliases", {})
+    # The MPSO figures (the optimize summary) go to the workers while this process draws the others: SHREC'11's 32 took
+    # 6.9 s of evaluate's 18.5 s, this process's own figures ~11 s.
+    background = ThreadPoolExecutor(1)
+    optimize_md = background.submit(optimize_summary, workdir, out, sorted(info.get("alphas", {})), **run)
+    try:
+        report = _report(store, art, names, info, aliases, published, figures)
+    finally:
+        background.shutdown(wait=True)
+    path = write_text(store.evaluation("report.md"), "\n".join([*report.lines, optimize_md.result()]) + "\n")
+    return Evaluation(path, report.summary)
+
+
+@dataclass
+class _Report:
+    lines: list[str]
+    summary: str
+
+
+def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, str], published: str | None,
+            figures) -> _Report:
+    """Metrics, figures and the report's lines but the optimize summary's, from the retrieval artefact."""
     ids, labels = list(art["ids"]), np.asarray(art["labels"])
     test = np.asarray(art["test"], dtype=int)
     D = art["D"]
-    names = sorted(D, key=lambda n: (not n.startswith("owks"), n))
-    info = art.attrs["info"]
-    aliases = info.get("aliases", {})
     protocols = {n: protocol_of(n, info) for n in names}
     _, counts = np.unique(labels[test], return_counts=True)
     # Queries need a class mate: with fewer than 2 test shapes in every class, score on all shapes instead.
@@ -214,8 +236,7 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
             scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
 
     kp_png = _keypoint_figures(store, ids, labels)
-    opt_md = optimize_summary(workdir, out, sorted(info.get("alphas", {})), **run)
-    costs = {n: _costs(n, info, workdir) for n in names}
+    costs = {n: _costs(n, info, store.root) for n in names}
     extra = _labelled({n: (protocols[n], *costs[n]) for n in names}, aliases)
     heads = ("protocol", "s/mesh", "tuning s")
     leak = any(p == TUNED_ALL for p in protocols.values())
@@ -260,10 +281,8 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
         *([f"![keypoints by multi-scale WKS]({kp_png.name})", "", "![OWKS and keypoints](keypoints.png)", ""]
           if kp_png else []),
         "## Intra- and extra-class scatter (like the paper's Table 4)", "", "\n".join(scatter_rows), "",
-        opt_md,
     ]
-    path = write_text(store.evaluation("report.md"), "\n".join(report) + "\n")
-    return Evaluation(path, "\n".join(summary))
+    return _Report(report, "\n".join(summary))
 
 
 def _not_computed(info: dict) -> list[str]:
