@@ -179,8 +179,8 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
     names = sorted(art["D"], key=lambda n: (not n.startswith("owks"), n))
     info = art.attrs["info"]
     aliases = info.get("aliases", {})
-    # The MPSO figures (the optimize summary) go to the workers while this process draws the others: SHREC'11's 32 took
-    # 6.9 s of evaluate's 18.5 s, this process's own figures ~11 s.
+    # The MPSO figures (the optimize summary) go to the workers while this process draws the others (a SHREC'11 work
+    # folder, 5 runs each, interleaved: 14.1-17.2 s one after the other, 12.3-15.0 s side by side).
     background = ThreadPoolExecutor(1)
     optimize_md = background.submit(optimize_summary, workdir, out, sorted(info.get("alphas", {})), **run)
     try:
@@ -193,6 +193,8 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
 
 @dataclass
 class _Report:
+    """The report's lines before the optimize summary, and its opening (what ``owks run`` prints)."""
+
     lines: list[str]
     summary: str
 
