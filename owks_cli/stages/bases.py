@@ -55,10 +55,11 @@ def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[
     of artefacts (3.4 GB of phi^2); their rank-r bases take ~0.5 GB.
     """
     store = Store(workdir)
+    where = {i: (store.basis_cache(ds.ids[i]), _key(store, ds.ids[i], cfg)) for i in idx}
     out: dict[int, OwksBasis] = {}
     later = []
     for i in idx:
-        path, key = store.basis_cache(ds.ids[i]), _key(store, ds.ids[i], cfg)
+        path, key = where[i]
         found = _read(path, key)
         if found is not None:
             out[i] = found
@@ -70,7 +71,7 @@ def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[
         else:
             later.append(i)
     for i in later:  # claimed by another process: built by now, or built here
-        path, key = store.basis_cache(ds.ids[i]), _key(store, ds.ids[i], cfg)
+        path, key = where[i]
         found = _read(path, key)
         out[i] = found if found is not None else _built(ds.ids[i], workdir, cfg, path, key)
     return [out[i] for i in idx]
