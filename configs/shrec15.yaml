@@ -8,7 +8,8 @@ jobs: 2
 labels:
   cla: ../data/SHREC15NonRigidTestDB/test.cla
 keypoints:
-  # No keypoint PNG per mesh on a collection this size (0.11-0.12 s and 0.2 MB each: ~35 s of a 600-mesh run);
-  # the PLY files are written, the report draws one mesh's picture, and `owks describe MESH -w W
-  # --alpha-from W/optimize/train/global.json --set keypoints.pictures=true` draws any mesh's at the run's alpha.
+  # No keypoint PNG per mesh on a collection this size (0.11-0.12 s and 0.2 MB each on SHREC'11 meshes, so ~70 s of
+  # a 1200-mesh run on 2 workers); the PLY files are written, the report draws one mesh's picture, and
+  # `owks describe MESH -w W --alpha-from W/optimize/train/global.json --set keypoints.pictures=true` draws any
+  # mesh's at the run's alpha.
   pictures: false
