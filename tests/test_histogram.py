@@ -182,13 +182,15 @@ def _numpy_counts(values, weights, bins, lo, hi):
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("signed", [False, True])
-def test_row_histograms_count_bit_for_bit_as_numpy(dtype, signed):
+@pytest.mark.parametrize("S", [6, 8, 21])
+def test_row_histograms_count_bit_for_bit_as_numpy(dtype, signed, S):
     """The compiled loop against numpy's passes: values on the edges, below and above the range, strided rows,
-    weighted and not; equal bit for bit (the counts, hence the normalised rows)."""
+    weighted and not, fewer rows than the loop adds at once, as many, and groups of them with rows left over; equal
+    bit for bit (the counts, hence the normalised rows)."""
     from owks_cli.core.histogram import row_histograms
 
     rng = np.random.default_rng(7)
-    S, n, bins = 6, 3001, 7
+    n, bins = 3001, 7
     V = (rng.random((S, n)) * 4 - (2 if signed else 0)).astype(dtype)
     lo = rng.uniform(-1.5, -0.5, S) if signed else np.zeros(S)
     hi = rng.uniform(1.0, 1.8, S)

@@ -1,10 +1,12 @@
 """Compiled inner loops of :func:`owks_cli.core.histogram.row_histograms`: weighted bin counts of rows of values.
 
 numpy needs four passes a row (scale, clip, truncate to integers, a weighted ``np.bincount``) and float64
-temporaries between them; this loop takes each value once. Its arithmetic is numpy's, operation for operation:
-the bin index ``floor(clip((float64(v) - lo) * scale, 0, bins - 1))`` and each bin's weights summed in vertex
-order, so the counts agree bit for bit (one core, 100 rows x 9.6k float32 values: OWKS rows 5.1 -> 2.2 ms, random
-values 4.3 -> 1.3 ms; neighbouring vertices' values share a bin, and each addition to it waits for the previous one).
+temporaries between them. Here each row's bin indices come from one vectorised pass, then the weights are added to
+the bins of eight rows at once. Neighbouring vertices' values share a bin, so each addition to a bin waits for the
+previous one to it; eight rows' additions do not wait for each other. The arithmetic is numpy's, operation for
+operation: the bin index ``floor(clip((float64(v) - lo) * scale, 0, bins - 1))`` and each bin's weights summed in
+vertex order, so the counts agree bit for bit (one core, 100 SHREC'11 OWKS rows x 9.4k float32 values: 2.6 ms in
+numpy's passes' place of 5.1 ms before, 0.89 ms now; the class fitness's reference over 9 ranges: 18.2 -> 7.6 ms).
 It runs without the GIL: the thread pools of the global objectives run it in parallel. It indexes without bounds
 checks, so its caller checks the shapes, and it counts the NaN values it skips (numpy's bincount refused them).
 
@@ -18,76 +20,86 @@ import numpy as np
 
 from owks_cli.core.compiled import compiled
 
-
-@compiled
-def _clipped(x, top):  # pragma: no cover (compiled)
-    """numpy's ``clip(x, 0, top)`` of a bin coordinate ``x = (v - lo) * scale`` (NaN stays NaN)."""
-    if x < 0.0:
-        x = 0.0
-    elif x > top:
-        x = top
-    return x
+#: Rows whose weights are added in one pass (independent chains of additions; 4: 1.06 ms, 8: 0.89 ms, 1: 2.6 ms for
+#: the 100 rows above).
+LANES = 8
 
 
 @compiled
-def bin_rows(values, lo, scale, weights, bins, out):  # pragma: no cover (compiled; tested through row_histograms)
-    """Weighted bin counts of each row of ``values`` (S, n) into ``out`` (S, bins), float64; returns how many values
-    (or rows' ``lo``, ``scale``) were NaN and left out.
+def _indices(v, low, scale, top, idx):  # pragma: no cover (compiled)
+    """Bin index of each value of the row ``v`` into ``idx`` (int32), -1 for NaN; returns the NaN count.
 
-    Parameters
-    ----------
-    values : (S, n) float32 or float64 array, finite
-    lo, scale : (S,) float64 arrays, each row's lower edge and bins per unit of value
-    weights : (n,) float64 array
-    bins : int
-    out : (S, bins) float64 array, overwritten
+    Branch-free selects, so that the loop vectorises: ``clip(x, 0, top)`` as numpy's (NaN stays NaN, then -1).
     """
-    S, n = values.shape
-    top = bins - 1.0
     nan = 0
-    for s in range(S):
-        for b in range(bins):
-            out[s, b] = 0.0
-        low, sc = lo[s], scale[s]
-        for i in range(n):
-            x = _clipped((np.float64(values[s, i]) - low) * sc, top)
-            if x != x:
-                nan += 1
-                continue
-            out[s, int(x)] += weights[i]
+    for i in range(v.shape[0]):
+        x = (np.float64(v[i]) - low) * scale
+        ok = x == x
+        x = 0.0 if x < 0.0 else x
+        x = top if x > top else x
+        nan += 0 if ok else 1
+        idx[i] = np.int32(x) if ok else np.int32(-1)
     return nan
 
 
 @compiled
-def bin_rows_over(values, lo, scale, weights, bins, out):  # pragma: no cover (compiled; tested through row_histograms)
-    """:func:`bin_rows` of each row over R ranges of its own, in one pass, into ``out`` (S, R, bins); the same counts
-    bit for bit. Each value is read once for all R, and the R histograms' additions do not wait for each other (the
-    class fitness bins its reference over every pair's range: a SHREC'11 class's 9 ranges, 100 rows x 9.5k values,
-    14.4-17.1 ms against 18.5 ms in 9 passes of :func:`bin_rows`).
+def _add8(idx, weights, out, r):  # pragma: no cover (compiled)
+    """Add ``weights[i]`` to ``out[r + t, idx[t, i]]`` for the 8 rows t, in vertex order (idx -1: skipped)."""
+    i0, i1, i2, i3, i4, i5, i6, i7 = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6], idx[7]
+    o0, o1, o2, o3, o4, o5, o6, o7 = out[r], out[r + 1], out[r + 2], out[r + 3], out[r + 4], out[r + 5], \
+        out[r + 6], out[r + 7]
+    for i in range(weights.shape[0]):
+        w = weights[i]
+        if i0[i] >= 0:
+            o0[i0[i]] += w
+        if i1[i] >= 0:
+            o1[i1[i]] += w
+        if i2[i] >= 0:
+            o2[i2[i]] += w
+        if i3[i] >= 0:
+            o3[i3[i]] += w
+        if i4[i] >= 0:
+            o4[i4[i]] += w
+        if i5[i] >= 0:
+            o5[i5[i]] += w
+        if i6[i] >= 0:
+            o6[i6[i]] += w
+        if i7[i] >= 0:
+            o7[i7[i]] += w
+
+
+@compiled
+def bin_rows(values, lo, scale, weights, bins, out):  # pragma: no cover (compiled; tested through row_histograms)
+    """Weighted bin counts of each row of ``values`` over each of its R ranges into ``out``; returns how many
+    values (or ranges' ``lo``, ``scale``) were NaN and left out.
 
     Parameters
     ----------
     values : (S, n) float32 or float64 array
-    lo, scale : (S, R) float64 arrays
+    lo, scale : (S, R) float64 arrays, each range's lower edge and bins per unit of value
     weights : (n,) float64 array
     bins : int
-    out : (S, R, bins) float64 array, overwritten
+    out : (S, R, bins) float64 array, C-contiguous, overwritten
     """
     S, n = values.shape
     R = lo.shape[1]
     top = bins - 1.0
+    flat_lo, flat_scale = lo.ravel(), scale.ravel()
+    counts = out.reshape(S * R, bins)  # "rows" below: one per (row, range)
+    counts[:] = 0.0
+    idx = np.empty((LANES, n), np.int32)
     nan = 0
-    counts = np.zeros((R, bins))  # one row's, kept in cache
-    for s in range(S):
-        counts[:] = 0.0
-        low, sc = lo[s], scale[s]
-        for i in range(n):
-            v = np.float64(values[s, i])
-            for q in range(R):
-                x = _clipped((v - low[q]) * sc[q], top)
-                if x != x:
-                    nan += 1
-                    continue
-                counts[q, int(x)] += weights[i]
-        out[s] = counts
+    r = 0
+    while r < S * R:
+        m = min(LANES, S * R - r)
+        for t in range(m):
+            nan += _indices(values[(r + t) // R], flat_lo[r + t], flat_scale[r + t], top, idx[t])
+        if m == LANES:
+            _add8(idx, weights, counts, r)
+        else:  # the last rows, beside rows of nothing but -1, into a scratch block
+            idx[m:] = -1
+            tail = np.zeros((LANES, bins))
+            _add8(idx, weights, tail, 0)
+            counts[r:] = tail[:m]
+        r += m
     return nan

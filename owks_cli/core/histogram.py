@@ -308,7 +308,7 @@ def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo
     -------
     (S, bins) float array, or (S, R, bins) for (S, R) ranges; each histogram >= 0 and summing to 1
     """
-    from owks_cli.core.binning import bin_rows, bin_rows_over  # here: the command line starts without numba
+    from owks_cli.core.binning import bin_rows  # here: the command line starts without numba
 
     values = check_array("values", values, ndim=2, finite=False)  # NaN: counted by the loop, no extra pass
     S, n = values.shape
@@ -317,8 +317,9 @@ def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo
         raise ParameterError(f"lo: expected shape ({S},) or ({S}, R), got {lo.shape}")
     hi = check_array("hi", np.asarray(hi, float), shape=lo.shape)
     w = np.ones(n) if weights is None else check_array("weights", np.asarray(weights, float), shape=(n,))
-    counts = np.empty((*lo.shape, check_int("bins", bins)))
-    nan = (bin_rows if lo.ndim == 1 else bin_rows_over)(values, lo, bins / (hi - lo), w, bins, counts)
+    R = 1 if lo.ndim == 1 else lo.shape[1]
+    counts = np.empty((S, R, check_int("bins", bins)))
+    nan = bin_rows(values, lo.reshape(S, R), (bins / (hi - lo)).reshape(S, R), w, bins, counts)
     if nan:
         raise ParameterError(f"values: expected finite values and ranges, {nan} NaN of {counts.size // bins * n}")
-    return counts / counts.sum(axis=-1, keepdims=True)
+    return (counts / counts.sum(axis=-1, keepdims=True)).reshape(*lo.shape, bins)
