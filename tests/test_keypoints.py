@@ -87,3 +87,16 @@ def test_argument_checks():
         local_maxima(np.ones((9, 1)), FAN)
     with pytest.raises(ParameterError, match="F"):
         local_maxima(np.ones(5), FAN)
+
+
+@pytest.mark.parametrize("levels", [None, 3, 20])
+def test_local_maxima_are_the_definition_over_the_two_ring(sphere3, levels):
+    """The maxima found through the one-ring twice are exactly the vertices above everything in their two-ring
+    (two_ring, checked by brute force above), also when many values tie (a few levels)."""
+    V, F = sphere3
+    rng = np.random.default_rng(5)
+    values = rng.random(len(V)) if levels is None else rng.integers(0, levels, len(V)).astype(float)
+    R = two_ring(F, len(V))
+    expected = [s for s in range(len(V)) if R[s].nnz and values[s] > values[R[s].indices].max()]
+    np.testing.assert_array_equal(local_maxima(values, F), expected)
+    assert len(expected) > 0 or levels == 3

@@ -8,6 +8,33 @@ import scipy.sparse as sp
 from owks_cli.errors import ParameterError, check_array, check_int
 
 
+def _adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
+    """Symmetric int32 0/1 adjacency of the edges of F (n, n), zero diagonal, sorted column indices; F validated."""
+    check_int("n", n)
+    F = check_array("F", F, shape=(None, 3))
+    if F.dtype.kind not in "iu":
+        raise ParameterError(f"F: expected an integer array, got dtype {F.dtype}")
+    if F.size and (F.min() < 0 or F.max() >= n):
+        raise ParameterError(f"F: expected indices in [0, {n}), got range [{F.min()}, {F.max()}]")
+    src = F.ravel()
+    dst = F[:, [1, 2, 0]].ravel()
+    A = sp.csr_matrix((np.ones(src.size, dtype=np.int32), (src, dst)), shape=(n, n))
+    A = (A + A.T).tocsr()
+    A.data[:] = 1
+    A.sort_indices()
+    return A
+
+
+def _two_ring_rows(A: sp.csr_matrix, rows: np.ndarray) -> sp.csr_matrix:
+    """The two-ring of each vertex of ``rows`` (len(rows), n), self excluded, from the adjacency A."""
+    Ar = A[rows]
+    R = (Ar + Ar @ A).tocoo()
+    off = R.col != rows[R.row]
+    R = sp.csr_matrix((np.ones(int(off.sum()), dtype=bool), (R.row[off], R.col[off])), shape=(len(rows), A.shape[0]))
+    R.sort_indices()
+    return R
+
+
 def two_ring(F: np.ndarray, n: int) -> sp.csr_matrix:
     """Boolean adjacency of vertices at most 2 edges apart, self excluded.
 
@@ -20,22 +47,14 @@ def two_ring(F: np.ndarray, n: int) -> sp.csr_matrix:
     -------
     (n, n) sparse bool csr matrix, symmetric, zero diagonal, sorted column indices
     """
-    check_int("n", n)
-    F = check_array("F", F, shape=(None, 3))
-    if F.dtype.kind not in "iu":
-        raise ParameterError(f"F: expected an integer array, got dtype {F.dtype}")
-    if F.size and (F.min() < 0 or F.max() >= n):
-        raise ParameterError(f"F: expected indices in [0, {n}), got range [{F.min()}, {F.max()}]")
-    src = F.ravel()
-    dst = F[:, [1, 2, 0]].ravel()
-    ones = np.ones(src.size, dtype=np.int32)
-    A = sp.csr_matrix((ones, (src, dst)), shape=(n, n))
-    A = ((A + A.T) > 0).astype(np.int32)
-    R = (A + A @ A).tocoo()
-    off = R.row != R.col
-    R = sp.csr_matrix((np.ones(int(off.sum()), dtype=bool), (R.row[off], R.col[off])), shape=(n, n))
-    R.sort_indices()
-    return R
+    return _two_ring_rows(_adjacency(F, n), np.arange(n))
+
+
+def _ring_max(A: sp.csr_matrix, values: np.ndarray, has: np.ndarray) -> np.ndarray:
+    """Each vertex's largest value over itself and its neighbours in A (``has``: the rows with neighbours)."""
+    out = values.copy()
+    out[has] = np.maximum(values[has], np.maximum.reduceat(values[A.indices], A.indptr[:-1][has]))
+    return out
 
 
 def local_maxima(values: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -54,13 +73,15 @@ def local_maxima(values: np.ndarray, F: np.ndarray) -> np.ndarray:
     (p,) int64 array, sorted ascending
     """
     values = check_array("values", values, ndim=1)
-    R = two_ring(F, values.size)
-    counts = np.diff(R.indptr)
-    has = counts > 0
-    is_max = np.zeros(values.size, dtype=bool)
-    if has.any():
-        # Rows with a non-empty ring are consecutive runs in R.indices, so reduceat over their starts
-        # gives each ring's maximum.
-        ring_max = np.maximum.reduceat(values[R.indices], R.indptr[:-1][has])
-        is_max[has] = values[has] > ring_max
-    return np.flatnonzero(is_max).astype(np.int64)
+    A = _adjacency(F, values.size)
+    has = np.diff(A.indptr) > 0
+    # The maximum over the closed one-ring, twice, is the maximum over the closed two-ring: a keypoint holds it. Only
+    # those candidates' two-rings are formed, to rule out ties (the whole two-ring's sparse product took 15-27 ms of
+    # 17-20 at 9.5k vertices).
+    top = _ring_max(A, _ring_max(A, values, has), has)
+    candidates = np.flatnonzero(has & (values >= top))
+    if not candidates.size:
+        return candidates.astype(np.int64)
+    R = _two_ring_rows(A, candidates)
+    ring_max = np.maximum.reduceat(values[R.indices], R.indptr[:-1])
+    return candidates[values[candidates] > ring_max].astype(np.int64)
