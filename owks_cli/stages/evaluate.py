@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from owks_cli.core.retrieval.distances import pairwise_distances, ranked_list, scatter
 from owks_cli.core.retrieval.embedding import classical_mds
@@ -184,7 +185,10 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
     background = ThreadPoolExecutor(1)
     optimize_md = background.submit(optimize_summary, workdir, out, sorted(info.get("alphas", {})), **run)
     try:
-        report = _report(store, art, names, info, aliases, published, figures)
+        # One BLAS thread here: the workers hold the other cores (two threads each fighting them for the cores made
+        # the SHREC'11 evaluation take 19.0 s instead of 15.8-16.3 s).
+        with threadpool_limits(limits=1):
+            report = _report(store, art, names, info, aliases, published, figures)
     finally:
         background.shutdown(wait=True)
     path = write_text(store.evaluation("report.md"), "\n".join([*report.lines, optimize_md.result()]) + "\n")
