@@ -126,3 +126,15 @@ def test_a_thread_pool_gives_the_builtin_maps_results_bit_for_bit(shapes):
         for f, g in zip(serial, threaded):
             for _ in range(2):  # the second call with the tail lengths the first one learned
                 np.testing.assert_array_equal(g(X), f(X))
+
+
+@pytest.mark.parametrize("bins", [1, 3, 8, 10, 17, 128, 129, 300])
+def test_pair_mse_is_numpys_mean_of_squared_differences_bit_for_bit(bins):
+    """The compiled pairs (eight accumulators up to 128 bins, halves beyond) against numpy's expression row by row."""
+    from owks_cli.core.optimise.pair_mse import pair_mse
+
+    rng = np.random.default_rng(bins)
+    H = rng.random((3, 13, bins))
+    H /= H.sum(axis=-1, keepdims=True)
+    expected = np.concatenate([np.mean((H[:, i, None, :] - H[:, i + 1:, :]) ** 2, axis=-1) for i in range(12)], axis=1)
+    np.testing.assert_array_equal(pair_mse(H), expected)

@@ -136,11 +136,9 @@ class DiscriminativeFitness:
         return out
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        H = self.histograms(_alphas(X))
-        N = H.shape[1]
-        # Row by row: the (S, N, N, b) differences at once would take 300 shapes' 7 GB.
-        D = np.concatenate([np.mean((H[:, i, None, :] - H[:, i + 1:, :]) ** 2, axis=-1) for i in range(N - 1)],
-                           axis=1)  # (S, pairs) in np.triu_indices order
+        from owks_cli.core.optimise.pair_mse import pair_mse  # here: the command line starts without numba
+
+        D = pair_mse(self.histograms(_alphas(X)))  # (S, pairs) in np.triu_indices order
         between = D[:, self.between].mean(axis=1)
         # All histograms identical gives 0/0: no discrimination at all, the ratio of a random descriptor.
         return np.where(between > 0, D[:, self.within].mean(axis=1) / np.where(between > 0, between, 1), 1.0)
