@@ -319,3 +319,25 @@ def test_row_histograms_refuse_nan_and_mismatched_shapes():
     # +-inf go to the end bins, as numpy's clip put them
     W = np.array([[-np.inf, 0.2, np.inf, 0.9]])
     np.testing.assert_array_equal(row_histograms(W, None, 2, np.zeros(1), np.ones(1)), [[0.5, 0.5]])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("q", [0.51, 0.9, 0.99, 1.0])
+def test_pooled_quantile_with_a_whole_second_set_is_numpys_quantile_bit_for_bit(dtype, q):
+    """The first set by its tail, the second whole: np.quantile of both pooled, with ties (rounded values), a second set
+    that holds most of the top, or none of it, and rows of one value."""
+    from owks_cli.core.histogram import pooled_quantile_with
+
+    rng = np.random.default_rng(int(q * 100))
+    S, na, nb = 9, 700, 1300
+    A = rng.random((S, na)).astype(dtype)
+    B = rng.random((S, nb)).astype(dtype)
+    B[1] += 1  # the second set holds the whole top
+    B[2] -= 1  # none of it
+    A[3], B[3] = np.round(A[3] * 4) / 4, np.round(B[3] * 4) / 4  # ties
+    A[4], B[4] = 0.5, 0.5
+    t = tail_length(na + nb, q)
+    got = pooled_quantile_with(top_values(A, t, axis=1), na, B, q)
+    np.testing.assert_array_equal(got, np.quantile(np.concatenate([A, B], axis=1).astype(float), q, axis=1))
+    with pytest.raises(ParameterError, match="tops: need the"):
+        pooled_quantile_with(top_values(A, 1, axis=1), na, B, 0.9)

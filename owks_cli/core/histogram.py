@@ -178,6 +178,41 @@ def pooled_quantile_from_tails(tails: list[np.ndarray], sizes: list[int], quanti
     return _top_statistic(merged, r, gamma)[1]
 
 
+def pooled_quantile_with(tops: np.ndarray, size: int, values: np.ndarray, quantile: float) -> np.ndarray:
+    """``np.quantile`` (linear method) of each row of two value sets pooled, one given by its largest values only.
+
+    Exact from the other set's values at or above the first set's own order statistic of the pooled rank: the first
+    set alone holds that many values at or above it, so no smaller value of the second can rank that high (the compiled
+    loops of :mod:`owks_cli.core.selection`; no partition of the second set's whole rows).
+
+    Parameters
+    ----------
+    tops : (S, t) float array, each row the first set's t largest values, descending (:func:`top_values`, axis 1),
+        ``t >= min(size, tail_length(size + n, quantile))``
+    size : int, the first set's full length
+    values : (S, n) float array, the second set, whole
+    quantile : float in (0.5, 1]
+
+    Returns
+    -------
+    (S,) float array, equal bit for bit to ``np.quantile(concatenate([first, values], axis=1), quantile, axis=1)`` in
+    float64
+    """
+    from owks_cli.core.selection import pooled_statistics  # here: the command line starts without numba
+
+    dtype = np.result_type(tops, values)
+    tops = np.ascontiguousarray(tops, dtype=dtype)
+    values = np.ascontiguousarray(values, dtype=dtype)
+    if tops.ndim != 2 or values.ndim != 2 or len(tops) != len(values):
+        raise ParameterError(f"tops, values: expected (S, t) and (S, n) arrays, got {tops.shape} and {values.shape}")
+    r, gamma = _rank(int(size) + values.shape[1], quantile)
+    if tops.shape[1] <= r and tops.shape[1] < size:
+        raise ParameterError(f"tops: need the {r + 1} largest values of each row, got {tops.shape[1]}")
+    below, above = np.empty(len(tops)), np.empty(len(tops))
+    pooled_statistics(tops, values, r, below, above)
+    return _interpolated(below, above, gamma)
+
+
 def _rank(N: int, quantile: float) -> tuple[int, float]:
     """Where numpy's linear ``quantile`` of N values sits: the rank from the top of the lower order statistic,
     and the interpolation weight towards the next larger one."""
@@ -198,8 +233,13 @@ def _top_statistic(merged: np.ndarray, r: int, gamma: float) -> tuple[np.ndarray
     merged.partition([M - 1 - r] + ([M - r] if r >= 1 else []), axis=1)  # a partition, not a sort
     below = merged[:, M - 1 - r].astype(float)
     above = merged[:, M - r].astype(float) if r >= 1 else below
+    return below, _interpolated(below, above, gamma)
+
+
+def _interpolated(below: np.ndarray, above: np.ndarray, gamma: float) -> np.ndarray:
+    """numpy's linear interpolation between two order statistics, operation for operation."""
     d = above - below
-    return below, (above - d * (1 - gamma) if gamma >= 0.5 else below + d * gamma)
+    return above - d * (1 - gamma) if gamma >= 0.5 else below + d * gamma
 
 
 #: Safety factor of :class:`PooledRowQuantile`'s first tails over each part's share of the pooled tail.

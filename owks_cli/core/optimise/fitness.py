@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.histogram import (PooledRowQuantile, pooled_quantile_from_tails, row_histograms, tail_length,
-                                    top_values)
+from owks_cli.core.histogram import PooledRowQuantile, pooled_quantile_with, row_histograms, tail_length, top_values
 from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.errors import ParameterError
 
@@ -62,15 +61,14 @@ class ClassFitness:
         # Each pair's range [0, q-quantile of both] comes from the shapes' largest values (an exact shortcut for
         # np.quantile; WKS values are >= 0, so lo = 0).
         t = tail_length(shapes[r].n + max(s.n for s in shapes), self.quantile)
-        top = top_values(reference, t, axis=1).T
+        top = top_values(reference, t, axis=1)
         # One member at a time, its values used while they are in cache and then dropped; then the reference over
         # every pair's range in one pass (docs/method.md §8).
         members = [i for i in range(len(shapes)) if i != r]
         his, histograms = [], []
         for i in members:
             values = shapes[i].owks_rows(alphas)
-            hi = pooled_quantile_from_tails([top, top_values(values, t, axis=1).T], [shapes[r].n, shapes[i].n],
-                                            self.quantile)
+            hi = pooled_quantile_with(top, shapes[r].n, values, self.quantile)
             his.append(hi)
             histograms.append(row_histograms(values, weights[i], self.bins, np.zeros_like(hi), hi))
         his = np.stack(his, axis=1)  # (S, members)
