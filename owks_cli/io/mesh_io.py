@@ -147,7 +147,7 @@ def _parse_plain_off(text: str, max_vertices: int | None) -> tuple[np.ndarray, l
     if "#" in text:
         return None
     lines = text.splitlines()
-    if len(lines) < 3 or lines[0].strip() != "OFF" or any(not line.strip() for line in lines):
+    if len(lines) < 3 or lines[0].strip() != "OFF" or not all(map(str.strip, lines)):  # a blank line: the slow path
         return None
     counts = lines[1].split()
     if len(counts) != 3 or not all(c.isdigit() for c in counts[:2]):
