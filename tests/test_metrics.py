@@ -197,3 +197,22 @@ def test_validation():
         pr_curve(np.zeros((3, 3)), [0, 1, 2])
     with pytest.raises(ParameterError, match="n_levels"):
         pr_curve(np.zeros((3, 3)), [0, 0, 1], n_levels=0)
+
+
+@pytest.mark.parametrize("levels", [None, 4])
+def test_counted_ranks_are_the_sorted_ranks(levels, monkeypatch):
+    """Small classes' members counted into place give the relevance the stable sort gives, ties (a few distance levels,
+    the query's own distance among them) included; the metrics are then the same bit for bit."""
+    from owks_cli.core.retrieval import metrics
+
+    rng = np.random.default_rng(3)
+    N = 61
+    D = rng.random((N, N)) if levels is None else rng.integers(0, levels, (N, N)).astype(float)
+    labels = rng.integers(0, 7, N)
+    counted = metrics._relevance(D, labels)
+    scores = metrics.retrieval_metrics(D, labels)
+    monkeypatch.setattr(metrics, "COUNTED_CLASS", 0)
+    sorted_ = metrics._relevance(D, labels)
+    np.testing.assert_array_equal(counted[0], sorted_[0])
+    np.testing.assert_array_equal(counted[1], sorted_[1])
+    assert metrics.retrieval_metrics(D, labels) == scores

@@ -26,6 +26,9 @@ METRIC_NAMES = ("NN", "FT", "ST", "E", "DCG")
 
 #: Length of the ranked list the E-measure looks at.
 E_DEPTH = 32
+#: Classes up to this size have their members' ranks counted (:mod:`owks_cli.core.retrieval.ranks`), larger ones
+#: sorted: counting costs ``N`` comparisons per class mate, a sort ``log N`` per shape.
+COUNTED_CLASS = 32
 
 
 def _relevance(D, labels) -> tuple[np.ndarray, np.ndarray]:
@@ -35,7 +38,13 @@ def _relevance(D, labels) -> tuple[np.ndarray, np.ndarray]:
         raise ParameterError("labels: expected an (N,) array of class labels, got None")
     _, codes, counts = np.unique(labels, return_inverse=True, return_counts=True)
     codes = codes.reshape(-1)
-    G = codes[rank_order(D)] == codes[:, None]
+    if counts.max() <= COUNTED_CLASS:
+        from owks_cli.core.retrieval.ranks import mark_class_mates  # here: the command line starts without numba
+
+        G = np.zeros((len(codes), len(codes) - 1), dtype=bool)
+        mark_class_mates(np.ascontiguousarray(D), codes, G)
+    else:
+        G = codes[rank_order(D)] == codes[:, None]
     return G, counts[codes] - 1
 
 
