@@ -321,11 +321,12 @@ def _from_planes(node: h5py.Group) -> np.ndarray:
             top.shape == mid.shape == low.shape):
         raise ValueError(f"byte planes {node.name}: expected uint8 top and mid and <u2 low of one shape, got "
                          f"{top.dtype} {top.shape}, {mid.dtype} {mid.shape} and {low.dtype} {low.shape}")
-    out = np.empty(top.shape + (4,), np.uint8)
-    # Strided copies into one buffer: ~3 ms at 9.4k x 300, where concatenating the planes took ~13.
-    out.view("<u2").reshape(top.shape + (2,))[..., 0] = low
-    out[..., 2], out[..., 3] = mid, top
-    return out.view("<f4")[..., 0].astype(np.float32, copy=False)
+    from owks_cli.io.planes import join_planes  # here: the command line starts without numba
+
+    words = np.empty(top.shape, "<u4")
+    join_planes(np.ascontiguousarray(low).ravel(), np.ascontiguousarray(mid).ravel(), np.ascontiguousarray(top).ravel(),
+                words.ravel())
+    return words.view("<f4").astype(np.float32, copy=False)
 
 
 def artefact_key(path: str | os.PathLike, stage: str) -> str | None:
