@@ -38,9 +38,11 @@ def ensure(
     outcomes: list[Outcome],
     mesh_id: str,
     source: str | os.PathLike,
+    only: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
-    """Reuse the artefact at ``path`` when its key matches and it reads back whole, else build and write it
-    (naming ``mesh_id`` and its ``source`` file in its attributes).
+    """Reuse the artefact at ``path`` when its key matches and it reads back whole (``only``: these datasets of it,
+    verified as :func:`read_artefact` verifies them), else build and write it (naming ``mesh_id`` and its ``source``
+    file in its attributes).
 
     ``build`` returns (datasets, info); the artefact is verified on reuse (see read_artefact), so that a
     corrupt file is rebuilt, never used. Appends an Outcome; returns the artefact (as read back, or as built:
@@ -53,7 +55,7 @@ def ensure(
         problem = f"rebuilt: written by an older owks ({stage} schema {old}, now {SCHEMA_VERSIONS[stage]})"
     if found == key:
         try:
-            found_data = read_artefact(path, stage, key=key)
+            found_data = read_artefact(path, stage, key=key, only=only)
             outcomes.append(Outcome(mesh_id, stage, "reused"))
             return found_data
         except ArtefactError as exc:

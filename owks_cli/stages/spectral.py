@@ -12,7 +12,7 @@ from owks_cli.config import Config
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.core.spectral.eigen import eigenpairs, float32_orthogonality_bound
-from owks_cli.io.artefacts import make_key
+from owks_cli.io.artefacts import artefact_key, make_key, read_artefact
 from owks_cli.io.mesh_io import read_mesh, read_regular
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome, ensure, guarded, joined_eigen
@@ -72,16 +72,21 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
     raw = read_regular(mesh_path)
     digest = hashlib.sha256(raw).hexdigest()
     lap_key = laplacian_key(digest, cfg)
-    lap = ensure(store.mesh(mesh_id, "laplacian"), "laplacian", lap_key, lambda: build_laplacian(mesh_path, raw, digest, cfg),
-                 laplacian_params(cfg), outcomes, mesh_id, mesh_path)
+    key = eigen_key(lap_key, cfg)
+    lap_path, eig_path = store.mesh(mesh_id, "laplacian"), store.mesh(mesh_id, "eigen")
+    # Fresh eigenpairs need no stiffness: the laplacian is then read without it (5.0 instead of 11.6 ms at 9.5k).
+    only = ("V", "F", "mass") if upto == "eigen" and artefact_key(eig_path, "eigen") == key else None
+    lap = ensure(lap_path, "laplacian", lap_key, lambda: build_laplacian(mesh_path, raw, digest, cfg),
+                 laplacian_params(cfg), outcomes, mesh_id, mesh_path, only=only)
     if upto == "laplacian":
         return None
-    key = eigen_key(lap_key, cfg)
 
     def build() -> tuple[dict, dict]:
         p = eigen_params(cfg)
         n = lap["mass"].shape[0]
-        res = eigenpairs(lap["stiffness"], lap["mass"], k=p["k"], solver=p["solver"], seed=p["seed"], tol=p["tol"])
+        # Left unread above when the eigenpairs looked fresh but did not read back whole (then rebuilt here).
+        L = lap["stiffness"] if "stiffness" in lap else read_artefact(lap_path, "laplacian", key=lap_key)["stiffness"]
+        res = eigenpairs(L, lap["mass"], k=p["k"], solver=p["solver"], seed=p["seed"], tol=p["tol"])
         info = {"solver": res.solver, "residual": res.residual, "orthogonality": res.orthogonality,
                 "k_requested": p["k"], "k": int(res.evals.size), "n_vertices": int(n)}
         info["warnings"] = []
@@ -98,8 +103,8 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
         info["float32_orthogonality_bound"] = float32_orthogonality_bound(res.orthogonality, n)
         return {"evals": res.evals, "evecs": evecs}, info
 
-    eig = ensure(store.mesh(mesh_id, "eigen"), "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path)
-    return joined_eigen(store.mesh(mesh_id, "eigen"), lap, eig, key)
+    eig = ensure(eig_path, "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path)
+    return joined_eigen(eig_path, lap, eig, key)
 
 
 def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, upto: str = "eigen") -> list[Outcome]:
