@@ -52,7 +52,7 @@ def shared_ranges(values_list, quantile: float = 0.99) -> tuple[np.ndarray, np.n
 RANGE_ROWS = 16
 
 
-def shared_row_ranges(rows_list, quantile: float = 0.99) -> tuple[np.ndarray, np.ndarray]:
+def shared_row_ranges(rows_list, quantile: float = 0.99, map_=map) -> tuple[np.ndarray, np.ndarray]:
     """:func:`shared_ranges` of parts given as rows: row s of every part pooled, for each s.
 
     A row of values >= 0 (every signature owks bins) gets its upper end from each part's largest values
@@ -64,6 +64,8 @@ def shared_row_ranges(rows_list, quantile: float = 0.99) -> tuple[np.ndarray, np
     ----------
     rows_list : sequence of (S, n_i) float arrays, in any float precision (finite, not re-checked here)
     quantile : float in (0.5, 1]
+    map_ : takes each part's tails (a thread pool's ``map`` spreads them over its threads; the result does not depend
+        on it)
 
     Returns
     -------
@@ -86,7 +88,7 @@ def shared_row_ranges(rows_list, quantile: float = 0.99) -> tuple[np.ndarray, np
     for i in range(0, len(positive), RANGE_ROWS):
         rows = positive[i:i + RANGE_ROWS]
         block = slice(rows[0], rows[-1] + 1) if rows[-1] - rows[0] == len(rows) - 1 else rows
-        hi[rows] = top(lambda j: parts[j][block])
+        hi[rows] = top(lambda j: parts[j][block], map_)
     # Signed rows pool their float64 values, one row's copy at a time (not all rows': 2.3 GB for 300 SHREC'11
     # shapes' multi-scale samples).
     for c in np.flatnonzero(signed):

@@ -17,9 +17,11 @@ fusion weights are learnt on them (every shape when the dataset has no split).
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from owks_cli.config import Config
 from owks_cli.core.histogram import shared_row_ranges, weighted_histograms
@@ -225,7 +227,10 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         for name, values in part.items():
             samples.setdefault(name, []).append(values)
         features[i] = bags
-    ranges = {name: shared_row_ranges(parts, h.quantile) for name, parts in samples.items()}  # (lo, hi), (c,) each
+    # On this process's threads (the workers are idle now): the tails' partitions release the GIL.
+    with threadpool_limits(limits=1), ThreadPoolExecutor(max(1, cfg.jobs)) as pool:
+        ranges = {name: shared_row_ranges(parts, h.quantile, pool.map)  # (lo, hi), (c,) each
+                  for name, parts in samples.items()}
     del samples
     vocabularies, vocabulary_seconds = stored or learn_vocabularies(
         ds, workdir, cfg, vocabulary, [features[i][0] for i in train], sum(t for _, t in features.values()))
