@@ -245,9 +245,10 @@ def _hdf5_io_errors():
 
 
 #: Datasets written gzip-compressed with HDF5's byte shuffle, and the level: the signatures (level 4); the
-#: mesh (triangle indices shrink to a third).
+#: mesh (triangle indices shrink to a third) at level 1, written once a mesh in the eigen stage's hot loop (12
+#: SHREC'11 meshes: 35.0 ms and 0.941 MB a laplacian.h5 against 40.7 ms and 0.930 MB at level 4, read 12 ms either way).
 COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
-              "laplacian": {"V": 4, "F": 4, "mass": 4, "stiffness": 4}}
+              "laplacian": {"V": 1, "F": 1, "mass": 1, "stiffness": 1}}
 #: Float32 datasets stored as byte planes: a group (attribute ``encoding`` = :data:`PLANES_ENCODING`) of ``top``, the
 #: byte of each little-endian value that holds its sign and 7 exponent bits, as a zlib stream of Huffman-only
 #: deflate, and ``mid`` (byte 2) and ``low`` (bytes 0-1, little-endian uint16), raw: only the top byte compresses (of
