@@ -130,7 +130,8 @@ def test_a_thread_pool_gives_the_builtin_maps_results_bit_for_bit(shapes):
 
 @pytest.mark.parametrize("bins", [1, 3, 8, 10, 17, 128, 129, 300])
 def test_pair_mse_is_numpys_mean_of_squared_differences_bit_for_bit(bins):
-    """The compiled pairs (eight accumulators up to 128 bins, halves beyond) against numpy's expression row by row."""
+    """The compiled pairs (numpy's eight accumulators, up to 128 bins; beyond, numpy's expression itself) against
+    numpy's expression row by row."""
     from owks_cli.core.optimise.pair_mse import pair_mse
 
     rng = np.random.default_rng(bins)

@@ -5,8 +5,8 @@ temporaries between them. Here each row's bin indices come from one vectorised p
 the bins of eight rows at once. Neighbouring vertices' values share a bin, so each addition to a bin waits for the
 previous one to it; eight rows' additions do not wait for each other. The arithmetic is numpy's, operation for
 operation: the bin index ``floor(clip((float64(v) - lo) * scale, 0, bins - 1))`` and each bin's weights summed in
-vertex order, so the counts agree bit for bit (one core, 100 SHREC'11 OWKS rows x 9.4k float32 values: 2.6 ms in
-numpy's passes' place of 5.1 ms before, 0.89 ms now; the class fitness's reference over 9 ranges: 18.2 -> 7.6 ms).
+vertex order, so the counts agree bit for bit (one core, 100 SHREC'11 OWKS rows x 9.4k float32 values: one loop a
+row took 2.6 ms, eight rows at once take 0.89 ms; the class fitness's reference over 9 ranges: 18.2 -> 7.6 ms).
 It runs without the GIL: the thread pools of the global objectives run it in parallel. It indexes without bounds
 checks, so its caller checks the shapes, and it counts the NaN values it skips (numpy's bincount refused them).
 
