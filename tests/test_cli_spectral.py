@@ -121,3 +121,22 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
     assert r.returncode == 0 and "replaced a corrupt artefact" in r.stderr and "eigen: 1 built" in r.stderr
     evecs = read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evecs"]
     assert evecs.shape[1] == 10 and np.isfinite(evecs).all()
+
+
+def test_damaged_eigenpairs_over_a_damaged_stiffness_rebuild_both(dataset, tmp_path):
+    """Fresh-looking eigenpairs spare the laplacian's stiffness from being read; when they turn out damaged, the
+    stiffness is read then, verified, and a damaged one rebuilt too (not used, not a failure)."""
+    w = tmp_path / "w"
+    assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
+    before = read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evals"]
+    for name, dataset_ in (("eigen.h5", "evecs/mid"), ("laplacian.h5", "stiffness/data")):
+        with h5py.File(w / "meshes/ball0" / name, "a") as h5:
+            values = h5[dataset_][()]
+            del h5[dataset_]
+            h5[dataset_] = values[:-1]  # a valid header over the wrong shape
+    r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
+    assert r.returncode == 0, r.stderr
+    assert "laplacian: 1 built" in r.stderr and "eigen: 1 built" in r.stderr
+    np.testing.assert_allclose(read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evals"], before, rtol=1e-10,
+                               atol=1e-12)
+    read_artefact(w / "meshes/ball0/laplacian.h5", "laplacian")  # whole again

@@ -12,7 +12,7 @@ from owks_cli.config import Config
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.core.spectral.eigen import eigenpairs, float32_orthogonality_bound
-from owks_cli.io.artefacts import artefact_key, make_key, read_artefact
+from owks_cli.io.artefacts import artefact_key, make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome, ensure, guarded, joined_eigen
@@ -74,18 +74,28 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
     lap_key = laplacian_key(digest, cfg)
     key = eigen_key(lap_key, cfg)
     lap_path, eig_path = store.mesh(mesh_id, "laplacian"), store.mesh(mesh_id, "eigen")
+
+    def laplacian(out: list[Outcome], only: tuple[str, ...] | None = None) -> dict:
+        return ensure(lap_path, "laplacian", lap_key, lambda: build_laplacian(mesh_path, raw, digest, cfg),
+                      laplacian_params(cfg), out, mesh_id, mesh_path, only=only)
+
     # Fresh eigenpairs need no stiffness: the laplacian is then read without it (5.0 instead of 11.6 ms at 9.5k).
-    only = ("V", "F", "mass") if upto == "eigen" and artefact_key(eig_path, "eigen") == key else None
-    lap = ensure(lap_path, "laplacian", lap_key, lambda: build_laplacian(mesh_path, raw, digest, cfg),
-                 laplacian_params(cfg), outcomes, mesh_id, mesh_path, only=only)
+    fresh = upto == "eigen" and artefact_key(eig_path, "eigen") == key
+    reported = len(outcomes)  # where the laplacian's outcome goes
+    lap = laplacian(outcomes, ("V", "F", "mass") if fresh else None)
     if upto == "laplacian":
         return None
 
     def build() -> tuple[dict, dict]:
         p = eigen_params(cfg)
         n = lap["mass"].shape[0]
-        # Left unread above when the eigenpairs looked fresh but did not read back whole (then rebuilt here).
-        L = lap["stiffness"] if "stiffness" in lap else read_artefact(lap_path, "laplacian", key=lap_key)["stiffness"]
+        if "stiffness" in lap:
+            L = lap["stiffness"]
+        else:  # the eigenpairs looked fresh but did not read back whole: the whole laplacian, verified (or rebuilt)
+            again: list[Outcome] = []
+            L = laplacian(again)["stiffness"]
+            if again[0].status != "reused":
+                outcomes[reported] = again[0]
         res = eigenpairs(L, lap["mass"], k=p["k"], solver=p["solver"], seed=p["seed"], tol=p["tol"])
         info = {"solver": res.solver, "residual": res.residual, "orthogonality": res.orthogonality,
                 "k_requested": p["k"], "k": int(res.evals.size), "n_vertices": int(n)}
