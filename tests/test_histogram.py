@@ -93,18 +93,18 @@ def test_shared_range_rejects():
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from owks_cli.core.histogram import pooled_quantile_from_tails, tail_length, top_values  # noqa: E402
+from owks_cli.core.histogram import pooled_quantile_with, tail_length, top_values  # noqa: E402
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.integers(1, 300), min_size=1, max_size=4), st.sampled_from([0.51, 0.9, 0.99, 0.999, 1.0]),
+@given(st.integers(1, 300), st.integers(1, 300), st.sampled_from([0.51, 0.9, 0.99, 0.999, 1.0]),
        st.integers(0, 10_000), st.booleans())
-def test_quantile_from_tails_equals_numpy_quantile(sizes, q, seed, ties):
+def test_pooled_quantile_with_equals_numpy_quantile(na, nb, q, seed, ties):
+    """The first set by its tail (of the pooled length's, or whole when shorter), the second whole."""
     rng = np.random.default_rng(seed)
-    parts = [rng.integers(0, 5, (n, 3)).astype(float) if ties else rng.random((n, 3)) for n in sizes]
-    t = tail_length(sum(sizes), q)
-    got = pooled_quantile_from_tails([top_values(p, t) for p in parts], sizes, q)
-    np.testing.assert_allclose(got, np.quantile(np.concatenate(parts), q, axis=0), rtol=0, atol=1e-15)
+    A, B = ((rng.integers(0, 5, (3, n)).astype(float) if ties else rng.random((3, n))) for n in (na, nb))
+    got = pooled_quantile_with(top_values(A, tail_length(na + nb, q), axis=1), na, B, q)
+    np.testing.assert_array_equal(got, np.quantile(np.concatenate([A, B], axis=1), q, axis=1))
 
 
 def test_top_values_descending():
@@ -149,15 +149,6 @@ def test_pooled_row_quantile_recomputes_only_the_parts_that_fell_short():
     calls.clear()
     np.testing.assert_array_equal(quantile(part), want)  # the longer tail of part 2 now suffices
     assert calls == [0, 1, 2, 3, 4, 5]
-
-
-def test_quantile_from_tails_is_numpy_quantile_bit_for_bit():
-    rng = np.random.default_rng(3)
-    for q in (0.51, 0.9, 0.99, 0.999):
-        parts = [rng.random((n, 4)) for n in (50, 333, 1000)]
-        t = tail_length(1383, q)
-        got = pooled_quantile_from_tails([top_values(p, t) for p in parts], [50, 333, 1000], q)
-        np.testing.assert_array_equal(got, np.quantile(np.concatenate(parts), q, axis=0))
 
 
 def test_row_histograms_equal_numpy_histograms():
@@ -326,8 +317,6 @@ def test_row_histograms_refuse_nan_and_mismatched_shapes():
 def test_pooled_quantile_with_a_whole_second_set_is_numpys_quantile_bit_for_bit(dtype, q):
     """The first set by its tail, the second whole: np.quantile of both pooled, with ties (rounded values), a second set
     that holds most of the top, or none of it, and rows of one value."""
-    from owks_cli.core.histogram import pooled_quantile_with
-
     rng = np.random.default_rng(int(q * 100))
     S, na, nb = 9, 700, 1300
     A = rng.random((S, na)).astype(dtype)

@@ -159,27 +159,6 @@ def tail_length(n_pooled: int, quantile: float) -> int:
     return int(np.ceil((n_pooled - 1) * (1.0 - quantile))) + 2
 
 
-def pooled_quantile_from_tails(tails: list[np.ndarray], sizes: list[int], quantile: float) -> np.ndarray:
-    """``np.quantile`` (linear method) of several value sets pooled, from their largest values only.
-
-    Parameters
-    ----------
-    tails : list of (t_i, S) float arrays, each part's largest values (:func:`top_values`) with
-        ``t_i >= min(n_i, tail_length(sum(sizes), quantile))``
-    sizes : list of int, the parts' full sizes n_i
-    quantile : float in (0.5, 1]
-
-    Returns
-    -------
-    (S,) float array, equal bit for bit to ``np.quantile(concatenate(parts), quantile, axis=0)`` in float64
-    """
-    r, gamma = _rank(int(sum(sizes)), quantile)
-    merged = np.concatenate([np.asarray(t).T for t in tails], axis=1)  # (S, sum t_i), a fresh array
-    if r >= merged.shape[1]:
-        raise ParameterError(f"tails: need the {r + 1} largest values, got {merged.shape[1]}")
-    return _top_statistic(merged, r, gamma)[1]
-
-
 def pooled_quantile_with(tops: np.ndarray, size: int, values: np.ndarray, quantile: float) -> np.ndarray:
     """``np.quantile`` (linear method) of each row of two value sets pooled, one given by its largest values only.
 
