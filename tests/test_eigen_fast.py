@@ -175,6 +175,22 @@ def test_a_missed_eigenvalue_is_caught_by_the_inertia_count(op3, monkeypatch):
         ef.fast_solver(*op3, 50)
 
 
+def test_a_converged_run_ending_inside_a_cluster_is_not_yet_wanted():
+    """k + 1 converged pairs are not enough while the last of them share a value: the cut needs a gap after the k-th
+    (the sphere's shells at k = 50 ended one run with lambda_50 = lambda_51 and failed certification)."""
+    sigma, k = 0.5, 3
+    lam = np.array([1.0, 2.0, 3.0, 3.0, 3.0 * (1 + 1e-9), 4.0, 5.0])
+    theta = 1.0 / (lam - sigma)
+    converged = np.ones(len(lam), bool)
+    converged[5:] = False
+    sel, done = ef._wanted(theta, converged, sigma, 0, k)
+    assert sel is None and done == 5
+    converged[5] = True
+    sel, done = ef._wanted(theta, converged, sigma, 0, k)
+    np.testing.assert_array_equal(np.sort(lam[sel]), lam[:6])
+    assert ef._cut(lam[sel], k)[0] == 5
+
+
 def test_unmet_tolerances_raise(op3, monkeypatch):
     with monkeypatch.context() as m:
         m.setattr(ef, "RESIDUAL_TOL", 1e-30)
@@ -327,26 +343,28 @@ def test_every_tosca_mesh_is_certified(monkeypatch):
 
 
 def test_a_null_space_at_the_rounding_floor_is_certified(sphere3, monkeypatch):
-    """A sliver (one edge shortened a million times) gives cotangent weights of 1e6, whose rounding leaves
-    lambda_0 a residual above RESIDUAL_TOL that no float64 solver can remove (SHREC'11's T132 at 6.7e4): the
-    fast solver accepts it up to the rounding floor, agreeing with the reference, and only up to there."""
+    """A sliver (one edge shortened ten million times) gives cotangent weights of 1e7, whose rounding leaves
+    lambda_0 a residual far above RESIDUAL_TOL that no float64 solver can remove (SHREC'11's T132 at 6.7e4): the
+    fast solver accepts it up to the rounding floor, agreeing with the reference, and only up to there. (Shortened
+    a million times, the residual, 1e-9 to 1e-8 by seed and BLAS threads, was sometimes refined below the bound.)"""
     V, F = sphere3
     V = _bumped(V)
     u, v = F[0, 0], F[0, 1]
-    V[v] = V[u] + 1e-6 * (V[v] - V[u])
+    V[v] = V[u] + 1e-7 * (V[v] - V[u])
     L, mass = _operator(V, F)
-    assert L.diagonal().max() > 1e6
+    assert L.diagonal().max() > 1e7
     with monkeypatch.context() as m:  # the case is forced: without the floor the null space is rejected
         m.setattr(ef, "_rounding_floor", lambda L, mass, evals, Phi: np.zeros(len(evals)))
         with pytest.raises(NumericalError, match=r"residual .* \(pair 0;"):
             ef.fast_solver(L, mass, 20)
     evals, evecs = ef.fast_solver(L, mass, 20)
     ref_evals, ref_evecs = reference_solver(L, mass, 20)
-    assert _rel(evals, np.sort(ref_evals)) <= 1e-9
     residual, ortho = quality(L, mass, evals, evecs)
     ref_residual, _ = quality(L, mass, ref_evals, ref_evecs)
-    # Neither solver gets lambda_0 below RESIDUAL_TOL; the two residuals are roundings of the same floor (4.95e-9 and
-    # 5.4e-9 to 6.0e-9 here, by BLAS threads and code version), within a factor 2 of each other.
+    # Each eigenvalue is within its residual of the truth (lambda_0: -3.9e-9 and -2.0e-9 here; the others 1e-12).
+    assert _rel(evals, np.sort(ref_evals)) <= residual + ref_residual
+    # Neither solver gets lambda_0 below RESIDUAL_TOL; the two residuals are roundings of the same floor (5.3e-8 and
+    # 5.1e-8 to 9.1e-8 here, by seed), within a factor 2 of each other.
     assert ref_residual > 1e-9
     assert residual <= 2 * ref_residual and ortho <= 1e-11
     floor = ef._rounding_floor(L, mass, evals[:1], evecs[:, :1])[0]

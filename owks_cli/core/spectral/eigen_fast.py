@@ -34,8 +34,10 @@ Certification (the result is returned only if all of these hold, otherwise Numer
 
 Factorisations (:data:`BACKEND`): CHOLMOD's simplicial LDL^T from scikit-sparse when it is importable, else
 SuperLU; both pivot only on the diagonal, which the inertia counts need. At n = 1e5, k = 300, on one core,
-CHOLMOD's solves take ~5.6 ms per column against SuperLU's ~8.4 ms (the factorisations take ~0.7 s either
-way): the whole solve takes ~15.9 s instead of ~19.3 s. For SuperLU the vertices are first shuffled, once,
+CHOLMOD's solves took ~5.6 ms per column against SuperLU's own ~8.4 ms (the factorisations take ~0.7 s either
+way): the whole solve took ~15.9 s instead of ~19.3 s; SuperLU's factor is now solved by owks's compiled sweep
+(:mod:`owks_cli.core.spectral.triangular`, ~1.5x SuperLU's solve from 9.4k to 164k vertices), not compared with
+CHOLMOD since. For SuperLU the vertices are first shuffled, once,
 by a seeded random permutation: SuperLU's MMD_AT_PLUS_A ordering takes 33-41 s per factor on a 41k-vertex
 loop-subdivided sphere in its subdivision order and under a second after a shuffle, and a symmetric
 permutation changes neither the eigenvalues nor the inertia.
@@ -53,9 +55,10 @@ import scipy.sparse.linalg as sla
 
 from owks_cli.core.compiled import compiled
 from owks_cli.core.spectral.eigen import gram_deviation
+from owks_cli.core.spectral.triangular import TriangularSolve
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
-try:  # optional: scikit-sparse (CHOLMOD); its solves are ~1.5x faster than SuperLU's at n = 1e5
+try:  # optional: scikit-sparse (CHOLMOD); its solves were ~1.5x faster than SuperLU's own at n = 1e5
     from sksparse.cholmod import CholmodError, cholesky as _cholmod_ldl
 except ImportError:
     _cholmod_ldl = None
@@ -360,7 +363,7 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
         raise NumericalError(f"{failed} failed: {exc}") from exc
     if not np.array_equal(lu.perm_r, lu.perm_c):
         raise NumericalError(f"{failed} needed pivoting")
-    return lu.solve, int(np.count_nonzero(lu.U.diagonal() < 0))
+    return TriangularSolve(lu), int(np.count_nonzero(lu.U.diagonal() < 0))
 
 
 def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -461,16 +464,25 @@ def _wanted(theta: np.ndarray, converged: np.ndarray, sigma: float, below_sigma:
         return None, done
     if below_sigma + run < k + 1:
         return None, done
-    return np.concatenate([below, above[:run]]), done
+    sel = np.concatenate([below, above[:run]])
+    # The run must not end inside a cluster: the cut needs a gap after the k-th pair among the converged ones.
+    if _gap_count(np.sort(lam[sel]), k) is None:
+        return None, done
+    return sel, done
+
+
+def _gap_count(values: np.ndarray, k: int) -> int | None:
+    """The first count >= k with a gap of MIN_GAP after ``values[count - 1]`` (ascending values), or None."""
+    gaps = np.diff(values) > MIN_GAP * np.maximum(np.abs(values[1:]), 1.0)
+    ok = np.flatnonzero(gaps[k - 1:])
+    return k + int(ok[0]) if len(ok) else None
 
 
 def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
     """The first count >= k with a gap after evals[count - 1], and the cut tau in the middle of that gap."""
-    gaps = np.diff(evals) > MIN_GAP * np.maximum(np.abs(evals[1:]), 1.0)
-    ok = np.flatnonzero(gaps[k - 1:])
-    if not len(ok):
+    count = _gap_count(evals, k)
+    if count is None:
         raise NumericalError(f"fast eigensolver: no gap after the {k}-th converged eigenvalue to certify at")
-    count = k + int(ok[0])
     return count, 0.5 * (evals[count - 1] + evals[count])
 
 

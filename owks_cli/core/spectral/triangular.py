@@ -1,0 +1,79 @@
+"""Solves with a SuperLU factor's triangles, all right-hand sides of a row at once (docs/method.md §3).
+
+scipy's ``SuperLU.solve`` runs SuperLU's solve once per right-hand side column: 3.0-3.4 ms for a block of 8 on a
+SHREC'11 factor (9.4k vertices, 152k entries per triangle). The same triangles swept column by column, each entry
+updating a row's 8 values together (one cache line, SIMD across the right-hand sides), take 1.5-1.9 ms; 4.8-5.2
+against 6.5 ms at 10k vertices of an icosphere (454k entries), 24 against 36 ms at 41k, 149 against 225 ms at 164k.
+The triangles are used as SuperLU gives them (``lu.L``, ``lu.U``: 0.6 ms at 9.4k vertices, 6.6 ms at 41k).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from owks_cli.core.compiled import compiled
+from owks_cli.errors import ParameterError
+
+
+class TriangularSolve:
+    """``x = A^{-1} b`` from a symmetric-mode SuperLU factor ``P A P^T = L U`` (``perm_r == perm_c``).
+
+    Parameters
+    ----------
+    lu : scipy.sparse.linalg.SuperLU with ``perm_r == perm_c`` (diagonal pivots only)
+
+    Calling it with a (n,) or (n, c) float array returns the solution, of the same shape; it equals
+    ``lu.solve(b)`` up to rounding (the same triangles, the sums in another order).
+    """
+
+    def __init__(self, lu):
+        if not np.array_equal(lu.perm_r, lu.perm_c):
+            raise ParameterError("lu: expected a factor with perm_r == perm_c (diagonal pivots only), got other")
+        self.n = lu.shape[0]
+        # SuperLU's P maps row i to perm_r[i]: (P b)[perm_r[i]] = b[i], and x = P^T y, x[i] = y[perm_r[i]].
+        self.perm = np.asarray(lu.perm_r, dtype=np.intp)
+        lower, upper = lu.L, lu.U  # CSC, diagonals included (L's is 1)
+        # uint32 row indices: numba then skips the negative-index check in the inner loop.
+        self._lower = (lower.indptr, lower.indices.astype(np.uint32), lower.data)
+        self._upper = (upper.indptr, upper.indices.astype(np.uint32), upper.data)
+        self._inv_diag = 1.0 / upper.diagonal()
+
+    def __call__(self, b: np.ndarray) -> np.ndarray:
+        b = np.asarray(b, dtype=float)
+        if b.ndim not in (1, 2) or b.shape[0] != self.n:
+            raise ParameterError(f"b: expected ({self.n},) or ({self.n}, c) values, got shape {b.shape}")
+        B = b.reshape(self.n, -1)
+        out = np.empty(B.shape)
+        _solve(*self._lower, *self._upper, self._inv_diag, self.perm, B, np.empty(B.shape), out)
+        return out.reshape(b.shape)
+
+
+@compiled
+def _solve(lp, li, lx, up, ui, ux, inv_diag, perm, B, X, out):  # pragma: no cover (compiled; tested through the class)
+    """``out = P^T U^{-1} L^{-1} P B`` with L unit lower and U upper triangular as CSC (``lp, li, lx``; ``up, ui,
+    ux``; diagonals stored, any order within a column), U's diagonal inverted (``inv_diag``), ``(P B)[perm[i]] =
+    B[i]``; X (n, c) row-major scratch, B and out (n, c) of any strides."""
+    n, c = X.shape
+    for i in range(n):
+        for q in range(c):
+            X[perm[i], q] = B[i, q]
+    for j in range(n):
+        for t in range(lp[j], lp[j + 1]):
+            i = li[t]
+            if i > j:
+                v = lx[t]
+                for q in range(c):
+                    X[i, q] -= v * X[j, q]
+    for j in range(n - 1, -1, -1):
+        s = inv_diag[j]
+        for q in range(c):
+            X[j, q] *= s
+        for t in range(up[j], up[j + 1]):
+            i = ui[t]
+            if i < j:
+                v = ux[t]
+                for q in range(c):
+                    X[i, q] -= v * X[j, q]
+    for i in range(n):
+        for q in range(c):
+            out[i, q] = X[perm[i], q]
