@@ -3,7 +3,7 @@ import pytest
 
 from conftest import icosphere
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.core.signatures.owks_basis import PROJECTION_BOUND, OwksBasis, _error
+from owks_cli.core.signatures.owks_basis import COLUMNS, PROJECTION_BOUND, OwksBasis, _error
 from owks_cli.core.signatures.wks import Spectrum, _weights
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import NumericalError, ParameterError
@@ -53,6 +53,17 @@ def test_a_row_depends_on_its_own_coefficients_only():
         for blk in blocks:
             np.testing.assert_array_equal(b.rows(C[:, blk]), full[blk])
         np.testing.assert_array_equal(b.rows(C[:, S // 2:S // 2 + 1]), full[S // 2:S // 2 + 1])
+
+
+@pytest.mark.parametrize("n", [COLUMNS - 1, COLUMNS, COLUMNS + 1, 3 * COLUMNS + 7])
+def test_rows_by_vertex_chunks_are_the_one_product_rounded(n):
+    """rows() multiplies COLUMNS vertices at a time: each value is still one dot product over the rank, so the rows
+    equal the whole product rounded to float32, bit for bit, at every chunk boundary."""
+    b = OwksBasis.from_spectrum(_random_spectrum(np.random.default_rng(n), n=n), (1.0, 30.0))
+    for S in (1, 7, 100):
+        C = b.coefficients(np.geomspace(1.0, 30.0, S))
+        np.testing.assert_array_equal(b.rows(C), (C.T @ b.Bt).astype(np.float32))
+        np.testing.assert_array_equal(b.rows(np.asfortranarray(C)), (C.T @ b.Bt).astype(np.float32))
 
 
 def test_the_bound_holds_the_projections_true_error(bumpy_sphere):
