@@ -1,7 +1,7 @@
 """Solves with a SuperLU factor's triangles, all right-hand sides of a row at once (docs/method.md §3).
 
-scipy's ``SuperLU.solve`` runs SuperLU's solve once per right-hand side column: 3.0-3.4 ms for a block of 8 on a
-SHREC'11 factor (9.4k vertices, 152k entries per triangle). The same triangles swept column by column, each entry
+scipy's ``SuperLU.solve`` (SuperLU's own triangular solves) takes 3.0-3.4 ms for a block of 8 right-hand sides on
+a SHREC'11 factor (9.4k vertices, 152k entries per triangle). The same triangles swept column by column, each entry
 updating a row's 8 values together (one cache line, SIMD across the right-hand sides), take 1.5-1.9 ms; 4.8-5.2
 against 6.5 ms at 10k vertices of an icosphere (454k entries), 24 against 36 ms at 41k, 149 against 225 ms at 164k.
 The triangles are used as SuperLU gives them (``lu.L``, ``lu.U``: 0.6 ms at 9.4k vertices, 6.6 ms at 41k).
