@@ -36,6 +36,7 @@ def test_solutions_are_superlus_up_to_rounding_and_solve_the_system(indefinite, 
     ref = lu.solve(b)
     np.testing.assert_allclose(x, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
     assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(b)
+    np.testing.assert_array_equal(TriangularSolve(lu).diagonal, lu.U.diagonal())  # the pivots the inertia counts
 
 
 def test_any_memory_layout_of_the_right_hand_sides(indefinite):

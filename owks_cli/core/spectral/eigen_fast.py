@@ -363,7 +363,8 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
         raise NumericalError(f"{failed} failed: {exc}") from exc
     if not np.array_equal(lu.perm_r, lu.perm_c):
         raise NumericalError(f"{failed} needed pivoting")
-    return TriangularSolve(lu), int(np.count_nonzero(lu.U.diagonal() < 0))
+    solve = TriangularSolve(lu)  # its pivots: lu.U converts SuperLU's storage again at each access
+    return solve, int(np.count_nonzero(solve.diagonal < 0))
 
 
 def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -23,7 +23,8 @@ class TriangularSolve:
     lu : scipy.sparse.linalg.SuperLU with ``perm_r == perm_c`` (diagonal pivots only)
 
     Calling it with a (n,) or (n, c) float array returns the solution, of the same shape; it equals
-    ``lu.solve(b)`` up to rounding (the same triangles, the sums in another order).
+    ``lu.solve(b)`` up to rounding (the same triangles, the sums in another order). ``diagonal``: U's diagonal, the
+    pivots (n,).
     """
 
     def __init__(self, lu):
@@ -36,7 +37,8 @@ class TriangularSolve:
         # uint32 row indices: numba then skips the negative-index check in the inner loop.
         self._lower = (lower.indptr, lower.indices.astype(np.uint32), lower.data)
         self._upper = (upper.indptr, upper.indices.astype(np.uint32), upper.data)
-        self._inv_diag = 1.0 / upper.diagonal()
+        self.diagonal = upper.diagonal()
+        self._inv_diag = 1.0 / self.diagonal
 
     def __call__(self, b: np.ndarray) -> np.ndarray:
         b = np.asarray(b, dtype=float)
