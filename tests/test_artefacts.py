@@ -113,72 +113,119 @@ def test_group_members_are_shape_checked(tmp_path):
         read_artefact(write_artefact(tmp_path / "f.h5", "retrieve", "k", dict(good, test=np.array([3]))), "retrieve")
 
 
-def test_eigenvectors_as_byte_planes_round_trip_bit_for_bit(tmp_path):
-    import zlib
+def _top_plane(g) -> np.ndarray:
+    """The top plane of a group of the current encoding, decoded here with numpy (independent of io/planes.py)."""
+    codes, table, escapes = g["top_codes"][()], g["top_table"][()], g["top_escapes"][()]
+    m = g["mid"].size
+    nibbles = np.stack([codes & 15, codes >> 4], axis=1).ravel()[:m]
+    top = np.where(nibbles < 15, table[np.minimum(nibbles, 14)], 0).astype(np.uint8)
+    top[nibbles == 15] = escapes
+    return top.reshape(g["mid"].shape)
 
+
+@pytest.mark.parametrize("shape", [(257, 33), (4, 1), (1, 1)])
+def test_eigenvectors_as_byte_planes_round_trip_bit_for_bit(tmp_path, shape):
     from owks_cli.io.artefacts import PLANES_ENCODING, _from_planes
 
     rng = np.random.default_rng(0)
-    # Every binade from subnormal to near the largest float32.
-    X = (rng.standard_normal((257, 33)) * 10.0 ** rng.integers(-44, 38, (257, 33))).astype(np.float32)
-    X[0, :6] = [0.0, -0.0, np.finfo(np.float32).tiny / 8, -np.finfo(np.float32).max, np.inf, np.nan]
-    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(33.0), "evecs": X})
+    # Every binade from subnormal to near the largest float32: far more than 15 top bytes, so escapes too.
+    X = (rng.standard_normal(shape) * 10.0 ** rng.integers(-44, 38, shape)).astype(np.float32)
+    X.ravel()[:6] = [0.0, -0.0, np.finfo(np.float32).tiny / 8, -np.finfo(np.float32).max, np.inf, np.nan][:X.size]
+    k = shape[1]
+    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(float(k)), "evecs": X})
     with h5py.File(path) as h5:
         g = h5["evecs"]
-        assert g.attrs["encoding"] == PLANES_ENCODING and g["top"].compression is None
-        assert g["low"].compression is None and g["mid"].compression is None and g["low"].shape == (257, 33)
-        # Independent of owks's reader: the planes are the bytes of the little-endian values (top: a zlib stream).
-        b = X.astype("<f4").view(np.uint8).reshape(257, 33, 4)
-        assert zlib.decompress(g["top"][()].tobytes()) == np.ascontiguousarray(b[..., 3]).tobytes()
+        assert g.attrs["encoding"] == PLANES_ENCODING
+        assert all(g[part].compression is None for part in g)
+        assert g["low"].shape == shape and g["top_codes"].shape == ((X.size + 1) // 2,)
+        # Independent of owks's reader: the planes are the bytes of the little-endian values.
+        b = X.astype("<f4").view(np.uint8).reshape(shape + (4,))
+        np.testing.assert_array_equal(_top_plane(g), b[..., 3])
         np.testing.assert_array_equal(g["mid"][()], b[..., 2])
         np.testing.assert_array_equal(g["low"][()], b[..., 0] + 256 * b[..., 1].astype(np.uint16))
+        counts = np.bincount(b[..., 3].ravel(), minlength=256)
+        table = g["top_table"][()]
+        used = min(15, np.count_nonzero(counts))
+        # The table holds the commonest top bytes, so the escapes are as few as they can be.
+        assert len(set(table[:used])) == used and counts[table[:used]].sum() == np.sort(counts)[::-1][:used].sum()
+        assert g["top_escapes"].size == X.size - counts[table[:used]].sum()
         Y = _from_planes(g)
     assert Y.dtype == np.float32 and Y.shape == X.shape
     np.testing.assert_array_equal(Y.view(np.uint32), X.view(np.uint32))  # NaN and -0.0 included
-    with pytest.raises(ArtefactError, match="evecs has NaN or inf"):
-        read_artefact(path, "eigen")
-    X[0, 4:6] = 1.0
-    art = read_artefact(write_artefact(tmp_path / "ok.h5", "eigen", "k", {"evals": np.arange(33.0), "evecs": X}), "eigen")
+    if X.size >= 5:
+        with pytest.raises(ArtefactError, match="evecs has NaN or inf"):
+            read_artefact(path, "eigen")
+        X.ravel()[4:6] = 1.0
+    art = read_artefact(write_artefact(tmp_path / "ok.h5", "eigen", "k", {"evals": np.arange(float(k)), "evecs": X}),
+                        "eigen")
     np.testing.assert_array_equal(art["evecs"], X)
 
 
-def test_byte_planes_with_a_gzip_top_plane_still_read_bit_for_bit(tmp_path):
-    """eigen.h5 files of the same schema written before the Huffman-coded top plane: top is the uint8 plane itself,
-    gzip-compressed by HDF5 (built here by hand)."""
-    from owks_cli.io.artefacts import PLANES_ENCODING_GZIP
+@pytest.mark.parametrize("encoding", ["huffman", "gzip"])
+def test_byte_planes_of_the_earlier_encodings_still_read_bit_for_bit(tmp_path, encoding):
+    """eigen.h5 files of the same schema written before the 4-bit codes (built here by hand): ``top`` the (n, k) uint8
+    plane as a zlib stream of Huffman-only deflate, or before that the plane itself, gzip-compressed by HDF5."""
+    import zlib
+
+    from owks_cli.io.artefacts import PLANES_ENCODING_GZIP, PLANES_ENCODING_HUFFMAN
 
     rng = np.random.default_rng(1)
     X = (rng.standard_normal((40, 7)) * 10.0 ** rng.integers(-30, 30, (40, 7))).astype(np.float32)
     path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(7.0), "evecs": X})
-    b = X.astype("<f4").view(np.uint8).reshape(40, 7, 4)
+    top = np.ascontiguousarray(X.astype("<f4").view(np.uint8).reshape(40, 7, 4)[..., 3])
     with h5py.File(path, "a") as h5:
         g = h5["evecs"]
-        g.attrs["encoding"] = PLANES_ENCODING_GZIP
-        del g["top"]
-        g.create_dataset("top", data=b[..., 3], compression="gzip", compression_opts=1)
+        for part in ("top_codes", "top_table", "top_escapes"):
+            del g[part]
+        if encoding == "huffman":
+            g.attrs["encoding"] = PLANES_ENCODING_HUFFMAN
+            huffman = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_HUFFMAN_ONLY)
+            g["top"] = np.frombuffer(huffman.compress(top.tobytes()) + huffman.flush(), np.uint8)
+        else:
+            g.attrs["encoding"] = PLANES_ENCODING_GZIP
+            g.create_dataset("top", data=top, compression="gzip", compression_opts=1)
     np.testing.assert_array_equal(read_artefact(path, "eigen")["evecs"].view(np.uint32), X.view(np.uint32))
 
 
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "too long", "gzip encoding"])
-def test_a_damaged_top_plane_is_a_corrupt_artefact(tmp_path, damage):
+def test_a_damaged_huffman_top_plane_is_a_corrupt_artefact(tmp_path, damage):
     import zlib
 
-    from owks_cli.io.artefacts import PLANES_ENCODING_GZIP
+    from owks_cli.io.artefacts import PLANES_ENCODING_GZIP, PLANES_ENCODING_HUFFMAN
 
     path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(3.0), "evecs": np.ones((50, 3))})
     with h5py.File(path, "a") as h5:
         g = h5["evecs"]
-        stream = g["top"][()]
-        del g["top"]
+        g.attrs["encoding"] = PLANES_ENCODING_HUFFMAN
+        stream = zlib.compress(bytes(150))
         if damage == "garbage":
             g["top"] = np.frombuffer(b"not a zlib stream", np.uint8)
         elif damage == "truncated":
-            g["top"] = stream[:len(stream) // 2]
+            g["top"] = np.frombuffer(stream[:len(stream) // 2], np.uint8)
         elif damage == "too long":  # a stream of a million bytes, 150 expected: read no further than that
             g["top"] = np.frombuffer(zlib.compress(bytes(10 ** 6)), np.uint8)
-        else:  # the stream under the earlier encoding's name: a 1-D plane of the wrong shape
-            g["top"] = stream
+        else:  # the stream under the earliest encoding's name: a 1-D plane of the wrong shape
+            g["top"] = np.frombuffer(stream, np.uint8)
             g.attrs["encoding"] = PLANES_ENCODING_GZIP
+    with pytest.raises(ArtefactError, match="corrupt artefact.*byte planes /evecs"):
+        read_artefact(path, "eigen")
+
+
+@pytest.mark.parametrize("damage", ["escape missing", "escape extra", "codes short", "table short", "codes float"])
+def test_damaged_top_codes_are_a_corrupt_artefact(tmp_path, damage):
+    X = np.array([[1.0, 2.0 ** -100, -3.0], [2.0 ** 100, 5.0, 6.0]] * 10, np.float32)  # 4 top bytes with > 15
+    X[:, 0] *= 2.0 ** np.arange(-10, 10)  # 20 binades in column 0: some escaped
+    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(3.0), "evecs": X})
+    with h5py.File(path, "a") as h5:
+        g = h5["evecs"]
+        part = {"escape missing": "top_escapes", "escape extra": "top_escapes", "codes short": "top_codes",
+                "table short": "top_table", "codes float": "top_codes"}[damage]
+        data = g[part][()]
+        assert part != "top_escapes" or data.size > 0
+        del g[part]
+        g[part] = {"escape missing": data[:-1], "escape extra": np.append(data, np.uint8(7)),
+                   "codes short": data[:-1], "table short": data[:-1],
+                   "codes float": data.astype(float)}[damage]
     with pytest.raises(ArtefactError, match="corrupt artefact.*byte planes /evecs"):
         read_artefact(path, "eigen")
 

@@ -1,7 +1,6 @@
 """The laplacian and eigen commands, run in-process through main() (exit codes, stderr), and the artefacts."""
 
 import json
-import zlib
 
 import h5py
 import numpy as np
@@ -108,15 +107,17 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
     w = tmp_path / "w"
     assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
     with h5py.File(w / "meshes/ball0/eigen.h5", "a") as h5:
-        shape = h5["evecs/mid"].shape
-        top = np.frombuffer(zlib.decompress(h5["evecs/top"][()].tobytes()), np.uint8).reshape(shape)
-        for plane, fill in (("top", 0x7F), ("mid", 0xFF), ("low", 0xFFFF)):  # all bits set but the sign: NaN
-            values = top if plane == "top" else h5[f"evecs/{plane}"][()]
+        # nan: all bits set but the sign in every value (every top code 0, the table's 0 the byte 0x7F); shape: the
+        # raw planes of 5 columns where the eigenvalues are 10
+        for plane, fill in (("low", 0xFFFF), ("mid", 0xFF), ("top_codes", 0), ("top_table", 0x7F)):
+            values = h5[f"evecs/{plane}"][()]
+            if damage == "shape" and plane not in ("low", "mid"):
+                continue
             del h5[f"evecs/{plane}"]
-            values = np.full_like(values, fill) if damage == "nan" else np.ascontiguousarray(values[:, :5])
-            # the top plane as the writer stores it: a zlib stream of its bytes
-            h5[f"evecs/{plane}"] = (np.frombuffer(zlib.compress(values.tobytes()), np.uint8) if plane == "top"
-                                    else values)
+            h5[f"evecs/{plane}"] = np.full_like(values, fill) if damage == "nan" else np.ascontiguousarray(values[:, :5])
+        if damage == "nan":
+            del h5["evecs/top_escapes"]
+            h5["evecs/top_escapes"] = np.zeros(0, np.uint8)
     r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
     assert r.returncode == 0 and "replaced a corrupt artefact" in r.stderr and "eigen: 1 built" in r.stderr
     evecs = read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evecs"]

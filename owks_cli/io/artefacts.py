@@ -73,9 +73,16 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
         "evecs": "(n, k) eigenvectors, float32 (rounded from float64 pairs whose residuals info records), "
                  "M-orthonormal, largest-magnitude entry of each column positive; stored as byte planes (see "
                  "the group's encoding): read with owks_cli.io.artefacts.read_artefact",
-        "evecs/top": "uint8 zlib stream (Huffman-only deflate) of the (n, k) byte 3 of each little-endian float32 "
-                     "eigenvector entry (sign, 7 exponent bits); (n, k) uint8 itself, gzip-compressed, where the "
-                     "group's encoding is the earlier one",
+        "evecs/top_codes": "uint8, two 4-bit codes a byte (entry i of the (n, k) eigenvectors in the low nibble of "
+                           "byte i // 2 when i is even, else the high one) of byte 3 of each little-endian float32 "
+                           "entry (sign, 7 exponent bits): code c < 15 is top_table[c], code 15 the next of "
+                           "top_escapes",
+        "evecs/top_table": "(15,) uint8: the commonest values of byte 3 of the eigenvector entries, most frequent "
+                           "first (unused entries 0)",
+        "evecs/top_escapes": "(e,) uint8: byte 3 of each entry coded 15 in top_codes, in order",
+        "evecs/top": "byte 3 of each little-endian float32 eigenvector entry in eigen.h5 files of the earlier "
+                     "encodings (the group's encoding names it): a zlib stream of Huffman-only deflate, or the (n, "
+                     "k) uint8 plane gzip-compressed",
         "evecs/mid": "(n, k) uint8: byte 2 of each little-endian float32 eigenvector entry",
         "evecs/low": "(n, k) little-endian uint16: bytes 0-1 of each little-endian float32 eigenvector entry",
     },
@@ -249,19 +256,20 @@ def _hdf5_io_errors():
 #: SHREC'11 meshes: 35.0 ms and 0.941 MB a laplacian.h5 against 40.7 ms and 0.930 MB at level 4, read 12 ms either way).
 COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
               "laplacian": {"V": 1, "F": 1, "mass": 1, "stiffness": 1}}
-#: Float32 datasets stored as byte planes: a group (attribute ``encoding`` = :data:`PLANES_ENCODING`) of ``top``, the
-#: byte of each little-endian value that holds its sign and 7 exponent bits, as a zlib stream of Huffman-only
-#: deflate, and ``mid`` (byte 2) and ``low`` (bytes 0-1, little-endian uint16), raw: only the top byte compresses (of
-#: the eigenvectors' byte 2, gzip kept 2.807 of 2.806 MB), and it has ~3.4 bits of entropy but few repeated
-#: strings, so the Huffman code alone beats deflate's string search (a SHREC'11 mesh's 2.85 MB top plane: 0.95 MB in
-#: 21 ms against HDF5's gzip level 1, 1.21 MB in 42 ms). Four SHREC'11 meshes' eigen.h5: 9.46 MB and a write of
-#: 46-47 ms on average, against 9.63 MB and 66-71 ms with the gzip top plane and 175-192 ms for gzip level 1 with the
-#: byte shuffle of the whole array; read_artefact 23-25 ms either way.
+#: Float32 datasets stored as byte planes: a group (attribute ``encoding`` = :data:`PLANES_ENCODING`) of ``low``
+#: (bytes 0-1 of each little-endian value, uint16) and ``mid`` (byte 2), raw (of the eigenvectors' byte 2, gzip kept
+#: 2.807 of 2.806 MB), and the top byte (sign and 7 exponent bits, the only one that compresses) as 4-bit codes
+#: ``top_codes`` into the 15-byte ``top_table``, code 15 taking the next of ``top_escapes`` (io/planes.py). Against the
+#: Huffman-only zlib stream before it (:data:`PLANES_ENCODING_HUFFMAN`), on 20 SHREC'11 meshes: the top plane 1.02 ->
+#: 1.42 MB, its encoding 32.6 -> ~3 ms, its decoding with the join of the planes 12.6 -> 3.9 ms (an eigen.h5 is
+#: written once and read by optimize, describe and twice by retrieve).
 PLANES = {"eigen": ("evecs",)}
-PLANES_ENCODING = ("float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top (a zlib stream) of each "
-                   "<f4 value")
-#: The encoding of eigen.h5 files written before the Huffman-coded top plane (the same schema): ``top`` is the (n, k)
-#: uint8 plane itself, HDF5 gzip level 1. Still read.
+PLANES_ENCODING = ("float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top (4-bit codes of a 15-byte "
+                   "table, code 15 the next escaped byte) of each <f4 value")
+#: The encodings of eigen.h5 files written before (the same schema), still read: ``top`` the (n, k) uint8 plane as a
+#: zlib stream of Huffman-only deflate, and before that the plane itself, HDF5 gzip level 1.
+PLANES_ENCODING_HUFFMAN = ("float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top (a zlib stream) of "
+                           "each <f4 value")
 PLANES_ENCODING_GZIP = "float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top of each <f4 value"
 
 
@@ -293,22 +301,35 @@ def _put(h5: h5py.File, name: str, value: Any, level: int | None = None) -> None
 
 def _put_planes(h5: h5py.File, name: str, value: np.ndarray) -> None:
     """``value`` as float32 byte planes (see :data:`PLANES`)."""
+    from owks_cli.io.planes import split_words  # here: the command line starts without numba
+
     shape = np.shape(value)
-    b = np.ascontiguousarray(value, dtype="<f4").view(np.uint8).reshape(shape + (4,))
+    low, mid, codes, table, escapes = split_words(np.ascontiguousarray(value, dtype="<f4").view("<u4").ravel())
     g = h5.create_group(name)
     g.attrs["encoding"] = PLANES_ENCODING
-    huffman = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_HUFFMAN_ONLY)
-    top = np.ascontiguousarray(b[..., 3])
-    _put(g, "top", np.frombuffer(huffman.compress(top) + huffman.flush(), np.uint8))
-    _put(g, "mid", b[..., 2])
-    _put(g, "low", b.view("<u2").reshape(shape + (2,))[..., 0])
+    for part, data in (("low", low.reshape(shape)), ("mid", mid.reshape(shape)), ("top_codes", codes),
+                       ("top_table", table), ("top_escapes", escapes)):
+        _put(g, part, data)
 
 
 def _from_planes(node: h5py.Group) -> np.ndarray:
-    """The float32 array of a byte-plane group (see :data:`PLANES`), of either encoding."""
+    """The float32 array of a byte-plane group (see :data:`PLANES`), of any of its encodings."""
+    from owks_cli.io.planes import join_planes, join_words  # here: the command line starts without numba
+
     mid, low = node["mid"][()], node["low"][()]
-    top = node["top"][()]
+    if low.dtype != np.dtype("<u2") or mid.dtype != np.uint8 or low.shape != mid.shape:
+        raise ValueError(f"byte planes {node.name}: expected uint8 mid and <u2 low of one shape, got {mid.dtype} "
+                         f"{mid.shape} and {low.dtype} {low.shape}")
     if node.attrs["encoding"] == PLANES_ENCODING:
+        try:
+            words = join_words(np.ascontiguousarray(low).ravel(), np.ascontiguousarray(mid).ravel(),
+                               *(np.ascontiguousarray(node[part][()]).ravel()
+                                 for part in ("top_codes", "top_table", "top_escapes")))
+        except ValueError as exc:
+            raise ValueError(f"byte planes {node.name}: {exc}") from None
+        return words.view("<f4").astype(np.float32, copy=False).reshape(low.shape)
+    top = node["top"][()]
+    if node.attrs["encoding"] == PLANES_ENCODING_HUFFMAN:
         stream = zlib.decompressobj()
         try:  # never more than the plane's size, whatever a damaged stream claims
             plane = stream.decompress(np.ascontiguousarray(top, np.uint8).tobytes(), mid.size + 1)
@@ -318,12 +339,9 @@ def _from_planes(node: h5py.Group) -> np.ndarray:
             raise ValueError(f"byte planes {node.name}: the top plane's stream holds {len(plane)}"
                              f"{'' if stream.eof else '+'} bytes, expected {mid.size}")
         top = np.frombuffer(plane, np.uint8).reshape(mid.shape)
-    if top.dtype != np.uint8 or mid.dtype != np.uint8 or low.dtype != np.dtype("<u2") or not (
-            top.shape == mid.shape == low.shape):
-        raise ValueError(f"byte planes {node.name}: expected uint8 top and mid and <u2 low of one shape, got "
-                         f"{top.dtype} {top.shape}, {mid.dtype} {mid.shape} and {low.dtype} {low.shape}")
-    from owks_cli.io.planes import join_planes  # here: the command line starts without numba
-
+    if top.dtype != np.uint8 or top.shape != mid.shape:
+        raise ValueError(f"byte planes {node.name}: expected a uint8 top plane of shape {mid.shape}, got {top.dtype} "
+                         f"{top.shape}")
     words = np.empty(top.shape, "<u4")
     join_planes(np.ascontiguousarray(low).ravel(), np.ascontiguousarray(mid).ravel(), np.ascontiguousarray(top).ravel(),
                 words.ravel())
@@ -460,7 +478,7 @@ def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> dict[str, 
 def _get(node):
     if isinstance(node, h5py.Group):
         if "encoding" in node.attrs:
-            if node.attrs["encoding"] not in (PLANES_ENCODING, PLANES_ENCODING_GZIP):
+            if node.attrs["encoding"] not in (PLANES_ENCODING, PLANES_ENCODING_HUFFMAN, PLANES_ENCODING_GZIP):
                 raise ValueError(f"{node.name}: unknown encoding {str(node.attrs['encoding'])[:80]!r}")
             return _from_planes(node)
         if node.attrs.get("sparse") == "csc":
