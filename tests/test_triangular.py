@@ -50,6 +50,27 @@ def test_any_memory_layout_of_the_right_hand_sides(indefinite):
     np.testing.assert_array_equal(solve(np.asfortranarray(rows[::2].T)), want)
 
 
+def test_scaled_rows_are_the_scaled_solution_bit_for_bit(indefinite):
+    """The Lanczos operator's step: (D A^{-1} D Bt^T)^T, rows in and out, equal to the scalings and transposes done
+    around the plain solve, and solving D^{-1} A D^{-1} y = b."""
+    A, lu = indefinite
+    solve = TriangularSolve(lu)
+    rng = np.random.default_rng(5)
+    d = rng.uniform(0.5, 2.0, A.shape[0])
+    for c in (1, 8, 11):
+        Bt = rng.standard_normal((c, A.shape[0]))
+        Y = solve.scaled_rows(Bt, d)
+        assert Y.shape == Bt.shape and Y.flags.c_contiguous
+        np.testing.assert_array_equal(Y, (d[:, None] * solve(d[:, None] * Bt.T)).T)
+        np.testing.assert_array_equal(solve.scaled_rows(np.asfortranarray(Bt), d), Y)
+        R = (A @ (Y / d).T) / d[:, None] - Bt.T
+        assert np.linalg.norm(R) <= 1e-12 * np.linalg.norm(Bt) * np.abs(d).max() ** 2 / np.abs(d).min() ** 2
+    with pytest.raises(ParameterError, match="Bt, d: expected"):
+        solve.scaled_rows(rng.standard_normal((2, A.shape[0] - 1)), d)
+    with pytest.raises(ParameterError, match="Bt, d: expected"):
+        solve.scaled_rows(rng.standard_normal((2, A.shape[0])), d[:-1])
+
+
 def test_refuses_a_pivoted_factor_and_mismatched_right_hand_sides(indefinite):
     A, lu = indefinite
     rng = np.random.default_rng(1)

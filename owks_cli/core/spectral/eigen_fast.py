@@ -48,6 +48,8 @@ makes check 1 or 2 fail (NumericalError) rather than silently drop a pair.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
@@ -158,8 +160,10 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     d = np.sqrt(mass)
     sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
     solve, below_sigma = _factor(L, mass, sigma, "shift")
-    Y, theta = _lanczos(lambda Xt: np.ascontiguousarray((d[:, None] * solve(d[:, None] * Xt.T)).T),
-                        n, k, sigma, below_sigma, seed)
+    # S on a (b, n) block of rows; SuperLU's sweep scales and transposes in its first and last pass.
+    op = (functools.partial(solve.scaled_rows, d=d) if isinstance(solve, TriangularSolve)
+          else lambda Xt: np.ascontiguousarray((d[:, None] * solve(d[:, None] * Xt.T)).T))
+    Y, theta = _lanczos(op, n, k, sigma, below_sigma, seed)
     # The Ritz vectors span the wanted subspace, but some pairs, mostly far from sigma (small |theta|), carry solve
     # errors in high frequencies, which L amplifies in the residual (docs/method.md §3's, floor 1, is strictest for
     # lambda ~ 0). One step of inverse iteration with a positive-definite factor near 0 damps each high frequency
