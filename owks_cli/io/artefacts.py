@@ -261,8 +261,9 @@ COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
 #: 2.807 of 2.806 MB), and the top byte (sign and 7 exponent bits, the only one that compresses) as 4-bit codes
 #: ``top_codes`` into the 15-byte ``top_table``, code 15 taking the next of ``top_escapes`` (io/planes.py). Against the
 #: Huffman-only zlib stream before it (:data:`PLANES_ENCODING_HUFFMAN`), on 20 SHREC'11 meshes: the top plane 1.02 ->
-#: 1.42 MB, its encoding 32.6 -> ~3 ms, its decoding with the join of the planes 12.6 -> 3.9 ms (an eigen.h5 is
-#: written once and read by optimize, describe and twice by retrieve).
+#: 1.42 MB, the top plane's Huffman coding (32.6 ms) replaced by a 7.1 ms split of all three planes, its decoding with
+#: the join of the planes 12.6 -> 3.9 ms (an eigen.h5 is written once and read by optimize, describe and twice by
+#: retrieve).
 PLANES = {"eigen": ("evecs",)}
 PLANES_ENCODING = ("float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top (4-bit codes of a 15-byte "
                    "table, code 15 the next escaped byte) of each <f4 value")

@@ -5,8 +5,10 @@ bits, stored raw (they do not compress), and ``top`` (sign and 7 exponent bits) 
 eigenvectors 24 to 30, the 15 commonest 99.76-99.99 % of them (entropy 2.5-3.2 bits). ``top`` is stored as 4-bit codes,
 two a byte (value i in the low nibble of byte i // 2 when i is even, else the high one): code c < 15 is ``table[c]``,
 code :data:`ESCAPE` the next byte of ``escapes``. Against the Huffman-only zlib stream it replaced: 0.50 instead of
-0.36 bytes a value (a SHREC'11 mesh's eigen.h5 +0.4 MB), and each pass is one compiled loop: measured on 20 SHREC'11
-meshes, the top plane's encoding 32.6 -> ~3 ms and its decoding (joined with the other planes) 12.2 + 0.4 -> 3.9 ms.
+0.36 bytes a value (a SHREC'11 mesh's eigen.h5 +0.4 MB), and each direction is one compiled pass (the split after a
+count of the top bytes): on 20 SHREC'11 meshes zlib's Huffman coder took 32.6 ms for the top plane alone and its
+decoding 12.2 ms; the split of all three planes takes 7.1 ms (the count 2.3), the decoding joined with the other
+planes 3.9 ms (T300, one core).
 
 The arrays are flat and C-ordered (the caller's views); numba compiles the loops on first use
 (:func:`owks_cli.core.compiled.compiled`), imported only where an artefact's planes are written or read.
