@@ -113,6 +113,30 @@ def test_group_members_are_shape_checked(tmp_path):
         read_artefact(write_artefact(tmp_path / "f.h5", "retrieve", "k", dict(good, test=np.array([3]))), "retrieve")
 
 
+def test_the_laplacians_integer_arrays_are_compressed_and_its_floats_raw_and_read_back_whole(tmp_path):
+    import scipy.sparse as sp
+
+    from owks_cli.io.artefacts import COMPRESSED
+
+    rng = np.random.default_rng(4)
+    stiffness = sp.random(40, 40, density=0.1, random_state=5, format="csc")
+    stiffness = (stiffness + stiffness.T).tocsc()
+    data = {"V": rng.standard_normal((40, 3)), "F": rng.integers(0, 40, (30, 3)).astype(np.int32),
+            "stiffness": stiffness, "mass": rng.uniform(0.5, 1.0, 40)}
+    path = write_artefact(tmp_path / "laplacian.h5", "laplacian", "k", data)
+    with h5py.File(path) as h5:
+        got = {}
+        h5.visititems(lambda name, node: got.update({name: node.compression}) if isinstance(node, h5py.Dataset)
+                      else None)
+    assert got == {"F": "gzip", "V": None, "mass": None, "stiffness/data": None, "stiffness/indices": "gzip",
+                   "stiffness/indptr": "gzip"}
+    assert set(COMPRESSED["laplacian"]) == {name for name, c in got.items() if c}
+    art = read_artefact(path, "laplacian")
+    for name in ("V", "F", "mass"):
+        np.testing.assert_array_equal(art[name], data[name])
+    assert (art["stiffness"] != stiffness).nnz == 0 and art["stiffness"].shape == (40, 40)
+
+
 def _top_plane(g) -> np.ndarray:
     """The top plane of a group of the current encoding, decoded here with numpy (independent of io/planes.py)."""
     codes, table, escapes = g["top_codes"][()], g["top_table"][()], g["top_escapes"][()]

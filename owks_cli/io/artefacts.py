@@ -232,7 +232,7 @@ def write_artefact(
             if name in PLANES.get(stage, ()):
                 _put_planes(h5, name, value)
             else:
-                _put(h5, name, value, level=COMPRESSED.get(stage, {}).get(name))
+                _put(h5, name, value, COMPRESSED.get(stage))
         h5.visititems(lambda name, node: _describe(stage, name, node))
     with replacing(path) as tmp, open(tmp, "wb") as f:
         f.write(buffer.getbuffer())
@@ -251,11 +251,13 @@ def _hdf5_io_errors():
         raise OSError(found.group(1) if found else str(exc)) from exc
 
 
-#: Datasets written gzip-compressed with HDF5's byte shuffle, and the level: the signatures (level 4); the
-#: mesh (triangle indices shrink to a third) at level 1, written once a mesh in the eigen stage's hot loop (12
-#: SHREC'11 meshes: 35.0 ms and 0.941 MB a laplacian.h5 against 40.7 ms and 0.930 MB at level 4, read 12 ms either way).
+#: Datasets written gzip-compressed with HDF5's byte shuffle, by HDF5 path, and the level: the signatures (level 4);
+#: the laplacian's integer arrays at level 1 (triangles and the stiffness's row indices shrink to a third), its floats
+#: raw: deflate barely shrinks them and took most of the write, in the eigen stage's hot loop (12 SHREC'11 meshes,
+#: written 3 times each, two rounds: 38.0-47.8 ms and 0.947 MB a laplacian.h5 with every dataset at level 1, 24.0-25.1
+#: ms and 1.006 MB with the floats raw; everything raw 12.3-12.6 ms and 1.352 MB).
 COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
-              "laplacian": {"V": 1, "F": 1, "mass": 1, "stiffness": 1}}
+              "laplacian": {"F": 1, "stiffness/indices": 1, "stiffness/indptr": 1}}
 #: Float32 datasets stored as byte planes: a group (attribute ``encoding`` = :data:`PLANES_ENCODING`) of ``low``
 #: (bytes 0-1 of each little-endian value, uint16) and ``mid`` (byte 2), raw (of the eigenvectors' byte 2, gzip kept
 #: 2.807 of 2.806 MB), and the top byte (sign and 7 exponent bits, the only one that compresses) as 4-bit codes
@@ -280,15 +282,19 @@ def _describe(stage: str, name: str, node) -> None:
         node.attrs["description"] = text
 
 
-def _put(h5: h5py.File, name: str, value: Any, level: int | None = None) -> None:
+def _put(h5: h5py.File, name: str, value: Any, levels: dict[str, int] | None = None, path: str | None = None) -> None:
+    """``value`` as dataset (or sparse group) ``name``, gzip-compressed where ``levels`` names its HDF5 ``path``."""
+    path = name if path is None else path
     if sp.issparse(value):
         m = sp.csc_matrix(value)
         g = h5.create_group(name)
         g.attrs["sparse"] = "csc"
         g.attrs["shape"] = m.shape
         for part in ("data", "indices", "indptr"):
-            _put(g, part, getattr(m, part), level)
-    elif isinstance(value, str):
+            _put(g, part, getattr(m, part), levels, f"{path}/{part}")
+        return
+    level = (levels or {}).get(path)
+    if isinstance(value, str):
         h5.create_dataset(name, data=value, dtype=h5py.string_dtype())
     else:
         arr = np.asarray(value)
