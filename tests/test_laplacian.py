@@ -39,3 +39,14 @@ def test_rejects_bad_arguments(sphere3):
         cotangent_laplacian(V, F, mass="full")
     with pytest.raises(ParameterError, match="total area"):
         normalize_unit_area(np.zeros_like(V), F)
+
+
+def test_face_areas_by_hand_and_as_numpys_cross_product_bit_for_bit():
+    V = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 4.0, 0.0], [1.0, 1.0, 1.0], [2.0, 2.0, 2.0]])
+    F = np.array([[0, 1, 2], [0, 3, 4], [2, 1, 0]])  # a 3-4-5 right triangle, a collinear one, the first reversed
+    np.testing.assert_array_equal(face_areas(V, F), [6.0, 0.0, 6.0])
+    rng = np.random.default_rng(0)
+    V = rng.standard_normal((500, 3)) * 10.0 ** rng.integers(-3, 3, (500, 1))
+    F = rng.integers(0, 500, (2000, 3))
+    want = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    np.testing.assert_array_equal(face_areas(V, F), want)
