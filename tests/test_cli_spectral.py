@@ -114,7 +114,8 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
             if damage == "shape" and plane not in ("low", "mid"):
                 continue
             del h5[f"evecs/{plane}"]
-            h5[f"evecs/{plane}"] = np.full_like(values, fill) if damage == "nan" else np.ascontiguousarray(values[:, :5])
+            h5[f"evecs/{plane}"] = (np.full_like(values, fill) if damage == "nan"
+                                    else np.ascontiguousarray(values[:, :5]))
         if damage == "nan":
             del h5["evecs/top_escapes"]
             h5["evecs/top_escapes"] = np.zeros(0, np.uint8)

@@ -1,4 +1,5 @@
-"""Compiled splits and joins of float32 byte planes (``eigen.h5``'s eigenvectors, :data:`owks_cli.io.artefacts.PLANES`).
+"""Compiled splits and joins of float32 byte planes (``eigen.h5``'s eigenvectors,
+:data:`owks_cli.io.artefacts.PLANES`).
 
 A little-endian float32 word is ``low | mid << 16 | top << 24``: ``low`` (bytes 0-1) and ``mid`` (byte 2) are mantissa
 bits, stored raw (they do not compress), and ``top`` (sign and 7 exponent bits) takes few values: on SHREC'11's
@@ -26,7 +27,8 @@ ESCAPE = 15
 
 def split_words(words: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The planes of (m,) uint32 words: ``low`` (m,) uint16, ``mid`` (m,) uint8, ``codes`` (ceil(m / 2),) uint8,
-    ``table`` (15,) uint8 (the commonest top bytes, most frequent first; unused entries 0) and ``escapes`` (e,) uint8."""
+    ``table`` (15,) uint8 (the commonest top bytes, most frequent first; unused entries 0) and ``escapes`` (e,)
+    uint8."""
     counts = _top_counts(words)
     order = np.argsort(-counts, kind="stable")[:ESCAPE]
     table = np.where(counts[order] > 0, order, 0).astype(np.uint8)

@@ -66,7 +66,7 @@ class TriangularSolve:
 
 
 @compiled
-def _solve(lp, li, lx, up, ui, ux, inv_diag, perm, d, B, X, out):  # pragma: no cover (compiled; tested through the class)
+def _solve(lp, li, lx, up, ui, ux, inv_diag, perm, d, B, X, out):  # pragma: no cover (compiled; tested via the class)
     """``out = D P^T U^{-1} L^{-1} P D B`` with L unit lower and U upper triangular as CSC (``lp, li, lx``; ``up, ui,
     ux``; diagonals stored, any order within a column), U's diagonal inverted (``inv_diag``), ``(P B)[perm[i]] =
     B[i]``, ``D = diag(d)`` (ones: no scaling, exactly); X (n, c) row-major scratch, B and out (n, c) of any strides."""
