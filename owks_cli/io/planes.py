@@ -31,9 +31,10 @@ def split_words(words: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     uint8."""
     counts = _top_counts(words)
     order = np.argsort(-counts, kind="stable")[:ESCAPE]
-    table = np.where(counts[order] > 0, order, 0).astype(np.uint8)
+    used = order[counts[order] > 0]  # most frequent first, so the present bytes lead the table
+    table = np.zeros(ESCAPE, np.uint8)
+    table[:len(used)] = used
     code_of = np.full(256, ESCAPE, np.uint8)
-    used = order[counts[order] > 0]
     code_of[used] = np.arange(len(used), dtype=np.uint8)
     low, mid = np.empty(words.size, np.uint16), np.empty(words.size, np.uint8)
     codes, escapes = np.empty((words.size + 1) // 2, np.uint8), np.empty(words.size, np.uint8)
