@@ -209,10 +209,30 @@ def test_counted_ranks_are_the_sorted_ranks(levels, monkeypatch):
     N = 61
     D = rng.random((N, N)) if levels is None else rng.integers(0, levels, (N, N)).astype(float)
     labels = rng.integers(0, 7, N)
-    counted = metrics._relevance(D, labels)
+    counted = metrics.Queries(labels)
     scores = metrics.retrieval_metrics(D, labels)
     monkeypatch.setattr(metrics, "COUNTED_CLASS", 0)
-    sorted_ = metrics._relevance(D, labels)
-    np.testing.assert_array_equal(counted[0], sorted_[0])
-    np.testing.assert_array_equal(counted[1], sorted_[1])
+    sorted_ = metrics.Queries(labels)
+    assert counted.counted and not sorted_.counted
+    np.testing.assert_array_equal(counted.relevance(D), sorted_.relevance(D))
     assert metrics.retrieval_metrics(D, labels) == scores
+
+
+def test_queries_score_only_what_is_asked_the_same_bits():
+    """A collection's Queries, reused over matrices and asked for some scores, give retrieval_metrics' values of
+    those scores exactly; an unknown score or a matrix of another size is refused."""
+    from owks_cli.core.retrieval.metrics import Queries
+
+    rng = np.random.default_rng(5)
+    labels = rng.integers(0, 6, 40)
+    queries = Queries(labels)
+    for _ in range(3):
+        D = rng.random((40, 40))
+        full = retrieval_metrics(D, labels)
+        part = queries.mean(D, ("FT", "DCG"))
+        assert set(part) == {"FT", "DCG", "n_queries", "n_skipped"}
+        assert (part["FT"], part["DCG"], part["n_queries"]) == (full["FT"], full["DCG"], full["n_queries"])
+    with pytest.raises(ParameterError, match="names"):
+        queries.mean(D, ("MAP",))
+    with pytest.raises(ParameterError, match=r"D: expected shape \(40, 40\)"):
+        queries.mean(D[:39, :39])

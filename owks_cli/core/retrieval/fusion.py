@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.retrieval.metrics import retrieval_metrics
+from owks_cli.core.retrieval.metrics import Queries
 from owks_cli.errors import ParameterError, check_array
 
 #: Objectives of :class:`FusionFitness`, each one minus a mean over training queries.
 OBJECTIVES = ("ft", "dcg", "ft+dcg")
+#: The scores (:data:`owks_cli.core.retrieval.metrics.METRIC_NAMES`) each objective averages.
+SCORES = {"ft": ("FT",), "dcg": ("DCG",), "ft+dcg": ("FT", "DCG")}
 
 
 def robust_scales(Ds: np.ndarray, train: np.ndarray) -> np.ndarray:
@@ -75,12 +77,13 @@ class FusionFitness:
         if len(np.asarray(labels)) != Ds.shape[1]:
             raise ParameterError(f"labels: expected {Ds.shape[1]} entries, got {len(labels)}")
         self.Ds, self.labels, self.scales, self.objective = Ds, np.asarray(labels), np.asarray(scales, float), objective
+        self.queries = Queries(self.labels)  # the labels' part of the metrics, once for every particle
         self.map = map_
 
     def score(self, weights: np.ndarray) -> float:
         """The objective's retrieval score (higher is better) at one weight vector (m,)."""
-        m = retrieval_metrics(fused_distance(self.Ds, self.scales, weights), self.labels)
-        keys = {"ft": ("FT",), "dcg": ("DCG",), "ft+dcg": ("FT", "DCG")}[self.objective]
+        keys = SCORES[self.objective]
+        m = self.queries.mean(fused_distance(self.Ds, self.scales, weights), keys)
         return float(np.mean([m[k] for k in keys]))
 
     def __call__(self, X: np.ndarray) -> np.ndarray:

@@ -31,21 +31,80 @@ E_DEPTH = 32
 COUNTED_CLASS = 32
 
 
-def _relevance(D, labels) -> tuple[np.ndarray, np.ndarray]:
-    """(N, N-1) bool ``G`` (rank r-1 of query q relevant) and (N,) int ``C`` (class size minus 1)."""
-    D, labels = check_distance_matrix(D, labels)
-    if labels is None:
-        raise ParameterError("labels: expected an (N,) array of class labels, got None")
-    _, codes, counts = np.unique(labels, return_inverse=True, return_counts=True)
-    codes = codes.reshape(-1)
-    if counts.max() <= COUNTED_CLASS:
-        from owks_cli.core.retrieval.ranks import mark_class_mates  # here: the command line starts without numba
+class Queries:
+    """The queries of one labelled collection, scored on any number of its dissimilarity matrices.
 
-        G = np.zeros((len(codes), len(codes) - 1), dtype=bool)
-        mark_class_mates(np.ascontiguousarray(D), codes, G)
-    else:
-        G = codes[rank_order(D)] == codes[:, None]
-    return G, counts[codes] - 1
+    What depends on the labels only (class codes, each query's C, the DCG gains) is computed once, so that a swarm
+    scoring one fused matrix per particle (:class:`owks_cli.core.retrieval.fusion.FusionFitness`) pays per matrix
+    only for its ranks and the scores it asks for.
+
+    Parameters
+    ----------
+    labels : (N,) array of class labels (any comparable type), N >= 2
+    """
+
+    def __init__(self, labels):
+        labels = np.asarray(labels)
+        if labels.ndim != 1 or labels.shape[0] < 2:
+            raise ParameterError(f"labels: expected an (N,) array of class labels, N >= 2, got shape {labels.shape}")
+        _, codes, counts = np.unique(labels, return_inverse=True, return_counts=True)
+        self.codes = codes.reshape(-1)
+        self.counted = bool(counts.max() <= COUNTED_CLASS)
+        self.C = counts[self.codes] - 1  # (N,) class size minus 1
+        self.valid = self.C > 0
+        self._Cv = np.maximum(self.C, 1)  # placeholder for skipped queries, masked to NaN
+        n_ranked = len(self.codes) - 1
+        self._gain = np.ones(n_ranked)
+        self._gain[1:] = 1.0 / np.log2(np.arange(2, n_ranked + 1))
+        self._ideal = np.cumsum(self._gain)  # ideal[C-1] = 1 + sum_{r=2}^{C} 1/log2 r
+
+    def relevance(self, D: np.ndarray) -> np.ndarray:
+        """(N, N-1) bool ``G``: rank r-1 of query q's list is in its class; ``D`` (N, N) float64, finite."""
+        N = len(self.codes)
+        if np.shape(D) != (N, N):
+            raise ParameterError(f"D: expected shape ({N}, {N}) to match the labels, got {np.shape(D)}")
+        if self.counted:
+            from owks_cli.core.retrieval.ranks import mark_class_mates  # here: the command line starts without numba
+
+            G = np.zeros((N, N - 1), dtype=bool)
+            mark_class_mates(np.ascontiguousarray(D, dtype=float), self.codes, G)
+            return G
+        return self.codes[rank_order(D)] == self.codes[:, None]
+
+    def per_query(self, D: np.ndarray, names=METRIC_NAMES) -> dict[str, np.ndarray]:
+        """The scores ``names`` (of :data:`METRIC_NAMES`) of every query of ``D``, (N,) arrays, NaN where C = 0."""
+        G = self.relevance(D)
+        n_ranked, Cv = G.shape[1], self._Cv
+        position = np.arange(n_ranked)
+
+        def hits(depth):  # class mates in each query's first depth[q] (>= 1) ranks
+            return np.count_nonzero(G & (position < depth[:, None]), axis=1)
+
+        scores = {
+            "NN": lambda: G[:, 0].astype(float),
+            "FT": lambda: hits(Cv) / Cv,
+            "ST": lambda: hits(np.minimum(2 * Cv, n_ranked)) / Cv,
+            "E": lambda: 2.0 * hits(np.full(len(Cv), min(E_DEPTH, n_ranked))) / (E_DEPTH + Cv),
+            "DCG": lambda: (G @ self._gain) / self._ideal[Cv - 1],
+        }
+        out = {}
+        for name in names:
+            if name not in scores:
+                raise ParameterError(f"names: expected scores of {METRIC_NAMES}, got {name!r}")
+            out[name] = scores[name]()
+            out[name][~self.valid] = np.nan
+        return out
+
+    def mean(self, D: np.ndarray, names=METRIC_NAMES) -> dict[str, float | int]:
+        """:func:`retrieval_metrics` of ``D``, for the scores ``names`` only."""
+        n_valid = int(self.valid.sum())
+        if n_valid == 0:
+            raise ParameterError("labels: expected at least one class with 2 or more members, got none")
+        per = self.per_query(D, names)
+        out: dict[str, float | int] = {k: float(per[k][self.valid].mean()) for k in names}
+        out["n_queries"] = n_valid
+        out["n_skipped"] = len(self.valid) - n_valid
+        return out
 
 
 def per_query_metrics(D, labels) -> dict[str, np.ndarray]:
@@ -60,25 +119,8 @@ def per_query_metrics(D, labels) -> dict[str, np.ndarray]:
     -------
     dict with keys ``METRIC_NAMES``, each an (N,) float array; see the module docstring for definitions.
     """
-    G, C = _relevance(D, labels)
-    n_ranked = G.shape[1]  # N - 1
-    valid = C > 0
-    Cv = np.maximum(C, 1)  # placeholder for skipped queries, masked to NaN below
-    hits = np.cumsum(G, axis=1)
-    q = np.arange(G.shape[0])
-    gain = np.ones(n_ranked)
-    gain[1:] = 1.0 / np.log2(np.arange(2, n_ranked + 1))
-    ideal = np.cumsum(gain)  # ideal[C-1] = 1 + sum_{r=2}^{C} 1/log2 r
-    out = {
-        "NN": G[:, 0].astype(float),
-        "FT": hits[q, Cv - 1] / Cv,
-        "ST": hits[q, np.minimum(2 * Cv, n_ranked) - 1] / Cv,
-        "E": 2.0 * hits[:, min(E_DEPTH, n_ranked) - 1] / (E_DEPTH + Cv),
-        "DCG": (G @ gain) / ideal[Cv - 1],
-    }
-    for v in out.values():
-        v[~valid] = np.nan
-    return out
+    D, labels = _checked(D, labels)
+    return Queries(labels).per_query(D)
 
 
 def retrieval_metrics(D, labels) -> dict[str, float | int]:
@@ -94,15 +136,15 @@ def retrieval_metrics(D, labels) -> dict[str, float | int]:
     dict with ``METRIC_NAMES`` (floats), ``"n_queries"`` (queries averaged) and ``"n_skipped"``
     (queries whose class has a single member, C = 0).
     """
-    per = per_query_metrics(D, labels)
-    valid = ~np.isnan(per["NN"])
-    n_valid = int(valid.sum())
-    if n_valid == 0:
-        raise ParameterError("labels: expected at least one class with 2 or more members, got none")
-    out: dict[str, float | int] = {k: float(per[k][valid].mean()) for k in METRIC_NAMES}
-    out["n_queries"] = n_valid
-    out["n_skipped"] = int((~valid).sum())
-    return out
+    D, labels = _checked(D, labels)
+    return Queries(labels).mean(D)
+
+
+def _checked(D, labels) -> tuple[np.ndarray, np.ndarray]:
+    D, labels = check_distance_matrix(D, labels)
+    if labels is None:
+        raise ParameterError("labels: expected an (N,) array of class labels, got None")
+    return D, labels
 
 
 def pr_curve(D, labels, n_levels: int = 20) -> tuple[np.ndarray, np.ndarray]:
@@ -126,7 +168,9 @@ def pr_curve(D, labels, n_levels: int = 20) -> tuple[np.ndarray, np.ndarray]:
     precision : (n_levels,) float array, mean over queries of the interpolated precision
     """
     check_int("n_levels", n_levels)
-    G, C = _relevance(D, labels)
+    D, labels = _checked(D, labels)
+    queries = Queries(labels)
+    G, C = queries.relevance(D), queries.C
     recall = np.arange(1, n_levels + 1) / n_levels
     curves = []
     for g, c in zip(G, C):

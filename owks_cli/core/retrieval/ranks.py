@@ -1,4 +1,4 @@
-"""Compiled ranks of each query's class mates, for the metrics of small classes (:func:`metrics._relevance`).
+"""Compiled ranks of each query's class mates, for the metrics of small classes (:meth:`metrics.Queries.relevance`).
 
 The PSB metrics need only where each query's class mates fall in its ranked list. Counting, for each mate, the other
 shapes ranked before it (nearer, or as near with a lower index: the stable sort's order, the query excluded) gives
