@@ -65,7 +65,8 @@ def fuse(D: dict[str, np.ndarray], ds: Dataset, workdir: Path, cfg: Config, alia
     m, f = len(names), cfg.fusion
     params = cfg.mpso.params(bounds=((0.0,) * m, (f.weight_max,) * m))
     seeds = list(range(cfg.mpso.seed, cfg.mpso.seed + cfg.mpso.runs))
-    # The particles on cfg.jobs threads: a SHREC'11 call of 100 particles took 0.92 s on one thread, 0.43 s on two.
+    # The particles on cfg.jobs threads: a SHREC'11 call of 100 particles takes ~0.13 s on one thread, the swarm ~4 s
+    # on two.
     with threadpool_limits(limits=1), ThreadPoolExecutor(max(1, cfg.jobs)) as pool:
         fitness = FusionFitness(stack[:, train][:, :, train], labels, scales, cfg.fusion.objective, pool.map)
         runs = mpso_runs(fitness, params, seeds, dim=m, vectorized=True)
