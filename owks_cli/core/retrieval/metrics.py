@@ -73,6 +73,9 @@ class Queries:
 
     def per_query(self, D: np.ndarray, names=METRIC_NAMES) -> dict[str, np.ndarray]:
         """The scores ``names`` (of :data:`METRIC_NAMES`) of every query of ``D``, (N,) arrays, NaN where C = 0."""
+        unknown = [name for name in names if name not in METRIC_NAMES]
+        if unknown:
+            raise ParameterError(f"names: expected scores of {METRIC_NAMES}, got {unknown[0]!r}")
         G = self.relevance(D)
         n_ranked, Cv = G.shape[1], self._Cv
         position = np.arange(n_ranked)
@@ -89,8 +92,6 @@ class Queries:
         }
         out = {}
         for name in names:
-            if name not in scores:
-                raise ParameterError(f"names: expected scores of {METRIC_NAMES}, got {name!r}")
             out[name] = scores[name]()
             out[name][~self.valid] = np.nan
         return out
