@@ -2,11 +2,12 @@
 
 Each mesh and vertex order runs in its own subprocess (BLAS limited to one thread by environment and
 threadpoolctl) with the memory settings of owks's own processes (owks_cli.parallel.tune_memory: malloc keeps
-freed blocks, numpy advises no huge pages), fast solver first, then the reference, in the same process. Vertex
+freed blocks, numpy advises no huge pages), the fast solver and the reference alternately in the same process,
+``--repeat`` times; the ratio is the median of each side-by-side pair's. Vertex
 orders: ``subdivision`` (as the mesh is built: face patch by face patch for the geodesic spheres, loop
 subdivision's for the icospheres and TOSCA; SuperLU's MMD ordering took 41 s per factor on ``ico41k`` in it),
 ``sorted-x`` (by the x coordinate) and ``random`` (a seeded permutation). Peak memory is the child's
-``ru_maxrss``: read after the fast solver (mesh + fast) and again after the reference (the max of both), so the
+``ru_maxrss``: read after the first fast solve (mesh + fast) and again at the end (the max of both), so the
 second value only differs when the reference needed more.
 
 ``--throughput`` instead solves 4 meshes with the fast solver in one worker, then 2 + 2 in two concurrent
@@ -134,22 +135,25 @@ def child(name: str, order: str, k: int, repeat: int, with_ref: bool, backend: s
         ef.BACKEND = backend
     row = {"size": name, "order": order, "n": L.shape[0], "k": k, "backend": ef.BACKEND}
     with threadpool_limits(1):
-        times = []
+        # Alternately, so that both solvers see the same stretches of the machine: a VM's speed can move by a
+        # third within a minute (measured: a one-core dgemm at 32 then 44 GFlop/s, back and forth).
+        t_fast, t_ref = [], []
         for _ in range(repeat):
             t = time.perf_counter()
             ev, U = ef.fast_solver(L, mass, k)
-            times.append(time.perf_counter() - t)
-        row["t_fast"] = float(np.median(times))
-        ev, U = canonicalize(ev, U)
-        row["res_fast"], row["ortho_fast"] = quality(L, mass, ev, U)
-        row["rss_fast_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        if with_ref:
-            times = []
-            for _ in range(repeat):
+            t_fast.append(time.perf_counter() - t)
+            if "rss_fast_MiB" not in row:
+                row["rss_fast_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            if with_ref:
                 t = time.perf_counter()
                 er, Ur = reference_solver(L, mass, k)
-                times.append(time.perf_counter() - t)
-            row["t_ref"] = float(np.median(times))
+                t_ref.append(time.perf_counter() - t)
+        row["t_fast"] = float(np.median(t_fast))
+        ev, U = canonicalize(ev, U)
+        row["res_fast"], row["ortho_fast"] = quality(L, mass, ev, U)
+        if with_ref:
+            row["t_ref"] = float(np.median(t_ref))
+            row["ratio"] = float(np.median(np.array(t_ref) / np.array(t_fast)))  # each pair side by side
             er, Ur = canonicalize(er, Ur)
             row["res_ref"], _ = quality(L, mass, er, Ur)
             row["max_rel_err"] = float(np.max(np.abs(ev - er) / np.maximum(np.abs(er), 1.0)))
@@ -201,7 +205,7 @@ def main() -> None:
                     default=["9k", "ico10k", "tosca20k", "40k", "ico41k", "100k"])
     ap.add_argument("--orders", nargs="+", choices=ORDERS, default=list(ORDERS))
     ap.add_argument("--repeat", type=int, default=None,
-                    help="runs per solver (default 3 for 9k and ico10k, else 1)")
+                    help="runs per solver, alternated (default 3 for 9k and ico10k, else 1)")
     ap.add_argument("-k", type=int, default=300)
     ap.add_argument("--ref-100k", action="store_true", help="also time the reference at 100k (minutes)")
     ap.add_argument("--quick", action="store_true", help="one ~1.4k-vertex mesh, k=100, one repeat")
@@ -241,8 +245,6 @@ def main() -> None:
                 print(f"{name} {order}: child failed\n{out.stderr}", flush=True)
                 continue
             row = json.loads(out.stdout.strip().splitlines()[-1])
-            if "t_ref" in row:
-                row["ratio"] = row["t_ref"] / row["t_fast"]
             print(" ".join(_fmt(row.get(c)) for c in cols), flush=True)
 
 
