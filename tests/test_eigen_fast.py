@@ -363,12 +363,11 @@ def test_a_null_space_at_the_rounding_floor_is_certified(sphere3, monkeypatch):
     ref_residual, _ = quality(L, mass, ref_evals, ref_evecs)
     # Each eigenvalue is within its residual of the truth (lambda_0: -3.9e-9 and -2.0e-9 here; the others 1e-12).
     assert _rel(evals, np.sort(ref_evals)) <= residual + ref_residual
-    # Neither solver gets lambda_0 below RESIDUAL_TOL; the two residuals are roundings of the same floor (5.3e-8 and
-    # 5.1e-8 to 9.1e-8 here, by seed), within a factor 2 of each other.
-    assert ref_residual > 1e-9
-    assert residual <= 2 * ref_residual and ortho <= 1e-11
+    # Neither solver gets lambda_0 below RESIDUAL_TOL; both residuals are roundings well inside the floor (the fast
+    # solver's 1.6e-8 to 6.6e-8 by seed and Lanczos threshold, the reference's 1.5e-8; the floor 5.6e-7).
+    assert ref_residual > 1e-9 and ortho <= 1e-11
     floor = ef._rounding_floor(L, mass, evals[:1], evecs[:, :1])[0]
-    assert ref_residual < floor < 1e-6
+    assert max(residual, ref_residual) < 0.2 * floor < 1e-6
 
 
 def test_measured_quality_is_that_of_the_returned_pairs(op4, monkeypatch):

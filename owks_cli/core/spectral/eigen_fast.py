@@ -1,6 +1,6 @@
 """Fast certified solver for the k smallest pairs of ``L phi = lambda M phi`` (docs/method.md §3).
 
-Method: block Lanczos, its basis kept within ~1e-9 of orthogonal (a second Gram-Schmidt pass over the whole basis
+Method: block Lanczos, its basis kept within ~1e-8 of orthogonal (a second Gram-Schmidt pass over the whole basis
 where a random sketch shows it needed, docs/method.md §3), on the shift-inverted operator
 ``S = M^{1/2} (L - sigma M)^{-1} M^{1/2}`` (symmetric, so Euclidean BLAS-3 Gram-Schmidt suffices), using one
 sparse LDL^T-type factorisation at an interior shift ``sigma = SHIFT_FRACTION * 4 pi k / area`` (Weyl's
@@ -74,8 +74,10 @@ BLOCK = 8
 #: Stop criterion of a Ritz pair of S: ||S y - theta y|| <= KRYLOV_TOL |theta|.
 KRYLOV_TOL = 1e-10
 #: The second Gram-Schmidt pass of a Lanczos step covers only the last two blocks when the new block's estimated loss of
-#: orthogonality to the basis, ``||Q^T w|| / ||w||`` per column, is at most this (else every basis vector).
-ORTHO_SKIP = 1e-9
+#: orthogonality to the basis, ``||Q^T w|| / ||w||`` per column, is at most this (else every basis vector): below
+#: semi-orthogonality's sqrt(eps) ~ 1.5e-8, and above the 1.3e-9 that a 41k-vertex operator's rounding alone leaves
+#: after a full pass (with 1e-9 that mesh took the full pass on 63 of 72 steps, with 1e-8 on 34; docs/method.md §3).
+ORTHO_SKIP = 1e-8
 #: Random combinations of the basis vectors that estimate that loss: each gives ``N(0, ||Q^T w||^2)``, so with 8 an
 #: estimate below a tenth of the true loss has a chance of 1e-7 (chi-squared with 8 degrees below 0.08).
 PROBES = 8
