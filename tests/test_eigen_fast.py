@@ -164,11 +164,14 @@ def test_tiny_mesh_uses_lapack_and_clamps_nothing():
 
 
 def test_a_missed_eigenvalue_is_caught_by_the_inertia_count(op3, monkeypatch):
+    """A pair dropped from the Krylov basis' output is refused at the cut's inertia count. (Dropping pair 10 of a
+    sphere shell instead, the refinement's inverse iteration, which amplifies low frequencies, brought part of it
+    back on one BLAS thread with factors in the reused elimination order, and the residual check refused first.)"""
     lanczos = ef._lanczos
 
     def drop_one(*args, **kwargs):
         Y, theta = lanczos(*args, **kwargs)
-        return np.delete(Y, 10, axis=1), np.delete(theta, 10)
+        return np.delete(Y, 30, axis=1), np.delete(theta, 30)
 
     monkeypatch.setattr(ef, "_lanczos", drop_one)
     with pytest.raises(NumericalError, match="eigenvalues lie below"):
@@ -221,12 +224,16 @@ def test_factor_inertia_matches_dense_eigenvalue_counts(op3, backend, monkeypatc
     L, mass = op3
     dense = _dense_evals(L, mass, 200)
     x = np.random.default_rng(1).standard_normal(L.shape[0])
-    # A negative shift like the refinement's (-0.63) and three in gaps of the spectrum, interior ones included.
+    # A negative shift like the refinement's (-0.63) and three in gaps of the spectrum, interior ones included;
+    # SuperLU's factors also in the elimination order of the first (as the solver's refinement and certification).
+    first = None
     for s in (-0.6, 0.5 * (dense[15] + dense[16]), 0.5 * (dense[120] + dense[121]), 1.3 * dense[77]):
-        solve, negatives = ef._factor(L, mass, s, "test")
-        assert negatives == np.count_nonzero(dense < s), s
         A = L - s * sp.diags(mass)
-        assert np.linalg.norm(solve(A @ x) - x) <= 1e-8 * np.linalg.norm(x)
+        for order in ((None,) if first is None or backend == "cholmod" else (None, first.order)):
+            solve, negatives = ef._factor(L, mass, s, "test", order)
+            assert negatives == np.count_nonzero(dense < s), s
+            assert np.linalg.norm(solve(A @ x) - x) <= 1e-8 * np.linalg.norm(x)
+        first = first or solve
 
 
 def test_superlu_path_matches_dense_lapack(op3, monkeypatch):

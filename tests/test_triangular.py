@@ -84,3 +84,23 @@ def test_refuses_a_pivoted_factor_and_mismatched_right_hand_sides(indefinite):
     for bad in (rng.standard_normal(A.shape[0] + 1), rng.standard_normal((2, 3, A.shape[0]))):
         with pytest.raises(ParameterError, match="b: expected"):
             solve(bad)
+
+
+def test_an_elimination_order_reused_for_another_shift(indefinite):
+    """``order`` of one factor, applied to a matrix of the same pattern and factored in its natural order, gives the
+    factor MMD would have chosen (the same elimination order, the pivots up to rounding) and solves that matrix."""
+    A, lu = indefinite
+    order = TriangularSolve(lu).order
+    A2 = (A + 55.0 * sp.diags(A.diagonal() / np.abs(A.diagonal()).max())).tocsc()  # same pattern, other values
+    mmd = sla.splu(A2, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    natural = sla.splu(A2[order][:, order].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+    reused = TriangularSolve(natural, order)
+    np.testing.assert_array_equal(reused.perm, TriangularSolve(mmd).perm)
+    np.testing.assert_array_equal(reused.order, order)
+    np.testing.assert_allclose(reused.diagonal, mmd.U.diagonal(), rtol=1e-12)
+    b = np.random.default_rng(4).standard_normal((A.shape[0], 3))
+    assert np.linalg.norm(A2 @ reused(b) - b) <= 1e-12 * np.linalg.norm(b)
+    for bad in (order[:-1], np.zeros_like(order)):
+        with pytest.raises(ParameterError, match="order: expected a permutation"):
+            TriangularSolve(natural, bad)

@@ -176,7 +176,8 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     del Y
     LB = L @ B
     rough = np.flatnonzero(_residuals(mass, sigma + 1.0 / theta[order], B, LB)[0] > REFINE_ABOVE)
-    solve0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement")
+    elimination = solve.order if isinstance(solve, TriangularSolve) else None  # for the other two factors
+    solve0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement", elimination)
     if len(rough):
         X = _block_solve(solve0, mass[:, None] * B[:, rough])
         # Unit M-norm, as the other columns: the step scales pair i by ~1 / (lambda_i - s); on SHREC'11's T258
@@ -197,7 +198,8 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
         residual, rnorm = _residuals(mass, evals, Phi, LPhi)
         bound = _accepted(L, mass, evals, Phi, residual)
     count, tau = _cut(evals, k)
-    G = _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], bound[:count], rnorm[:count], tau)
+    G = _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], bound[:count], rnorm[:count], tau,
+                elimination)
     # The caller's check of the k pairs (eigen.quality: another L product and Gram matrix, ~55 ms at 9.5k x 300)
     # is this, row permutation aside: the residuals' values and the leading block of the Gram matrix.
     return evals[:k], np.ascontiguousarray(Phi[:, :k]), (float(residual[:k].max()), float(G[:k, :k].max()))
@@ -338,12 +340,14 @@ def _dense(L: sp.csc_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.n
     return evals, np.ascontiguousarray(Y * dinv[:, None])
 
 
-def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
+def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str, order: np.ndarray | None = None):
     """Solver for ``L - shift M`` from a sparse factor without off-diagonal pivots, and its count of negative pivots.
 
     Both backends factor ``P A P^T`` with a symmetric ordering and only diagonal pivots, so by Sylvester's law
     the signs of the pivots are the inertia of A. CHOLMOD's simplicial ``L D L^T`` never pivots (a zero pivot
-    is an error) and chooses P (AMD). SuperLU chooses P by MMD on ``A + A^T`` and, with
+    is an error) and chooses P (AMD). SuperLU chooses P by MMD on ``A + A^T``, or takes ``order`` (an earlier
+    factor's :attr:`TriangularSolve.order`: the pattern of L - shift M is the same for every shift, so is MMD's
+    order; reusing it took the two later factors from 0.36 / 0.38 s to 0.31 / 0.31 s at 41k vertices) and, with
     ``diag_pivot_thresh=0``, computes ``L_u U``, ``U = D L_u^T``; if it had to pivot off the diagonal (an
     exactly zero pivot) we refuse to certify.
 
@@ -363,13 +367,16 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str):
         if not np.all(np.isfinite(D)) or np.any(D == 0):
             raise NumericalError(f"{failed} has a zero or non-finite pivot")
         return f, int(np.count_nonzero(D < 0))
+    if order is not None:
+        A = A[order][:, order].tocsc()
     try:
-        lu = sla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        lu = sla.splu(A, permc_spec="MMD_AT_PLUS_A" if order is None else "NATURAL", diag_pivot_thresh=0.0,
+                      options={"SymmetricMode": True})
     except RuntimeError as exc:  # exactly singular
         raise NumericalError(f"{failed} failed: {exc}") from exc
     if not np.array_equal(lu.perm_r, lu.perm_c):
         raise NumericalError(f"{failed} needed pivoting")
-    solve = TriangularSolve(lu)  # its pivots: lu.U converts SuperLU's storage again at each access
+    solve = TriangularSolve(lu, order)  # its pivots: lu.U converts SuperLU's storage again at each access
     return solve, int(np.count_nonzero(solve.diagonal < 0))
 
 
@@ -493,9 +500,10 @@ def _cut(evals: np.ndarray, k: int) -> tuple[int, float]:
     return count, 0.5 * (evals[count - 1] + evals[count])
 
 
-def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau) -> np.ndarray:
+def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau, order=None) -> np.ndarray:
     """Checks 2 and 3 of the module docstring (``residual``, ``rnorm``: :func:`_residuals`, ``bound``:
-    :func:`_accepted`); raises NumericalError. Returns ``|Phi^T M Phi - I|`` (:func:`gram_deviation`)."""
+    :func:`_accepted`, ``order``: :func:`_factor`'s); raises NumericalError. Returns ``|Phi^T M Phi - I|``
+    (:func:`gram_deviation`)."""
     G = gram_deviation(Phi, mass)
     ortho = float(G.max())
     if not (np.all(residual <= bound) and ortho <= ORTHO_TOL):
@@ -511,7 +519,7 @@ def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau) -> np.ndarray:
         raise NumericalError(
             f"fast eigensolver: residual norm {bound:.2e} not below the margin {tau - evals[-1]:.2e} at the cut"
         )
-    solve, below_tau = _factor(L, mass, tau, "certification")
+    solve, below_tau = _factor(L, mass, tau, "certification", order)
     A = L - tau * sp.diags(mass)
     x = np.random.default_rng(0).standard_normal(L.shape[0])
     xs = solve(A @ x)

@@ -21,18 +21,31 @@ class TriangularSolve:
     Parameters
     ----------
     lu : scipy.sparse.linalg.SuperLU with ``perm_r == perm_c`` (diagonal pivots only)
+    order : (n,) int array, optional
+        A permutation of range(n) where lu factors ``A[order][:, order]`` rather than A itself (a fill-reducing order
+        computed once and reused, see :attr:`order`).
 
     Calling it with a (n,) or (n, c) float array returns the solution, of the same shape; it equals
     ``lu.solve(b)`` up to rounding (the same triangles, the sums in another order). ``diagonal``: U's diagonal, the
-    pivots (n,).
+    pivots (n,), in elimination order.
     """
 
-    def __init__(self, lu):
+    def __init__(self, lu, order: np.ndarray | None = None):
         if not np.array_equal(lu.perm_r, lu.perm_c):
             raise ParameterError("lu: expected a factor with perm_r == perm_c (diagonal pivots only), got other")
         self.n = lu.shape[0]
         # SuperLU's P maps row i to perm_r[i]: (P b)[perm_r[i]] = b[i], and x = P^T y, x[i] = y[perm_r[i]].
         self.perm = np.asarray(lu.perm_r, dtype=np.intp)
+        if order is not None:
+            order = np.asarray(order)
+            if order.shape != (self.n,):
+                raise ParameterError(f"order: expected a permutation of range({self.n}), got shape {order.shape}")
+            if not np.array_equal(np.sort(order), np.arange(self.n)):
+                raise ParameterError(f"order: expected a permutation of range({self.n}), got repeated or "
+                                     f"out-of-range entries")
+            perm = np.empty_like(self.perm)
+            perm[order] = self.perm  # row order[a] of A is row a of the factored matrix
+            self.perm = perm
         lower, upper = lu.L, lu.U  # CSC, diagonals included (L's is 1)
         # uint32 row indices: numba then skips the negative-index check in the inner loop.
         self._lower = (lower.indptr, lower.indices.astype(np.uint32), lower.data)
@@ -40,6 +53,14 @@ class TriangularSolve:
         self.diagonal = upper.diagonal()
         self._inv_diag = 1.0 / self.diagonal
         self._ones = np.ones(self.n)
+
+    @property
+    def order(self) -> np.ndarray:
+        """(n,) int array: A's rows in elimination order, so that ``TriangularSolve(splu(A2[order][:, order],
+        permc_spec="NATURAL", ...), order)`` factors another matrix of A's pattern in this factor's order."""
+        order = np.empty_like(self.perm)
+        order[self.perm] = np.arange(self.n)
+        return order
 
     def __call__(self, b: np.ndarray) -> np.ndarray:
         b = np.asarray(b, dtype=float)
