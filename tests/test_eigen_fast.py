@@ -236,6 +236,44 @@ def test_factor_inertia_matches_dense_eigenvalue_counts(op3, backend, monkeypatc
         first = first or solve
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_an_inaccurate_shift_factor_is_replaced_at_a_nearby_shift(op3, backend, monkeypatch):
+    """Where the shift's test solve shows a backward error above SHIFT_BACKWARD (forced: solves of the first factor
+    perturbed by 1e-6 relative), the Lanczos shift moves by SHIFT_STEP and the pairs are those of dense LAPACK; where
+    no factor is accurate enough the most accurate is kept; an accurate first factor keeps sigma."""
+    monkeypatch.setattr(ef, "BACKEND", backend)
+    L, mass = op3
+    real, shifts = ef._factor, []
+
+    def first_inaccurate(L, mass, shift, what, order=None):
+        solve, negatives = real(L, mass, shift, what, order)
+        if what == "shift":
+            shifts.append(shift)
+        if what == "shift" and len(shifts) == 1:
+            noisy = lambda b: solve(b) * (1 + 1e-6 * np.cos(np.arange(len(b))).reshape((-1,) + (1,) * (b.ndim - 1)))
+            return noisy, negatives
+        return solve, negatives
+
+    monkeypatch.setattr(ef, "_factor", first_inaccurate)
+    sigma = ef.SHIFT_FRACTION * 4.0 * np.pi * 100 / mass.sum()
+    taken, solve, negatives = ef._shift_factor(L, mass, sigma)
+    assert shifts == [sigma, sigma * ef.SHIFT_STEP] and taken == shifts[-1]
+    assert negatives == np.count_nonzero(_dense_evals(L, mass, 200) < taken)
+    shifts.clear()
+    evals, evecs = ef.fast_solver(L, mass, 100)
+    assert len(shifts) == 2
+    assert _rel(evals, _dense_evals(L, mass, 100)) <= 1e-9
+    residual, ortho = quality(L, mass, evals, evecs)
+    assert residual <= ef.RESIDUAL_TOL and ortho <= ef.ORTHO_TOL
+    shifts.clear()
+    monkeypatch.setattr(ef, "SHIFT_BACKWARD", 0.0)  # none accepted: all tries, the most accurate (an exact one) kept
+    taken, _, _ = ef._shift_factor(L, mass, sigma)
+    assert shifts == [sigma * ef.SHIFT_STEP ** i for i in range(ef.SHIFT_TRIES)] and taken != sigma
+    monkeypatch.setattr(ef, "_factor", real)
+    monkeypatch.setattr(ef, "SHIFT_BACKWARD", 1e-13)
+    assert ef._shift_factor(L, mass, sigma)[0] == sigma
+
+
 def test_superlu_path_matches_dense_lapack(op3, monkeypatch):
     """The fallback without scikit-sparse gives the same certified pairs."""
     monkeypatch.setattr(ef, "BACKEND", "superlu")

@@ -4,9 +4,9 @@ Method: block Lanczos, its basis kept within ~1e-8 of orthogonal (a second Gram-
 where a random sketch shows it needed, docs/method.md §3), on the shift-inverted operator
 ``S = M^{1/2} (L - sigma M)^{-1} M^{1/2}`` (symmetric, so Euclidean BLAS-3 Gram-Schmidt suffices), using one
 sparse LDL^T-type factorisation at an interior shift ``sigma = SHIFT_FRACTION * 4 pi k / area`` (Weyl's
-estimate of lambda_k). An interior shift maps both ends of [0, lambda_k] to the largest ``|theta|``, which
-converges in a smaller basis than the reference's shift near 0, where lambda_k's neighbours crowd at
-theta ~ 0. The Ritz vectors whose residual is not already well inside the bound (at 9.5k vertices a tenth
+estimate of lambda_k; moved by 2 % where that factor's solves are inaccurate, :func:`_shift_factor`). An interior
+shift maps both ends of [0, lambda_k] to the largest ``|theta|``, which converges in a smaller basis than the
+reference's shift near 0, where lambda_k's neighbours crowd at theta ~ 0. The Ritz vectors whose residual is not already well inside the bound (at 9.5k vertices a tenth
 of them, mostly the lowest; at n = 1e5 nearly all) then get one block inverse-iteration step with a second,
 positive-definite factor near 0 (it removes the high-frequency solve errors that dominate the residual of pairs
 far from sigma), followed by a Rayleigh-Ritz on the pencil; a third factorisation
@@ -96,6 +96,12 @@ ORTHO_TOL = 1e-11
 MIN_GAP = 1e-6
 #: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
 SHIFT_FRACTION = 0.6
+#: The shift's factor is accepted when a test solve's normwise backward error ``||A x - b|| / (||A||_inf ||x|| + ||b||)``
+#: is at most this (~450 u); else the shift moves by a factor SHIFT_STEP, up to SHIFT_TRIES factors in all
+#: (:func:`_shift_factor`). SHREC'11: 2 of 600 meshes above (1.5e-13, 1.0e-13; median 2.2e-16), TOSCA: 1 of 81 (2.2e-13).
+SHIFT_BACKWARD = 1e-13
+SHIFT_STEP = 1.02
+SHIFT_TRIES = 3
 #: Ritz pairs of the Lanczos basis with a residual (docs/method.md §3) above this get a step of inverse iteration
 #: before the Rayleigh-Ritz step; the others already meet RESIDUAL_TOL with this margin.
 REFINE_ABOVE = 0.1 * RESIDUAL_TOL
@@ -160,8 +166,7 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     """:func:`measured_solver` on validated arguments, in the vertex order the factors get (see :func:`_factor`)."""
     n = L.shape[0]
     d = np.sqrt(mass)
-    sigma = SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum())
-    solve, below_sigma = _factor(L, mass, sigma, "shift")
+    sigma, solve, below_sigma = _shift_factor(L, mass, SHIFT_FRACTION * 4.0 * np.pi * k / float(mass.sum()))
     # S on a (b, n) block of rows; SuperLU's sweep scales and transposes in its first and last pass.
     op = (functools.partial(solve.scaled_rows, d=d) if isinstance(solve, TriangularSolve)
           else lambda Xt: np.ascontiguousarray((d[:, None] * solve(d[:, None] * Xt.T)).T))
@@ -378,6 +383,39 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str, order: 
         raise NumericalError(f"{failed} needed pivoting")
     solve = TriangularSolve(lu, order)  # its pivots: lu.U converts SuperLU's storage again at each access
     return solve, int(np.count_nonzero(solve.diagonal < 0))
+
+
+def _shift_factor(L: sp.csc_matrix, mass: np.ndarray, sigma: float):
+    """The Lanczos shift and its factor (:func:`_factor`): ``sigma``, or where that factor is inaccurate (see
+    SHIFT_BACKWARD), the first accurate one of ``sigma * SHIFT_STEP^i``, i < SHIFT_TRIES, else the most accurate.
+
+    Without off-diagonal pivots, ``L - sigma M`` (indefinite) can have element growth in some elimination orders,
+    and then every solve's error, which sets each Lanczos step's loss of orthogonality (docs/method.md §3): on a 40k
+    geodesic sphere in random order the backward error 7.4e-13 came with a loss of 2.2e-8 after each full Gram-Schmidt
+    pass (above ORTHO_SKIP: the full pass on 66 of 72 steps, 8.7 s); at 1.02 sigma, 6.7e-15, 3.5e-9 and 34 of 72
+    (6.7 s, the same run, one core). The test solve costs one sweep and one product with A.
+
+    Returns
+    -------
+    sigma : float, the shift taken
+    solve, negatives : its :func:`_factor`
+    """
+    best, order = None, None
+    rng = np.random.default_rng(0)
+    for attempt in range(SHIFT_TRIES):
+        shift = sigma * SHIFT_STEP ** attempt
+        solve, negatives = _factor(L, mass, shift, "shift", order)
+        if isinstance(solve, TriangularSolve):
+            order = solve.order  # the next shift's factor in the same elimination order
+        A = L - shift * sp.diags(mass)
+        b = rng.standard_normal(L.shape[0])
+        x = solve(b)
+        error = np.linalg.norm(A @ x - b) / (abs(A).sum(axis=1).max() * np.linalg.norm(x) + np.linalg.norm(b))
+        if best is None or error < best[0]:
+            best = (error, shift, solve, negatives)
+        if error <= SHIFT_BACKWARD:
+            break
+    return best[1:]
 
 
 def _lanczos(op, n: int, k: int, sigma: float, below_sigma: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
