@@ -233,7 +233,8 @@ def test_factor_inertia_matches_dense_eigenvalue_counts(op3, backend, monkeypatc
             solve, negatives = ef._factor(L, mass, s, "test", order)
             assert negatives == np.count_nonzero(dense < s), s
             assert np.linalg.norm(solve(A @ x) - x) <= 1e-8 * np.linalg.norm(x)
-        first = first or solve
+        if first is None:
+            first = solve
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -6,13 +6,13 @@ where a random sketch shows it needed, docs/method.md §3), on the shift-inverte
 sparse LDL^T-type factorisation at an interior shift ``sigma = SHIFT_FRACTION * 4 pi k / area`` (Weyl's
 estimate of lambda_k; moved by 2 % where that factor's solves are inaccurate, :func:`_shift_factor`). An interior
 shift maps both ends of [0, lambda_k] to the largest ``|theta|``, which converges in a smaller basis than the
-reference's shift near 0, where lambda_k's neighbours crowd at theta ~ 0. The Ritz vectors whose residual is not already well inside the bound (at 9.5k vertices a tenth
-of them, mostly the lowest; at n = 1e5 nearly all) then get one block inverse-iteration step with a second,
-positive-definite factor near 0 (it removes the high-frequency solve errors that dominate the residual of pairs
-far from sigma), followed by a Rayleigh-Ritz on the pencil; a third factorisation
-at the cut certifies completeness. Should some pairs still miss the residual bound, a Rayleigh-Ritz on the
-basis enlarged by their inverse-iteration corrections refines them before the certification. Spectrum
-slicing (two shifts, two half-size bases) was measured and rejected: each slice needed a basis of ~3x its
+reference's shift near 0, where lambda_k's neighbours crowd at theta ~ 0. The Ritz vectors whose residual is not
+already well inside the bound (at 9.5k vertices a tenth of them, mostly the lowest; at n = 1e5 nearly all) then get
+one block inverse-iteration step with a second, positive-definite factor near 0 (it removes the high-frequency
+solve errors that dominate the residual of pairs far from sigma), followed by a Rayleigh-Ritz on the pencil; a
+third factorisation at the cut certifies completeness. Should some pairs still miss the residual bound, a
+Rayleigh-Ritz on the basis enlarged by their inverse-iteration corrections refines them before the certification.
+Spectrum slicing (two shifts, two half-size bases) was measured and rejected: each slice needed a basis of ~3x its
 pairs instead of ~1.9x (9.6k vertices, k = 300: 1000 basis vectors in all instead of 592, Lanczos 2.4 s
 instead of 1.6 s).
 
@@ -37,10 +37,10 @@ SuperLU; both pivot only on the diagonal, which the inertia counts need. At n = 
 CHOLMOD's solves took ~5.6 ms per column against SuperLU's own ~8.4 ms (the factorisations take ~0.7 s either
 way): the whole solve took ~15.9 s instead of ~19.3 s; SuperLU's factor is now solved by owks's compiled sweep
 (:mod:`owks_cli.core.spectral.triangular`, ~1.5x SuperLU's solve from 9.4k to 164k vertices), not compared with
-CHOLMOD since. For SuperLU the vertices are first shuffled, once,
-by a seeded random permutation: SuperLU's MMD_AT_PLUS_A ordering takes 33-41 s per factor on a 41k-vertex
-loop-subdivided sphere in its subdivision order and under a second after a shuffle, and a symmetric
-permutation changes neither the eigenvalues nor the inertia.
+CHOLMOD since. For SuperLU the vertices are first shuffled, once, by a seeded random permutation: SuperLU's
+MMD_AT_PLUS_A ordering takes 33-41 s per factor on a 41k-vertex loop-subdivided sphere in its subdivision order and
+under a second after a shuffle, and a symmetric permutation changes neither the eigenvalues nor the inertia; the
+first factor's elimination order then serves the other factors.
 
 A block method finds at most ``BLOCK`` copies of an exactly multiple eigenvalue; a larger multiplicity
 makes check 1 or 2 fail (NumericalError) rather than silently drop a pair.
@@ -96,9 +96,10 @@ ORTHO_TOL = 1e-11
 MIN_GAP = 1e-6
 #: Fraction of Weyl's estimate 4 pi k / area of lambda_k where the shift sits.
 SHIFT_FRACTION = 0.6
-#: The shift's factor is accepted when a test solve's normwise backward error ``||A x - b|| / (||A||_inf ||x|| + ||b||)``
-#: is at most this (~450 u); else the shift moves by a factor SHIFT_STEP, up to SHIFT_TRIES factors in all
-#: (:func:`_shift_factor`). SHREC'11: 2 of 600 meshes above (1.5e-13, 1.0e-13; median 2.2e-16), TOSCA: 1 of 81 (2.2e-13).
+#: The shift's factor is accepted when a test solve's normwise backward error
+#: ``||A x - b|| / (||A||_inf ||x|| + ||b||)`` is at most this (~450 u); else the shift moves by a factor SHIFT_STEP,
+#: up to SHIFT_TRIES factors in all (:func:`_shift_factor`). SHREC'11: 2 of 600 meshes above (1.5e-13, 1.0e-13;
+#: median 2.2e-16), TOSCA: 1 of 81 (2.2e-13).
 SHIFT_BACKWARD = 1e-13
 SHIFT_STEP = 1.02
 SHIFT_TRIES = 3
