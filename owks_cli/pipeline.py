@@ -21,7 +21,7 @@ from owks_cli.io.dataset import Dataset, load_dataset
 from owks_cli.io.exports import export_keypoints
 from owks_cli.io.mesh_io import discover
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.bases import clear_bases
+from owks_cli.stages.bases import shared_bases
 from owks_cli.stages.common import Outcome, guarded
 from owks_cli.stages.describe import ensure_describe
 from owks_cli.stages.evaluate import Evaluation, evaluate
@@ -139,21 +139,22 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
 
     Targets go to ``cfg.jobs`` workers, one each, the global ones first: they read every training shape (SHREC'11:
     ~3 min each, a class ~7 s), so the classes fill in around them. Each shape's basis is built once and shared
-    through ``W/cache/owks_basis`` (stages/bases.py), removed when all targets are done; at rank r ~21
-    (docs/method.md §4) SHREC'11's 300 training shapes take ~0.5 GB in memory, so two workers can each hold them.
+    through ``W/cache/owks_basis`` (stages/bases.py), removed when all targets (of every run on the work folder) are
+    done; at rank r ~21 (docs/method.md §4) SHREC'11's 300 training shapes take ~0.5 GB in memory, so two workers can
+    each hold them.
     Workers left over when there are fewer targets than jobs become threads of the global objectives.
     """
     firsts = [t for t in targets if t in GLOBAL]
     ordered = firsts + [t for t in targets if t not in GLOBAL]
     threads = max(1, cfg.jobs // max(1, len(ordered)))
-    if len(ordered) == 1 or cfg.jobs == 1:  # here, with a bar counting the swarm's steps
-        with threadpool_limits(limits=1):
-            done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, threads, progress=True) for t in ordered]
-    else:
-        done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset, threads) for t in ordered],
-                              desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize", unit="target",
-                              **cfg.workers))
-    clear_bases(Path(cfg.workdir))  # shared by the targets above (stages/bases.py); kept if they were interrupted
+    with shared_bases(Path(cfg.workdir)):  # the targets' shared bases (stages/bases.py), removed after them
+        if len(ordered) == 1 or cfg.jobs == 1:  # here, with a bar counting the swarm's steps
+            with threadpool_limits(limits=1):
+                done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, threads, progress=True) for t in ordered]
+        else:
+            done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset, threads) for t in ordered],
+                                  desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize",
+                                  unit="target", **cfg.workers))
     by_target = {target: (res, seconds) for target, res, seconds in done}
     results = {}
     for target in targets:

@@ -470,3 +470,27 @@ def test_optimize_bases_are_shared_through_the_cache_and_never_misread(tiny, tmp
     assert np.array_equal(out[1].Bt, bases.load_bases(ds, w, idx[1:2], other)[0].Bt)
     bases.clear_bases(w)
     assert not (w / "cache").exists()
+
+
+def test_shared_bases_outlive_a_stage_while_another_run_uses_them(tmp_path):
+    """Two runs' optimize stages on one work folder: the first to end leaves the shared bases to the other, which
+    removes them at its end (removing them under it failed its target once); a stage that raises keeps them."""
+    from owks_cli.io.store import Store
+    from owks_cli.stages import bases
+
+    w = tmp_path / "w"
+    cached = Store(w).basis_cache("a/b")
+    with bases.shared_bases(w):
+        with bases.shared_bases(w):
+            cached.parent.mkdir(parents=True)
+            cached.write_bytes(b"basis")
+        assert cached.read_bytes() == b"basis"  # the inner stage ended while the outer one still runs
+    assert not (w / "cache").exists()
+    with pytest.raises(KeyboardInterrupt), bases.shared_bases(w):
+        cached.parent.mkdir(parents=True)
+        cached.write_bytes(b"basis")
+        raise KeyboardInterrupt
+    assert cached.read_bytes() == b"basis"  # kept for the next run
+    with bases.shared_bases(w):
+        pass
+    assert not (w / "cache").exists()

@@ -5,18 +5,21 @@ On SHREC'11 three targets read every training shape (``global``, ``global-discri
 one. The first target to need a shape's basis builds it and leaves it in ``W/cache/owks_basis/<id>.npz`` for the
 others, keyed by the eigen artefact's key and the basis parameters; while one process builds a basis (a claim file
 beside it), the others go on with their other shapes and come back for it at the end (building it themselves if it
-is still missing: a claim left by a killed process only delays the shape). :func:`clear_bases` removes the folder
+is still missing: a claim left by a killed process only delays the shape). :func:`shared_bases` removes the folder
 when the stage ends, so it costs no disk beyond the stage (SHREC'11: 0.59 MB a basis on 40 training shapes, ~0.2 GB
-for the 300).
+for the 300), unless another run's optimize stage on the same work folder still uses it: that run removes it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import shutil
 import zipfile
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -77,8 +80,34 @@ def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[
     return [out[i] for i in idx]
 
 
+@contextlib.contextmanager
+def shared_bases(workdir: Path) -> Iterator[None]:
+    """An optimize stage's use of the shared bases: when its block completes, they are removed (:func:`clear_bases`)
+    unless another process's block is still running on the same work folder; a block that raises keeps them for the
+    next run to reuse.
+
+    Each block holds a shared ``flock`` on the work folder itself (no lock file to clean up); the removal needs the
+    exclusive lock, tried without waiting. Before, the first run to end removed the folder while the other could be
+    writing a basis into it, which failed that target (seen once, in the test of two concurrent runs).
+    """
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(workdir, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH)
+        yield
+        try:  # not atomic after the shared lock (flock(2)): a run starting meanwhile waits for the removal
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return  # another run's stage is still reading them: it removes them
+        clear_bases(workdir)
+    finally:
+        os.close(fd)
+
+
 def clear_bases(workdir: Path) -> None:
-    """Remove the stage's shared bases (``W/cache/owks_basis``, and ``W/cache`` if that leaves it empty), if any."""
+    """Remove the stage's shared bases (``W/cache/owks_basis``, and ``W/cache`` if that leaves it empty), if any;
+    under :func:`shared_bases`' exclusive lock when other runs may use the work folder."""
     folder = Store(workdir).basis_cache_folder()
     if folder.is_dir():
         shutil.rmtree(folder)
