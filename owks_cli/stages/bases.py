@@ -96,7 +96,9 @@ def shared_bases(workdir: Path) -> Iterator[None]:
     try:
         fcntl.flock(fd, fcntl.LOCK_SH)
         yield
-        try:  # not atomic after the shared lock (flock(2)): a run starting meanwhile waits for the removal
+        # Not atomic after the shared lock (flock(2)): a run starting meanwhile either waits for the removal or, if
+        # it got its shared lock first, keeps the bases and removes them at its own end.
+        try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             return  # another run's stage is still reading them: it removes them
