@@ -228,9 +228,9 @@ def test_factor_inertia_matches_dense_eigenvalue_counts(op3, backend, monkeypatc
     # SuperLU's factors also in the elimination order of the first (as the solver's refinement and certification).
     first = None
     for s in (-0.6, 0.5 * (dense[15] + dense[16]), 0.5 * (dense[120] + dense[121]), 1.3 * dense[77]):
-        A = L - s * sp.diags(mass)
+        A = ef._shifted(L, mass, s)
         for order in ((None,) if first is None or backend == "cholmod" else (None, first.order)):
-            solve, negatives = ef._factor(L, mass, s, "test", order)
+            solve, negatives = ef._factor(A, s, "test", order)
             assert negatives == np.count_nonzero(dense < s), s
             assert np.linalg.norm(solve(A @ x) - x) <= 1e-8 * np.linalg.norm(x)
         if first is None:
@@ -246,8 +246,8 @@ def test_an_inaccurate_shift_factor_is_replaced_at_a_nearby_shift(op3, backend, 
     L, mass = op3
     real, shifts = ef._factor, []
 
-    def first_inaccurate(L, mass, shift, what, order=None):
-        solve, negatives = real(L, mass, shift, what, order)
+    def first_inaccurate(A, shift, what, order=None):
+        solve, negatives = real(A, shift, what, order)
         if what == "shift":
             shifts.append(shift)
         if what == "shift" and len(shifts) == 1:

@@ -183,7 +183,8 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     LB = L @ B
     rough = np.flatnonzero(_residuals(mass, sigma + 1.0 / theta[order], B, LB)[0] > REFINE_ABOVE)
     elimination = solve.order if isinstance(solve, TriangularSolve) else None  # for the other two factors
-    solve0, _ = _factor(L, mass, -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum()), "refinement", elimination)
+    s0 = -REFINE_SHIFT * 4.0 * np.pi / float(mass.sum())
+    solve0, _ = _factor(_shifted(L, mass, s0), s0, "refinement", elimination)
     if len(rough):
         X = _block_solve(solve0, mass[:, None] * B[:, rough])
         # Unit M-norm, as the other columns: the step scales pair i by ~1 / (lambda_i - s); on SHREC'11's T258
@@ -346,8 +347,14 @@ def _dense(L: sp.csc_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.n
     return evals, np.ascontiguousarray(Y * dinv[:, None])
 
 
-def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str, order: np.ndarray | None = None):
-    """Solver for ``L - shift M`` from a sparse factor without off-diagonal pivots, and its count of negative pivots.
+def _shifted(L: sp.csc_matrix, mass: np.ndarray, shift: float) -> sp.csc_matrix:
+    """``L - shift M``, the matrix :func:`_factor` takes."""
+    return (L - shift * sp.diags(mass)).tocsc()
+
+
+def _factor(A: sp.csc_matrix, shift: float, what: str, order: np.ndarray | None = None):
+    """Solver for ``A = L - shift M`` (:func:`_shifted`) from a sparse factor without off-diagonal pivots, and its
+    count of negative pivots.
 
     Both backends factor ``P A P^T`` with a symmetric ordering and only diagonal pivots, so by Sylvester's law
     the signs of the pivots are the inertia of A. CHOLMOD's simplicial ``L D L^T`` never pivots (a zero pivot
@@ -362,7 +369,6 @@ def _factor(L: sp.csc_matrix, mass: np.ndarray, shift: float, what: str, order: 
     solve : callable, (n,) or (n, c) float array -> the solution of ``(L - shift M) x = b``
     negatives : int
     """
-    A = (L - shift * sp.diags(mass)).tocsc()
     failed = f"fast eigensolver: {what} factorisation of L - {shift:.6g} M"
     if BACKEND == "cholmod":
         try:
@@ -405,10 +411,10 @@ def _shift_factor(L: sp.csc_matrix, mass: np.ndarray, sigma: float):
     rng = np.random.default_rng(0)
     for attempt in range(SHIFT_TRIES):
         shift = sigma * SHIFT_STEP ** attempt
-        solve, negatives = _factor(L, mass, shift, "shift", order)
+        A = _shifted(L, mass, shift)
+        solve, negatives = _factor(A, shift, "shift", order)
         if isinstance(solve, TriangularSolve):
             order = solve.order  # the next shift's factor in the same elimination order
-        A = L - shift * sp.diags(mass)
         b = rng.standard_normal(L.shape[0])
         x = solve(b)
         error = np.linalg.norm(A @ x - b) / (abs(A).sum(axis=1).max() * np.linalg.norm(x) + np.linalg.norm(b))
@@ -558,8 +564,8 @@ def _certify(L, mass, evals, Phi, residual, bound, rnorm, tau, order=None) -> np
         raise NumericalError(
             f"fast eigensolver: residual norm {bound:.2e} not below the margin {tau - evals[-1]:.2e} at the cut"
         )
-    solve, below_tau = _factor(L, mass, tau, "certification", order)
-    A = L - tau * sp.diags(mass)
+    A = _shifted(L, mass, tau)
+    solve, below_tau = _factor(A, tau, "certification", order)
     x = np.random.default_rng(0).standard_normal(L.shape[0])
     xs = solve(A @ x)
     err = np.linalg.norm(xs - x) / np.linalg.norm(x)
