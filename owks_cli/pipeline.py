@@ -147,7 +147,7 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
     firsts = [t for t in targets if t in GLOBAL]
     ordered = firsts + [t for t in targets if t not in GLOBAL]
     threads = max(1, cfg.jobs // max(1, len(ordered)))
-    with shared_bases(Path(cfg.workdir)):  # the targets' shared bases (stages/bases.py), removed after them
+    with shared_bases(Path(cfg.workdir)) as kept:  # the targets' shared bases (stages/bases.py), removed after them
         if len(ordered) == 1 or cfg.jobs == 1:  # here, with a bar counting the swarm's steps
             with threadpool_limits(limits=1):
                 done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, threads, progress=True) for t in ordered]
@@ -156,25 +156,29 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
                                   desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize",
                                   unit="target", **cfg.workers))
     by_target = {target: (res, seconds) for target, res, seconds in done}
-    results = {}
     for target in targets:
-        res, seconds = by_target[target]
-        if isinstance(res, str):
-            summary.add([Outcome(target, "optimize", "failed", seconds, res)])
-            continue
-        results[target] = res
-        out = Outcome(target, "optimize", "reused" if res["reused"] else "built", seconds)
-        if res["replaced"]:
-            out.notes.append(f"rebuilt: {res['replaced']}")
-        if any(res["on_bound"]):
-            out.notes.append(f"alpha_opt on a bound of {res['bounds']} in {sum(res['on_bound'])} of "
-                             f"{len(res['on_bound'])} runs: the fitness prefers the edge of the search range")
-        if any(res["flat_fitness"]):
-            out.notes.append("fitness constant over every evaluated alpha (identical shapes?): first best returned")
-        out.notes.append(f"alpha_opt {res['alpha_opt']:.3f} +- {res['alpha_std']:.3f}, fitness {res['fitness']:.4g} "
-                         f"(at alpha 7: {res['fitness_at_default_alpha']:.4g})")
+        out = _optimize_outcome(target, *by_target[target])
+        if kept and target == targets[0]:
+            out.notes.append(kept)
         summary.add([out])
-    return results
+    return {t: by_target[t][0] for t in targets if not isinstance(by_target[t][0], str)}
+
+
+def _optimize_outcome(target: str, res: dict | str, seconds: float) -> Outcome:
+    """The summary's line of one optimize target (``res``: its result, or its failure's message)."""
+    if isinstance(res, str):
+        return Outcome(target, "optimize", "failed", seconds, res)
+    out = Outcome(target, "optimize", "reused" if res["reused"] else "built", seconds)
+    if res["replaced"]:
+        out.notes.append(f"rebuilt: {res['replaced']}")
+    if any(res["on_bound"]):
+        out.notes.append(f"alpha_opt on a bound of {res['bounds']} in {sum(res['on_bound'])} of "
+                         f"{len(res['on_bound'])} runs: the fitness prefers the edge of the search range")
+    if any(res["flat_fitness"]):
+        out.notes.append("fitness constant over every evaluated alpha (identical shapes?): first best returned")
+    out.notes.append(f"alpha_opt {res['alpha_opt']:.3f} +- {res['alpha_std']:.3f}, fitness {res['fitness']:.4g} "
+                     f"(at alpha 7: {res['fitness_at_default_alpha']:.4g})")
+    return out
 
 
 @dataclasses.dataclass

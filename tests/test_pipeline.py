@@ -494,3 +494,32 @@ def test_shared_bases_outlive_a_stage_while_another_run_uses_them(tmp_path):
     with bases.shared_bases(w):
         pass
     assert not (w / "cache").exists()
+
+
+def test_a_work_folder_without_file_locks_keeps_the_shared_bases_and_says_so(tiny, tmp_path, monkeypatch):
+    """Where flock(2) is unsupported nothing tells whether another run still reads the bases: the stage completes,
+    keeps them and notes where they are; any other error of flock is not taken for that."""
+    import errno
+    import shutil
+
+    from owks_cli.stages import bases
+
+    root, cfg, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work" / "meshes", w / "meshes")
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, os.strerror(errno.ENOLCK))
+
+    monkeypatch.setattr(bases.fcntl, "flock", no_locks)
+    r = owks("optimize", root / "data", "-c", cfg, "--class", "star", "--runs", "1", "-w", w)
+    assert r.returncode == 0, r.stderr
+    assert "does not support file locks (No locks available)" in r.stderr and "owks_basis are kept" in r.stderr
+    assert list((w / "cache" / "owks_basis").iterdir())
+
+    def bad_descriptor(fd, op):
+        raise OSError(errno.EBADF, os.strerror(errno.EBADF))
+
+    monkeypatch.setattr(bases.fcntl, "flock", bad_descriptor)
+    with pytest.raises(OSError, match="Bad file descriptor"), bases.shared_bases(w):
+        pass

@@ -13,6 +13,7 @@ for the 300), unless another run's optimize stage on the same work folder still 
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import hashlib
 import os
@@ -35,6 +36,8 @@ from owks_cli.io.store import Store
 from owks_cli.stages.common import load_eigen
 
 _ARRAYS = ("Bt", "U", "colmax", "log_E")
+# flock(2)'s errors where the file system has no locks (some network and FUSE file systems).
+_NO_FLOCK = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EINVAL, errno.ENOSYS}
 
 
 def basis_span(cfg: Config) -> tuple[float, float]:
@@ -81,21 +84,30 @@ def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[
 
 
 @contextlib.contextmanager
-def shared_bases(workdir: Path) -> Iterator[None]:
+def shared_bases(workdir: Path) -> Iterator[str | None]:
     """An optimize stage's use of the shared bases: when its block completes, they are removed (:func:`clear_bases`)
     unless another process's block is still running on the same work folder; a block that raises keeps them for the
     next run to reuse.
 
     Each block holds a shared ``flock`` on the work folder itself (no lock file to clean up); the removal needs the
     exclusive lock, tried without waiting. Before, the first run to end removed the folder while the other could be
-    writing a basis into it, which failed that target (seen once, in the test of two concurrent runs).
+    writing a basis into it, which failed that target (seen once, in the test of two concurrent runs). On a file
+    system without ``flock`` nothing tells whether another run uses them, so they are kept: the block gets a note
+    saying so (else None).
     """
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     fd = os.open(workdir, os.O_RDONLY)
     try:
-        fcntl.flock(fd, fcntl.LOCK_SH)
-        yield
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH)
+        except OSError as exc:
+            if exc.errno not in _NO_FLOCK:
+                raise
+            yield (f"{workdir} does not support file locks ({os.strerror(exc.errno)}): the shared OWKS bases in "
+                   f"{Store(workdir).basis_cache_folder()} are kept; remove them when no run uses the folder")
+            return
+        yield None
         # Not atomic after the shared lock (flock(2)): a run starting meanwhile either waits for the removal or, if
         # it got its shared lock first, keeps the bases and removes them at its own end.
         try:
