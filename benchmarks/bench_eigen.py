@@ -11,7 +11,9 @@ subdivision's for the icospheres and TOSCA; SuperLU's MMD ordering took 41 s per
 second value only differs when the reference needed more.
 
 ``--throughput`` instead solves 4 meshes with the fast solver in one worker, then 2 + 2 in two concurrent
-workers (one BLAS thread each), and prints meshes per second and the ratio (memory bandwidth is shared).
+workers (one BLAS thread each), and prints meshes per second and the ratio (memory bandwidth is shared); the two
+alternate ``--repeat`` rounds (default 5) in the same processes, and the ratio is the median of the rounds'. One
+round at a time drifted with the VM's stretches: the same 4 solves took 3.0 s, 4.3 s and 6.7 s within 15 minutes.
 
 Usage::
 
@@ -162,7 +164,9 @@ def child(name: str, order: str, k: int, repeat: int, with_ref: bool, backend: s
 
 
 def worker(name: str, orders: list[str], k: int) -> None:
-    """Run in a throughput subprocess: build the meshes, say "ready", wait for a line, solve, print the time."""
+    """Run in a throughput subprocess: build the meshes and solve the first (numba's kernels loaded, the heap grown:
+    ~1.4 s more in a first round), say "ready"; then, for each line read, solve them all and print the time, until
+    stdin closes."""
     from threadpoolctl import threadpool_limits
 
     import owks_cli.core.spectral.eigen_fast as ef
@@ -170,33 +174,44 @@ def worker(name: str, orders: list[str], k: int) -> None:
 
     tune_memory()
     problems = [operator(name, order) for order in orders]
-    print("ready", flush=True)
-    sys.stdin.readline()
     with threadpool_limits(1):
-        t = time.perf_counter()
-        for L, mass in problems:
-            ef.fast_solver(L, mass, k)
-    print(json.dumps({"seconds": time.perf_counter() - t}), flush=True)
+        ef.fast_solver(*problems[0], k)
+        print("ready", flush=True)
+        for _ in sys.stdin:
+            t = time.perf_counter()
+            for L, mass in problems:
+                ef.fast_solver(L, mass, k)
+            print(json.dumps({"seconds": time.perf_counter() - t}), flush=True)
 
 
-def throughput(name: str, k: int, env: dict) -> None:
-    """Meshes per second of 4 solves in one worker and of 2 + 2 in two concurrent workers, and the ratio."""
+def throughput(name: str, k: int, env: dict, rounds: int) -> None:
+    """Meshes per second of 4 solves in one worker and of 2 + 2 in two concurrent workers, alternately ``rounds``
+    times (the same processes throughout, meshes built once), each round's ratio, and their median."""
     orders = ["subdivision", "sorted-x", "random", "subdivision"]
-    rates = {}
-    for workers in (1, 2):
-        procs = [subprocess.Popen([sys.executable, __file__, "--worker", f"{name},{k}," + "+".join(orders[w::workers])],
-                                  env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-                 for w in range(workers)]
-        for p in procs:  # meshes built: start the solves together
-            assert p.stdout.readline().strip() == "ready"
-        for p in procs:
-            p.stdin.write("go\n")
-            p.stdin.flush()
-        each = [json.loads(p.communicate()[0].strip().splitlines()[-1])["seconds"] for p in procs]
-        rates[workers] = len(orders) / max(each)
-        print(f"{name} k={k}: {workers} worker(s), {len(orders)} meshes in {max(each):.2f} s "
-              f"(each worker: {', '.join(f'{t:.2f}' for t in each)} s): {rates[workers]:.3f} meshes/s", flush=True)
-    print(f"throughput 2 workers / 1 worker: {rates[2] / rates[1]:.2f}x", flush=True)
+    # One process for the lone worker, two for the pair: all started before the first round.
+    groups = {workers: [subprocess.Popen([sys.executable, __file__, "--worker",
+                                          f"{name},{k}," + "+".join(orders[w::workers])],
+                                         env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                        for w in range(workers)] for workers in (1, 2)}
+    for p in groups[1] + groups[2]:
+        assert p.stdout.readline().strip() == "ready"
+    ratios = []
+    for r in range(rounds):
+        rates = {}
+        for workers, procs in groups.items():
+            for p in procs:  # start the solves together
+                p.stdin.write("go\n")
+                p.stdin.flush()
+            each = [json.loads(p.stdout.readline())["seconds"] for p in procs]
+            rates[workers] = len(orders) / max(each)
+            print(f"{name} k={k} round {r + 1}: {workers} worker(s), {len(orders)} meshes in {max(each):.2f} s "
+                  f"(each worker: {', '.join(f'{t:.2f}' for t in each)} s): {rates[workers]:.3f} meshes/s",
+                  flush=True)
+        ratios.append(rates[2] / rates[1])
+    for p in groups[1] + groups[2]:
+        p.communicate()
+    print(f"throughput 2 workers / 1 worker: {np.median(ratios):.2f}x, the median of {rounds} alternated rounds "
+          f"({', '.join(f'{x:.2f}' for x in ratios)})", flush=True)
 
 
 def main() -> None:
@@ -205,7 +220,8 @@ def main() -> None:
                     default=["9k", "ico10k", "tosca20k", "40k", "ico41k", "100k"])
     ap.add_argument("--orders", nargs="+", choices=ORDERS, default=list(ORDERS))
     ap.add_argument("--repeat", type=int, default=None,
-                    help="runs per solver, alternated (default 3 for 9k and ico10k, else 1)")
+                    help="runs per solver, alternated (default 3 for 9k and ico10k, else 1); with --throughput, "
+                         "rounds of one and two workers, alternated (default 5)")
     ap.add_argument("-k", type=int, default=300)
     ap.add_argument("--ref-100k", action="store_true", help="also time the reference at 100k (minutes)")
     ap.add_argument("--quick", action="store_true", help="one ~1.4k-vertex mesh, k=100, one repeat")
@@ -229,7 +245,7 @@ def main() -> None:
     env = {**os.environ, **SINGLE, "PYTHONPATH": str(ROOT)}
     if a.throughput:
         for name in sizes:
-            throughput(name, k, env)
+            throughput(name, k, env, a.repeat or 5)
         return
     cols = ["size", "order", "n", "backend", "t_ref", "t_fast", "ratio", "max_rel_err", "res_fast", "res_ref",
             "rss_fast_MiB", "rss_after_ref_MiB"]
