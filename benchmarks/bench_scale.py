@@ -7,6 +7,10 @@ The projection to SHREC'15's 1200 meshes scales every stage linearly in the numb
 stages; per-class swarms, whose count grows with the classes; the global objectives, linear in their
 training shapes); the retrieval's pairwise distances grow quadratically but take well under a second here.
 
+``--throughput R`` then also runs the ``eigen`` command (laplacian and eigenpairs) on the same meshes with one
+worker and with two, alternately R times on fresh work folders, and prints each round's ratio of the two wall times
+and their median: the pipeline's own measure of what a second worker gives (memory bandwidth is shared).
+
 Meshes: whole classes of SHREC'11 (``../data/SHREC11`` or ``--dataset``, with its ``test.cla``) when present,
 else generated articulated shapes of about 9.4k vertices (``owks demo-data --resolution 112``).
 """
@@ -16,6 +20,7 @@ from __future__ import annotations
 import argparse
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -73,12 +78,31 @@ def disk_mb(folder: Path) -> float:
     return sum(f.stat().st_size for f in folder.rglob("*") if f.is_file()) / 2**20
 
 
+def throughput(data: Path, tmp: Path, n: int, rounds: int) -> None:
+    """Wall time of ``owks eigen`` on the n meshes of ``data`` with one worker and with two, alternately ``rounds``
+    times, each on a fresh work folder; prints each round's ratio and the median."""
+    ratios = []
+    for r in range(rounds):
+        walls = {}
+        for jobs in (1, 2):
+            work = tmp / f"throughput-{jobs}"
+            shutil.rmtree(work, ignore_errors=True)
+            walls[jobs], _ = timed(["eigen", str(data), "-w", str(work), "-j", str(jobs)])
+        ratios.append(walls[1] / walls[2])
+        print(f"eigen command, round {r + 1}: 1 worker {walls[1]:.1f} s, 2 workers {walls[2]:.1f} s for {n} meshes: "
+              f"{ratios[-1]:.2f}x", flush=True)
+    print(f"throughput 2 workers / 1 worker (eigen command): {statistics.median(ratios):.2f}x, the median of "
+          f"{rounds} rounds")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", type=int, default=40, help="at least this many meshes, whole classes (default 40)")
     ap.add_argument("--dataset", type=Path, default=SHREC11, help="a SHREC-layout folder with test.cla")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--keep", action="store_true", help="keep the work folder")
+    ap.add_argument("--throughput", type=int, default=0, metavar="R",
+                    help="also time the eigen command with 1 and 2 workers, alternately R times")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="owks-scale-"))
     data, work = tmp / "data", tmp / "work"
@@ -119,6 +143,8 @@ def main() -> None:
     print("disk per mesh, MB: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(per_mesh.items()))
           + f", keypoint files {kp:.2f}; total {sum(per_mesh.values()) + kp:.2f}"
           + f" (collection-level: {disk_mb(work) - disk_mb(work / 'meshes') - kp * n:.1f} MB)")
+    if a.throughput:
+        throughput(data, tmp, n, a.throughput)
     if a.keep:
         print(f"work folder: {work}")
     else:
