@@ -32,6 +32,9 @@ SetOpt = typer.Option([], "--set", help="Override a config value, e.g. --set eig
 WorkdirOpt = typer.Option(None, "--workdir", "-w", help="Artefact folder (default: the config's workdir).")
 JobsOpt = typer.Option(None, "--jobs", "-j", help="Parallel workers (joblib loky); one BLAS thread each.")
 PathsArg = typer.Argument(..., metavar="PATH", help="Mesh files (OFF/OBJ/PLY/STL) or folders searched recursively.")
+RetuneOpt = typer.Option(False, "--retune", help="Accept a changed collection (meshes added, removed or changed, "
+                         "new labels or parameters) and re-tune W's results on it; without it such a command is "
+                         "refused, so that nothing of the collection is replaced unasked.")
 
 
 def _version(value: bool) -> None:
@@ -52,8 +55,19 @@ def _main(
 
 
 def _config(config: Optional[Path], sets: List[str], **options) -> Config:
-    """Load the config and apply explicit command-line options (already typed) on top of ``--set``."""
-    return load_config(config, list(sets), {k: v for k, v in options.items() if v is not None})
+    """Load the config and apply explicit command-line options (already typed) on top of ``--set``.
+
+    Without ``--config``, a work folder bound to a collection (``-w``) lends its collection's parameters as the
+    defaults, so that a command on some of its shapes describes them as the collection did.
+    """
+    from owks_cli.io.collection import read_collection
+
+    values = {k: v for k, v in options.items() if v is not None}
+    base = None
+    if config is None and values.get("workdir") is not None:
+        record = read_collection(values["workdir"])
+        base = record["parameters"] if record else None
+    return load_config(config, list(sets), values, base=base)
 
 
 def _legacy_note(cfg: Config) -> None:
@@ -71,9 +85,24 @@ def _finish(summary: Summary) -> None:
         raise typer.Exit(1)
 
 
+def _notes(notes: List[str]) -> None:
+    for note in notes:
+        typer.echo(f"  note: {note}", err=True)
+
+
+def _meshes(paths: List[Path], cfg: Config, alpha: Optional[float] = None):
+    """The meshes of a per-mesh command, checked against W's collection (io/collection.py); and the alpha to
+    describe them at (the collection's unless given)."""
+    from owks_cli.io.collection import check_meshes
+
+    ds = pipeline.unlabelled(paths)
+    return ds, check_meshes(cfg.workdir, ds.ids, ds.paths, cfg, alpha)
+
+
 def _spectral(paths: List[Path], cfg: Config, upto: str) -> None:
     summary = Summary()
-    pipeline.spectral(pipeline.unlabelled(paths), cfg, summary, upto)
+    ds, _ = _meshes(paths, cfg)
+    pipeline.spectral(ds, cfg, summary, upto)
     _finish(summary)
 
 
@@ -111,12 +140,23 @@ def _dataset(paths: List[Path] | None, cfg: Config):
     return pipeline.dataset_from(cfg, [str(p) for p in paths] if paths else None)
 
 
+def _bind(ds, cfg: Config, paths: List[Path] | None, retune: bool, whole: bool) -> str:
+    """Check ``ds`` against W's collection, binding W to it the first time (io/collection.py); prints the notes
+    and returns "collection" or "subset"."""
+    from owks_cli.io.collection import bind
+
+    mode, notes = bind(cfg.workdir, ds, cfg, [str(p) for p in paths] if paths else [cfg.dataset], retune, whole)
+    _notes(notes)
+    return mode
+
+
 @app.command()
 def describe(
     paths: List[Path] = PathsArg,
     workdir: Optional[Path] = WorkdirOpt,
     jobs: Optional[int] = JobsOpt,
-    alpha: Optional[float] = typer.Option(None, help="WKS variance factor for OWKS (sigma = alpha * delta)."),
+    alpha: Optional[float] = typer.Option(None, help="WKS variance factor for OWKS (sigma = alpha * delta); default: "
+                                          "the alpha W's collection is described at, else wks.alpha."),
     alpha_from: Optional[Path] = typer.Option(None, help="Take alpha_opt from an optimize result "
                                               "(W/optimize/<train|all>/<class>.json)."),
     config: Optional[Path] = ConfigOpt,
@@ -137,11 +177,12 @@ def describe(
         raise ConfigError("--alpha and --alpha-from: give one of them")
     if alpha_from is not None:
         alpha = float(read_optimize_result(alpha_from)["alpha_opt"])
-    alpha = cfg.wks.alpha if alpha is None else alpha
-    if not (math.isfinite(alpha) and alpha > 0):
+    if alpha is not None and not (math.isfinite(alpha) and alpha > 0):
         raise ConfigError(f"--alpha: expected a finite number > 0, got {alpha}")
+    ds, alpha = _meshes(paths, cfg, alpha)
+    alpha = cfg.wks.alpha if alpha is None else alpha
     summary = Summary()
-    pipeline.describe(pipeline.unlabelled(paths), cfg, summary, alpha)
+    pipeline.describe(ds, cfg, summary, alpha)
     typer.echo(f"alpha = {alpha:g}; keypoints in {Path(cfg.workdir) / 'keypoints'}", err=True)
     _finish(summary)
 
@@ -159,6 +200,7 @@ def optimize(
     runs: Optional[int] = typer.Option(None, help="Repeated MPSO runs with seeds seed..seed+runs-1 (default 10)."),
     config: Optional[Path] = ConfigOpt,
     sets: List[str] = SetOpt,
+    retune: bool = RetuneOpt,
 ) -> None:
     """Tune the WKS variance alpha with the modified particle swarm (paper section 3, docs/method.md §8)."""
     from owks_cli.io.atomic import write_text
@@ -176,6 +218,7 @@ def optimize(
     _legacy_note(cfg)
     summary = Summary()
     needed, targets = pipeline.check_targets(ds, targets, subset, summary)
+    _bind(ds, cfg, dataset, retune, whole=True)
     needed = pipeline.spectral(needed, cfg, summary)
     results = pipeline.optimize(needed, cfg, summary, targets, subset)
     folder = Store(cfg.workdir).optimize_folder(subset)
@@ -194,19 +237,31 @@ def retrieve(
     jobs: Optional[int] = JobsOpt,
     config: Optional[Path] = ConfigOpt,
     sets: List[str] = SetOpt,
+    retune: bool = RetuneOpt,
 ) -> None:
     """Histogram every descriptor over shared bins and write the l1 dissimilarity matrices.
 
     Uses the verified optimize results in WORKDIR/optimize/train (else optimize/all) for the OWKS protocols
     (paper, global, multi-alpha); the global alpha, which owks is described at, is tuned on the training
-    split first when there is none.
+    split first when there is none. Also writes WORKDIR/index.h5, which owks query and owks add read.
+    Given some of W's collection's shapes, it describes those and prints their lists (--query), leaving the
+    collection's distances and index as they are.
     """
     from owks_cli.stages.optimize import load_alphas
+    from owks_cli.stages.query import ensure_index
     from owks_cli.stages.retrieve import build_retrieval
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs, **{"retrieval.top": top})
     ds = _dataset(dataset, cfg)
+    mode = _bind(ds, cfg, dataset, retune, whole=False)
     summary = Summary()
+    if mode == "subset":
+        from owks_cli.io.collection import read_collection
+
+        pipeline.describe(ds, cfg, summary, read_collection(cfg.workdir).get("describe_alpha", cfg.wks.alpha))
+        _query_lists(cfg, query)
+        _finish(summary)
+        return
     ds = pipeline.spectral(ds, cfg, summary)
     _legacy_note(cfg)
     alphas, tuned_on, notes = load_alphas(ds, Path(cfg.workdir), cfg)
@@ -219,14 +274,20 @@ def retrieve(
         alphas.update({t: r["alpha_opt"] for t, r in found.items()})
         tuned_on.update({t: "train" for t in found})
     alpha = alphas.get("global", cfg.wks.alpha)
-    ds = pipeline.describe(ds, cfg, summary, alpha)
+    ds = pipeline.describe(ds, cfg, summary, alpha, collection=True)
     path = build_retrieval(ds, Path(cfg.workdir), cfg, alphas, alpha, tuned_on=tuned_on)
-    typer.echo(f"distances: {path}", err=True)
-    if query:
+    index, notes = ensure_index(ds, Path(cfg.workdir), cfg)
+    _notes(notes)
+    typer.echo(f"distances: {path}; index: {index}", err=True)
+    _query_lists(cfg, query)
+    _finish(summary)
+
+
+def _query_lists(cfg: Config, query: Optional[str]) -> None:
+    if query is not None:
         lines, tsv = query_lists(Path(cfg.workdir), query, cfg.retrieval.top)
         typer.echo("\n".join(lines))
         typer.echo(f"ranked lists: {tsv}", err=True)
-    _finish(summary)
 
 
 @app.command()
@@ -234,14 +295,53 @@ def evaluate(
     workdir: Optional[Path] = WorkdirOpt,
     config: Optional[Path] = ConfigOpt,
     sets: List[str] = SetOpt,
+    queries: Optional[Path] = typer.Option(None, "--queries", help="Score the meshes of this folder as queries "
+                                           "against the indexed collection instead (none of them joins it)."),
+    labels: Optional[Path] = typer.Option(None, "--labels", help="With --queries: their classes (a .cla file or a "
+                                          "FILE<TAB>CLASS TSV); default: the folder's own labels rule."),
+    jobs: Optional[int] = JobsOpt,
 ) -> None:
-    """SHREC metrics (NN, FT, ST, E, DCG), PR curves, embeddings and the report, from cached artefacts."""
+    """SHREC metrics (NN, FT, ST, E, DCG), PR curves, embeddings and the report, from cached artefacts.
+
+    With --queries DIR: every mesh of DIR is ranked against the collection (owks query) and scored with the
+    collection's class sizes; the tables go to W/queries/evaluation/<DIR>-<key>/ (report.md, metrics.json,
+    pr.png), and W's own evaluation is left as it is.
+    """
     from owks_cli.stages.evaluate import evaluate as run_evaluate
 
-    cfg = _config(config, sets, workdir=workdir)
+    cfg = _config(config, sets, workdir=workdir, jobs=jobs)
+    if queries is not None:
+        _evaluate_queries(cfg, queries, labels)
+        return
+    if labels is not None:
+        from owks_cli.errors import ConfigError
+
+        raise ConfigError("--labels: only with --queries (the collection's own labels are in W/collection.json)")
     evaluation = run_evaluate(Path(cfg.workdir), cfg.published, **cfg.workers)
     typer.echo(evaluation.summary)
     typer.echo(f"report: {evaluation.report}", err=True)
+
+
+def _evaluate_queries(cfg: Config, folder: Path, labels: Optional[Path]) -> None:
+    from owks_cli.io.dataset import load_dataset
+    from owks_cli.stages.query import score_queries, write_query_evaluation
+
+    found = load_dataset([folder], labels, cfg.split.train_fraction, cfg.split.seed)
+    summary = Summary()
+    index, placed = pipeline.query(found.paths, Path(cfg.workdir), summary, cfg.workers)
+    by_path = dict(zip(map(str, found.paths), found.labels))
+    if placed:
+        query_labels = [by_path[p.source] for p in placed]
+        metrics, curves = score_queries(index, placed, query_labels)
+        out = write_query_evaluation(Path(cfg.workdir), str(folder), index, placed, query_labels, metrics, curves)
+        width = max(len(n) for n in metrics)
+        typer.echo(f"{len(placed)} queries from {folder} (labels from {found.rule}) against {len(index.ids)} shapes")
+        typer.echo(f"{'descriptor':<{width}}  " + "  ".join(f"{k:>5}" for k in ("NN", "FT", "ST", "E", "DCG")))
+        for name in sorted(metrics, key=lambda n: -metrics[n]["FT"]):
+            typer.echo(f"{name:<{width}}  " + "  ".join(f"{metrics[name][k]:5.3f}" for k in ("NN", "FT", "ST", "E",
+                                                                                             "DCG")))
+        typer.echo(f"report: {out / 'report.md'}", err=True)
+    _finish(summary)
 
 
 @app.command()
@@ -250,23 +350,128 @@ def run(
     sets: List[str] = SetOpt,
     workdir: Optional[Path] = WorkdirOpt,
     jobs: Optional[int] = JobsOpt,
+    retune: bool = RetuneOpt,
 ) -> None:
-    """The whole SHREC-style run: laplacian, eigen, optimize, describe, retrieve, evaluate.
+    """The whole SHREC-style run: laplacian, eigen, optimize, describe, retrieve (with the index), evaluate.
 
-    Every fresh artefact is reused; only what a changed parameter or input makes stale is rebuilt.
+    Every fresh artefact is reused. The first run binds the work folder to its collection; a later run on a
+    changed collection or with other parameters is refused unless --retune says to re-tune it.
     """
     cfg = _config(config, sets, workdir=workdir, jobs=jobs)
     ds = pipeline.dataset_from(cfg)
     typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}); "
                f"train {len(ds.train)} / test {len(ds.test)}", err=True)
+    _bind(ds, cfg, None, retune, whole=True)
     _legacy_note(cfg)
     result = pipeline.run(ds, cfg)
     for c in result.untuned:
         typer.echo(f"  {c}: fewer than 2 training shapes, not tuned (described with the global alpha)", err=True)
+    _notes(result.notes)
     typer.echo(result.evaluation.summary)
     typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.times.items()), err=True)
     typer.echo(f"report: {result.evaluation.report}", err=True)
     _finish(result.summary)
+
+
+FORMATS = ("table", "tsv", "json")
+IndexedOpt = typer.Option(..., "--workdir", "-w", help="Work folder of an indexed collection (left by owks run or "
+                          "owks retrieve: W/index.h5).")
+
+
+@app.command()
+def query(
+    meshes: List[Path] = typer.Argument(..., metavar="MESH", help="Query meshes (OFF/OBJ/PLY/STL files, or folders "
+                                        "searched recursively); none of them joins the collection."),
+    workdir: Path = IndexedOpt,
+    top: int = typer.Option(10, "--top", help="Results per query."),
+    descriptor: str = typer.Option("owks-fused", "--descriptor", "-d", help="Descriptor to rank by (any of the "
+                                   "index's but owks-paper, which needs the query's class)."),
+    fmt: str = typer.Option("table", "--format", help="table (for people), tsv (a row per result) or json (one "
+                            "object a line per query: {query, descriptor, results: [{rank, id, class, distance}]})."),
+    picture: bool = typer.Option(True, "--picture/--no-picture", help="Also draw W/queries/<key>.png, the query "
+                                 "and its top results."),
+    jobs: Optional[int] = JobsOpt,
+) -> None:
+    """Rank a collection's shapes by their likeness to new shapes: which of my shapes are like this scan?
+
+    Each query is read and validated, then described with the parameters the collection's index froze
+    (laplacian, eigenpairs, signatures, histograms over the collection's bins) and ranked. A query is known by
+    its content (sha256), never by its file name. Only W/queries/ is written: the query's cached artefacts,
+    W/queries/<key>.json (its ranked list) and the picture; the collection is untouched.
+    """
+    import json
+
+    from owks_cli.errors import ConfigError
+    from owks_cli.io.mesh_io import discover
+    from owks_cli.stages.query import check_descriptor, query_picture, ranked, result_object, save_result
+
+    if fmt not in FORMATS:
+        raise ConfigError(f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
+    if top < 1:
+        raise ConfigError(f"--top: expected an integer >= 1, got {top}")
+    summary = Summary()
+    from owks_cli.stages.index import read_index
+
+    check_descriptor(read_index(workdir), descriptor)
+    paths = [p for arg in meshes for _, p in discover([arg])]  # in the order given; a folder's meshes sorted
+    workers = {"jobs": jobs or 1, "backend": "loky", "scheduler": None}
+    index, placed = pipeline.query(paths, workdir, summary, workers)
+    if fmt == "tsv":
+        typer.echo("query\tdescriptor\trank\tid\tclass\tdistance")
+    for one in placed:
+        results, predicted, warnings = ranked(index, one.distances[descriptor], top)
+        for w in warnings:
+            typer.echo(f"  warning {one.source}: {w}", err=True)
+        save_result(workdir, one, descriptor, results)
+        if fmt == "json":
+            typer.echo(json.dumps(result_object(one.source, descriptor, results)))
+        elif fmt == "tsv":
+            typer.echo("\n".join(f"{one.source}\t{descriptor}\t{r['rank']}\t{r['id']}\t{r['class']}\t"
+                                  f"{r['distance']:.9g}" for r in results))
+        else:
+            width = max([len(r["id"]) for r in results] + [2])
+            cw = max([len(r["class"]) for r in results] + [5])
+            typer.echo(f"query {one.source}: predicted class {predicted or '-'} (nearest neighbour by {descriptor})")
+            typer.echo(f"  rank  {'id':<{width}}  {'class':<{cw}}  distance")
+            typer.echo("\n".join(f"  {r['rank']:>4}  {r['id']:<{width}}  {r['class']:<{cw}}  {r['distance']:.6g}"
+                                  for r in results))
+        if picture:
+            drawn = query_picture(workdir, index, one, results, descriptor, predicted)
+            if drawn is not None:
+                typer.echo(f"  picture: {drawn}", err=True)
+    if not placed and not summary.failed_ids():
+        raise ConfigError("no query was placed")
+    _finish(summary)
+
+
+@app.command()
+def add(
+    meshes: List[Path] = typer.Argument(..., metavar="MESH", help="Meshes to add (files, or folders searched "
+                                        "recursively); each one's id is its file's stem."),
+    workdir: Path = IndexedOpt,
+    labels: Optional[Path] = typer.Option(None, "--labels", help="Their classes: a two-column FILE<TAB>CLASS TSV "
+                                          "(file stem or name) or a PSB .cla file; unlabelled without it."),
+) -> None:
+    """Grow an indexed collection: describe new shapes with its frozen parameters and append them to W/index.h5.
+
+    Nothing is re-tuned (alphas, bins, vocabularies, fusion weights and the collection's distances stay as they
+    are); owks query finds the new shapes at once. A copy of each file is kept in W/queries/added/, so that a
+    later owks run that re-tunes the collection places them again.
+    """
+    from owks_cli.io.labels import read_labels_file
+    from owks_cli.io.mesh_io import discover
+    from owks_cli.stages.query import add_shapes
+
+    known = read_labels_file(labels) if labels is not None else {}
+    summary = Summary()
+    paths = [p for arg in meshes for _, p in discover([arg])]
+    outcomes: list = []
+    entries = add_shapes(workdir, paths, {Path(k).stem: v for k, v in known.items()}, outcomes)
+    summary.add(outcomes)
+    for e in entries:
+        typer.echo(f"added {e['id']} ({e['label'] or 'unlabelled'}) from {e['source']}", err=True)
+    typer.echo(f"{len(entries)} shapes added to {Store(workdir).index()}", err=True)
+    _finish(summary)
 
 
 @app.command("demo-data")

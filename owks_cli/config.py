@@ -269,13 +269,16 @@ def _parse_yaml(text: str):
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = (),
-                values: dict[str, Any] | None = None) -> Config:
-    """Defaults, updated by the YAML file at ``path``, ``key.sub=value`` overrides (values parsed as YAML)
-    and ``values`` (dotted key -> Python value, e.g. typed command-line options), validated.
+                values: dict[str, Any] | None = None, base: dict[str, Any] | None = None) -> Config:
+    """Defaults, updated by ``base`` (dotted key -> value: e.g. the parameters a work folder's collection was built
+    with), the YAML file at ``path``, ``key.sub=value`` overrides (values parsed as YAML) and ``values`` (dotted
+    key -> Python value, e.g. typed command-line options), validated.
 
     Relative paths inside the file (dataset, workdir, labels.cla) are taken relative to the file's folder.
     """
     cfg = copy.deepcopy(DEFAULTS)
+    for key, value in (base or {}).items():
+        _merge(cfg, _nest(key.split("."), value), DEFAULTS, (), "the work folder's collection.json")
     if path is not None:
         path = Path(path)
         try:
@@ -301,6 +304,27 @@ def load_config(path: str | Path | None = None, overrides: list[str] = (),
     for key, value in (values or {}).items():
         _merge(cfg, _nest(key.split("."), str(value) if isinstance(value, Path) else value), DEFAULTS, (),
                "command line")
+    _check_values(cfg)
+    return _typed(cfg)
+
+
+#: Settings of a run rather than of its results: where it reads and writes and on how many workers, what it prints
+#: and draws. Neither an artefact's key nor a collection's identity depends on them.
+RUN_SETTINGS = ("dataset", "published", "workdir", "jobs", "backend", "scheduler")
+
+
+def config_from_plain(data: dict, source: str) -> Config:
+    """A validated :class:`Config` from the plain-dict form (e.g. what an index froze), defaults where it is silent.
+
+    Raises
+    ------
+    ConfigError
+        An unknown key, a value of the wrong type or out of range; the message names ``source``.
+    """
+    cfg = copy.deepcopy(DEFAULTS)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a config mapping, got {type(data).__name__}")
+    _merge(cfg, data, DEFAULTS, (), source)
     _check_values(cfg)
     return _typed(cfg)
 

@@ -17,6 +17,7 @@ from threadpoolctl import threadpool_limits
 from owks_cli.batch import Summary
 from owks_cli.config import Config
 from owks_cli.errors import ConfigError, OwksError
+from owks_cli.io.collection import record_describe_alpha
 from owks_cli.io.dataset import Dataset, load_dataset
 from owks_cli.io.exports import export_keypoints
 from owks_cli.io.mesh_io import discover
@@ -26,6 +27,7 @@ from owks_cli.stages.common import Outcome, guarded
 from owks_cli.stages.describe import ensure_describe
 from owks_cli.stages.evaluate import Evaluation, evaluate
 from owks_cli.stages.optimize import GLOBAL, optimize_target, target_members
+from owks_cli.stages.query import ensure_index
 from owks_cli.stages.retrieve import build_retrieval
 from owks_cli.stages.spectral import ensure_spectral, spectral_task
 
@@ -37,7 +39,7 @@ def dataset_from(cfg: Config, paths: list | None = None) -> Dataset:
     missing = [p for p in paths if not Path(p).exists()]
     if missing:
         raise ConfigError(f"dataset {missing[0]} does not exist: set dataset in the config or --set dataset=PATH")
-    return load_dataset(paths, cfg.labels.cla, cfg.split.train_fraction, cfg.split.seed)
+    return load_dataset(paths, cfg.labels.cla, cfg.split.train_fraction, cfg.split.seed, exclude=(cfg.workdir,))
 
 
 def unlabelled(paths: list) -> Dataset:
@@ -83,8 +85,11 @@ def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, alph
     return guarded("describe", mesh_id, mesh_path, work)
 
 
-def describe(ds: Dataset, cfg: Config, summary: Summary, alpha: float) -> Dataset:
-    """describe.h5 and the keypoint files of every mesh at ``alpha``."""
+def describe(ds: Dataset, cfg: Config, summary: Summary, alpha: float, collection: bool = False) -> Dataset:
+    """describe.h5 and the keypoint files of every mesh at ``alpha``; ``collection``: ``ds`` is W's collection,
+    which is then recorded as described at ``alpha``."""
+    if collection:
+        record_describe_alpha(cfg.workdir, alpha)
     return _per_mesh(ds, cfg, summary, _describe_task, (float(alpha),), "describe")
 
 
@@ -190,6 +195,7 @@ class RunResult:
     summary: Summary
     times: dict[str, float]
     untuned: list[str]
+    notes: list[str] = dataclasses.field(default_factory=list)
 
 
 def run(ds: Dataset, cfg: Config) -> RunResult:
@@ -209,12 +215,55 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     times["optimize"] = time.perf_counter() - t
     t = time.perf_counter()
     alpha = results.get("global", {}).get("alpha_opt", cfg.wks.alpha)
-    ds = describe(ds, cfg, summary, alpha)
+    ds = describe(ds, cfg, summary, alpha, collection=True)
     times["describe"] = time.perf_counter() - t
     t = time.perf_counter()
     build_retrieval(ds, Path(cfg.workdir), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
+    _, notes = ensure_index(ds, Path(cfg.workdir), cfg)
     times["retrieve"] = time.perf_counter() - t
     t = time.perf_counter()
     evaluation = evaluate(Path(cfg.workdir), cfg.published, **cfg.workers)
     times["evaluate"] = time.perf_counter() - t
-    return RunResult(evaluation, summary, times, sorted(set(ds.classes) - set(tunable)))
+    return RunResult(evaluation, summary, times, sorted(set(ds.classes) - set(tunable)), notes)
+
+
+def _query_task(workdir: str, path: str) -> tuple[list[Outcome], object]:
+    """One query's :class:`~owks_cli.stages.query.Placed` (None when it failed) and its outcomes, named by its file;
+    picklable for the workers, each of which reads the index once."""
+    from owks_cli.stages.query import place
+
+    found = []
+    outcomes = guarded("query", path, path, lambda out: found.append(place(_index(workdir), Path(path),
+                                                                             Path(workdir), out)))
+    for o in outcomes:
+        o.mesh_id = path
+    return outcomes, (found[0] if found else None)
+
+
+def _index(workdir: str):
+    """The work folder's index, read once a process (and again when the file changed)."""
+    from owks_cli.stages.index import read_index
+
+    path = Path(workdir) / "index.h5"
+    stamp = (str(path.resolve()), path.stat().st_mtime_ns) if path.exists() else None
+    if _INDEX.get("stamp") != stamp or stamp is None:
+        _INDEX.update(stamp=stamp, index=read_index(Path(workdir)))
+    return _INDEX["index"]
+
+
+_INDEX: dict = {}
+
+
+def query(paths: list, workdir: Path, summary: Summary, workers: dict) -> tuple[object, list]:
+    """Place every mesh under ``paths`` in the index of ``workdir`` (:func:`owks_cli.stages.query.place`) on the
+    ``workers``; returns the index and the placed queries in the order of ``paths`` (failed ones are in
+    ``summary``)."""
+    index = _index(str(workdir))
+    files = [str(p) for p in paths]
+    placed = {}
+    for outcomes, got in run_tasks(_query_task, [(str(workdir), f) for f in files], desc="queries", unit="query",
+                                   progress=len(files) > 1, **workers):
+        summary.add(outcomes)
+        if got is not None:
+            placed[got.source] = got
+    return index, [placed[f] for f in files if f in placed]

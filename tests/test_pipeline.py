@@ -115,8 +115,11 @@ def test_changed_mpso_parameter_redoes_no_eigendecomposition(tiny, tmp_path):
 
     root, cfg, _ = tiny
     shutil.copytree(root / "work", tmp_path / "w")  # its own folder: the module's stays as the fixture made it
-    r = owks("run", cfg, "--set", "mpso.iterations=9", "-w", tmp_path / "w")
+    refused = owks("run", cfg, "--set", "mpso.iterations=9", "-w", tmp_path / "w")  # never re-tuned unasked
+    assert refused.returncode == 2 and "parameters mpso.iterations 8 -> 9. Rerun with --retune" in refused.stderr
+    r = owks("run", cfg, "--set", "mpso.iterations=9", "-w", tmp_path / "w", "--retune")
     assert r.returncode == 0, r.stderr
+    assert "re-tuning the collection (parameters mpso.iterations 8 -> 9)" in r.stderr
     assert "eigen: 0 built, 12 reused" in r.stderr and "optimize: 5 built, 0 reused" in r.stderr
 
 
@@ -142,7 +145,7 @@ def test_query_prints_ranked_lists_and_writes_tsv(tiny):
     assert rows[0].split("\t") == ["descriptor", "rank", "id", "label", "distance", "relevant"]
     assert len(rows) == 1 + 3 * len(DESCRIPTORS)
     bad = owks("retrieve", root / "data", "-c", cfg, "--query", "nosuch")
-    assert bad.returncode == 2 and "not a mesh id" in bad.stderr
+    assert bad.returncode == 2 and "'nosuch' is neither a mesh id of this dataset" in bad.stderr
 
 
 def test_optimize_command_and_its_errors(tiny, tmp_path):
@@ -393,7 +396,7 @@ def test_every_dataset_of_every_artefact_describes_itself(tiny):
     w = root / "work"
     files = sorted(w.rglob("*.h5"))
     stages = {h5py.File(f, "r").attrs["stage"] for f in files}
-    assert stages == {"laplacian", "eigen", "describe", "optimize", "retrieve", "vocabulary", "fusion"}
+    assert stages == {"laplacian", "eigen", "describe", "optimize", "retrieve", "vocabulary", "fusion", "index"}
     undescribed = []
     for f in files:
         with h5py.File(f, "r") as h5:

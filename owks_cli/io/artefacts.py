@@ -33,7 +33,7 @@ from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
 SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 4, "describe": 3, "optimize": 4, "retrieve": 2, "vocabulary": 1,
-                   "fusion": 1}
+                   "fusion": 1, "index": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py", "numba")
 
@@ -51,6 +51,7 @@ LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
                  {"train": "N", "test": "N"}),
     "fusion": ({"gbest_fitness": ("r", "t"), "gbest": ("r", "t", "m"), "weights": ("m",), "scales": ("m",),
                 "seeds": ("r",)}, {}),
+    "index": ({"ids": ("N",), "labels": ("N",), "sha256": ("N",), "added": ("N",)}, {}),
     "vocabulary": ({"bof-wks/words": ("W", "f"), "bof-wks/mean": ("f",), "bof-wks/scale": ("f",),
                     "bof-wks/sigma": (), "bof-hks/words": ("W", "h"), "bof-hks/mean": ("h",),
                     "bof-hks/scale": ("h",), "bof-hks/sigma": ()}, {}),
@@ -117,6 +118,20 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
         "*/scale": "(f,) standard deviation of the training features (standardisation)",
         "*/sigma": "soft-assignment width: median distance of a training feature to its nearest word",
     },
+    "index": {
+        "ids": "(N,) mesh ids of the collection, then those appended by owks add: the row order of every X",
+        "labels": "(N,) class of each shape (empty for a shape added without a label)",
+        "sha256": "(N,) sha256 of each mesh file's bytes: a query is matched by its content, never by its name",
+        "added": "(N,) 1 for a shape appended by owks add (no tuning saw it), 0 for the collection's",
+        "X/*": "descriptor {} of each shape, one row per id (metric and histogram block length in info)",
+        "range/*": "(c, 2) shared histogram bin range (lo, hi) of each column of {}, from the training shapes",
+        "vocabulary/*/words": "(W, f) k-means words of {} in standardised feature space",
+        "vocabulary/*/mean": "(f,) mean of the training features (standardisation)",
+        "vocabulary/*/scale": "(f,) standard deviation of the training features (standardisation)",
+        "vocabulary/*/sigma": "soft-assignment width: median distance of a training feature to its nearest word",
+        "fusion/weights": "(m,) owks-fused weight of each component (info: fusion.components, in order)",
+        "fusion/scales": "(m,) median training distance of each component: its distances are divided by it",
+    },
     "fusion": {
         "gbest": "(R, T+1, m) global-best weights of each MPSO run after each iteration",
         "gbest_fitness": "(R, T+1) their fitness, 1 - training score (lower is better)",
@@ -130,13 +145,13 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
 def description(stage: str, name: str) -> str | None:
     """The ``description`` of dataset ``name`` of a ``stage`` artefact (see :data:`DESCRIPTIONS`)."""
     table = DESCRIPTIONS.get(stage, {})
-    head, _, tail = name.partition("/")
     if name in table:
         return table[name]
-    if f"{head}/*" in table:
-        return table[f"{head}/*"].replace("{}", tail)
-    if tail and f"*/{tail}" in table:
-        return table[f"*/{tail}"].replace("{}", head)
+    parts = name.split("/")
+    for pattern, text in table.items():
+        want = pattern.split("/")
+        if "*" in want and len(want) == len(parts) and all(w in ("*", p) for w, p in zip(want, parts)):
+            return text.replace("{}", parts[want.index("*")])
     return None
 
 
@@ -366,6 +381,17 @@ def artefact_key(path: str | os.PathLike, stage: str) -> str | None:
         return None
 
 
+def artefact_info(path: str | os.PathLike, stage: str) -> dict | None:
+    """The ``info`` attribute of a readable artefact of the right stage and schema (no dataset read), else None."""
+    try:
+        with h5py.File(path, "r") as h5:
+            if h5.attrs.get("stage") != stage or int(h5.attrs.get("schema_version", -1)) != SCHEMA_VERSIONS[stage]:
+                return None
+            return json.loads(h5.attrs["info"])
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def older_schema(path: str | os.PathLike, stage: str) -> int | None:
     """The schema version of a readable ``stage`` artefact written with an older layout, else None."""
     try:
@@ -427,7 +453,7 @@ def read_artefact(
         raise
     except (OSError, KeyError, ValueError) as exc:
         raise ArtefactError(f"{path}: unreadable or corrupt artefact ({exc})") from None
-    for name, value in _leaves(out):
+    for name, value in leaves(out):
         if isinstance(value, np.ndarray) and value.dtype.kind == "f" and not np.isfinite(value).all():
             raise ArtefactError(f"{path}: dataset {name} has NaN or inf values")
     if only is not None:
@@ -442,11 +468,11 @@ def read_artefact(
     return out
 
 
-def _leaves(group: dict, prefix: str = ""):
+def leaves(group: dict, prefix: str = ""):
     """(path, value) of every dataset of a loaded artefact, groups included."""
     for name, value in group.items():
         if isinstance(value, dict):
-            yield from _leaves(value, f"{prefix}{name}/")
+            yield from leaves(value, f"{prefix}{name}/")
         else:
             yield f"{prefix}{name}", value
 

@@ -39,10 +39,11 @@ class Dataset:
         return [int(i) for i in pool if self.labels[i] == cls]
 
 
-def load_dataset(paths: list[str | Path], cla: str | Path | None, train_fraction: float, seed: int) -> Dataset:
-    """Discover meshes and label them: ``cla`` file if given, else a single ``*.cla`` in the (first) dataset
-    folder, else sub-folder names, else leading letters of the file names."""
-    meshes = discover(paths)
+def load_dataset(paths: list[str | Path], cla: str | Path | None, train_fraction: float, seed: int,
+                 exclude: tuple[str | Path, ...] = ()) -> Dataset:
+    """Discover meshes (none under the folders in ``exclude``) and label them: ``cla`` file if given, else a single
+    ``*.cla`` in the (first) dataset folder, else sub-folder names, else leading letters of the file names."""
+    meshes = discover(paths, exclude)
     if cla is None and len(paths) == 1 and Path(paths[0]).is_dir():
         found = sorted(Path(paths[0]).glob("*.cla"))
         if len(found) > 1:

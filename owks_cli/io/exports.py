@@ -48,10 +48,8 @@ def query_lists(workdir: Path, query: str, top: int) -> tuple[list[str], Path]:
     the same lists written to ``W/retrieval/query_<id>.tsv``; returns (lines, TSV path)."""
     store = Store(workdir)
     art = read_artefact(store.retrieval(), "retrieve", require=("ids", "labels", "D"))
-    ids, labels = list(art["ids"]), list(art["labels"])
-    q = query if query in ids else Path(query).with_suffix("").name
-    if q not in ids:
-        raise ParameterError(f"--query: {query!r} is not a mesh id of this dataset (e.g. {ids[0]!r})")
+    ids, labels = [str(i) for i in art["ids"]], [str(c) for c in art["labels"]]
+    q = _query_id(workdir, query, ids)
     i = ids.index(q)
     rows = ["descriptor\trank\tid\tlabel\tdistance\trelevant"]
     lines = [f"query {q} (class {labels[i]}); * = same class"]
@@ -65,3 +63,28 @@ def query_lists(workdir: Path, query: str, top: int) -> tuple[list[str], Path]:
     out = store.query(q)
     write_text(out, "\n".join(rows) + "\n")
     return lines, out
+
+
+def _query_id(workdir: Path, query: str, ids: list[str]) -> str:
+    """The collection id ``query`` names: a mesh id, or a mesh file matched by its content (never by its name).
+
+    Raises
+    ------
+    ParameterError
+        An empty query, an unknown id, or a file whose content is none of the collection's shapes.
+    """
+    from owks_cli.io.collection import file_digest, read_collection
+
+    if not query.strip():
+        raise ParameterError("--query: expected a mesh id or a mesh file, got an empty string")
+    if query in ids:
+        return query
+    if Path(query).is_file():
+        digest = file_digest(query)
+        record = read_collection(workdir) or {"meshes": {}}
+        same = [mid for mid, m in record["meshes"].items() if m["sha256"] == digest and mid in ids]
+        if same:
+            return same[0]
+        raise ParameterError(f"--query {query}: not a shape of this collection (no mesh has its content); "
+                             f"owks query {query} -w {workdir} ranks a new shape")
+    raise ParameterError(f"--query: {query!r} is neither a mesh id of this dataset (e.g. {ids[0]!r}) nor a file")

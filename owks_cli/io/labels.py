@@ -23,6 +23,7 @@ import numpy as np
 
 from owks_cli.errors import ConfigError, ParameterError
 from owks_cli.io.atomic import write_text
+from owks_cli.io.safe_names import check_class_name
 
 _NAME_RULE = re.compile(r"[^A-Za-z]*([A-Za-z]+)")
 _TRAILING_INT = re.compile(r"[A-Za-z_\-]*(\d+)")
@@ -84,6 +85,37 @@ def read_cla(path) -> dict[str, str]:
     if len(labels) != n_models:
         fail(lines[1][0], f"header declares {n_models} models, the classes list {len(labels)}")
     return labels
+
+
+def read_labels_file(path) -> dict[str, str]:
+    """Classes of meshes from a PSB ``.cla`` file (by its suffix) or a two-column ``FILE<TAB>CLASS`` TSV (blank
+    lines and lines starting with ``#`` skipped): ``{mesh name or id: class}``.
+
+    Raises
+    ------
+    ConfigError
+        An unreadable file, or ``"<file>:<line>: <defect>"``: a line without two tab-separated fields, an empty
+        name or class, a name given twice.
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".cla":
+        return read_cla(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read labels file: {exc}") from None
+    out: dict[str, str] = {}
+    for no, line in enumerate(text.splitlines(), start=1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        fields = [f.strip() for f in line.split("\t")]
+        if len(fields) != 2 or not all(fields):
+            raise ConfigError(f"{path}:{no}: expected FILE<TAB>CLASS, got {line[:80]!r}")
+        if fields[0] in out:
+            raise ConfigError(f"{path}:{no}: {fields[0]!r} given twice")
+        check_class_name(fields[1], f"{path}:{no}")
+        out[fields[0]] = fields[1]
+    return out
 
 
 def write_cla(path, labels: dict[str, str]) -> Path:

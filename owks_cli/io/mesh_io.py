@@ -15,6 +15,7 @@ import numpy as np
 
 from owks_cli.errors import MeshError
 from owks_cli.io.atomic import replacing
+from owks_cli.io.store import MARKER
 
 SUFFIXES = (".off", ".obj", ".ply", ".stl")
 #: A UTF-8 byte-order mark, which Windows editors put before text; no mesh format uses it.
@@ -404,11 +405,13 @@ def write_ply(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, colors: np.
         tmp.write_bytes(("\n".join(lines) + "\n").encode("ascii") + verts.tobytes() + faces.tobytes())
 
 
-def discover(paths: list[str | os.PathLike]) -> list[tuple[str, Path]]:
+def discover(paths: list[str | os.PathLike], exclude: tuple[str | os.PathLike, ...] = ()) -> list[tuple[str, Path]]:
     """Mesh files under the given files or folders, as sorted (mesh id, path) pairs.
 
     A file's id is its stem; a file found in a folder has its path relative to that folder, without suffix,
-    as id (``cat-poses/0001``). Hidden files and folders are skipped.
+    as id (``cat-poses/0001``). Hidden files and folders are skipped, and so are owks work folders (a folder
+    holding the marker file :data:`~owks_cli.io.store.MARKER`) and the folders in ``exclude`` (the work folder
+    of the command, which may have no marker yet) and what they hold.
 
     Raises
     ------
@@ -419,6 +422,8 @@ def discover(paths: list[str | os.PathLike]) -> list[tuple[str, Path]]:
     found: dict[str, Path] = {}
     for p in map(Path, paths):
         if p.is_dir():
+            # owks' own work folders (their marker file) hold artefacts and keypoint exports, never input meshes
+            work = {m.parent for m in p.rglob(MARKER)} | {Path(os.path.abspath(e)) for e in exclude}
             items = [
                 (f.relative_to(p).with_suffix("").as_posix(), f)
                 for f in sorted(p.rglob("*"))
@@ -426,6 +431,7 @@ def discover(paths: list[str | os.PathLike]) -> list[tuple[str, Path]]:
                 # reading it fails loudly instead of the mesh vanishing.
                 if (f.is_symlink() or not f.is_dir()) and f.suffix.lower() in SUFFIXES
                 and not any(part.startswith(".") for part in f.relative_to(p).parts)
+                and not any(parent in work for parent in Path(os.path.abspath(f)).parents)
             ]
             if not items:
                 raise MeshError(p, f"folder contains no {'/'.join(s[1:].upper() for s in SUFFIXES)} meshes")

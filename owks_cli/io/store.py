@@ -7,6 +7,11 @@
     W/optimize/<subset>/summary.md, mpso_<target>.png         Table 3 and traces of an optimize command
     W/retrieval/distances.h5, query_<id>.tsv                   descriptors, distances, ranked lists
     W/retrieval/vocabulary.h5, fusion.h5                       bag-of-features words, fusion weights and traces
+    W/collection.json                                          the collection W belongs to (ids, contents, labels)
+    W/index.h5                                                 the frozen index that places new shapes
+    W/queries/meshes/<key>/*.h5, W/queries/<key>.*            a query's own artefacts, results and picture
+    W/queries/added/<key><suffix>                              a copy of each mesh ``owks add`` appended
+    W/OWKS-WORKDIR                                             marks W as a work folder (never read as data)
     W/evaluation/<name>                                        metrics, figures, report.md
     W/keypoints/<id>.ply | .png                                keypoint exports
     W/cache/owks_basis/<id>.npz                                OWKS bases shared by the targets of one optimize stage
@@ -25,6 +30,8 @@ from pathlib import Path
 from owks_cli.io.safe_names import inside
 
 MESH_STAGES = ("laplacian", "eigen", "describe")
+#: The file that marks a work folder; mesh discovery never descends into a folder holding it.
+MARKER = "OWKS-WORKDIR"
 SUBSETS = ("train", "all")
 
 
@@ -77,6 +84,25 @@ class Store:
 
     def query(self, mesh_id: str) -> Path:
         return inside(self.root, "retrieval", f"query_{mesh_id.replace('/', '_')}.tsv")
+
+    def collection(self) -> Path:
+        return inside(self.root, "collection.json")
+
+    def marker(self) -> Path:
+        return inside(self.root, MARKER)
+
+    def index(self) -> Path:
+        return inside(self.root, "index.h5")
+
+    def queries(self) -> Path:
+        """``W/queries``: a work folder of its own for the queries' per-mesh artefacts (``meshes/<key>/``)."""
+        return inside(self.root, "queries")
+
+    def query_result(self, key: str, suffix: str) -> Path:
+        return inside(self.root, "queries", f"{key}{suffix}")
+
+    def added_mesh(self, key: str, suffix: str) -> Path:
+        return inside(self.root, "queries", "added", f"{key}{suffix}")
 
     def evaluation(self, name: str = "") -> Path:
         return inside(self.root, "evaluation", name) if name else inside(self.root, "evaluation")

@@ -35,7 +35,7 @@ from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.describe import read_described
+from owks_cli.stages.describe import Described, read_described
 from owks_cli.stages.fusion import fuse
 from owks_cli.stages.vocabulary import (BOF_SIGNATURES, bag_features, learn_vocabularies, stored_vocabularies,
                                         training_shapes, vocabulary_key)
@@ -44,7 +44,7 @@ from owks_cli.stages.vocabulary import (BOF_SIGNATURES, bag_features, learn_voca
 RANGE_SAMPLE = 4096
 
 
-def _protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> tuple[dict[str, object], dict[str, str]]:
+def protocol_alphas(ds: Dataset, alphas: dict[str, float]) -> tuple[dict[str, object], dict[str, str]]:
     """Per protocol, either one alpha for everyone, a per-shape list, or the list of every class's alpha; and,
     for each protocol left out, why.
 
@@ -98,14 +98,16 @@ class _Shape:
         self.signatures = signatures
 
 
-def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], aliases: dict[str, str],
-                describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config) -> _Shape:
-    """Shape i's :class:`_Shape` from its describe.h5 (and its eigenpairs when a protocol needs OWKS at
-    another alpha); nothing for the ``aliases``."""
-    described = read_described(workdir, ds.ids[i])
+def shape_inputs(described: Described, name: str, protocols: dict[str, object], aliases: dict[str, str],
+                 describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config,
+                 paper_alpha: float | None = None) -> _Shape:
+    """One shape's :class:`_Shape` from its :func:`read_described` (OWKS at another alpha from its eigenpairs, where
+    a protocol needs it); nothing for the ``aliases``. ``paper_alpha``: its class's alpha, for ``owks-paper`` (a
+    query has none: the protocol must then be left out of ``protocols``). The batch and the query path both call
+    it, so a byte copy of a collection mesh asked as a query gets that mesh's rows."""
     art, eig, derived = described.art, described.eig, described.signatures
     if art.attrs["params"]["alpha"] != describe_alpha:
-        raise ArtefactError(f"{ds.ids[i]}: described at alpha {art.attrs['params']['alpha']}, the others at "
+        raise ArtefactError(f"{name}: described at alpha {art.attrs['params']['alpha']}, the others at "
                             f"{describe_alpha}")
     cols = {"owks": (art["owks"][:, None], True),
             "wks": (art["wks7"][:, None], True),
@@ -114,21 +116,28 @@ def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object]
             "hks-multiscale": (derived["hks"], True),
             "sihks": (art["sihks"], True),
             "gps": (art["gps_distances"][:, None], False)}
-    cols = {name: c for name, c in cols.items() if name not in aliases}
-    protocols = {name: a for name, a in protocols.items() if name not in aliases}
-    if protocols:
-        for name, a in protocols.items():
-            alpha = a[i] if name == "owks-paper" else a
-            cols[name] = (described.basis.owks(np.atleast_1d(np.asarray(alpha, float))), True)
+    cols = {n: c for n, c in cols.items() if n not in aliases}
+    for protocol, a in protocols.items():
+        if protocol not in aliases:
+            alpha = paper_alpha if protocol == "owks-paper" else a
+            cols[protocol] = (described.basis.owks(np.atleast_1d(np.asarray(alpha, float))), True)
     # The whole spectrum: the length N common to every shape is known once all are read.
     vectors = {"shapedna": np.asarray(art["evals"], float), "area": np.log([float(art["area"])])}
     info = art.attrs["info"]
     seconds = dict(info.get("signature_seconds", {}), eigen=info.get("eigen_seconds") or 0.0) | described.seconds
-    for name, voc in vocabularies.items():
+    for bag, voc in vocabularies.items():
         t0 = time.perf_counter()
-        vectors[name] = voc.histogram(bof_features(derived[BOF_SIGNATURES[name]], cfg.bof.columns), eig["mass"])
-        seconds[name] = time.perf_counter() - t0
+        vectors[bag] = voc.histogram(bof_features(derived[BOF_SIGNATURES[bag]], cfg.bof.columns), eig["mass"])
+        seconds[bag] = time.perf_counter() - t0
     return _Shape(eig["mass"], cols, vectors, seconds, derived)
+
+
+def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], aliases: dict[str, str],
+                describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config) -> _Shape:
+    """Collection shape i's :func:`shape_inputs`, from its describe.h5."""
+    paper = protocols.get("owks-paper")
+    return shape_inputs(read_described(workdir, ds.ids[i]), ds.ids[i], protocols, aliases, describe_alpha,
+                        vocabularies, cfg, paper_alpha=paper[i] if paper is not None else None)
 
 
 def _samples_task(ds, workdir, protocols, aliases, describe_alpha, cfg, bof: bool, i: int) -> tuple[int, dict, tuple]:
@@ -145,12 +154,10 @@ def _samples_task(ds, workdir, protocols, aliases, describe_alpha, cfg, bof: boo
     return i, samples, (bag_features(shape.signatures, cfg.bof.samples, cfg.bof.columns), time.perf_counter() - t0)
 
 
-def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg, ranges,
-               i: int) -> tuple[int, tuple[dict, dict]]:
-    """Pass 2 of :func:`build_retrieval` for shape i: its descriptor rows over ``ranges``, and the seconds
-    spent per descriptor (its signatures' and its histograms')."""
+def descriptor_rows(shape: _Shape, ranges: dict[str, tuple], cfg: Config) -> tuple[dict, dict]:
+    """A shape's descriptor rows (histograms over the shared ``ranges``, and its vectors; ShapeDNA still the whole
+    spectrum), and the seconds spent per descriptor (its signatures' and its histograms')."""
     h = cfg.histogram
-    shape = _read_shape(ds, workdir, i, protocols, aliases, describe_alpha, vocabularies, cfg)
     rows: dict[str, np.ndarray] = {}
     spent: dict[str, float] = {}
     for name, (vals, per_vertex) in shape.columns.items():
@@ -165,7 +172,19 @@ def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cf
         parts = SIGNATURES_OF.get(name, ("wks", "owks")) + (name,)  # OWKS protocols: the WKS basis
         spent[name] = spent.get(name, 0.0) + sum(shape.seconds.get(part, 0.0) for part in parts)
     spent["eigen"] = shape.seconds["eigen"]
-    return i, (rows, spent)
+    return rows, spent
+
+
+def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg, ranges,
+               i: int) -> tuple[int, tuple[dict, dict]]:
+    """Pass 2 of :func:`build_retrieval` for shape i: its :func:`descriptor_rows`."""
+    return i, descriptor_rows(_read_shape(ds, workdir, i, protocols, aliases, describe_alpha, vocabularies, cfg),
+                              ranges, cfg)
+
+
+def histogram_block(name: str, cfg: Config) -> int:
+    """Values per histogram in a histogrammed descriptor's row: its bins (the metric emd compares block by block)."""
+    return cfg.baselines.gps_bins if name == "gps" else cfg.histogram.bins
 
 
 def metric_of(name: str, cfg: Config) -> str:
@@ -208,7 +227,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     if artefact_key(path, "retrieve") == key:
         return path
     h = cfg.histogram
-    protocols, skipped = _protocol_alphas(ds, alphas)
+    protocols, skipped = protocol_alphas(ds, alphas)
     aliases = _aliases(float(describe_alpha), protocols)
     vocabulary = vocabulary_key(ds, workdir, cfg)
     stored = stored_vocabularies(workdir, vocabulary)
@@ -252,7 +271,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     for name, r in rows.items():
         t0 = time.perf_counter()
         X = np.stack(r)
-        block = (h.bins if name != "gps" else cfg.baselines.gps_bins) if name in ranges else None
+        block = histogram_block(name, cfg) if name in ranges else None
         datasets[f"X/{name}"] = X
         D[name] = pairwise_distances(X, metric_of(name, cfg), block=block)
         spent[name] += time.perf_counter() - t0

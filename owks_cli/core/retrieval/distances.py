@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.distance import pdist, squareform
+from scipy.spatial.distance import cdist, pdist, squareform
 
 from owks_cli.errors import ParameterError, check_array, check_int
 
@@ -24,13 +24,15 @@ def _chi2_condensed(X: np.ndarray) -> np.ndarray:
     out = np.empty(n * (n - 1) // 2)
     pos = 0
     for i in range(n - 1):
-        rest = X[i + 1:]
-        s = X[i] + rest
-        d = X[i] - rest
-        t = np.divide(d * d, s, out=np.zeros_like(s), where=s > 0)  # 0/0 := 0 (a bin empty in both)
-        out[pos:pos + n - 1 - i] = 0.5 * t.sum(axis=1)
+        out[pos:pos + n - 1 - i] = _chi2_row(X[i], X[i + 1:])
         pos += n - 1 - i
     return out
+
+
+def _chi2_row(q: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """chi2 distances (N,) from one descriptor ``q`` (b,) to the rows of ``X`` (N, b)."""
+    s, d = q + X, q - X
+    return 0.5 * np.divide(d * d, s, out=np.zeros_like(s), where=s > 0).sum(axis=1)  # 0/0 := 0 (empty in both)
 
 
 def pairwise_distances(X, metric: str = "l1", block: int | None = None) -> np.ndarray:
@@ -59,22 +61,59 @@ def pairwise_distances(X, metric: str = "l1", block: int | None = None) -> np.nd
     larger than ``X`` itself, so N = 1200, b = 1000 never builds an (N, N, b) array.
     """
     X = _check_descriptors(X)
-    if metric == "l1":
-        condensed = pdist(X, "cityblock")
-    elif metric == "l2":
-        condensed = pdist(X, "euclidean")
-    elif metric == "emd":
+    _check_metric(X, metric, block)
+    if metric == "chi2":
+        condensed = _chi2_condensed(X)
+    else:
+        condensed = pdist(_cumulative(X, block) if metric == "emd" else X, _SCIPY[metric])
+    return squareform(condensed, checks=False)
+
+
+#: scipy's names of the metrics that ``pdist`` and ``cdist`` compute (emd: cityblock of the cumulative sums).
+_SCIPY = {"l1": "cityblock", "l2": "euclidean", "emd": "cityblock"}
+
+
+def _check_metric(X: np.ndarray, metric: str, block: int | None) -> None:
+    if metric not in METRICS:
+        raise ParameterError(f"metric: expected one of {METRICS}, got {metric!r}")
+    if metric == "emd":
         b = X.shape[1] if block is None else check_int("block", block)
         if X.shape[1] % b:
             raise ParameterError(f"block: expected a divisor of the descriptor length {X.shape[1]}, got {b}")
-        condensed = pdist(np.cumsum(X.reshape(X.shape[0], -1, b), axis=2).reshape(X.shape[0], -1), "cityblock")
-    elif metric == "chi2":
-        if np.any(X < 0):
-            raise ParameterError(f"X: chi2 needs non-negative values, got a minimum of {X.min()}")
-        condensed = _chi2_condensed(X)
-    else:
-        raise ParameterError(f"metric: expected one of {METRICS}, got {metric!r}")
-    return squareform(condensed, checks=False)
+    if metric == "chi2" and np.any(X < 0):
+        raise ParameterError(f"X: chi2 needs non-negative values, got a minimum of {X.min()}")
+
+
+def _cumulative(X: np.ndarray, block: int | None) -> np.ndarray:
+    """Cumulative sums within each block of ``block`` consecutive values of every row (emd's transform)."""
+    b = X.shape[1] if block is None else block
+    return np.cumsum(X.reshape(X.shape[0], -1, b), axis=2).reshape(X.shape[0], -1)
+
+
+def cross_distances(Q, X, metric: str = "l1", block: int | None = None) -> np.ndarray:
+    """Dissimilarities from each row of ``Q`` (queries) to each row of ``X`` (a collection), with the metrics of
+    :func:`pairwise_distances`.
+
+    Parameters
+    ----------
+    Q : (q, b) float array, the queries' descriptors
+    X : (N, b) float array, the collection's descriptors
+    metric, block : as for :func:`pairwise_distances`
+
+    Returns
+    -------
+    D : (q, N) float array; ``cross_distances(X[i:i+1], X)[0]`` equals row i of ``pairwise_distances(X)`` to
+        rounding (the same sums, evaluated by scipy's other routine)
+    """
+    Q, X = _check_descriptors(Q), _check_descriptors(X)
+    if Q.shape[1] != X.shape[1]:
+        raise ParameterError(f"Q: expected descriptors of length {X.shape[1]} (the collection's), got {Q.shape[1]}")
+    _check_metric(np.concatenate([Q, X]), metric, block)
+    if metric == "chi2":
+        return np.stack([_chi2_row(q, X) for q in Q])
+    if metric == "emd":
+        Q, X = _cumulative(Q, block), _cumulative(X, block)
+    return cdist(Q, X, _SCIPY[metric])
 
 
 def check_distance_matrix(D, labels=None) -> tuple[np.ndarray, np.ndarray | None]:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from owks_cli.core.retrieval.distances import check_distance_matrix, rank_order
-from owks_cli.errors import ParameterError, check_int
+from owks_cli.errors import ParameterError, check_array, check_int
 
 #: Keys of :func:`retrieval_metrics`' scores, in the order of the paper's tables.
 METRIC_NAMES = ("NN", "FT", "ST", "E", "DCG")
@@ -76,25 +76,7 @@ class Queries:
         unknown = [name for name in names if name not in METRIC_NAMES]
         if unknown:
             raise ParameterError(f"names: expected scores of {METRIC_NAMES}, got {unknown[0]!r}")
-        G = self.relevance(D)
-        n_ranked, Cv = G.shape[1], self._Cv
-        position = np.arange(n_ranked)
-
-        def hits(depth):  # class mates in each query's first depth[q] (>= 1) ranks
-            return np.count_nonzero(G & (position < depth[:, None]), axis=1)
-
-        scores = {
-            "NN": lambda: G[:, 0].astype(float),
-            "FT": lambda: hits(Cv) / Cv,
-            "ST": lambda: hits(np.minimum(2 * Cv, n_ranked)) / Cv,
-            "E": lambda: 2.0 * hits(np.full(len(Cv), min(E_DEPTH, n_ranked))) / (E_DEPTH + Cv),
-            "DCG": lambda: (G @ self._gain) / self._ideal[Cv - 1],
-        }
-        out = {}
-        for name in names:
-            out[name] = scores[name]()
-            out[name][~self.valid] = np.nan
-        return out
+        return _scores(self.relevance(D), self._Cv, self.valid, names, self._gain, self._ideal)
 
     def mean(self, D: np.ndarray, names=METRIC_NAMES) -> dict[str, float | int]:
         """:func:`retrieval_metrics` of ``D``, for the scores ``names`` only."""
@@ -106,6 +88,81 @@ class Queries:
         out["n_queries"] = n_valid
         out["n_skipped"] = len(self.valid) - n_valid
         return out
+
+
+def _scores(G: np.ndarray, Cv: np.ndarray, valid: np.ndarray, names, gain: np.ndarray | None = None,
+            ideal: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The scores ``names`` of queries with relevance ``G`` (q, n_ranked) and ``Cv`` (q,) relevant shapes each (>= 1;
+    NaN where not ``valid``); ``gain``/``ideal``: the DCG's terms for n_ranked, when the caller has them."""
+    n_ranked = G.shape[1]
+    position = np.arange(n_ranked)
+    if gain is None:
+        gain = np.ones(n_ranked)
+        gain[1:] = 1.0 / np.log2(np.arange(2, n_ranked + 1))
+        ideal = np.cumsum(gain)
+
+    def hits(depth):  # class mates in each query's first depth[q] (>= 1) ranks
+        return np.count_nonzero(G & (position < depth[:, None]), axis=1)
+
+    scores = {
+        "NN": lambda: G[:, 0].astype(float),
+        "FT": lambda: hits(Cv) / Cv,
+        "ST": lambda: hits(np.minimum(2 * Cv, n_ranked)) / Cv,
+        "E": lambda: 2.0 * hits(np.full(len(Cv), min(E_DEPTH, n_ranked))) / (E_DEPTH + Cv),
+        "DCG": lambda: (G @ gain) / ideal[np.minimum(Cv, n_ranked) - 1],
+    }
+    out = {}
+    for name in names:
+        out[name] = scores[name]()
+        out[name][~valid] = np.nan
+    return out
+
+
+def external_query_metrics(D, query_labels, labels) -> tuple[dict[str, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """NN, FT, ST, E and DCG of queries from outside a collection, and their mean PR curve.
+
+    Each query ranks all N collection shapes (none is excluded: the query is not one of them) by ascending
+    ``D[q]``, ties by lower index; its relevant shapes are the collection's members of its class, C of them (the
+    whole class, not the class minus one). The definitions are otherwise those of the module docstring; queries
+    whose class the collection lacks (C = 0) get NaN and are left out of the PR curve.
+
+    Parameters
+    ----------
+    D : (q, N) float array, distances from each query to each collection shape, finite
+    query_labels : (q,) array of the queries' classes
+    labels : (N,) array of the collection's classes
+
+    Returns
+    -------
+    per_query : dict with keys ``METRIC_NAMES``, each a (q,) float array
+    pr : (recall, precision), each (20,), the mean over the queries with C > 0
+    """
+    D = check_array("D", D, ndim=2)
+    labels, query_labels = np.asarray(labels), np.asarray(query_labels)
+    if labels.shape != (D.shape[1],) or query_labels.shape != (D.shape[0],):
+        raise ParameterError(f"labels: expected ({D.shape[1]},) collection and ({D.shape[0]},) query labels to match "
+                             f"D {D.shape}, got {labels.shape} and {query_labels.shape}")
+    order = np.argsort(D, axis=1, kind="stable")
+    G = labels[order] == query_labels[:, None]
+    C = G.sum(axis=1)
+    valid = C > 0
+    return _scores(G, np.maximum(C, 1), valid, METRIC_NAMES), _mean_pr(G, C, 20)
+
+
+def _mean_pr(G: np.ndarray, C: np.ndarray, n_levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """The mean interpolated PR curve (see :func:`pr_curve`) of queries with relevance ``G`` and C relevant shapes
+    each; queries with C = 0 are skipped."""
+    recall = np.arange(1, n_levels + 1) / n_levels
+    curves = []
+    for g, c in zip(G, C):
+        if c == 0:
+            continue
+        ranks = np.flatnonzero(g) + 1
+        k = np.arange(1, c + 1)
+        curves.append(np.interp(recall, k / c, k / ranks))
+    if not curves:
+        raise ParameterError("labels: expected at least one query with a relevant shape, got none")
+    return recall, np.mean(curves, axis=0)
 
 
 def per_query_metrics(D, labels) -> dict[str, np.ndarray]:
@@ -171,15 +228,6 @@ def pr_curve(D, labels, n_levels: int = 20) -> tuple[np.ndarray, np.ndarray]:
     check_int("n_levels", n_levels)
     D, labels = _checked(D, labels)
     queries = Queries(labels)
-    G, C = queries.relevance(D), queries.C
-    recall = np.arange(1, n_levels + 1) / n_levels
-    curves = []
-    for g, c in zip(G, C):
-        if c == 0:
-            continue
-        ranks = np.flatnonzero(g) + 1
-        k = np.arange(1, c + 1)
-        curves.append(np.interp(recall, k / c, k / ranks))
-    if not curves:
+    if not queries.valid.any():
         raise ParameterError("labels: expected at least one class with 2 or more members, got none")
-    return recall, np.mean(curves, axis=0)
+    return _mean_pr(queries.relevance(D), queries.C, n_levels)
