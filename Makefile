@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # The tested dependency versions (pyproject.toml has the compatible ranges); refreshed by `make pins`.
 PINS := constraints.txt
 
-.PHONY: install install-cholmod pins test test-all demo bench bench-scale shrec11 shrec15 tosca clean
+.PHONY: install install-cholmod pins test test-all demo bench bench-scale bench-query shrec11 shrec15 tosca clean
 
 install: $(STAMP)
 
@@ -47,6 +47,10 @@ bench: install
 # The whole pipeline on 40 SHREC'11 meshes (or generated ones), per stage, projected to 1200 meshes.
 bench-scale: install
 	$(BIN)/python benchmarks/bench_scale.py
+
+# Query latency per step (5k, 10k, 50k vertices) and ranking against 1k-100k entries; WORKDIR=W for a real index.
+bench-query: install
+	$(BIN)/python benchmarks/bench_query.py $(if $(WORKDIR),--workdir $(WORKDIR))
 
 tosca: install
 	$(BIN)/owks run configs/tosca.yaml

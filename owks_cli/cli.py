@@ -31,7 +31,8 @@ ConfigOpt = typer.Option(None, "--config", "-c", help="YAML config (defaults: co
 SetOpt = typer.Option([], "--set", help="Override a config value, e.g. --set eigen.k=200 (repeatable).")
 WorkdirOpt = typer.Option(None, "--workdir", "-w", help="Artefact folder (default: the config's workdir).")
 JobsOpt = typer.Option(None, "--jobs", "-j", help="Parallel workers (joblib loky); one BLAS thread each.")
-PathsArg = typer.Argument(..., metavar="PATH", help="Mesh files (OFF/OBJ/PLY/STL) or folders searched recursively.")
+PathsArg = typer.Argument(..., metavar="PATH", help="Mesh files (OFF/OBJ/PLY/STL) or folders searched recursively; "
+                          "in a work folder bound to a collection, also its mesh ids.")
 RetuneOpt = typer.Option(False, "--retune", help="Accept a changed collection (meshes added, removed or changed, "
                          "new labels or parameters) and re-tune W's results on it; without it such a command is "
                          "refused, so that nothing of the collection is replaced unasked.")
@@ -93,8 +94,12 @@ def _notes(notes: List[str]) -> None:
 def _meshes(paths: List[Path], cfg: Config, alpha: Optional[float] = None):
     """The meshes of a per-mesh command, checked against W's collection (io/collection.py); and the alpha to
     describe them at (the collection's unless given)."""
-    from owks_cli.io.collection import check_meshes
+    from owks_cli.io.collection import check_meshes, read_collection
 
+    record = read_collection(cfg.workdir) or {"meshes": {}}
+    # a mesh id of W's collection stands for its file (owks describe cat0 -w W)
+    paths = [Path(record["meshes"][str(p)]["path"]) if not p.exists() and str(p) in record["meshes"] else p
+             for p in paths]
     ds = pipeline.unlabelled(paths)
     return ds, check_meshes(cfg.workdir, ds.ids, ds.paths, cfg, alpha)
 
@@ -410,9 +415,7 @@ def query(
     if top < 1:
         raise ConfigError(f"--top: expected an integer >= 1, got {top}")
     summary = Summary()
-    from owks_cli.stages.index import read_index
-
-    check_descriptor(read_index(workdir), descriptor)
+    check_descriptor(pipeline.open_index(str(workdir)), descriptor)
     paths = [p for arg in meshes for _, p in discover([arg])]  # in the order given; a folder's meshes sorted
     workers = {"jobs": jobs or 1, "backend": "loky", "scheduler": None}
     index, placed = pipeline.query(paths, workdir, summary, workers)

@@ -233,14 +233,14 @@ def _query_task(workdir: str, path: str) -> tuple[list[Outcome], object]:
     from owks_cli.stages.query import place
 
     found = []
-    outcomes = guarded("query", path, path, lambda out: found.append(place(_index(workdir), Path(path),
+    outcomes = guarded("query", path, path, lambda out: found.append(place(open_index(workdir), Path(path),
                                                                              Path(workdir), out)))
     for o in outcomes:
         o.mesh_id = path
     return outcomes, (found[0] if found else None)
 
 
-def _index(workdir: str):
+def open_index(workdir: str):
     """The work folder's index, read once a process (and again when the file changed)."""
     from owks_cli.stages.index import read_index
 
@@ -258,7 +258,7 @@ def query(paths: list, workdir: Path, summary: Summary, workers: dict) -> tuple[
     """Place every mesh under ``paths`` in the index of ``workdir`` (:func:`owks_cli.stages.query.place`) on the
     ``workers``; returns the index and the placed queries in the order of ``paths`` (failed ones are in
     ``summary``)."""
-    index = _index(str(workdir))
+    index = open_index(str(workdir))
     files = [str(p) for p in paths]
     placed = {}
     for outcomes, got in run_tasks(_query_task, [(str(workdir), f) for f in files], desc="queries", unit="query",

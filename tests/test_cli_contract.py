@@ -50,6 +50,10 @@ def assert_usage_error(r, error: str):
     (("--bogus",), "No such option: --bogus"),
     (("optimize", "--runs"), "requires an argument"),
     (("retrieve", "--top", "many"), "Invalid value for '--top'"),
+    (("query",), "Missing argument"),
+    (("query", "x.off"), "Missing option '--workdir'"),
+    (("query", "x.off", "-w", "W", "--top", "x"), "Invalid value for '--top'"),
+    (("add", "x.off"), "Missing option '--workdir'"),
 ])
 def test_usage_errors_exit_2_with_one_line(args, error, tmp_path):
     assert_usage_error(owks(*args, cwd=tmp_path), error)
@@ -62,7 +66,7 @@ def test_version_and_help():
     r = owks("--help")
     assert r.returncode == 0 and all(c in r.stdout for c in ("laplacian", "eigen", "optimize", "describe",
                                                              "retrieve", "evaluate", "run", "demo-data"))
-    for command in ("laplacian", "eigen", "optimize", "describe", "retrieve", "evaluate", "run", "demo-data"):
+    for command in ("laplacian", "eigen", "optimize", "describe", "retrieve", "evaluate", "run", "demo-data", "query", "add"):
         r = owks(command, "--help")
         assert r.returncode == 0 and r.stdout.startswith(f"Usage: owks {command}") and not r.stderr, command
 

@@ -236,3 +236,20 @@ def test_queries_score_only_what_is_asked_the_same_bits():
         queries.mean(D, ("MAP",))
     with pytest.raises(ParameterError, match=r"D: expected shape \(40, 40\)"):
         queries.mean(D[:39, :39])
+
+
+def test_external_queries_hand_computed():
+    """Two queries from outside a 5-shape collection (classes a a a b b), worked out by hand."""
+    from owks_cli.core.retrieval.metrics import external_query_metrics
+
+    labels = np.array(["a", "a", "a", "b", "b"])
+    D = np.array([[0.1, 0.5, 0.3, 0.2, 0.9],   # class a: ranks a b a a b -> hits at ranks 1, 3, 4
+                  [0.4, 0.1, 0.2, 0.3, 0.0]])  # class c: not in the collection
+    per, (recall, precision) = external_query_metrics(D, np.array(["a", "c"]), labels)
+    assert per["NN"][0] == 1.0 and per["FT"][0] == pytest.approx(2 / 3) and per["ST"][0] == 1.0
+    assert per["E"][0] == pytest.approx(2 * 3 / (32 + 3))
+    dcg = (1 + 1 / np.log2(3) + 1 / np.log2(4)) / (1 + 1 / np.log2(2) + 1 / np.log2(3))
+    assert per["DCG"][0] == pytest.approx(dcg)
+    assert all(np.isnan(per[k][1]) for k in per)  # C = 0: skipped
+    # PR of query 0: points (1/3, 1), (2/3, 2/3), (1, 3/4); recall 0.5 interpolates between the first two
+    assert precision[np.argmin(abs(recall - 0.5))] == pytest.approx(1 + (0.5 - 1 / 3) / (1 / 3) * (2 / 3 - 1))

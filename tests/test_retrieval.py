@@ -202,3 +202,30 @@ def test_emd_equals_scipy_wasserstein_for_histograms():
 def test_emd_block_must_divide_the_length():
     with pytest.raises(ParameterError, match="block: expected a divisor"):
         pairwise_distances(np.ones((3, 10)), "emd", block=3)
+
+
+@pytest.mark.parametrize("metric", ["l1", "l2", "chi2", "emd"])
+def test_cross_distances_are_the_rows_of_the_pairwise_matrix(metric):
+    from owks_cli.core.retrieval.distances import cross_distances
+
+    rng = np.random.default_rng(3)
+    X = rng.random((7, 12))
+    D = pairwise_distances(X, metric, block=4)
+    got = cross_distances(X[[2, 5]], X, metric, block=4)
+    np.testing.assert_allclose(got, D[[2, 5]], rtol=1e-12, atol=1e-15)
+    assert got.shape == (2, 7) and np.all(got[:, [2, 5]].diagonal() == 0)
+
+
+def test_cross_distances_hand_computed_and_refusals():
+    from owks_cli.core.retrieval.distances import cross_distances
+    from owks_cli.errors import ParameterError
+
+    X = np.array([[1.0, 0.0], [0.0, 1.0]])
+    q = np.array([[0.5, 0.5]])
+    assert cross_distances(q, X, "l1").tolist() == [[1.0, 1.0]]
+    # chi2: 0.5 * (0.25 / 1.5 + 0.25 / 0.5) for each row
+    np.testing.assert_allclose(cross_distances(q, X, "chi2"), [[0.5 * (0.25 / 1.5 + 0.25 / 0.5)] * 2])
+    # emd of one 2-bin histogram: |cumsum difference| = |0.5 - 1| + |1 - 1|
+    assert cross_distances(q, X, "emd").tolist() == [[0.5, 0.5]]
+    with pytest.raises(ParameterError, match="length 2"):
+        cross_distances(np.ones((1, 3)), X)

@@ -176,6 +176,7 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
     workdir = Path(workdir)
     store = Store(workdir)
     art = read_artefact(store.retrieval(), "retrieve", require=("ids", "labels", "D", "test"))
+    _check_collection(workdir, art)
     out = store.evaluation()
     names = sorted(art["D"], key=lambda n: (not n.startswith("owks"), n))
     info = art.attrs["info"]
@@ -193,6 +194,21 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
         background.shutdown(wait=True)
     path = write_text(store.evaluation("report.md"), "\n".join([*report.lines, optimize_md.result()]) + "\n")
     return Evaluation(path, report.summary)
+
+
+def _check_collection(workdir: Path, art) -> None:
+    """Refuse distances that are not of W's collection (io/collection.py): some of its ids (meshes that failed are
+    left out), with their labels."""
+    from owks_cli.io.collection import read_collection
+
+    record = read_collection(workdir)
+    if record is None:
+        return
+    theirs = {str(i): str(c) for i, c in zip(art["ids"], art["labels"])}
+    ours = {mid: m["label"] for mid, m in record["meshes"].items()}
+    if any(ours.get(mid) != label for mid, label in theirs.items()):
+        raise ArtefactError(f"{Store(workdir).retrieval()}: of other shapes or labels than {workdir}'s collection "
+                            f"({Store(workdir).collection()}): rerun `owks retrieve` to rebuild it")
 
 
 @dataclass

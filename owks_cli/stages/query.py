@@ -95,17 +95,23 @@ def describe_query(index: Index, key: str, mesh_path: Path, folder: Path, outcom
     return {name: rows[name] for name in info["descriptors"]}
 
 
-def distances(index: Index, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """(N,) distances from a query's ``rows`` to the indexed shapes, per queryable name (aliases included)."""
+def distances(index: Index, rows: dict[str, np.ndarray], names: list[str] | None = None) -> dict[str, np.ndarray]:
+    """(N,) distances from a query's ``rows`` to the indexed shapes, per queryable name (aliases included); ``names``:
+    only these (and what they are computed from), else every one."""
     info = index.info
-    out = {name: cross_distances(rows[name][None], index.X[name], info["metrics"][name], info["blocks"][name])[0]
-           for name in info["descriptors"]}
     fusion = info.get("fusion")
-    if fusion:
+    wanted = set(index.descriptors if names is None else names)
+    real = {index.resolve(n) for n in wanted - {"owks-fused"}}
+    if "owks-fused" in wanted:
+        real |= set(fusion["components"])
+    out = {name: cross_distances(rows[name][None], index.X[name], info["metrics"][name], info["blocks"][name])[0]
+           for name in info["descriptors"] if name in real}
+    if "owks-fused" in wanted:
         stack = np.stack([out[c] for c in fusion["components"]])
         out["owks-fused"] = fused_distance(stack, fusion["scales_array"], fusion["weights_array"])
-    for alias, real in info["aliases"].items():
-        out[alias] = out[real]
+    for alias, name in info["aliases"].items():
+        if alias in wanted:
+            out[alias] = out[name]
     return out
 
 
