@@ -106,11 +106,12 @@ def test_an_unwritable_work_folder_is_a_one_line_error(tmp_path):
     (tmp_path / "a.off").write_text(OFF)
     (tmp_path / "file").write_text("not a folder")
     r = owks("laplacian", tmp_path / "a.off", "-w", tmp_path / "file" / "w")
-    assert r.returncode == 1 and "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
-    assert "cannot create its folder (Not a directory)" in r.stderr
+    # refused before any work: the work folder's marker is its first file
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
+    assert "cannot create its folder (Not a directory)" in r.stderr and len(r.stderr.splitlines()) == 1
     if os.geteuid() == 0:
         pytest.skip("root ignores permission bits: the read-only case needs another user")
     w = tmp_path / "ro"
     w.mkdir(mode=0o555)
     r = owks("laplacian", tmp_path / "a.off", "-w", w)
-    assert r.returncode == 1 and "cannot create its folder (Permission denied)" in r.stderr, r.stderr
+    assert r.returncode == 2 and "Permission denied" in r.stderr, r.stderr
