@@ -8,8 +8,8 @@ ranking costs as the collection grows.
      signatures (describe), ranking; and the whole `owks query --no-picture` process, wall clock, beside a
      process that only starts Python and imports numpy + scipy (the floor any Python tool pays);
    - every query on fresh query artefacts (W/queries is cleared before each).
-3. Ranking alone by owks-fused against 1k, 10k and 100k entries: the index's rows tiled with noise (synthetic
-   rows, real parameters), median of 5, with the peak memory of the process.
+3. Ranking alone against 1k, 10k and 100k entries, by owks-fused and by single descriptors: the index's rows
+   tiled with noise (synthetic rows, real parameters), median of 5, with the peak memory of the process.
 """
 
 from __future__ import annotations
@@ -34,19 +34,20 @@ def collection(args) -> Path:
     from owks_cli.demo.generator import generate_dataset
 
     root = Path(tempfile.mkdtemp(prefix="owks-bench-query-"))
-    generate_dataset(root / "data", poses=4, resolution=40)
-    (root / "c.yaml").write_text("dataset: data\nworkdir: work\njobs: 2\nkeypoints: {pictures: false}\n"
-                                 "mpso: {runs: 2}\n")
+    quick = "eigen: {k: 30}\nmpso: {swarm_size: 4, iterations: 3, runs: 1}\n" if args.quick else "mpso: {runs: 2}\n"
+    generate_dataset(root / "data", classes=["biped", "star", "snake"] if args.quick else None,
+                     poses=4, resolution=24 if args.quick else 40)
+    (root / "c.yaml").write_text("dataset: data\nworkdir: work\njobs: 2\nkeypoints: {pictures: false}\n" + quick)
     subprocess.run([str(OWKS), "run", str(root / "c.yaml")], check=True, capture_output=True)
     return root / "work"
 
 
-def query_meshes(folder: Path) -> dict[int, Path]:
+def query_meshes(folder: Path, quick: bool) -> dict[int, Path]:
     from owks_cli.demo.generator import generate_dataset
     from owks_cli.io.mesh_io import read_mesh
 
     out = {}
-    for target, resolution in ((5000, 74), (10000, 104), (50000, 232)):
+    for target, resolution in ((1000, 34),) if quick else ((5000, 74), (10000, 104), (50000, 232)):
         generate_dataset(folder / str(target), classes=["biped"], poses=1, resolution=resolution, seed=7)
         path = next((folder / str(target)).glob("*.off"))
         out[len(read_mesh(path)[0])] = path
@@ -98,28 +99,37 @@ def python_floor() -> float:
     return time.perf_counter() - t0
 
 
-def ranking_scale(workdir: Path) -> list[tuple[int, float, float]]:
+#: Descriptors the ranking sweep times: the default, the paper's (10 bins) and the widest rows (100 scales x 10 bins).
+RANKED_BY = ("owks-fused", "owks", "shapedna", "wks-multiscale")
+
+
+def ranking_scale(workdir: Path, sizes: tuple[int, ...]) -> list[tuple[int, dict[str, float], float]]:
+    """Per database size: seconds per descriptor of :data:`RANKED_BY` (distances and the top 10, median of 5), peak
+    RSS in MB."""
     import dataclasses
 
     from owks_cli.stages.index import read_index
-    from owks_cli.stages.query import distances
+    from owks_cli.stages.query import distances, ranked
 
     index = read_index(workdir)
     rng = np.random.default_rng(0)
-    rows = {name: X[0] for name, X in index.X.items()}
+    rows = {name: X[0].astype(float) for name, X in index.X.items()}
     out = []
-    for n in (1000, 10000, 100000):
+    for n in sizes:
         reps = -(-n // len(index.ids))
-        X = {name: np.abs(np.tile(A, (reps, 1))[:n] * (1 + 0.01 * rng.standard_normal((n, A.shape[1]))))
+        X = {name: np.abs(np.tile(A, (reps, 1))[:n] * (1 + 0.01 * rng.standard_normal((n, A.shape[1]),
+                                                                                      dtype=np.float32)))
              for name, A in index.X.items()}
         big = dataclasses.replace(index, X=X, ids=[str(i) for i in range(n)], labels=["x"] * n)
-        times = []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            d = distances(big, rows, ["owks-fused"])["owks-fused"]
-            np.argpartition(d, 10)[:10]
-            times.append(time.perf_counter() - t0)
-        out.append((n, float(np.median(times)), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+        seconds = {}
+        for name in RANKED_BY:
+            times = []
+            for _ in range(5):
+                t0 = time.perf_counter()
+                ranked(big, distances(big, rows, [name])[name], 10)
+                times.append(time.perf_counter() - t0)
+            seconds[name] = float(np.median(times))
+        out.append((n, seconds, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
         del X, big
     return out
 
@@ -127,12 +137,14 @@ def ranking_scale(workdir: Path) -> list[tuple[int, float, float]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--workdir", help="an indexed work folder (default: a generated collection)")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: tiny collection, one small query, 1k "
+                        "entries (the tests run it)")
     args = parser.parse_args()
     from threadpoolctl import threadpool_limits
 
     workdir = collection(args)
     scratch = Path(tempfile.mkdtemp(prefix="owks-bench-meshes-"))
-    meshes = query_meshes(scratch)
+    meshes = query_meshes(scratch, args.quick)
     print(f"index: {workdir / 'index.h5'}; one BLAS thread; fresh query artefacts each time")
     print("vertices  read   laplacian  eigen  signatures  rows  ranking  | in-process  whole process  (python+numpy+"
           "scipy floor)")
@@ -145,11 +157,12 @@ def main() -> None:
         whole = whole_process(workdir, path)
         print(f"{n:>8}  {t['read']:5.3f}  {t['laplacian']:9.3f}  {t['eigen']:5.2f}  {t['signatures']:10.3f}  "
               f"{t['rows']:4.2f}  {t['ranking']:7.4f}  | {total:10.2f}  {whole:13.2f}  ({floor:.2f})")
-    print("\nranking by owks-fused (all its components' distances, the fusion, the top 10), median of 5:")
-    print("entries  seconds  peak RSS (MB)")
+    print("\nranking alone (distances to every entry and the top 10; owks-fused: all its components and the fusion), "
+          "seconds, median of 5, synthetic rows (the index's, tiled with 1 % noise), float32 as the index keeps them:")
+    print("entries  " + "  ".join(f"{n:>14}" for n in RANKED_BY) + "  peak RSS (MB)")
     with threadpool_limits(limits=1):
-        for n, seconds, rss in ranking_scale(workdir):
-            print(f"{n:>7}  {seconds:7.4f}  {rss:10.0f}")
+        for n, seconds, rss in ranking_scale(workdir, (1000,) if args.quick else (1000, 10000, 100000)):
+            print(f"{n:>7}  " + "  ".join(f"{seconds[d]:14.4f}" for d in RANKED_BY) + f"  {rss:13.0f}")
     shutil.rmtree(scratch, ignore_errors=True)
 
 

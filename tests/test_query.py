@@ -55,7 +55,8 @@ def test_renamed_byte_copies_are_found_first_with_their_rows_of_the_distance_mat
         assert set(answer) == {"query", "descriptor", "results"} and answer["descriptor"] == "owks-fused"
         assert [x["rank"] for x in answer["results"]] == [1, 2, 3, 4]
         first = answer["results"][0]
-        assert first["id"] == mid and first["class"] == mid.rstrip("0123456789") and abs(first["distance"]) < 1e-9
+        # 0 to the float32 rounding of the index's rows
+        assert first["id"] == mid and first["class"] == mid.rstrip("0123456789") and abs(first["distance"]) < 1e-5
     # every descriptor a query can have: the copy's distances are its original's row of distances.h5
     coll_api = owks_cli.open_collection(w)
     hit = coll_api.query(tmp_path / "scan0.off", descriptor="shapedna")
@@ -64,7 +65,8 @@ def test_renamed_byte_copies_are_found_first_with_their_rows_of_the_distance_mat
     for name in coll_api.descriptors:
         got = coll_api.query(tmp_path / "scan0.off", descriptor=name).distances
         want = rows[info["aliases"].get(name, name)]
-        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-9 * max(1.0, np.abs(want).max()), err_msg=name)
+        # the index keeps its rows in float32: equal to that rounding
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=2e-6 * max(1.0, np.abs(want).max()), err_msg=name)
     assert hit.predicted == "star" and hit.results[0]["id"] == "star1"
     assert digest(w) == before  # only W/queries was written
 
@@ -211,3 +213,21 @@ def test_evaluate_refuses_distances_of_other_shapes(coll, tmp_path):
     (w / "collection.json").write_text(json.dumps(record))
     r = owks("evaluate", "-w", w)
     assert r.returncode == 2 and "of other shapes or labels than" in r.stderr
+
+
+def test_the_python_api_takes_arrays_and_refuses_bad_ones(coll):
+    import owks_cli
+    from owks_cli.errors import ConfigError, ParameterError
+    from owks_cli.io.mesh_io import read_mesh
+
+    root, _ = coll
+    coll_api = owks_cli.open_collection(root / "work")
+    V, polygons = read_mesh(root / "data" / "snake2.off")
+    hit = coll_api.query((V, polygons[0]), top=3)
+    assert hit.results[0]["id"] == "snake2" and hit.predicted == "snake"
+    assert hit.distances.shape == (len(coll_api.ids),) and hit.results[0]["distance"] < 1e-5
+    assert (root / "work" / "queries" / "arrays").is_dir()
+    with pytest.raises(ParameterError, match="V: expected shape"):
+        coll_api.query((V[:, :2], polygons[0]))
+    with pytest.raises(ConfigError, match="not offered for queries"):
+        coll_api.query((V, polygons[0]), descriptor="owks-paper")

@@ -229,3 +229,16 @@ def test_cross_distances_hand_computed_and_refusals():
     assert cross_distances(q, X, "emd").tolist() == [[0.5, 0.5]]
     with pytest.raises(ParameterError, match="length 2"):
         cross_distances(np.ones((1, 3)), X)
+
+
+def test_compiled_l1_of_a_large_float32_collection_equals_scipys():
+    from scipy.spatial.distance import cdist
+
+    from owks_cli.core.retrieval.distances import COMPILED_L1_SIZE, cross_distances
+
+    rng = np.random.default_rng(5)
+    X = rng.random((COMPILED_L1_SIZE // 1000 + 1, 1000)).astype(np.float32)  # large enough for the compiled pass
+    Q = rng.random((2, 1000))
+    np.testing.assert_allclose(cross_distances(Q, X, "l1"), cdist(Q, X.astype(float), "cityblock"), rtol=1e-12)
+    with pytest.raises(ParameterError, match="finite"):
+        cross_distances(Q, np.where(X > 0.999, np.nan, X), "l1")

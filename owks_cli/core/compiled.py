@@ -10,11 +10,18 @@ from __future__ import annotations
 import numba
 
 
-def compiled(func):
-    """``numba.njit`` releasing the GIL, its machine code cached on disk where numba finds a folder to write."""
+def compiled(func, fastmath: bool = False):
+    """``numba.njit`` releasing the GIL, its machine code cached on disk where numba finds a folder to write.
+
+    ``fastmath``: let LLVM reassociate floating-point sums so that they vectorise (results differ by rounding).
+    """
     try:
-        return numba.njit(nogil=True, cache=True)(func)
+        return numba.njit(nogil=True, cache=True, fastmath=fastmath)(func)
     except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available for file ..."
         if "no locator available" not in str(exc):
             raise
-        return numba.njit(nogil=True)(func)
+        return numba.njit(nogil=True, fastmath=fastmath)(func)
+
+
+#: :func:`compiled` with ``fastmath``, as a decorator.
+compiled.fast = lambda func: compiled(func, fastmath=True)

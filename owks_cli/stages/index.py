@@ -4,7 +4,7 @@ Written by the retrieve stage beside ``distances.h5`` (same key) and read by ``o
 
 - the parameters every per-shape step used (the whole config but the run's own settings: paths and workers),
   so a query is described exactly as the collection's shapes were;
-- per descriptor, the database matrix ``X/<name>`` (N, length), its metric, its histograms' block length and
+- per descriptor, the database matrix ``X/<name>`` (N, length) in float32, its metric, its histograms' block length and
   shared bin ranges ``range/<name>`` (c, 2);
 - the bag-of-features vocabularies, the fusion's components, weights and robust scales, the ShapeDNA length,
   the alphas of the OWKS protocols and the descriptors that repeat another (aliases);
@@ -18,6 +18,7 @@ query does not have.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,6 +50,11 @@ class Index:
     ranges: dict[str, tuple[np.ndarray, np.ndarray]]
     vocabularies: dict[str, Vocabulary]
     info: dict = field(default_factory=dict)
+
+    @functools.cached_property
+    def label_array(self) -> np.ndarray:
+        """:attr:`labels` as a numpy array (ranking against a large collection compares them at once)."""
+        return np.array(self.labels)
 
     @property
     def descriptors(self) -> list[str]:
@@ -83,7 +89,9 @@ def write_index(workdir: Path, key: str, retrieval: dict, info: dict, protocols:
     X, ranges = retrieval["X"], retrieval.get("range", {})
     # owks-fused has no matrix of its own; owks-paper is not for queries
     x_names = [name for name in info["descriptors"] if name in X and name not in NOT_FOR_QUERIES]
-    datasets |= {f"X/{name}": X[name] for name in x_names}
+    # float32: half the memory and bandwidth of a large collection's ranking; a query's distances then equal the
+    # collection's own to float32 rounding
+    datasets |= {f"X/{name}": np.asarray(X[name], np.float32) for name in x_names}
     datasets |= {f"range/{name}": ranges[name] for name in x_names if name in ranges}
     for bag, voc in vocabularies.items():
         datasets |= {f"vocabulary/{bag}/words": voc.words, f"vocabulary/{bag}/mean": voc.mean,
@@ -116,7 +124,7 @@ def append_rows(index: Index, entries: list[dict], rows: list[dict[str, np.ndarr
     flat["sha256"] = np.array([*index.sha256, *(e["sha256"] for e in entries)])
     flat["added"] = np.r_[index.added.astype(np.uint8), np.ones(len(entries), np.uint8)]
     for name in index.X:
-        flat[f"X/{name}"] = np.concatenate([index.X[name], *(r[name][None] for r in rows)])
+        flat[f"X/{name}"] = np.concatenate([index.X[name], *(r[name][None] for r in rows)]).astype(np.float32)
     info = dict(art.attrs["info"], added=[*art.attrs["info"]["added"], *entries])
     return write_artefact(index.path, "index", index.key, flat, params=art.attrs["params"], info=info)
 
@@ -142,7 +150,7 @@ def read_index(workdir: Path) -> Index:
     art = read_artefact(path, "index")
     info = art.attrs["info"]
     n = len(art["ids"])
-    X = dict(art.get("X", {}))
+    X = {name: np.ascontiguousarray(rows, np.float32) for name, rows in art.get("X", {}).items()}
     for name, rows in X.items():
         if rows.ndim != 2 or rows.shape[0] != n:
             raise ArtefactError(f"{path}: X/{name} has shape {rows.shape}, expected ({n}, length)")

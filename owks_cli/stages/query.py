@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from owks_cli.core.retrieval.distances import cross_distances
+from owks_cli.core.retrieval.distances import cross_checked
 from owks_cli.core.retrieval.fusion import fused_distance
 from owks_cli.core.signatures.shapedna import shape_dna
 from owks_cli.core.signatures.wks import nonzero_spectrum
@@ -104,7 +104,8 @@ def distances(index: Index, rows: dict[str, np.ndarray], names: list[str] | None
     real = {index.resolve(n) for n in wanted - {"owks-fused"}}
     if "owks-fused" in wanted:
         real |= set(fusion["components"])
-    out = {name: cross_distances(rows[name][None], index.X[name], info["metrics"][name], info["blocks"][name])[0]
+    out = {name: cross_checked(np.asarray(rows[name], float)[None], index.X[name], info["metrics"][name],
+                               info["blocks"][name])[0]
            for name in info["descriptors"] if name in real}
     if "owks-fused" in wanted:
         stack = np.stack([out[c] for c in fusion["components"]])
@@ -121,11 +122,12 @@ def ranked(index: Index, d: np.ndarray, top: int) -> tuple[list[dict], str, list
     order = np.argsort(d, kind="stable")
     results = [{"rank": r + 1, "id": index.ids[j], "class": index.labels[j], "distance": float(d[j])}
                for r, j in enumerate(order[:top])]
-    labelled = [j for j in order if index.labels[j]]
-    if not labelled:
+    labels = index.label_array
+    labelled = order[labels[order] != ""]
+    if not labelled.size:
         return results, "", ["no labelled shape in the index: no class predicted"]
-    first = labelled[0]
-    tied = sorted({index.labels[j] for j in labelled if d[j] == d[first]})
+    first = int(labelled[0])
+    tied = sorted(set(labels[labelled[d[labelled] == d[first]]].tolist()))
     warnings = [f"nearest neighbour tied at distance {d[first]:.6g} between classes {', '.join(tied)}: predicted "
                 f"{index.labels[first]} (the first in index order)"] if len(tied) > 1 else []
     return results, index.labels[first], warnings

@@ -97,7 +97,7 @@ def cross_distances(Q, X, metric: str = "l1", block: int | None = None) -> np.nd
     Parameters
     ----------
     Q : (q, b) float array, the queries' descriptors
-    X : (N, b) float array, the collection's descriptors
+    X : (N, b) float64 or float32 array, the collection's descriptors
     metric, block : as for :func:`pairwise_distances`
 
     Returns
@@ -105,15 +105,41 @@ def cross_distances(Q, X, metric: str = "l1", block: int | None = None) -> np.nd
     D : (q, N) float array; ``cross_distances(X[i:i+1], X)[0]`` equals row i of ``pairwise_distances(X)`` to
         rounding (the same sums, evaluated by scipy's other routine)
     """
-    Q, X = _check_descriptors(Q), _check_descriptors(X)
+    Q = _check_descriptors(Q)
+    X = check_array("X", X, ndim=2)  # float32 rows are read as they are (an index stores them so)
+    if X.shape[0] < 1 or X.shape[1] < 1:
+        raise ParameterError(f"X: expected at least one descriptor of at least one value, got shape {X.shape}")
+    if X.dtype != np.float32:
+        X = np.asarray(X, dtype=float)
+    X = np.ascontiguousarray(X)
     if Q.shape[1] != X.shape[1]:
         raise ParameterError(f"Q: expected descriptors of length {X.shape[1]} (the collection's), got {Q.shape[1]}")
-    _check_metric(np.concatenate([Q, X]), metric, block)
+    _check_metric(Q, metric, block)
+    _check_metric(X, metric, block)
+    return cross_checked(Q, X, metric, block)
+
+
+def cross_checked(Q: np.ndarray, X: np.ndarray, metric: str, block: int | None) -> np.ndarray:
+    """:func:`cross_distances` of arguments already validated by it (or read from a verified index: its matrices are
+    checked finite once, on reading), so that a query against a large collection makes no extra pass over it."""
     if metric == "chi2":
         return np.stack([_chi2_row(q, X) for q in Q])
+    if metric == "l1" and X.size >= COMPILED_L1_SIZE:
+        from owks_cli.core.retrieval.rows_l1 import l1_to_rows  # numba: only where it pays
+
+        out = np.empty((Q.shape[0], X.shape[0]))
+        for i, q in enumerate(Q):
+            l1_to_rows(q, X, out[i])
+        return out
+    Q, X = np.asarray(Q, float), np.asarray(X, float)
     if metric == "emd":
         Q, X = _cumulative(Q, block), _cumulative(X, block)
     return cdist(Q, X, _SCIPY[metric])
+
+
+#: Collection matrices of at least this many values are ranked by l1 with the compiled pass (rows_l1.py): below it,
+#: numba's first call in a process (loading its cached code) costs more than scipy's cdist takes.
+COMPILED_L1_SIZE = 1 << 22
 
 
 def check_distance_matrix(D, labels=None) -> tuple[np.ndarray, np.ndarray | None]:
