@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import List, Optional
+from typing import TYPE_CHECKING, List, Optional
 
 import typer
 
-from owks_cli import pipeline
-from owks_cli.batch import Summary
-from owks_cli.config import Config, load_config
 from owks_cli.errors import OwksError
-from owks_cli.io.exports import query_lists
-from owks_cli.io.store import Store
+
+if TYPE_CHECKING:
+    from owks_cli.batch import Summary
+    from owks_cli.config import Config
 
 app = typer.Typer(
     add_completion=False,
@@ -61,6 +60,7 @@ def _config(config: Optional[Path], sets: List[str], **options) -> Config:
     Without ``--config``, a work folder bound to a collection (``-w``) lends its collection's parameters as the
     defaults, so that a command on some of its shapes describes them as the collection did.
     """
+    from owks_cli.config import load_config
     from owks_cli.io.collection import read_collection
 
     values = {k: v for k, v in options.items() if v is not None}
@@ -72,6 +72,7 @@ def _config(config: Optional[Path], sets: List[str], **options) -> Config:
 
 
 def _legacy_note(cfg: Config) -> None:
+    from owks_cli.io.store import Store
     old = Store(cfg.workdir).legacy_optimize_results()
     if old:
         typer.echo(f"  note: {len(old)} optimize results of an older owks in {old[0].parent} are not read (results "
@@ -94,6 +95,7 @@ def _notes(notes: List[str]) -> None:
 def _meshes(paths: List[Path], cfg: Config, alpha: Optional[float] = None):
     """The meshes of a per-mesh command, checked against W's collection (io/collection.py); and the alpha to
     describe them at (the collection's unless given)."""
+    from owks_cli import pipeline
     from owks_cli.io.collection import check_meshes, read_collection
 
     record = read_collection(cfg.workdir) or {"meshes": {}}
@@ -105,6 +107,8 @@ def _meshes(paths: List[Path], cfg: Config, alpha: Optional[float] = None):
 
 
 def _spectral(paths: List[Path], cfg: Config, upto: str) -> None:
+    from owks_cli import pipeline
+    from owks_cli.batch import Summary
     summary = Summary()
     ds, _ = _meshes(paths, cfg)
     pipeline.spectral(ds, cfg, summary, upto)
@@ -142,6 +146,7 @@ def eigen(
 
 
 def _dataset(paths: List[Path] | None, cfg: Config):
+    from owks_cli import pipeline
     return pipeline.dataset_from(cfg, [str(p) for p in paths] if paths else None)
 
 
@@ -174,6 +179,8 @@ def describe(
     """
     import math
 
+    from owks_cli import pipeline
+    from owks_cli.batch import Summary
     from owks_cli.errors import ConfigError
     from owks_cli.io.artefacts import read_optimize_result
 
@@ -208,8 +215,11 @@ def optimize(
     retune: bool = RetuneOpt,
 ) -> None:
     """Tune the WKS variance alpha with the modified particle swarm (paper section 3, docs/method.md §8)."""
-    from owks_cli.io.atomic import write_text
+    from owks_cli import pipeline
+    from owks_cli.batch import Summary
     from owks_cli.errors import ConfigError
+    from owks_cli.io.atomic import write_text
+    from owks_cli.io.store import Store
     from owks_cli.stages.optimize import GLOBAL
     from owks_cli.stages.report import optimize_summary
 
@@ -252,6 +262,8 @@ def retrieve(
     Given some of W's collection's shapes, it describes those and prints their lists (--query), leaving the
     collection's distances and index as they are.
     """
+    from owks_cli import pipeline
+    from owks_cli.batch import Summary
     from owks_cli.stages.optimize import load_alphas
     from owks_cli.stages.query import ensure_index
     from owks_cli.stages.retrieve import build_retrieval
@@ -289,6 +301,7 @@ def retrieve(
 
 
 def _query_lists(cfg: Config, query: Optional[str]) -> None:
+    from owks_cli.io.exports import query_lists
     if query is not None:
         lines, tsv = query_lists(Path(cfg.workdir), query, cfg.retrieval.top)
         typer.echo("\n".join(lines))
@@ -328,6 +341,8 @@ def evaluate(
 
 
 def _evaluate_queries(cfg: Config, folder: Path, labels: Optional[Path]) -> None:
+    from owks_cli import pipeline
+    from owks_cli.batch import Summary
     from owks_cli.io.dataset import load_dataset
     from owks_cli.stages.query import score_queries, write_query_evaluation
 
@@ -362,6 +377,8 @@ def run(
     Every fresh artefact is reused. The first run binds the work folder to its collection; a later run on a
     changed collection or with other parameters is refused unless --retune says to re-tune it.
     """
+    from owks_cli import pipeline
+
     cfg = _config(config, sets, workdir=workdir, jobs=jobs)
     ds = pipeline.dataset_from(cfg)
     typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}); "
@@ -404,6 +421,8 @@ def query(
     its content (sha256), never by its file name. Only W/queries/ is written: the query's cached artefacts,
     W/queries/<key>.json (its ranked list) and the picture; the collection is untouched.
     """
+    from owks_cli import pipeline
+    from owks_cli.batch import Summary
     import json
 
     from owks_cli.errors import ConfigError
@@ -461,8 +480,10 @@ def add(
     are); owks query finds the new shapes at once. A copy of each file is kept in W/queries/added/, so that a
     later owks run that re-tunes the collection places them again.
     """
+    from owks_cli.batch import Summary
     from owks_cli.io.labels import read_labels_file
     from owks_cli.io.mesh_io import discover
+    from owks_cli.io.store import Store
     from owks_cli.stages.query import add_shapes
 
     known = read_labels_file(labels) if labels is not None else {}

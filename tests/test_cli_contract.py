@@ -123,3 +123,11 @@ def test_the_project_venv_has_the_pinned_versions():
         if got != version:
             wrong[name] = (version, got)
     assert not wrong, f"pinned vs installed: {wrong}; run `make install`"
+
+
+def test_the_command_line_starts_without_the_numerics():
+    """--version, --help and usage errors import no numerics, HDF5 or plotting: each command imports what it needs."""
+    code = ("import sys, owks_cli.cli; print(sorted(m for m in ('numpy', 'scipy', 'h5py', 'matplotlib', 'numba', "
+            "'joblib', 'igl') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
