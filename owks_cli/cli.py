@@ -410,8 +410,9 @@ def query(
                                    "index's but owks-paper, which needs the query's class)."),
     fmt: str = typer.Option("table", "--format", help="table (for people), tsv (a row per result) or json (one "
                             "object a line per query: {query, descriptor, results: [{rank, id, class, distance}]})."),
-    picture: bool = typer.Option(True, "--picture/--no-picture", help="Also draw W/queries/<key>.png, the query "
-                                 "and its top results."),
+    picture: Optional[bool] = typer.Option(None, "--picture/--no-picture", help="Also draw W/queries/<key>.png, "
+                                           "the query and its top results (about a second). Default: with --format "
+                                           "table, not with tsv or json (scripts)."),
     jobs: Optional[int] = JobsOpt,
 ) -> None:
     """Rank a collection's shapes by their likeness to new shapes: which of my shapes are like this scan?
@@ -431,6 +432,7 @@ def query(
 
     if fmt not in FORMATS:
         raise ConfigError(f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
+    picture = fmt == "table" if picture is None else picture
     if top < 1:
         raise ConfigError(f"--top: expected an integer >= 1, got {top}")
     summary = Summary()

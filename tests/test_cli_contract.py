@@ -66,7 +66,8 @@ def test_version_and_help():
     r = owks("--help")
     assert r.returncode == 0 and all(c in r.stdout for c in ("laplacian", "eigen", "optimize", "describe",
                                                              "retrieve", "evaluate", "run", "demo-data"))
-    for command in ("laplacian", "eigen", "optimize", "describe", "retrieve", "evaluate", "run", "demo-data", "query", "add"):
+    for command in ("laplacian", "eigen", "optimize", "describe", "retrieve", "evaluate", "run", "demo-data", "query",
+                    "add"):
         r = owks(command, "--help")
         assert r.returncode == 0 and r.stdout.startswith(f"Usage: owks {command}") and not r.stderr, command
 

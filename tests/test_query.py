@@ -74,12 +74,16 @@ def test_renamed_byte_copies_are_found_first_with_their_rows_of_the_distance_mat
 def test_query_output_formats_and_its_refusals(coll, tmp_path):
     root, _ = coll
     w = root / "work"
-    table = owks("query", root / "data" / "biped2.off", "-w", w, "--top", "2", "--no-picture")
+    table = owks("query", root / "data" / "biped2.off", "-w", w, "--top", "2")
     assert table.returncode == 0, table.stderr
     assert "predicted class biped" in table.stdout and "rank  id" in table.stdout
+    [picture] = [line.split(": ", 1)[1] for line in table.stderr.splitlines() if line.startswith("  picture: ")]
+    assert picture.startswith(str(w / "queries")) and picture.endswith(".png")
+    assert open(picture, "rb").read(8) == b"\x89PNG\r\n\x1a\n"  # a table for people comes with the picture
     tsv = owks("query", root / "data" / "biped2.off", "-w", w, "--top", "2", "--format", "tsv", "-d", "hks")
     lines = tsv.stdout.splitlines()
     assert lines[0] == "query\tdescriptor\trank\tid\tclass\tdistance" and len(lines) == 3
+    assert "picture" not in tsv.stderr  # scripts do not pay for it
     assert lines[1].split("\t")[1:5] == ["hks", "1", "biped2", "biped"]
     paper = owks("query", root / "data" / "biped2.off", "-w", w, "-d", "owks-paper")
     assert paper.returncode == 2 and "not offered for queries" in paper.stderr

@@ -201,8 +201,9 @@ def add_shapes(workdir: Path, paths: list[Path], labels: dict[str, str], outcome
         mid = p.stem
         check_mesh_id(mid, str(p))
         if digest in index.sha256:
-            outcomes.append(Outcome(mid, "add", "reused", 0.0, notes=[
-                f"{p}: already in the index as {index.ids[index.sha256.index(digest)]} (same content): not added again"]))
+            same = index.ids[index.sha256.index(digest)]
+            outcomes.append(Outcome(mid, "add", "reused", 0.0,
+                                    notes=[f"{p}: already in the index as {same} (same content): not added again"]))
             continue
         if mid in index.ids or mid in seen:
             other = seen.get(mid) or f"the index's {mid}"
@@ -241,8 +242,8 @@ def query_picture(workdir: Path, index: Index, placed: Placed, results: list[dic
         return None
     row = {"query": (*shown[0], predicted, Path(placed.source).name),
            "results": [(*m, r["class"], r["id"], r["distance"]) for m, r in zip(shown[1:], results)]}
-    return figures.ranked_lists_picture([row], store.query_result(key, ".png"), f"{descriptor}: top {len(results)}",
-                                        frame_correct=False)
+    title = f"{descriptor}: top {len(results)} (the query captioned with its predicted class)"
+    return figures.ranked_lists_picture([row], store.query_result(key, ".png"), title, frame_correct=False)
 
 
 def score_queries(index: Index, placed: list[Placed], query_labels: list[str]) -> tuple[dict, dict]:
