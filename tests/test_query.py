@@ -126,6 +126,8 @@ def test_no_command_replaces_the_collections_artefacts(coll, tmp_path):
         (("retrieve", root / "data", "-c", cfg, "--query", other / "star0.off"), "not a shape of this collection"),
         (("retrieve", root / "data", "-c", cfg, "--query", ""), "expected a mesh id or a mesh file"),
         (("describe", tmp_path / "new.off", "-w", w), "not a shape of"),
+        (("retrieve", root / "data" / "star0.off", "-w", w, "--set", "eigen.k=20", "--retune"),
+         "asked with other parameters (eigen.k 40 -> 20)"),  # a few files never rebind W, even with --retune
     ]
     shutil.copy(other / "biped1.off", tmp_path / "new.off")
     for args, message in refusals:

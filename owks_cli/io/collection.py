@@ -102,12 +102,17 @@ def _changes(old: dict, new: dict) -> list[str]:
                        f"{', ...' if len(ids) > 3 else ''})")
     if not out and (old["train"], old["test"]) != (new["train"], new["test"]):
         out.append("another train/test split")
-    params = [f"{k} {old['parameters'].get(k)!r} -> {new['parameters'].get(k)!r}"
-              for k in sorted(set(old["parameters"]) | set(new["parameters"]))
-              if old["parameters"].get(k) != new["parameters"].get(k)]
+    params = _parameter_changes(old, new)
     if params:
         out.append("parameters " + ", ".join(params[:4]) + (", ..." if len(params) > 4 else ""))
     return out
+
+
+def _parameter_changes(old: dict, new: dict) -> list[str]:
+    """``key old -> new`` for every parameter that differs between two records."""
+    return [f"{k} {old['parameters'].get(k)!r} -> {new['parameters'].get(k)!r}"
+            for k in sorted(set(old["parameters"]) | set(new["parameters"]))
+            if old["parameters"].get(k) != new["parameters"].get(k)]
 
 
 def bind(workdir: str | os.PathLike, ds, cfg: Config, roots: list[str], retune: bool = False,
@@ -133,8 +138,17 @@ def bind(workdir: str | os.PathLike, ds, cfg: Config, roots: list[str], retune: 
         return "collection", []
     where = f"{workdir} is the work folder of the collection {', '.join(old['roots'])} ({len(old['meshes'])} meshes)"
     a, b = old["meshes"], new["meshes"]
-    subset = set(b) < set(a) and all(a[m]["sha256"] == b[m]["sha256"] for m in b)
-    if subset and new["parameters"] == old["parameters"] and not whole:
+    # Some of the collection's files, given one by one (the same folder with fewer meshes is a changed collection)
+    subset = new["roots"] != old["roots"] and set(b) < set(a) and all(a[m]["sha256"] == b[m]["sha256"] for m in b)
+    if subset:
+        if whole:
+            raise ConfigError(f"{where}; this command works on a whole collection and was given {len(b)} of its "
+                              "shapes: give the collection's folder, or use another work folder (-w)")
+        differ = _parameter_changes(old, new)
+        if differ:
+            raise ConfigError(f"{where}; these {len(b)} of its shapes were asked with other parameters "
+                              f"({', '.join(differ[:4])}): their artefacts would be replaced; use another work "
+                              "folder (-w)")
         return "subset", [f"{len(b)} of the {len(a)} shapes of W's collection: its collection-level artefacts "
                           "(distances, index, tuned alphas) are left as they are"]
     changes = _changes(old, new)
@@ -143,9 +157,6 @@ def bind(workdir: str | os.PathLike, ds, cfg: Config, roots: list[str], retune: 
             write_text(path, json.dumps(new, indent=1, sort_keys=True) + "\n")
             return "collection", [f"the collection moved: {', '.join(old['roots'])} -> {', '.join(new['roots'])}"]
         return "collection", []
-    if subset and new["parameters"] == old["parameters"]:
-        raise ConfigError(f"{where}; this command works on a whole collection and was given {len(b)} of its shapes: "
-                          "give the collection's folder, or use another work folder (-w)")
     shared = {m for m in set(a) & set(b) if a[m]["sha256"] == b[m]["sha256"]}
     if new["roots"] != old["roots"] and not shared:
         raise ConfigError(f"{where}; {', '.join(new['roots'])} is another collection (no shape in common): use "
