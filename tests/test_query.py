@@ -237,3 +237,13 @@ def test_the_python_api_takes_arrays_and_refuses_bad_ones(coll):
         coll_api.query((V[:, :2], polygons[0]))
     with pytest.raises(ConfigError, match="not offered for queries"):
         coll_api.query((V, polygons[0]), descriptor="owks-paper")
+
+
+def test_nearest_is_the_head_of_the_stable_sort():
+    from owks_cli.stages.query import nearest
+
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        d = rng.integers(0, 6, size=rng.integers(1, 40)).astype(float)  # many ties
+        top = int(rng.integers(1, 45))
+        assert nearest(d, top).tolist() == np.argsort(d, kind="stable")[:top].tolist()

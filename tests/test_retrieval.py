@@ -231,14 +231,20 @@ def test_cross_distances_hand_computed_and_refusals():
         cross_distances(np.ones((1, 3)), X)
 
 
-def test_compiled_l1_of_a_large_float32_collection_equals_scipys():
+def test_compiled_passes_over_a_large_float32_collection_equal_the_plain_sums():
     from scipy.spatial.distance import cdist
 
-    from owks_cli.core.retrieval.distances import COMPILED_L1_SIZE, cross_distances
+    from owks_cli.core.retrieval.distances import COMPILED_SIZE, cross_distances
 
     rng = np.random.default_rng(5)
-    X = rng.random((COMPILED_L1_SIZE // 1000 + 1, 1000)).astype(np.float32)  # large enough for the compiled pass
+    X = rng.random((COMPILED_SIZE // 1000 + 1, 1000)).astype(np.float32)  # large enough for the compiled passes
+    X[:, :10] = 0.0  # bins empty in both: chi2's 0/0 := 0
     Q = rng.random((2, 1000))
+    Q[:, :10] = 0.0
     np.testing.assert_allclose(cross_distances(Q, X, "l1"), cdist(Q, X.astype(float), "cityblock"), rtol=1e-12)
+    Xd = X.astype(float)
+    plain = np.stack([0.5 * np.divide((q - Xd) ** 2, q + Xd, out=np.zeros_like(Xd), where=q + Xd > 0).sum(1)
+                      for q in Q])
+    np.testing.assert_allclose(cross_distances(Q, X, "chi2"), plain, rtol=1e-12)
     with pytest.raises(ParameterError, match="finite"):
         cross_distances(Q, np.where(X > 0.999, np.nan, X), "l1")

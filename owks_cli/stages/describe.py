@@ -63,7 +63,12 @@ def read_described(workdir: Path, mesh_id: str) -> Described:
     did not change.
     """
     art = read_artefact(Store(workdir).mesh(mesh_id, "describe"), "describe")
-    eig = load_eigen(workdir, mesh_id, mesh=False)
+    return described(art, load_eigen(workdir, mesh_id, mesh=False))
+
+
+def described(art: Artefact, eig: dict) -> Described:
+    """:func:`read_described` of a describe artefact and its eigenpairs held in memory (as :func:`ensure_describe`
+    and :func:`~owks_cli.stages.spectral.ensure_spectral` return them, built or read back alike)."""
     p = art.attrs["params"]
     seconds: dict[str, float] = {}
     timed = _timer(seconds)

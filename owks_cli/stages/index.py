@@ -56,6 +56,11 @@ class Index:
         """:attr:`labels` as a numpy array (ranking against a large collection compares them at once)."""
         return np.array(self.labels)
 
+    @functools.cached_property
+    def labelled(self) -> np.ndarray:
+        """(N,) bool: the shapes with a class (``owks add`` may append some without)."""
+        return self.label_array != ""
+
     @property
     def descriptors(self) -> list[str]:
         """Every name a query can be ranked by: the computed descriptors, their aliases and ``owks-fused``."""

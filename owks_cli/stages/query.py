@@ -28,7 +28,7 @@ from owks_cli.io.mesh_io import read_regular
 from owks_cli.io.safe_names import check_mesh_id
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome
-from owks_cli.stages.describe import ensure_describe, read_described
+from owks_cli.stages.describe import described, ensure_describe
 from owks_cli.stages.index import NOT_FOR_QUERIES, Index, append_rows, index_key, read_index, write_index
 from owks_cli.stages.retrieve import descriptor_rows, protocol_alphas, shape_inputs
 from owks_cli.stages.spectral import ensure_spectral
@@ -82,8 +82,8 @@ def describe_query(index: Index, key: str, mesh_path: Path, folder: Path, outcom
     cfg = dataclasses.replace(index.cfg, workdir=str(folder), jobs=1)
     info = index.info
     eig = ensure_spectral(key, Path(mesh_path), folder, cfg, outcomes)
-    ensure_describe(key, eig, folder, cfg, info["describe_alpha"], outcomes)
-    shape = shape_inputs(read_described(folder, key), str(mesh_path), info["protocols"], info["aliases"],
+    art = ensure_describe(key, eig, folder, cfg, info["describe_alpha"], outcomes)
+    shape = shape_inputs(described(art, eig), str(mesh_path), info["protocols"], info["aliases"],
                          info["describe_alpha"], index.vocabularies, cfg)
     rows, _ = descriptor_rows(shape, index.ranges, cfg)
     n_dna, evals = info["shapedna_n"], rows["shapedna"]
@@ -119,18 +119,27 @@ def distances(index: Index, rows: dict[str, np.ndarray], names: list[str] | None
 def ranked(index: Index, d: np.ndarray, top: int) -> tuple[list[dict], str, list[str]]:
     """The ``top`` nearest indexed shapes by ``d`` (ties by index order), the predicted class (that of the nearest
     labelled shape) and warnings (a tie at the nearest distance between classes)."""
-    order = np.argsort(d, kind="stable")
     results = [{"rank": r + 1, "id": index.ids[j], "class": index.labels[j], "distance": float(d[j])}
-               for r, j in enumerate(order[:top])]
-    labels = index.label_array
-    labelled = order[labels[order] != ""]
-    if not labelled.size:
+               for r, j in enumerate(nearest(d, top))]
+    labels, labelled = index.label_array, index.labelled
+    if not labelled.any():
         return results, "", ["no labelled shape in the index: no class predicted"]
-    first = int(labelled[0])
-    tied = sorted(set(labels[labelled[d[labelled] == d[first]]].tolist()))
+    at = labelled & (d == d[labelled].min())
+    first = int(np.flatnonzero(at)[0])  # the lowest index among equals: what a stable sort puts first
+    tied = sorted(set(labels[at].tolist()))
     warnings = [f"nearest neighbour tied at distance {d[first]:.6g} between classes {', '.join(tied)}: predicted "
                 f"{index.labels[first]} (the first in index order)"] if len(tied) > 1 else []
     return results, index.labels[first], warnings
+
+
+def nearest(d: np.ndarray, top: int) -> np.ndarray:
+    """Indices of the ``top`` smallest of ``d`` (N,), ascending, equal values by lower index: the first ``top`` of
+    ``argsort(d, kind="stable")``, without sorting all N."""
+    if top >= d.size:
+        return np.argsort(d, kind="stable")
+    threshold = d[np.argpartition(d, top - 1)[:top]].max()
+    candidates = np.flatnonzero(d <= threshold)  # every value tied with the top-th is a candidate
+    return candidates[np.lexsort((candidates, d[candidates]))][:top]
 
 
 def save_result(workdir: Path, placed: Placed, descriptor: str, results: list[dict]) -> Path:

@@ -9,8 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.cluster.vq import kmeans2
-from scipy.spatial.distance import cdist
 
 from owks_cli.errors import NumericalError, ParameterError, check_array, check_int
 
@@ -79,6 +77,8 @@ def learn_vocabulary(samples: np.ndarray, n_words: int, seed: int = 0, iteration
     scale = X.std(axis=0)
     scale[scale == 0] = 1.0
     Z = (X - mean) / scale
+    from scipy.cluster.vq import kmeans2  # here: placing a query in a vocabulary needs no scipy.spatial
+
     words, _ = kmeans2(Z, _kmeans_pp(Z, n_words, seed), iter=check_int("iterations", iterations), minit="matrix")
     near = np.sqrt(_squared_distances(Z, words).min(axis=1))
     sigma = float(np.median(near))
@@ -95,6 +95,8 @@ def _kmeans_pp(Z: np.ndarray, k: int, seed: int) -> np.ndarray:
     3.6 s of SHREC'11's 300 000 features, 64 words); the running minimum of each word's distances, taken once, is
     the same minimum, and the draws are scipy's (a ``RandomState(seed)``, as ``check_random_state`` makes).
     """
+    from scipy.spatial.distance import cdist
+
     rng = np.random.RandomState(seed)
     words = np.empty((k, Z.shape[1]))
     words[0] = Z[rng.randint(Z.shape[0], dtype=np.int64)]

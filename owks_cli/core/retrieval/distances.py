@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.distance import cdist, pdist, squareform
 
 from owks_cli.errors import ParameterError, check_array, check_int
 
@@ -60,6 +59,8 @@ def pairwise_distances(X, metric: str = "l1", block: int | None = None) -> np.nd
     scipy's compiled ``pdist`` (no temporary beyond the output); ``chi2`` goes row by row, with temporaries no
     larger than ``X`` itself, so N = 1200, b = 1000 never builds an (N, N, b) array.
     """
+    from scipy.spatial.distance import pdist, squareform  # here: a query's distances need no scipy.spatial
+
     X = _check_descriptors(X)
     _check_metric(X, metric, block)
     if metric == "chi2":
@@ -69,7 +70,7 @@ def pairwise_distances(X, metric: str = "l1", block: int | None = None) -> np.nd
     return squareform(condensed, checks=False)
 
 
-#: scipy's names of the metrics that ``pdist`` and ``cdist`` compute (emd: cityblock of the cumulative sums).
+#: scipy's names of the metrics that ``pdist`` computes (emd: cityblock of the cumulative sums).
 _SCIPY = {"l1": "cityblock", "l2": "euclidean", "emd": "cityblock"}
 
 
@@ -103,7 +104,7 @@ def cross_distances(Q, X, metric: str = "l1", block: int | None = None) -> np.nd
     Returns
     -------
     D : (q, N) float array; ``cross_distances(X[i:i+1], X)[0]`` equals row i of ``pairwise_distances(X)`` to
-        rounding (the same sums, evaluated by scipy's other routine)
+        rounding (the same sums, in another order)
     """
     Q = _check_descriptors(Q)
     X = check_array("X", X, ndim=2)  # float32 rows are read as they are (an index stores them so)
@@ -122,24 +123,27 @@ def cross_distances(Q, X, metric: str = "l1", block: int | None = None) -> np.nd
 def cross_checked(Q: np.ndarray, X: np.ndarray, metric: str, block: int | None) -> np.ndarray:
     """:func:`cross_distances` of arguments already validated by it (or read from a verified index: its matrices are
     checked finite once, on reading), so that a query against a large collection makes no extra pass over it."""
-    if metric == "chi2":
-        return np.stack([_chi2_row(q, X) for q in Q])
-    if metric == "l1" and X.size >= COMPILED_L1_SIZE:
-        from owks_cli.core.retrieval.rows_l1 import l1_to_rows  # numba: only where it pays
+    if metric in ("l1", "chi2") and X.size >= COMPILED_SIZE:
+        from owks_cli.core.retrieval import rows  # numba: only where it pays
 
+        one_pass = rows.l1_to_rows if metric == "l1" else rows.chi2_to_rows
         out = np.empty((Q.shape[0], X.shape[0]))
         for i, q in enumerate(Q):
-            l1_to_rows(q, X, out[i])
+            one_pass(np.ascontiguousarray(q, dtype=float), X, out[i])
         return out
-    Q, X = np.asarray(Q, float), np.asarray(X, float)
+    if metric == "chi2":
+        return np.stack([_chi2_row(q, X) for q in Q])
     if metric == "emd":
-        Q, X = _cumulative(Q, block), _cumulative(X, block)
-    return cdist(Q, X, _SCIPY[metric])
+        Q, X = _cumulative(Q, block), _cumulative(np.asarray(X, float), block)
+    # Row by row in float64 (a small collection's matrix: COMPILED_SIZE values at most, or emd's and l2's)
+    if metric == "l2":
+        return np.stack([np.sqrt(((q - X) ** 2).sum(axis=1)) for q in Q])
+    return np.stack([np.abs(q - X).sum(axis=1) for q in Q])
 
 
-#: Collection matrices of at least this many values are ranked by l1 with the compiled pass (rows_l1.py): below it,
-#: numba's first call in a process (loading its cached code) costs more than scipy's cdist takes.
-COMPILED_L1_SIZE = 1 << 22
+#: Collection matrices of at least this many values are compared by l1 or chi2 in one compiled pass (rows.py): below
+#: it, numba's first call in a process (loading its cached code, ~40 ms) costs more than scipy or numpy take.
+COMPILED_SIZE = 1 << 21
 
 
 def check_distance_matrix(D, labels=None) -> tuple[np.ndarray, np.ndarray | None]:
