@@ -5,8 +5,9 @@ ranking costs as the collection grows.
    built here with `owks run` (8 classes x 4 poses).
 2. Query meshes of about 5k, 10k and 50k vertices (generated shapes; marching cubes at growing resolution):
    - in-process through the Python API, each step from the artefacts' own timings: read, laplacian, eigen,
-     signatures (describe), ranking; and the whole `owks query --no-picture` process, wall clock, beside a
-     process that only starts Python and imports numpy + scipy (the floor any Python tool pays);
+     signatures (describe), rows (histograms, bags), ranking; and the whole `owks query --format json` process,
+     wall clock, median of 5, beside a process that only starts Python and imports numpy + scipy (the floor any
+     Python tool pays);
    - every query on fresh query artefacts (W/queries is cleared before each).
 3. Ranking alone against 1k, 10k and 100k entries, by owks-fused and by single descriptors: the index's rows
    tiled with noise (synthetic rows, real parameters), median of 5, with the peak memory of the process.
@@ -82,15 +83,19 @@ def in_process(workdir: Path, path: Path) -> dict[str, float]:
             "rows": t_describe_all - sum(by_stage.values()), "ranking": t_rank}
 
 
-def whole_process(workdir: Path, path: Path) -> float:
+def whole_process(workdir: Path, path: Path, repeat: int) -> float:
+    """Median wall clock of ``repeat`` `owks query --format json` processes, each on fresh query artefacts."""
     from owks_cli.io.store import Store
 
-    shutil.rmtree(Store(workdir).queries(), ignore_errors=True)
-    t0 = time.perf_counter()
-    subprocess.run([str(OWKS), "query", str(path), "-w", str(workdir), "--no-picture", "--format", "json"],
-                   check=True, capture_output=True, env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-                                                         "PATH": "/usr/bin:/bin"})
-    return time.perf_counter() - t0
+    times = []
+    for _ in range(repeat):
+        shutil.rmtree(Store(workdir).queries(), ignore_errors=True)
+        t0 = time.perf_counter()
+        subprocess.run([str(OWKS), "query", str(path), "-w", str(workdir), "--format", "json"], check=True,
+                       capture_output=True, env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                                                 "PATH": "/usr/bin:/bin"})
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def python_floor() -> float:
@@ -154,7 +159,7 @@ def main() -> None:
             in_process(workdir, path)  # warm: numba's caches and the imports, as a long-lived API user has them
             t = in_process(workdir, path)
         total = sum(v for k, v in t.items() if k != "index")
-        whole = whole_process(workdir, path)
+        whole = whole_process(workdir, path, 1 if args.quick else 5)
         print(f"{n:>8}  {t['read']:5.3f}  {t['laplacian']:9.3f}  {t['eigen']:5.2f}  {t['signatures']:10.3f}  "
               f"{t['rows']:4.2f}  {t['ranking']:7.4f}  | {total:10.2f}  {whole:13.2f}  ({floor:.2f})")
     print("\nranking alone (distances to every entry and the top 10; owks-fused: all its components and the fusion), "
