@@ -10,7 +10,6 @@ import importlib
 import os
 from typing import Any, Callable, Iterable, Iterator
 
-from joblib import Parallel, delayed, parallel_config
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
@@ -46,6 +45,8 @@ def run_tasks(
                 bar.update()
                 yield result
             return
+        from joblib import Parallel, delayed  # here: a command on one worker starts without joblib
+
         with _backend(backend, scheduler, jobs):
             runner = Parallel(n_jobs=jobs, return_as="generator_unordered")
             for result in runner(delayed(_one_thread)(func, args) for args in arglists):
@@ -95,6 +96,8 @@ def _hand_back_if_grown() -> None:
 
 @contextlib.contextmanager
 def _backend(backend: str, scheduler: str | None, jobs: int):
+    from joblib import parallel_config
+
     if backend == "loky":
         with parallel_config(backend="loky", inner_max_num_threads=1):
             yield

@@ -14,22 +14,22 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from typing import TYPE_CHECKING
+
 from owks_cli.batch import Summary
 from owks_cli.config import Config
 from owks_cli.errors import ConfigError, OwksError
 from owks_cli.io.collection import record_describe_alpha
 from owks_cli.io.dataset import Dataset, load_dataset
-from owks_cli.io.exports import export_keypoints
 from owks_cli.io.mesh_io import discover
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.bases import shared_bases
 from owks_cli.stages.common import Outcome, guarded
-from owks_cli.stages.describe import ensure_describe
-from owks_cli.stages.evaluate import Evaluation, evaluate
-from owks_cli.stages.optimize import GLOBAL, optimize_target, target_members
-from owks_cli.stages.query import ensure_index
-from owks_cli.stages.retrieve import build_retrieval
 from owks_cli.stages.spectral import ensure_spectral, spectral_task
+
+if TYPE_CHECKING:
+    from owks_cli.stages.evaluate import Evaluation
+
+# The later stages are imported where they run, so that a per-mesh command (owks eigen) starts without them.
 
 
 def dataset_from(cfg: Config, paths: list | None = None) -> Dataset:
@@ -77,6 +77,9 @@ def spectral(ds: Dataset, cfg: Config, summary: Summary, upto: str = "eigen") ->
 def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, alpha: float) -> list[Outcome]:
     """One mesh's eigenpairs (built when missing or stale), describe.h5 and keypoint files (W/keypoints/<id>.ply,
     .png); picklable for the workers."""
+    from owks_cli.io.exports import export_keypoints
+    from owks_cli.stages.describe import ensure_describe
+
     def work(out: list[Outcome]) -> None:
         eig = ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out)
         art = ensure_describe(mesh_id, eig, Path(workdir), cfg, alpha, out)
@@ -106,6 +109,8 @@ def check_targets(ds: Dataset, targets: list[str], subset: str, summary: Summary
     """
     import difflib
 
+    from owks_cli.stages.optimize import GLOBAL, target_members
+
     for t in targets:
         if t not in GLOBAL and t not in ds.classes:
             near = difflib.get_close_matches(t, ds.classes, n=3, cutoff=0.6)
@@ -129,6 +134,8 @@ def _optimize_task(ds: Dataset, workdir: str, cfg: Config, target: str, subset: 
     identical to one thread's). Workers draw no step bar of their own (it would interleave with the others'): the
     target bar counts them.
     """
+    from owks_cli.stages.optimize import optimize_target
+
     t0 = time.perf_counter()
     try:
         with contextlib.ExitStack() as stack:
@@ -149,6 +156,9 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
     each hold them.
     Workers left over when there are fewer targets than jobs become threads of the global objectives.
     """
+    from owks_cli.stages.bases import shared_bases
+    from owks_cli.stages.optimize import GLOBAL
+
     firsts = [t for t in targets if t in GLOBAL]
     ordered = firsts + [t for t in targets if t not in GLOBAL]
     threads = max(1, cfg.jobs // max(1, len(ordered)))
@@ -204,6 +214,11 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     Classes with fewer than 2 training shapes are not tuned (listed in ``untuned``; their shapes take the
     global alpha).
     """
+    from owks_cli.stages.evaluate import evaluate
+    from owks_cli.stages.optimize import GLOBAL
+    from owks_cli.stages.query import ensure_index
+    from owks_cli.stages.retrieve import build_retrieval
+
     summary = Summary()
     times: dict[str, float] = {}
     t = time.perf_counter()

@@ -25,7 +25,6 @@ from typing import Any, Iterable
 
 import h5py
 import numpy as np
-import scipy.sparse as sp
 
 from owks_cli import __version__
 from owks_cli.errors import ArtefactError
@@ -299,6 +298,8 @@ def _describe(stage: str, name: str, node) -> None:
 
 def _put(h5: h5py.File, name: str, value: Any, levels: dict[str, int] | None = None, path: str | None = None) -> None:
     """``value`` as dataset (or sparse group) ``name``, gzip-compressed where ``levels`` names its HDF5 ``path``."""
+    import scipy.sparse as sp  # here: reading keys and plain arrays needs no scipy
+
     path = name if path is None else path
     if sp.issparse(value):
         m = sp.csc_matrix(value)
@@ -515,7 +516,10 @@ def _get(node):
                 raise ValueError(f"{node.name}: unknown encoding {str(node.attrs['encoding'])[:80]!r}")
             return _from_planes(node)
         if node.attrs.get("sparse") == "csc":
-            return sp.csc_matrix((node["data"][()], node["indices"][()], node["indptr"][()]), shape=tuple(node.attrs["shape"]))
+            import scipy.sparse as sp
+
+            return sp.csc_matrix((node["data"][()], node["indices"][()], node["indptr"][()]),
+                                 shape=tuple(node.attrs["shape"]))
         return {name: _get(node[name]) for name in node}
     value = node[()]
     if isinstance(value, bytes):

@@ -9,9 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from owks_cli.config import Config
-from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.core.mesh.validate import clean_mesh
-from owks_cli.core.spectral.eigen import eigenpairs, float32_orthogonality_bound
 from owks_cli.io.artefacts import artefact_key, make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
 from owks_cli.io.store import Store
@@ -39,6 +36,10 @@ def eigen_key(lap_key: str, cfg: Config) -> str:
 
 def build_laplacian(mesh_path: Path, raw: bytes, digest: str, cfg: Config) -> tuple[dict, dict]:
     """Parse (``raw``: the file's bytes), validate, normalise to unit area and assemble one mesh's operator."""
+    # here, as the solvers in build(): a command whose artefacts are fresh starts without igl and scipy
+    from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+    from owks_cli.core.mesh.validate import clean_mesh
+
     params = laplacian_params(cfg)
     t0 = time.perf_counter()
     V, polygons = read_mesh(mesh_path, max_vertices=cfg.mesh.max_vertices, raw=raw)
@@ -87,6 +88,9 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
         return None
 
     def build() -> tuple[dict, dict]:
+        # here: a command whose eigenpairs are fresh starts without the solvers and numba
+        from owks_cli.core.spectral.eigen import eigenpairs, float32_orthogonality_bound
+
         p = eigen_params(cfg)
         n = lap["mass"].shape[0]
         if "stiffness" in lap:
@@ -117,7 +121,26 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
     return joined_eigen(eig_path, lap, eig, key)
 
 
+def fresh_by_keys(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, upto: str = "eigen") -> bool:
+    """Whether one mesh's laplacian (and with ``upto="eigen"`` eigen) artefacts are fresh by their keys alone.
+
+    Reads the mesh file (its sha256 is in the keys) and the artefacts' attributes, no array: the per-mesh commands
+    recognise a fresh mesh at this cost, and the stages that read the arrays verify them as they read them
+    (:func:`~owks_cli.stages.common.ensure` rebuilds a corrupt one there).
+    """
+    store = Store(workdir)
+    lap_key = laplacian_key(hashlib.sha256(read_regular(mesh_path)).hexdigest(), cfg)
+    if artefact_key(store.mesh(mesh_id, "laplacian"), "laplacian") != lap_key:
+        return False
+    return upto == "laplacian" or artefact_key(store.mesh(mesh_id, "eigen"), "eigen") == eigen_key(lap_key, cfg)
+
+
 def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, upto: str = "eigen") -> list[Outcome]:
-    """Picklable per-mesh entry point for the batch runner."""
-    return guarded(upto, mesh_id, mesh_path,
-                   lambda out: ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out, upto))
+    """Picklable per-mesh entry point for the batch runner: nothing is read beyond the keys of fresh artefacts."""
+    def work(out: list[Outcome]) -> None:
+        if fresh_by_keys(mesh_id, Path(mesh_path), Path(workdir), cfg, upto):
+            out += [Outcome(mesh_id, stage, "reused") for stage in ("laplacian", "eigen")[:2 if upto == "eigen" else 1]]
+        else:
+            ensure_spectral(mesh_id, Path(mesh_path), Path(workdir), cfg, out, upto)
+
+    return guarded(upto, mesh_id, mesh_path, work)
