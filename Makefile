@@ -43,6 +43,7 @@ demo: install
 bench: install
 	$(BIN)/python benchmarks/bench.py
 	$(BIN)/python benchmarks/bench_eigen.py
+	$(BIN)/python benchmarks/bench_process.py
 
 # The whole pipeline on 40 SHREC'11 meshes (or generated ones), per stage, projected to 1200 meshes.
 bench-scale: install

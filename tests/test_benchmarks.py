@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
     ("bench.py", ["## histograms of rows", "## one MPSO class budget", "lockstep"]),
     ("bench_eigen.py", ["t_fast", "quick"]),
     ("bench_query.py", ["in-process  whole process", "ranking alone", "owks-fused"]),
+    ("bench_process.py", ["owks cold  owks no-op  in-process  igl+eigsh", "owks --version"]),
 ])
 def test_benchmark_smoke_run(script, expect):
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--quick"], capture_output=True,

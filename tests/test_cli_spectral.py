@@ -119,8 +119,13 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
         if damage == "nan":
             del h5["evecs/top_escapes"]
             h5["evecs/top_escapes"] = np.zeros(0, np.uint8)
+    # owks eigen decides from the keys alone that there is nothing to do; the stage that reads the arrays verifies
+    # them and rebuilds what is damaged, so a damaged artefact is never used
     r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
-    assert r.returncode == 0 and "replaced a corrupt artefact" in r.stderr and "eigen: 1 built" in r.stderr
+    assert r.returncode == 0 and "eigen: 0 built, 1 reused" in r.stderr, r.stderr
+    assert "nothing to do: the 1 meshes' artefacts are fresh (decided from their keys" in r.stderr
+    r = owks("describe", dataset / "ball0.off", "-w", w, "--set", "eigen.k=10")
+    assert r.returncode == 0 and "replaced a corrupt artefact" in r.stderr and "eigen: 1 built" in r.stderr, r.stderr
     evecs = read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evecs"]
     assert evecs.shape[1] == 10 and np.isfinite(evecs).all()
 
@@ -136,7 +141,7 @@ def test_damaged_eigenpairs_over_a_damaged_stiffness_rebuild_both(dataset, tmp_p
             values = h5[dataset_][()]
             del h5[dataset_]
             h5[dataset_] = values[:-1]  # a valid header over the wrong shape
-    r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
+    r = owks("describe", dataset / "ball0.off", "-w", w, "--set", "eigen.k=10")  # the stage that reads them
     assert r.returncode == 0, r.stderr
     assert "laplacian: 1 built" in r.stderr and "eigen: 1 built" in r.stderr
     np.testing.assert_allclose(read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evals"], before, rtol=1e-10,

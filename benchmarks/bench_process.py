@@ -1,0 +1,115 @@
+"""What a user's process costs: `owks eigen` as a whole process beside the solver in a warm process and beside a
+whole process of plain igl + scipy eigsh, at about 5k, 10k and 40k vertices (make bench).
+
+Per mesh (generated shapes, marching cubes at growing resolution), one BLAS thread everywhere, ``--repeat`` rounds
+(default 3) alternating the four, medians printed:
+
+- ``owks cold``: `owks eigen MESH -w FRESH --k 300` (laplacian, eigenpairs, both artefacts written);
+- ``owks no-op``: the same command again on the same work folder (everything fresh: decided from the keys);
+- ``in-process``: ``eigenpairs(L, M, k=300)`` in this process, after one warm-up solve (imports and compiled
+  code loaded), what a long-lived Python user pays;
+- ``igl+eigsh``: a fresh ``python -c`` that reads the mesh with igl, builds ``-cotmatrix`` and the Voronoi mass
+  and calls ``scipy.sparse.linalg.eigsh(L, 300, M, sigma=-1e-8)`` (what one would write without owks).
+
+Ratios: igl+eigsh / owks cold (the goal: >= 3.5x at 10k) and owks cold - in-process (the process's own cost).
+Also ``owks --version`` and ``owks eigen --help``, best of 5.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+OWKS = Path(sys.executable).parent / "owks"
+ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
+PLAIN = """
+import sys, igl, numpy as np, scipy.sparse as sp
+from scipy.sparse.linalg import eigsh
+V, F = igl.read_triangle_mesh(sys.argv[1])
+L = -igl.cotmatrix(V, F)
+M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
+vals, vecs = eigsh(L.tocsc(), 300, M.tocsc(), sigma=-1e-8)
+print(vals[:3])
+"""
+
+
+def wall(args: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(args, check=True, capture_output=True, env=ENV)
+    return time.perf_counter() - t0
+
+
+def meshes(folder: Path, quick: bool) -> dict[int, Path]:
+    from owks_cli.demo.generator import generate_dataset
+    from owks_cli.io.mesh_io import read_mesh
+
+    out = {}
+    for target, resolution in ((1000, 34),) if quick else ((5000, 74), (10000, 104), (40000, 212)):
+        generate_dataset(folder / str(target), classes=["biped"], poses=1, resolution=resolution, seed=3)
+        path = next((folder / str(target)).glob("*.off"))
+        out[len(read_mesh(path)[0])] = path
+    return out
+
+
+_OPERATORS: dict[Path, tuple] = {}
+
+
+def in_process(path: Path) -> float:
+    """One solve of ``path``'s operator in this process; the first call for a mesh solves once more before, to warm
+    up (imports, compiled code, the first factorisation)."""
+    from threadpoolctl import threadpool_limits
+
+    from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+    from owks_cli.core.mesh.validate import clean_mesh
+    from owks_cli.core.spectral.eigen import eigenpairs
+    from owks_cli.io.mesh_io import read_mesh
+
+    with threadpool_limits(limits=1):
+        if path not in _OPERATORS:
+            V, polygons = read_mesh(path)
+            mesh = clean_mesh(path, V, polygons)
+            _OPERATORS[path] = cotangent_laplacian(normalize_unit_area(mesh.V, mesh.F)[0], mesh.F)
+            eigenpairs(*_OPERATORS[path], k=300)
+        t0 = time.perf_counter()
+        eigenpairs(*_OPERATORS[path], k=300)
+        return time.perf_counter() - t0
+
+
+def best_of(args: list[str], n: int = 5) -> float:
+    return min(wall(args) for _ in range(n))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeat", type=int, default=3, help="alternated rounds (default 3)")
+    parser.add_argument("--quick", action="store_true", help="one 1k mesh, one round (the tests' smoke run)")
+    args = parser.parse_args()
+    repeat = 1 if args.quick else args.repeat
+    scratch = Path(tempfile.mkdtemp(prefix="owks-bench-process-"))
+    print(f"owks --version {best_of([str(OWKS), '--version']):.3f} s, owks eigen --help "
+          f"{best_of([str(OWKS), 'eigen', '--help']):.3f} s (best of 5)")
+    print("vertices  owks cold  owks no-op  in-process  igl+eigsh  | igl+eigsh / owks cold  owks cold - in-process")
+    for n, path in sorted(meshes(scratch / "meshes", args.quick).items()):
+        times: dict[str, list[float]] = {"cold": [], "noop": [], "warm": [], "plain": []}
+        for r in range(repeat):
+            work = scratch / f"w{n}-{r}"
+            times["cold"].append(wall([str(OWKS), "eigen", str(path), "-w", str(work), "--k", "300"]))
+            times["noop"].append(wall([str(OWKS), "eigen", str(path), "-w", str(work), "--k", "300"]))
+            times["warm"].append(in_process(path))
+            times["plain"].append(wall([sys.executable, "-c", PLAIN, str(path)]))
+            shutil.rmtree(work)
+        m = {k: float(np.median(v)) for k, v in times.items()}
+        print(f"{n:>8}  {m['cold']:9.2f}  {m['noop']:10.2f}  {m['warm']:10.2f}  {m['plain']:9.2f}  | "
+              f"{m['plain'] / m['cold']:21.2f}x  {m['cold'] - m['warm']:21.2f} s")
+    shutil.rmtree(scratch, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
