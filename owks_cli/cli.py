@@ -111,7 +111,7 @@ def _spectral(paths: List[Path], cfg: Config, upto: str) -> None:
     from owks_cli.batch import Summary
     summary = Summary()
     ds, _ = _meshes(paths, cfg)
-    pipeline.spectral(ds, cfg, summary, upto)
+    pipeline.spectral(ds, cfg, summary, upto, by_keys=True)
     if summary.outcomes and all(o.status == "reused" for o in summary.outcomes):
         typer.echo(f"nothing to do: the {len(ds.ids)} meshes' artefacts are fresh (decided from their keys; the "
                    "arrays are verified where a stage reads them)", err=True)

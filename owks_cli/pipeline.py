@@ -69,9 +69,10 @@ def _per_mesh(ds: Dataset, cfg: Config, summary: Summary, func, extra: tuple, de
     return without(ds, summary.failed_ids() - before)
 
 
-def spectral(ds: Dataset, cfg: Config, summary: Summary, upto: str = "eigen") -> Dataset:
-    """laplacian.h5 (and with ``upto="eigen"`` eigen.h5) of every mesh, on the configured workers."""
-    return _per_mesh(ds, cfg, summary, spectral_task, (upto,), upto)
+def spectral(ds: Dataset, cfg: Config, summary: Summary, upto: str = "eigen", by_keys: bool = False) -> Dataset:
+    """laplacian.h5 (and with ``upto="eigen"`` eigen.h5) of every mesh, on the configured workers; ``by_keys``:
+    fresh ones recognised by their keys alone (:func:`~owks_cli.stages.spectral.fresh_by_keys`), not read."""
+    return _per_mesh(ds, cfg, summary, spectral_task, (upto, by_keys), upto)
 
 
 def _describe_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, alpha: float) -> list[Outcome]:
