@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import reprlib
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from pathlib import Path
@@ -21,6 +22,7 @@ import yaml
 from owks_cli.core.optimise.mpso import MPSOParams
 from owks_cli.core.retrieval.distances import METRICS
 from owks_cli.core.retrieval.fusion import OBJECTIVES
+from owks_cli.core.retrieval.names import DESCRIPTORS
 from owks_cli.core.signatures.shapedna import FORMS
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ConfigError
@@ -203,21 +205,30 @@ CHOICES = {
 #: Numeric parameters and the values they accept.
 _AT_LEAST_1, _AT_LEAST_0 = ((lambda v: v >= 1), ">= 1"), ((lambda v: v >= 0), ">= 0")
 _POSITIVE, _FRACTION = ((lambda v: v > 0), "> 0"), ((lambda v: 0 < v <= 1), "> 0 and <= 1")
+
+
+def _between(lo: int, hi: int, why: str = "") -> tuple:
+    return (lambda v: lo <= v <= hi), f"an integer from {lo} to {hi}{why}"
+
+
+#: Upper bounds keep a typo from exhausting memory or time after the eigenpairs were computed: histograms of 10^8
+#: bins, 10^5 k-means words, one worker per mesh.
 RANGES = {
-    ("jobs",): _AT_LEAST_1,
+    ("jobs",): _between(1, 1024),
     ("mesh", "max_vertices"): ((lambda v: v >= 4), ">= 4"),
-    ("eigen", "k"): _AT_LEAST_1,
+    ("eigen", "k"): _between(4, 100_000, " (WKS needs at least 2 non-zero eigenvalues)"),
     ("eigen", "tol"): _FRACTION,
     ("eigen", "seed"): _AT_LEAST_0,
-    ("wks", "n_energies"): ((lambda v: v >= 2), ">= 2"),
+    ("wks", "n_energies"): _between(2, 10_000),
     ("wks", "alpha"): _POSITIVE,
-    ("histogram", "bins"): _AT_LEAST_1,
+    ("histogram", "bins"): _between(1, 10_000),
     ("histogram", "quantile"): _FRACTION,
-    ("baselines", "hks_times"): _AT_LEAST_1,
-    ("baselines", "sihks_frequencies"): _AT_LEAST_1,
+    ("baselines", "hks_times"): _between(1, 10_000),
+    # SI-HKS: 513 log-times (docs/method.md §5), so 512 differences and 257 frequencies at most
+    ("baselines", "sihks_frequencies"): _between(1, 257),
     ("baselines", "gps_components"): _AT_LEAST_1,
-    ("baselines", "gps_pairs"): _AT_LEAST_1,
-    ("baselines", "gps_bins"): _AT_LEAST_1,
+    ("baselines", "gps_pairs"): _between(1, 10_000_000),
+    ("baselines", "gps_bins"): _between(1, 10_000),
     ("baselines", "seed"): _AT_LEAST_0,
     ("mpso", "swarm_size"): _AT_LEAST_1,
     ("mpso", "iterations"): _AT_LEAST_1,
@@ -232,7 +243,7 @@ RANGES = {
     ("split", "seed"): _AT_LEAST_0,
     ("retrieval", "top"): _AT_LEAST_1,
     ("spectrum", "n"): _AT_LEAST_1,
-    ("bof", "words"): ((lambda v: v >= 2), ">= 2"),
+    ("bof", "words"): _between(2, 10_000),
     ("bof", "columns"): _AT_LEAST_1,
     ("bof", "samples"): _AT_LEAST_1,
     ("bof", "seed"): _AT_LEAST_0,
@@ -258,6 +269,16 @@ class _Loader(yaml.SafeLoader):
             mark = self.peek_event().start_mark
             raise yaml.YAMLError(f"line {mark.line + 1}: aliases (*name) are not allowed in a config")
         return super().compose_node(parent, index)
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.YAMLError(f"line {key_node.start_mark.line + 1}: key {key!r} given twice (the second "
+                                     "would replace the first silently)")
+            seen.add(key) if isinstance(key, (str, int, float, bool)) else None
+        return super().construct_mapping(node, deep=deep)
 
 
 def _parse_yaml(text: str):
@@ -348,6 +369,9 @@ def _nest(keys: list[str], value: Any) -> dict:
 
 def _merge(cfg: dict, data: dict, schema: dict, where: tuple, source: str) -> None:
     for k, v in data.items():
+        if not isinstance(k, str):
+            raise ConfigError(f"{source}: key {_short(k)} in {'.'.join(where) or 'the top level'} is not a name "
+                              f"(got {type(k).__name__}; quote it if it is one)")
         here = where + (k,)
         name = ".".join(here)
         if k not in schema:
@@ -374,6 +398,7 @@ def _coerce(v: Any, default: Any, here: tuple, source: str) -> Any:
     elif isinstance(default, int):
         ok = isinstance(v, int) and not isinstance(v, bool)
     elif isinstance(default, float):
+        v = _float_spelling(v)
         ok = _finite_number(v)
         v = float(v) if ok else v
     elif _string_list(default):
@@ -389,6 +414,15 @@ def _coerce(v: Any, default: Any, here: tuple, source: str) -> Any:
                  float: "a finite number"}.get(type(default), type(default).__name__))
         raise ConfigError(f"{source}: {name} expected {want}, got {type(v).__name__} {_short(v)}")
     return v
+
+
+#: A number as people write it: YAML 1.1 (PyYAML) reads ``1e-9`` and ``1E5`` (no dot) as strings.
+_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def _float_spelling(v: Any) -> Any:
+    """``v`` as a float when it is a string spelling a finite number (``1e-9``, ``+1E5``, ``.5``), else unchanged."""
+    return float(v) if isinstance(v, str) and _FLOAT.fullmatch(v.strip()) else v
 
 
 def _string_list(default: Any) -> bool:
@@ -432,6 +466,10 @@ def _check_values(cfg: dict) -> None:
     lo, hi = cfg["mpso"]["bounds"]
     if not 0 < lo < hi:
         raise ConfigError(f"mpso.bounds: expected 0 < low < high, got {[lo, hi]}")
+    for name in cfg["fusion"]["components"]:
+        _check_descriptor("fusion.components", name, [d for d in DESCRIPTORS if d != "owks-fused"])
+    for item in cfg["retrieval"]["metrics"]:
+        _check_descriptor("retrieval.metrics", item.partition("=")[0], DESCRIPTORS)
     if "owks-paper" in cfg["fusion"]["components"]:
         raise ConfigError("fusion.components: owks-paper describes each shape with its own class's alpha (it uses "
                           "the query's label), so a fusion of it would not be leakage-free")
@@ -442,3 +480,22 @@ def _check_values(cfg: dict) -> None:
                               f"{', '.join(METRICS)}, got {_short(item)}")
     if cfg["backend"] == "dask" and not cfg["scheduler"]:
         raise ConfigError("scheduler: backend dask needs a scheduler address (e.g. tcp://host:8786)")
+    if cfg["scheduler"] and not _SCHEDULER.fullmatch(cfg["scheduler"]):
+        raise ConfigError(f"scheduler: expected an address like tcp://host:8786, got {_short(cfg['scheduler'])}")
+    if cfg["bof"]["words"] > cfg["bof"]["samples"]:
+        raise ConfigError(f"bof.words: expected at most bof.samples ({cfg['bof']['samples']}: the features each "
+                          f"training shape gives the k-means), got {cfg['bof']['words']}")
+
+
+#: A dask scheduler address: an optional protocol, a host and a port.
+_SCHEDULER = re.compile(r"([a-z][a-z0-9+.-]*://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}/?")
+
+
+def _check_descriptor(key: str, name: str, known) -> None:
+    """Refuse a descriptor name that owks does not compute, with the nearest names (a typo must not be dropped)."""
+    import difflib
+
+    if name not in known:
+        near = difflib.get_close_matches(name, known, n=2, cutoff=0.6)
+        hint = f"; did you mean {' or '.join(near)}?" if near else f" (known: {', '.join(known)})"
+        raise ConfigError(f"{key}: no descriptor {_short(name)}{hint}")

@@ -46,7 +46,7 @@ def test_overrides_and_relative_paths(tmp_path):
         ("mpso: {iteration: 5}\n", [], "unknown key 'mpso.iteration'"),
         ("eigen: {k: 3.5}\n", [], "eigen.k expected int"),
         ("eigen: 7\n", [], "eigen expected a mapping"),
-        ("jobs: 0\n", [], "jobs: expected >= 1"),
+        ("jobs: 0\n", [], "jobs: expected an integer from 1 to 1024"),
         ("backend: spark\n", [], "backend: expected one of"),
         ("backend: dask\n", [], "needs a scheduler"),
         ("mpso: {bounds: [5, 1]}\n", [], "mpso.bounds"),
@@ -82,7 +82,7 @@ def test_typed_values_are_not_parsed_as_yaml(tmp_path):
     ("mpso: {velocity_clamp: 0}\n", "mpso.velocity_clamp: expected > 0 and <= 1, got 0.0"),
     ("mpso: {w_min: 0.95}\n", "mpso.w_min: expected <= w_max (0.9), got 0.95"),
     ("eigen: {tol: 0}\n", "eigen.tol: expected > 0 and <= 1, got 0.0"),
-    ("baselines: {gps_pairs: 0}\n", "baselines.gps_pairs: expected >= 1, got 0"),
+    ("baselines: {gps_pairs: 0}\n", "baselines.gps_pairs: expected an integer from 1 to 10000000, got 0"),
     ("retrieval: {top: 0}\n", "retrieval.top: expected >= 1, got 0"),
     ("dataset: " + "x" * 5000 + "\nnosuch: " + "[1, " * 50 + "]" * 50 + "\n", "unknown key 'nosuch'"),
 ])
@@ -124,6 +124,45 @@ def test_per_descriptor_metrics_are_checked(item):
 
 
 def test_string_lists_take_any_length_but_only_strings():
-    assert load_config(overrides=["fusion.components=[a]"]).fusion.components == ("a",)
+    assert load_config(overrides=["fusion.components=[gps]"]).fusion.components == ("gps",)
     with pytest.raises(ConfigError, match="fusion.components expected a list of strings"):
         load_config(overrides=["fusion.components=[1, 2]"])
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["fusion.components=[shapdna, bof-wks, sihks]"],
+     "fusion.components: no descriptor 'shapdna'; did you mean shapedna?"),
+    (["retrieval.metrics=[wks-multscale=emd]"], "retrieval.metrics: no descriptor 'wks-multscale'; did you mean "
+                                                "wks-multiscale"),
+    (["eigen.k=3"], "eigen.k: expected an integer from 4 to 100000 (WKS needs at least 2 non-zero eigenvalues)"),
+    (["histogram.bins=100000000"], "histogram.bins: expected an integer from 1 to 10000"),
+    (["baselines.sihks_frequencies=10000"], "baselines.sihks_frequencies: expected an integer from 1 to 257"),
+    (["bof.words=100000"], "bof.words: expected an integer from 2 to 10000"),
+    (["bof.words=2000"], "bof.words: expected at most bof.samples (1000"),
+    (["jobs=10000000000000000000000"], "jobs: expected an integer from 1 to 1024"),
+    (["backend=dask", "scheduler=notaurl"], "scheduler: expected an address like tcp://host:8786, got 'notaurl'"),
+])
+def test_round_two_config_values_refused_before_any_work(overrides, message):
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=overrides)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("spelling, value", [("1e-9", 1e-9), ("1E-9", 1e-9), ("+2e-8", 2e-8), (".5", 0.5)])
+def test_every_float_spelling_people_write(tmp_path, spelling, value):
+    """YAML 1.1 (PyYAML) reads 1e-9 as a string; a float parameter takes it as the number it spells."""
+    assert load_config(overrides=[f"eigen.tol={spelling}"]).eigen.tol == value
+    (tmp_path / "c.yaml").write_text(f"eigen:\n  tol: {spelling}\n")
+    assert load_config(tmp_path / "c.yaml").eigen.tol == value
+    with pytest.raises(ConfigError, match="expected a finite number, got str 'tiny'"):
+        load_config(overrides=["eigen.tol=tiny"])
+
+
+def test_keys_that_are_not_names_and_duplicate_keys(tmp_path):
+    (tmp_path / "a.yaml").write_text("1: 2\n")
+    with pytest.raises(ConfigError, match="key 1 in the top level is not a name"):
+        load_config(tmp_path / "a.yaml")
+    (tmp_path / "b.yaml").write_text("eigen:\n  k: 100\n  k: 200\n")
+    with pytest.raises(ConfigError, match="line 3: key 'k' given twice"):
+        load_config(tmp_path / "b.yaml")
+    assert load_config(overrides=["scheduler=tcp://10.0.0.1:8786"]).scheduler == "tcp://10.0.0.1:8786"

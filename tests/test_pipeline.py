@@ -35,6 +35,12 @@ def tiny(tmp_path_factory):
     return root, cfg, first
 
 
+def test_the_configs_list_of_descriptors_is_what_a_run_computes():
+    from owks_cli.core.retrieval.names import DESCRIPTORS as KNOWN
+
+    assert set(KNOWN) == DESCRIPTORS | {"owks-global"}  # owks-global: computed as owks in a run (an alias)
+
+
 def metrics(workdir):
     return json.loads((workdir / "evaluation" / "metrics.json").read_text())
 
