@@ -19,6 +19,8 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+# Every label owks draws is text: a '$' in a mesh or class name must not be parsed as mathtext (a pyparsing error)
+matplotlib.rcParams["text.parse_math"] = False
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402

@@ -20,6 +20,7 @@ from owks_cli.core.retrieval.metrics import E_DEPTH, pr_curve, retrieval_metrics
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.atomic import write_text
+from owks_cli.io.markup import md
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.stages.describe import read_described
@@ -255,7 +256,8 @@ def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, 
             continue
         for n in (n for n in names if n == "wks" or n.startswith("owks")):
             extra, intra = scatter(D[n], labels, c)
-            scatter_rows.append(f"| {c} | {n} | {extra:.4f} | {intra:.4f} | {extra / intra if intra else float('inf'):.2f} |")
+            ratio = extra / intra if intra else float("inf")
+            scatter_rows.append(f"| {md(c)} | {n} | {extra:.4f} | {intra:.4f} | {ratio:.2f} |")
 
     kp_png = _keypoint_figures(store, ids, labels)
     costs = {n: _costs(n, info, store.root) for n in names}
@@ -312,7 +314,7 @@ def _not_computed(info: dict) -> list[str]:
     skipped = info.get("skipped", {})
     if not skipped:
         return []
-    return ["Not computed:", *[f"- `{n}`: {why}" for n, why in sorted(skipped.items())], ""]
+    return ["Not computed:", *[f"- `{n}`: {md(why)}" for n, why in sorted(skipped.items())], ""]
 
 
 def _e_ceiling(labels: np.ndarray) -> str:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact, read_optimize_result
+from owks_cli.io.markup import md, md_link
 from owks_cli.io.safe_names import inside
 from owks_cli.io.store import SUBSETS, Store
 from owks_cli.parallel import run_tasks
@@ -48,11 +49,11 @@ def optimize_summary(workdir: Path, out: Path, targets: list[str], **run) -> str
         try:
             s, trace = _verified(workdir, target)
         except ArtefactError as exc:
-            skipped.append(f"- {target}: {exc}")
+            skipped.append(f"- {md(target)}: {md(exc)}")
             continue
         png = inside(out, f"mpso_{target}.png")
         drawn.append((trace["gbest"], trace["best_fitness"], target, png, tuple(s["bounds"])))
-        rows.append(f"| [{target}]({png.name}) | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
+        rows.append(f"| {md_link(target, png.name)} | {s['objective']} | {s['fitness_at_default_alpha']:.4g} | "
                     f"{s['fitness']:.4g} | {s['alpha_opt']:.2f} ({s['alpha_std']:.2f}) | "
                     f"{s['alpha_best']:.2f}, {s['fitness_best']:.4g} | "
                     f"{sum(s['on_bound'])}/{len(s['on_bound'])} |"
