@@ -384,7 +384,8 @@ def run(
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs)
     ds = pipeline.dataset_from(cfg)
-    typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}); "
+    shown = ", ".join(ds.classes[:12]) + (", ..." if len(ds.classes) > 12 else "")
+    typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}: {shown}); "
                f"train {len(ds.train)} / test {len(ds.test)}", err=True)
     _bind(ds, cfg, None, retune, whole=True)
     _legacy_note(cfg)

@@ -71,8 +71,26 @@ def test_label_from_name_without_letters_raises():
 def test_infer_folder_rule_and_fallback_to_name():
     labels, rule = infer_labels(["cat-poses/0001", "dog-poses/0002", "a/b/cat-poses/0003.off"])
     assert (labels, rule) == (["cat-poses", "dog-poses", "cat-poses"], "folder")
-    labels, rule = infer_labels(["poses/cat1", "dog2"])
+    labels, rule = infer_labels(["cat1", "dog2"])
     assert (labels, rule) == (["cat", "dog"], "name")
+    # one stray file beside class folders used to switch every shape to the name rule: refused, named
+    with pytest.raises(ConfigError, match="1 meshes are in class folders and 1 are not \\(e.g. dog2\\)"):
+        infer_labels(["poses/cat1", "dog2"])
+
+
+def test_the_name_rule_knows_unicode_letters():
+    labels, rule = infer_labels(["café_0", "café_1", "cafè_0", "cafè_1", "日本0", "Ünïcode-3"])
+    assert rule == "name" and labels == ["café", "café", "cafè", "cafè", "日本", "ünïcode"]
+    with pytest.raises(ParameterError, match="containing letters"):
+        label_from_name("0_1-2")
+
+
+def test_file_names_that_are_not_utf8_are_refused_up_front():
+    from owks_cli.io.safe_names import check_mesh_id
+
+    bad = b"caf\xe9_0".decode("utf-8", "surrogateescape")  # a Latin-1 byte in a file name, as Python reads it
+    with pytest.raises(ConfigError, match="is not valid UTF-8 text; rename the file"):
+        check_mesh_id(bad, f"{bad}.off")
 
 
 def test_infer_from_cla_matches_stems_and_numbers():

@@ -25,7 +25,8 @@ from owks_cli.errors import ConfigError, ParameterError
 from owks_cli.io.atomic import write_text
 from owks_cli.io.safe_names import check_class_name
 
-_NAME_RULE = re.compile(r"[^A-Za-z]*([A-Za-z]+)")
+#: Letters are Unicode letters (``café``, ``日本``): an ASCII-only rule once made ``café_0`` and ``cafè_0`` one class.
+_NAME_RULE = re.compile(r"[\W\d_]*([^\W\d_]+)")
 _TRAILING_INT = re.compile(r"[A-Za-z_\-]*(\d+)")
 
 
@@ -141,10 +142,11 @@ def _stem(mesh_id: str) -> str:
 
 
 def label_from_name(mesh_id: str) -> str:
-    """The name rule: the first run of letters of the file's stem, lower-cased.
+    """The name rule: the first run of (Unicode) letters of the file's stem, lower-cased.
 
     Leading non-letters (a numeric prefix, underscores, hyphens) are skipped: ``cat10`` -> ``cat``,
-    ``8_gorilla_03`` -> ``gorilla``, ``centaur0`` -> ``centaur``, ``David_3`` -> ``david``.
+    ``8_gorilla_03`` -> ``gorilla``, ``centaur0`` -> ``centaur``, ``David_3`` -> ``david``, ``café_1`` -> ``café``,
+    ``日本0`` -> ``日本``.
     """
     m = _NAME_RULE.match(_stem(mesh_id))
     if m is None:
@@ -170,12 +172,13 @@ def infer_labels(ids: Sequence[str], cla: dict[str, str] | None = None) -> tuple
       their integer value without leading zeros; ``cla`` keys made of digits also match by integer value
       (``0012``). The first match wins.
     - else, when every id has a parent folder (``cat-poses/0001``): the immediate folder name, as written.
-    - else the name rule, :func:`label_from_name`.
+    - else, when no id has one, the name rule, :func:`label_from_name`; a mixture is refused (one stray file
+      beside the class folders would otherwise switch every shape to the name rule).
 
     Raises
     ------
     ConfigError
-        When ``cla`` lacks some ids (the message lists up to 5).
+        When ``cla`` lacks some ids (the message lists up to 5), or some ids have a folder and others not.
     """
     ids = [str(i) for i in ids]
     if not ids:
@@ -199,8 +202,13 @@ def infer_labels(ids: Sequence[str], cla: dict[str, str] | None = None) -> tuple
             )
         return labels, "cla"
     parents = [PurePosixPath(mid.replace("\\", "/")).parent for mid in ids]
-    if all(p != PurePosixPath(".") for p in parents):
+    loose = [mid for mid, p in zip(ids, parents) if p == PurePosixPath(".")]
+    if not loose:
         return [p.name for p in parents], "folder"
+    if len(loose) < len(ids):
+        raise ConfigError(f"labels: {len(ids) - len(loose)} meshes are in class folders and {len(loose)} are not "
+                          f"(e.g. {loose[0]}): move them into class folders, or give the classes in a .cla file "
+                          "(labels.cla)")
     return [label_from_name(mid) for mid in ids], "name"
 
 

@@ -35,6 +35,10 @@ def name_defect(name: str) -> str | None:
         return "contains a control character"
     if name.startswith("."):
         return "starts with '.'"
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:  # file-name bytes that are not UTF-8 (Python's surrogate escapes)
+        return "is not valid UTF-8 text"
     if len(name.encode("utf-8", "surrogatepass")) > MAX_BYTES:
         return f"is longer than {MAX_BYTES} bytes"
     return None
