@@ -393,10 +393,14 @@ def run(
     for c in result.untuned:
         typer.echo(f"  {c}: fewer than 2 training shapes, not tuned (described with the global alpha)", err=True)
     _notes(result.notes)
-    typer.echo(result.evaluation.summary)
+    if result.evaluation is not None:
+        typer.echo(result.evaluation.summary)
     typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.times.items()), err=True)
-    typer.echo(f"report: {result.evaluation.report}", err=True)
+    if result.evaluation is not None:
+        typer.echo(f"report: {result.evaluation.report}", err=True)
     _finish(result.summary)
+    if result.evaluation is None:  # no mesh failed, yet the run could not end in a report
+        raise typer.Exit(1)
 
 
 FORMATS = ("table", "tsv", "json")

@@ -199,10 +199,10 @@ def _optimize_outcome(target: str, res: dict | str, seconds: float) -> Outcome:
 
 @dataclasses.dataclass
 class RunResult:
-    """What :func:`run` did: the evaluation (report and its opening), the outcomes, seconds per stage, classes
-    left untuned."""
+    """What :func:`run` did: the evaluation (report and its opening; None when a stage could not run, ``notes`` say
+    why), the outcomes, seconds per stage, classes left untuned."""
 
-    evaluation: Evaluation
+    evaluation: Evaluation | None
     summary: Summary
     times: dict[str, float]
     untuned: list[str]
@@ -213,7 +213,9 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     """laplacian -> eigen -> optimize -> describe -> retrieve -> evaluate over ``ds``.
 
     Classes with fewer than 2 training shapes are not tuned (listed in ``untuned``; their shapes take the
-    global alpha).
+    global alpha), nor are the global alphas when no class has 2 training shapes. A stage that cannot run on the
+    shapes left (fewer than 2, or a retrieval owks cannot score) is skipped with a note saying why, and so are
+    the stages after it; the result's ``evaluation`` is then None and the outcomes hold every failure.
     """
     from owks_cli.stages.evaluate import evaluate
     from owks_cli.stages.optimize import GLOBAL
@@ -222,24 +224,44 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
 
     summary = Summary()
     times: dict[str, float] = {}
+    notes: list[str] = []
     t = time.perf_counter()
+    n_given = len(ds.ids)
     ds = spectral(ds, cfg, summary)
     times["laplacian+eigen"] = time.perf_counter() - t
-    t = time.perf_counter()
     tunable = [c for c in ds.classes if len(ds.members(c, "train")) >= 2]
-    results = optimize(ds, cfg, summary, tunable + list(GLOBAL), "train")
+    if len(ds.ids) < 2:
+        notes.append(f"optimize, describe, retrieve and evaluate skipped: {len(ds.ids)} of the {n_given} shapes "
+                     "have eigenpairs, and retrieval needs 2")
+        return RunResult(None, summary, times, sorted(set(ds.classes) - set(tunable)), notes)
+    t = time.perf_counter()
+    targets = tunable + ([g for g in GLOBAL if g != "global-discriminative" or len(ds.classes) >= 2]
+                         if tunable else [])
+    if not tunable:
+        notes.append("global alphas not tuned: no class has 2 training shapes (every shape is described at "
+                     f"wks.alpha = {cfg.wks.alpha:g})")
+    results = optimize(ds, cfg, summary, targets, "train") if targets else {}
     times["optimize"] = time.perf_counter() - t
     t = time.perf_counter()
     alpha = results.get("global", {}).get("alpha_opt", cfg.wks.alpha)
     ds = describe(ds, cfg, summary, alpha, collection=True)
     times["describe"] = time.perf_counter() - t
+    if len(ds.ids) < 2:
+        notes.append(f"retrieve and evaluate skipped: {len(ds.ids)} of the {n_given} shapes are described, and "
+                     "retrieval needs 2")
+        return RunResult(None, summary, times, sorted(set(ds.classes) - set(tunable)), notes)
     t = time.perf_counter()
-    build_retrieval(ds, Path(cfg.workdir), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
-    _, notes = ensure_index(ds, Path(cfg.workdir), cfg)
-    times["retrieve"] = time.perf_counter() - t
-    t = time.perf_counter()
-    evaluation = evaluate(Path(cfg.workdir), cfg.published, **cfg.workers)
-    times["evaluate"] = time.perf_counter() - t
+    try:
+        build_retrieval(ds, Path(cfg.workdir), cfg, {k: v["alpha_opt"] for k, v in results.items()}, alpha)
+        _, placed_again = ensure_index(ds, Path(cfg.workdir), cfg)
+        notes += placed_again
+        times["retrieve"] = time.perf_counter() - t
+        t = time.perf_counter()
+        evaluation = evaluate(Path(cfg.workdir), cfg.published, **cfg.workers)
+        times["evaluate"] = time.perf_counter() - t
+    except OwksError as exc:
+        notes.append(f"the run stopped before its report: {exc}")
+        return RunResult(None, summary, times, sorted(set(ds.classes) - set(tunable)), notes)
     return RunResult(evaluation, summary, times, sorted(set(ds.classes) - set(tunable)), notes)
 
 

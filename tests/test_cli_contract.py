@@ -76,7 +76,7 @@ def test_version_and_help():
     (("eigen", "missing.off"), "missing.off: no such file or folder"),
     (("run", "missing.yaml"), "missing.yaml: cannot read config"),
     (("run", "."), "is a folder, expected a YAML config file"),
-    (("eigen", "x.off", "--set", "eigen.k=0"), "eigen.k: expected >= 1, got 0"),
+    (("eigen", "x.off", "--set", "eigen.k=0"), "eigen.k: expected an integer from 4 to 100000 (WKS needs at least 2 non-zero eigenvalues), got 0"),
     (("eigen", "x.off", "--set", "nokey=1"), "unknown key 'nokey'"),
     (("describe", "x.off", "--alpha", "nan"), "--alpha: expected a finite number > 0, got nan"),
     (("describe", "x.off", "--alpha", "-1"), "--alpha: expected a finite number > 0, got -1.0"),

@@ -6,8 +6,9 @@ from __future__ import annotations
 import re
 from urllib.parse import quote
 
-#: Markdown's punctuation that can start or end markup, and ``|`` (table cells), escaped by a backslash.
-_MARKDOWN = re.compile(r"([\\`*_{}\[\]()#+!|~$])")
+#: Markdown's punctuation that can start or end markup, and ``|`` (table cells), escaped by a backslash; not the
+#: backtick, which owks' own notes use for commands (a code span holds no link or HTML).
+_MARKDOWN = re.compile(r"([\\*_{}\[\]()#+!|~$])")
 
 
 def md(text: object) -> str:
