@@ -192,8 +192,11 @@ def describe(
         raise ConfigError("--alpha and --alpha-from: give one of them")
     if alpha_from is not None:
         alpha = float(read_optimize_result(alpha_from)["alpha_opt"])
-    if alpha is not None and not (math.isfinite(alpha) and alpha > 0):
-        raise ConfigError(f"--alpha: expected a finite number > 0, got {alpha}")
+    from owks_cli.config import ALPHA_RANGE
+
+    if alpha is not None and not (math.isfinite(alpha) and ALPHA_RANGE[0] <= alpha <= ALPHA_RANGE[1]):
+        raise ConfigError(f"--alpha: expected a number from {ALPHA_RANGE[0]:g} to {ALPHA_RANGE[1]:g} (sigma = alpha "
+                          f"* delta; beyond, the WKS weights underflow or flatten), got {alpha:g}")
     ds, alpha = _meshes(paths, cfg, alpha)
     alpha = cfg.wks.alpha if alpha is None else alpha
     summary = Summary()
@@ -532,6 +535,11 @@ def main() -> None:
     become one line and exit 2; an unexpected error is a bug: one line and exit 1, its traceback with
     ``--debug``.
     """
+    import signal
+
+    # SIGTERM as an exit (status 143) rather than death: the workers' pool is then shut down on the way out, and no
+    # loky process is left running for the minutes of its idle timeout
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     try:
         app()  # standalone: the framework prints usage errors and exits itself
     except OwksError as exc:

@@ -211,6 +211,9 @@ def _between(lo: int, hi: int, why: str = "") -> tuple:
     return (lambda v: lo <= v <= hi), f"an integer from {lo} to {hi}{why}"
 
 
+#: The WKS variance factors owks accepts (the paper's search range is [1, 30]).
+ALPHA_RANGE = (1e-3, 1e3)
+
 #: Upper bounds keep a typo from exhausting memory or time after the eigenpairs were computed: histograms of 10^8
 #: bins, 10^5 k-means words, one worker per mesh.
 RANGES = {
@@ -220,7 +223,8 @@ RANGES = {
     ("eigen", "tol"): _FRACTION,
     ("eigen", "seed"): _AT_LEAST_0,
     ("wks", "n_energies"): _between(2, 10_000),
-    ("wks", "alpha"): _POSITIVE,
+    ("wks", "alpha"): ((lambda v: ALPHA_RANGE[0] <= v <= ALPHA_RANGE[1]), f"from {ALPHA_RANGE[0]:g} to "
+                       f"{ALPHA_RANGE[1]:g} (sigma = alpha * delta; beyond, the WKS weights underflow or flatten)"),
     ("histogram", "bins"): _between(1, 10_000),
     ("histogram", "quantile"): _FRACTION,
     ("baselines", "hks_times"): _between(1, 10_000),

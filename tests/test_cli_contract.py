@@ -78,8 +78,11 @@ def test_version_and_help():
     (("run", "."), "is a folder, expected a YAML config file"),
     (("eigen", "x.off", "--set", "eigen.k=0"), "eigen.k: expected an integer from 4 to 100000 (WKS needs at least 2 non-zero eigenvalues), got 0"),
     (("eigen", "x.off", "--set", "nokey=1"), "unknown key 'nokey'"),
-    (("describe", "x.off", "--alpha", "nan"), "--alpha: expected a finite number > 0, got nan"),
-    (("describe", "x.off", "--alpha", "-1"), "--alpha: expected a finite number > 0, got -1.0"),
+    (("describe", "x.off", "--alpha", "nan"), "--alpha: expected a number from 0.001 to 1000"),
+    (("describe", "x.off", "--alpha", "-1"), "--alpha: expected a number from 0.001 to 1000"),
+    (("describe", "x.off", "--alpha", "1e-300"), "(sigma = alpha * delta; beyond, the WKS weights underflow or "
+                                                 "flatten), got 1e-300"),
+    (("demo-data", "out", "--resolution", "3000"), "resolution: expected an integer in [16, 400], got 3000"),
 ])
 def test_owks_errors_exit_2_with_one_line(args, error, tmp_path):
     (tmp_path / "x.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")

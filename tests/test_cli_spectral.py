@@ -147,3 +147,11 @@ def test_damaged_eigenpairs_over_a_damaged_stiffness_rebuild_both(dataset, tmp_p
     np.testing.assert_allclose(read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evals"], before, rtol=1e-10,
                                atol=1e-12)
     read_artefact(w / "meshes/ball0/laplacian.h5", "laplacian")  # whole again
+
+
+def test_a_lowered_vertex_limit_holds_for_cached_meshes_too(dataset, tmp_path):
+    w = tmp_path / "w"
+    assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
+    for command in ("eigen", "describe"):
+        r = owks(command, dataset / "ball0.off", "-w", w, "--set", "eigen.k=10", "--set", "mesh.max_vertices=10")
+        assert r.returncode == 1 and "vertices, more than mesh.max_vertices = 10" in r.stderr, (command, r.stderr)

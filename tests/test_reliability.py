@@ -70,3 +70,28 @@ def test_full_disk_gives_a_clear_error_and_keeps_previous_artefacts(small):
     for f in before:
         art = read_artefact(f, "eigen")
         assert art["evals"].shape == (10,) and np.isfinite(art["evecs"]).all()
+
+
+def test_sigterm_leaves_no_worker_running(tmp_path):
+    """SIGTERM is an exit (143) that shuts the loky pool down: no worker is left for the minutes of its idle
+    timeout (they are in the command's process group, which must be empty a few seconds later)."""
+    import os
+    import time
+
+    generate_dataset(tmp_path / "d", poses=3, resolution=40)
+    p = subprocess.Popen([*CMD, "eigen", str(tmp_path / "d"), "-w", str(tmp_path / "w"), "-j", "2"],
+                         stderr=subprocess.PIPE, start_new_session=True)
+    out = b""
+    while b"1/24" not in out and p.poll() is None:  # the workers have started and finished a mesh
+        out += p.stderr.read1(4096)
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=60) == 143
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(p.pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.2)
+    os.killpg(p.pid, signal.SIGKILL)
+    pytest.fail("workers of the terminated command were still running 10 s later")

@@ -115,3 +115,24 @@ def test_an_unwritable_work_folder_is_a_one_line_error(tmp_path):
     w.mkdir(mode=0o555)
     r = owks("laplacian", tmp_path / "a.off", "-w", w)
     assert r.returncode == 2 and "Permission denied" in r.stderr, r.stderr
+
+
+def test_a_symlink_inside_the_work_folder_cannot_take_files_out_of_it(tmp_path):
+    from owks_cli.errors import ArtefactError
+    from owks_cli.io.safe_names import inside
+
+    w, elsewhere = tmp_path / "w", tmp_path / "elsewhere"
+    w.mkdir()
+    elsewhere.mkdir()
+    (w / "keypoints").symlink_to(elsewhere)
+    with pytest.raises(ArtefactError, match="a symbolic link takes it outside the work folder"):
+        inside(w, "keypoints", "cat0.ply")
+    from conftest import write_off
+
+    write_off(tmp_path / "a.off", *icosphere(2))
+    r = owks("describe", tmp_path / "a.off", "-w", w, "--set", "eigen.k=20")
+    assert "a symbolic link takes it outside the work folder" in r.stderr and r.returncode != 0
+    assert list(elsewhere.iterdir()) == []
+    # a work folder that is itself a link (to a bigger disk, say) is fine
+    (tmp_path / "w2").symlink_to(elsewhere)
+    assert inside(tmp_path / "w2", "meshes", "a", "eigen.h5") == tmp_path / "w2" / "meshes" / "a" / "eigen.h5"

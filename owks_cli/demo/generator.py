@@ -50,6 +50,9 @@ CLASSES: tuple[str, ...] = ("biped", "raptor", "quadruped", "hound", "centaur", 
 
 BLEND = 0.04  # polynomial smooth-min width: fillets at joints, bridges gaps narrower than ~1.5 * BLEND
 MIN_RESOLUTION = 16
+#: Largest grid: its voxel fields take ~8 * resolution^3 bytes each (0.5 GB at 400, ~140k vertices a mesh); 3000
+#: would ask for 97 GiB.
+MAX_RESOLUTION = 400
 VERTEX_SPACING = 1.3  # grid step = VERTEX_SPACING * sqrt(rest area) / resolution: ~0.75 * resolution**2 vertices
 _AREA_STEP = 0.02  # grid step that measures a class's rest area
 POSE_GAP = 0.15  # loop-closing gaps kept in a pose: past the smooth-min's reach, ~1 cell at resolution 20
@@ -336,7 +339,7 @@ def _check_args(cls, pose, resolution) -> None:
     if cls not in _BUILDERS:
         raise ParameterError(f"cls: expected one of {', '.join(CLASSES)}, got {cls!r}")
     check_int("pose", pose, 0)
-    check_int("resolution", resolution, MIN_RESOLUTION)
+    check_int("resolution", resolution, MIN_RESOLUTION, MAX_RESOLUTION)
 
 
 def _rng(seed: int, cls: str, pose: int, stream: int) -> np.random.Generator:

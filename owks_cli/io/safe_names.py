@@ -65,7 +65,8 @@ def check_mesh_id(mesh_id: str, source: str) -> str:
 
 
 def inside(workdir: str | os.PathLike, *parts: str) -> Path:
-    """``workdir/parts...``, refused (ArtefactError) unless it stays lexically inside ``workdir``.
+    """``workdir/parts...``, refused (ArtefactError) unless it stays inside ``workdir``, lexically and once
+    symbolic links are resolved (a link ``W/keypoints -> /elsewhere`` must not take owks' files out of W).
 
     The last line of defence behind the name checks: every path owks builds from a name goes through here.
     """
@@ -73,4 +74,8 @@ def inside(workdir: str | os.PathLike, *parts: str) -> Path:
     target = os.path.normpath(os.path.join(base, *parts))
     if os.path.commonpath([base, target]) != base or target == base:
         raise ArtefactError(f"{os.path.join(*parts)!r}: refused, it would be written outside the work folder {base}")
+    real_base, real_target = os.path.realpath(base), os.path.realpath(target)
+    if os.path.commonpath([real_base, real_target]) != real_base:
+        raise ArtefactError(f"{target}: refused, a symbolic link takes it outside the work folder {base} (to "
+                            f"{real_target}): remove the link")
     return Path(workdir).joinpath(*parts)

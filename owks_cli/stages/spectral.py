@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from owks_cli.config import Config
-from owks_cli.io.artefacts import artefact_key, make_key
+from owks_cli.errors import MeshError
+from owks_cli.io.artefacts import artefact_info, artefact_key, make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome, ensure, guarded, joined_eigen
@@ -84,6 +85,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
     fresh = upto == "eigen" and artefact_key(eig_path, "eigen") == key
     reported = len(outcomes)  # where the laplacian's outcome goes
     lap = laplacian(outcomes, ("V", "F", "mass") if fresh else None)
+    _check_limit(mesh_path, lap.attrs["info"], cfg)
     if upto == "laplacian":
         return None
 
@@ -130,9 +132,19 @@ def fresh_by_keys(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, upt
     """
     store = Store(workdir)
     lap_key = laplacian_key(hashlib.sha256(read_regular(mesh_path)).hexdigest(), cfg)
-    if artefact_key(store.mesh(mesh_id, "laplacian"), "laplacian") != lap_key:
+    lap_path = store.mesh(mesh_id, "laplacian")
+    if artefact_key(lap_path, "laplacian") != lap_key:
         return False
+    _check_limit(mesh_path, artefact_info(lap_path, "laplacian") or {}, cfg)
     return upto == "laplacian" or artefact_key(store.mesh(mesh_id, "eigen"), "eigen") == eigen_key(lap_key, cfg)
+
+
+def _check_limit(mesh_path: Path, info: dict, cfg: Config) -> None:
+    """Refuse a cached mesh above ``mesh.max_vertices`` (the limit is a guard, not in the key: lowered after the
+    artefacts were built, it still holds)."""
+    n = info.get("stats", {}).get("n_vertices", 0)
+    if n > cfg.mesh.max_vertices:
+        raise MeshError(mesh_path, f"{n} vertices, more than mesh.max_vertices = {cfg.mesh.max_vertices}")
 
 
 def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, upto: str = "eigen",

@@ -126,8 +126,9 @@ def energy_grid(log_E: np.ndarray, n_energies: int = 100) -> tuple[np.ndarray, f
     e_max = float(log_E.max()) / 1.02
     if not e_max > e_min:
         raise ParameterError(
-            f"log_E: e_max = log(E_K)/1.02 = {e_max:.4g} is not above e_min = log(E_1) = {e_min:.4g}; "
-            "normalise the mesh to unit area (normalize_unit_area) before computing eigenpairs"
+            f"log_E: e_max = log(E_K)/1.02 = {e_max:.4g} is not above e_min = log(E_1) = {e_min:.4g}: the "
+            f"{log_E.size} non-zero eigenvalues span too little for the WKS energy grid (a mesh this small or this "
+            "regular, e.g. a tetrahedron; or one not normalised to unit area, see normalize_unit_area)"
         )
     return np.linspace(e_min, e_max, n_energies), (e_max - e_min) / n_energies
 
