@@ -243,3 +243,13 @@ def test_fast_off_path_honours_the_vertex_limit(tmp_path, sphere3):
     path = write_off(tmp_path / "s.off", V, F)
     with pytest.raises(MeshError, match=f"{len(V)} vertices exceed the configured limit of 10"):
         read_mesh(path, max_vertices=10)
+
+
+def test_obj_negative_indices_past_the_first_vertex_name_the_line_and_the_index(tmp_path):
+    path = tmp_path / "neg.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -5 -6 -7\n")
+    with pytest.raises(MeshError, match="line 4: face index -5 counts back past the first vertex \\(3 vertices"):
+        read_mesh(path)
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n")  # the three vertices, counted back: fine
+    V, polygons = read_mesh(path)
+    assert polygons[0].tolist() == [[0, 1, 2]]

@@ -136,3 +136,13 @@ def test_a_symlink_inside_the_work_folder_cannot_take_files_out_of_it(tmp_path):
     # a work folder that is itself a link (to a bigger disk, say) is fine
     (tmp_path / "w2").symlink_to(elsewhere)
     assert inside(tmp_path / "w2", "meshes", "a", "eigen.h5") == tmp_path / "w2" / "meshes" / "a" / "eigen.h5"
+
+
+def test_a_work_folder_that_is_a_file_is_one_line(tmp_path):
+    from conftest import write_off
+
+    write_off(tmp_path / "a.off", *icosphere(1))
+    (tmp_path / "w").write_text("not a folder")
+    r = owks("eigen", tmp_path / "a.off", "-w", tmp_path / "w")
+    assert r.returncode == 2 and r.stderr.strip() == f"owks: error: {tmp_path / 'w'}: the work folder is a file; " \
+                                                     "give a folder (-w)"

@@ -83,6 +83,8 @@ def read_collection(workdir: str | os.PathLike) -> dict | None:
 
 def mark_workdir(workdir: str | os.PathLike) -> None:
     """Create W with its marker file (mesh discovery skips a folder that holds it)."""
+    if os.path.exists(workdir) and not os.path.isdir(workdir):
+        raise ConfigError(f"{workdir}: the work folder is a file; give a folder (-w)")
     marker = Store(workdir).marker()
     if not marker.exists():
         write_text(marker, "This folder is an owks work folder: its files are artefacts, never input meshes.\n")

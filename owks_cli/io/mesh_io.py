@@ -189,6 +189,10 @@ def _parse_obj(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
             if len(idx) < 3 or 0 in idx:
                 raise MeshError(path, f"line {no}: a face needs >= 3 nonzero 1-based indices")
             _check_indices(path, f"line {no}", idx)
+            bad = [i for i in idx if i < 0 and -i > len(verts)]
+            if bad:  # counted back from the vertices read so far, it names none of them
+                raise MeshError(path, f"line {no}: face index {bad[0]} counts back past the first vertex ({len(verts)} "
+                                      "vertices read before this line)")
             groups.setdefault(len(idx), []).append([i - 1 if i > 0 else len(verts) + i for i in idx])
     if not verts:
         raise MeshError(path, "no vertices ('v' lines)")
