@@ -253,3 +253,17 @@ def test_obj_negative_indices_past_the_first_vertex_name_the_line_and_the_index(
     path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n")  # the three vertices, counted back: fine
     V, polygons = read_mesh(path)
     assert polygons[0].tolist() == [[0, 1, 2]]
+
+
+def test_a_truncated_binary_stl_whose_header_says_solid_is_named_so(tmp_path):
+    import struct
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
+    faces = [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)]
+    data = (b"solid made by a binary exporter".ljust(80) + struct.pack("<I", len(faces))
+            + b"".join(struct.pack("<3f", 0, 0, 0) + V[list(f)].tobytes() + b"\0\0" for f in faces))
+    (tmp_path / "whole.stl").write_bytes(data)
+    assert read_mesh(tmp_path / "whole.stl")[0].shape == (4, 3)
+    (tmp_path / "cut.stl").write_bytes(data[:-1])
+    with pytest.raises(MeshError, match="a binary STL .* of 4 triangles should have 284 bytes, has 283: truncated"):
+        read_mesh(tmp_path / "cut.stl")

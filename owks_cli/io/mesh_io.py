@@ -218,6 +218,9 @@ def _parse_stl(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
                     raise MeshError(path, f"line {no}: expected 'vertex x y z'")
                 rows.append(tok[1:4])
         if not rows or len(rows) % 3:
+            if m >= 0 and "facet" not in text[:4096].lower():  # binary, its header starting with "solid"
+                raise MeshError(path, f"a binary STL (its header starts with 'solid') of {m} triangles should have "
+                                      f"{84 + 50 * m} bytes, has {len(raw)}: truncated or padded")
             raise MeshError(path, f"expected 3 vertices per facet, got {len(rows)} vertex lines")
         corners = np.array(rows, dtype=float)
     # STL repeats shared corners per triangle: merge exact duplicates to recover the connectivity.
