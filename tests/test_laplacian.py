@@ -50,3 +50,21 @@ def test_face_areas_by_hand_and_as_numpys_cross_product_bit_for_bit():
     F = rng.integers(0, 500, (2000, 3))
     want = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     np.testing.assert_array_equal(face_areas(V, F), want)
+
+
+def test_a_sphere_scaled_to_the_edge_of_the_float_range_has_the_unit_area_spectrum():
+    """Scale invariance at 1e-160 and 1e+150, where the raw area under- or overflows (issue 38, section 6)."""
+    from conftest import icosphere
+    from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+    from owks_cli.core.mesh.validate import clean_mesh
+    from owks_cli.core.spectral.eigen import eigenpairs
+
+    V, F = icosphere(2)
+    ref = eigenpairs(*cotangent_laplacian(normalize_unit_area(V, F)[0], F), k=12).evals
+    for factor in (1e-160, 1e150):
+        mesh = clean_mesh("scaled.off", V * factor, [F])
+        assert not mesh.repairs, mesh.repairs  # no face taken for degenerate
+        Vn, centroid, scale = normalize_unit_area(mesh.V, mesh.F)
+        np.testing.assert_allclose(eigenpairs(*cotangent_laplacian(Vn, mesh.F), k=12).evals, ref, rtol=1e-9,
+                                   atol=1e-9)
+        assert np.isclose(scale * factor, normalize_unit_area(V, F)[2], rtol=1e-12)

@@ -35,6 +35,13 @@ def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
 
 
+def coordinates_out_of_range(V: np.ndarray) -> bool:
+    """Whether the extent of ``V`` (n, 3) is so small or large (outside 1e-145..1e145) that its squares, and so face
+    areas, under- or overflow float64: only then is a zero or infinite area a matter of units, not of the shape."""
+    extent = float(np.abs(V - V.mean(axis=0)).max())
+    return np.isfinite(extent) and extent > 0 and not 1e-145 < extent < 1e145
+
+
 def normalize_unit_area(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Translate to the area-weighted centroid and scale to total surface area 1 (Aubry's convention).
 
@@ -54,9 +61,17 @@ def normalize_unit_area(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.nd
     """
     V = check_array("V", V, shape=(None, 3)).astype(float)
     F = check_array("F", F, shape=(None, 3))
-    A = face_areas(V, F)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        A = face_areas(V, F)
     total = float(A.sum())
-    if not np.isfinite(total) or total <= 0:
+    if not (np.isfinite(total) and total > 0):
+        # Coordinates so small or so large that the area under- or overflows (a sphere scaled by 1e-160): the same
+        # normalisation in units of the extent. Other meshes never take this path, so their values are unchanged.
+        if coordinates_out_of_range(V):
+            middle = V.mean(axis=0)
+            extent = float(np.abs(V - middle).max())
+            Vn, centroid, scale = normalize_unit_area((V - middle) / extent, F)
+            return Vn, middle + centroid * extent, scale / extent
         raise ParameterError(f"V, F: expected a positive total area, got {total}")
     centroid = (A[:, None] * V[F].mean(axis=1)).sum(axis=0) / total
     scale = 1.0 / np.sqrt(total)

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
-from owks_cli.core.mesh.laplacian import face_areas
+from owks_cli.core.mesh.laplacian import coordinates_out_of_range, face_areas
 from owks_cli.errors import MeshError
 
 #: Faces with less than this fraction of the mean face area count as zero-area.
@@ -86,9 +86,15 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray]) -> CleanMesh:
     if split:
         mesh.repairs.append(f"triangulated {split} polygons with more than 3 vertices")
 
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
         A = face_areas(V, F)
         total = float(A.sum())
+        if not (np.isfinite(total) and total > 0) and coordinates_out_of_range(V):
+            # an area that under- or overflows in these units is measured in units of the extent (the degenerate
+            # faces below are relative to the total, so either unit finds the same)
+            middle = V.mean(axis=0)
+            A = face_areas((V - middle) / float(np.abs(V - middle).max()), F)
+            total = float(A.sum())
     if not np.isfinite(total):
         raise MeshError(path, "coordinates too large: the surface area overflows")
     if not total > 0:

@@ -44,7 +44,9 @@ def nonzero_spectrum(evals: np.ndarray, rel_eps: float = 1e-8) -> np.ndarray:
     if evals.size == 0:
         raise ParameterError("evals: expected at least one eigenvalue, got none")
     if not evals[-1] > 0:
-        raise ParameterError(f"evals: expected a positive largest eigenvalue, got {evals[-1]:.3g}")
+        raise ParameterError(f"evals: expected a positive largest eigenvalue, got {evals[-1]:.3g}: all {evals.size} "
+                             "are ~0, as on a mesh of at least as many connected components (one zero eigenvalue "
+                             "each), e.g. a triangle soup")
     if np.any(np.diff(evals) < 0):
         raise ParameterError("evals: expected ascending eigenvalues")
     tol = rel_eps * evals[-1]
