@@ -270,6 +270,7 @@ def retrieve(
     """
     from owks_cli import pipeline
     from owks_cli.batch import Summary
+    from owks_cli.io.store import SUBSETS, Store
     from owks_cli.stages.optimize import load_alphas
     from owks_cli.stages.query import ensure_index
     from owks_cli.stages.retrieve import build_retrieval
@@ -290,10 +291,19 @@ def retrieve(
     alphas, tuned_on, notes = load_alphas(ds, Path(cfg.workdir), cfg)
     for note in notes:
         typer.echo(f"  note: {note}", err=True)
+    # A class whose result is there but stale (made for other shapes or parameters, or edited) is tuned again: left
+    # out, its shapes would silently take the global alpha in owks-paper
+    stale = [c for c in ds.classes if c not in alphas and len(ds.members(c, "train")) >= 2
+             and any(Store(cfg.workdir).optimize(c, subset)[1].exists() for subset in SUBSETS)]
+    if stale:
+        typer.echo(f"  re-tuning {len(stale)} class{'es' if len(stale) > 1 else ''} whose results are stale "
+                   f"({', '.join(stale[:5])}{', ...' if len(stale) > 5 else ''}) on the training split", err=True)
     if "global" not in alphas:
         # owks is described at the global alpha: a missing parent, computed like the others (training split)
         typer.echo("  no global alpha for these shapes yet: tuning it on the training split", err=True)
-        found = pipeline.optimize(ds, cfg, summary, ["global"], "train")
+    todo = stale + (["global"] if "global" not in alphas else [])
+    if todo:
+        found = pipeline.optimize(ds, cfg, summary, todo, "train")
         alphas.update({t: r["alpha_opt"] for t, r in found.items()})
         tuned_on.update({t: "train" for t in found})
     alpha = alphas.get("global", cfg.wks.alpha)

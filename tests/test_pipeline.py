@@ -532,3 +532,20 @@ def test_a_work_folder_without_file_locks_keeps_the_shared_bases_and_says_so(tin
     monkeypatch.setattr(bases.fcntl, "flock", bad_descriptor)
     with pytest.raises(OSError, match="Bad file descriptor"), bases.shared_bases(w):
         pass
+
+
+def test_a_class_result_replaced_by_another_class_is_tuned_again(tiny, tmp_path):
+    """Issue 38, section 5: the stale result was 'not used' and the class silently took the global alpha."""
+    import shutil
+
+    root, cfg, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    for suffix in (".json", ".h5"):
+        shutil.copy(w / "optimize" / "train" / f"snake{suffix}", w / "optimize" / "train" / f"star{suffix}")
+    r = owks("retrieve", root / "data", "-c", cfg, "-w", w)
+    assert r.returncode == 0, r.stderr
+    assert "note: not used:" in r.stderr and "re-tuning 1 class whose results are stale (star)" in r.stderr
+    assert "optimize: 1 built" in r.stderr
+    assert owks("evaluate", "-w", w).returncode == 0
+    assert metrics(w)["owks-paper"] == metrics(root / "work")["owks-paper"]
