@@ -289,3 +289,25 @@ def test_an_artefact_of_an_older_schema_is_rebuilt_with_a_note(tmp_path):
     built = ensure(path, "describe", "k", lambda: ({"x": np.zeros(2)}, {}), {}, outcomes, "m", "m.off")
     assert outcomes[0].status == "built" and "x" in built
     assert outcomes[0].notes == [f"rebuilt: written by an older owks (describe schema 1, now {SCHEMA_VERSIONS['describe']})"]
+
+
+def test_values_edited_under_a_kept_key_fail_their_checksum(tmp_path):
+    """Issue 38, section 5: eigenvalues x3, a reversed signature, a negated matrix were used silently."""
+    import h5py
+    import scipy.sparse as sp
+
+    path = tmp_path / "a.h5"
+    evals = np.linspace(0.0, 5.0, 7)
+    write_artefact(path, "eigen", "k1", {"evals": evals, "evecs": np.eye(7, dtype=np.float32)})
+    write_artefact(tmp_path / "l.h5", "laplacian", "k2", {"V": np.zeros((3, 3)), "F": np.array([[0, 1, 2]]),
+                                                          "stiffness": sp.identity(3, format="csc"),
+                                                          "mass": np.full(3, 1 / 3)})
+    assert np.array_equal(read_artefact(path, "eigen", key="k1")["evals"], evals)
+    with h5py.File(path, "a") as h5:
+        h5["evals"][...] = 3 * evals  # in place: the key, the shape and the attributes stay
+    with pytest.raises(ArtefactError, match="dataset /evals does not match its checksum"):
+        read_artefact(path, "eigen", key="k1")
+    with h5py.File(tmp_path / "l.h5", "a") as h5:
+        h5["stiffness/data"][...] = -h5["stiffness/data"][()]
+    with pytest.raises(ArtefactError, match="stiffness/data does not match its checksum"):
+        read_artefact(tmp_path / "l.h5", "laplacian")

@@ -320,9 +320,11 @@ def test_hostile_artefacts_are_verified_and_rebuilt(tiny, tmp_path):
     r = owks("retrieve", root / "data", "-c", cfg, "-w", w)
     assert r.returncode == 0 and "note: not used:" in r.stderr and "star.json" in r.stderr, r.stderr
     assert "replaced a corrupt artefact" in r.stderr and "dataset keypoints holds indices outside" in r.stderr
+    assert "re-tuning 2 classes whose results are stale (snake, star)" in r.stderr  # rebuilt, not left out
+    assert "optimize: 2 built" in r.stderr and "rebuilt: " in r.stderr
     r = owks("run", cfg, "-w", w)
     assert r.returncode == 0, r.stderr
-    assert "optimize: 2 built, 3 reused" in r.stderr and "rebuilt: " in r.stderr
+    assert "optimize: 0 built, 5 reused" in r.stderr
     assert metrics(w) == metrics(root / "work")
 
 

@@ -316,10 +316,12 @@ def _put(h5: h5py.File, name: str, value: Any, levels: dict[str, int] | None = N
         arr = np.asarray(value)
         if arr.dtype.kind == "U":
             h5.create_dataset(name, data=arr.astype(object), dtype=h5py.string_dtype())
-        elif level is not None and arr.size:
-            h5.create_dataset(name, data=arr, compression="gzip", compression_opts=level, shuffle=True)
+            return
+        if level is not None and arr.size:
+            ds = h5.create_dataset(name, data=arr, compression="gzip", compression_opts=level, shuffle=True)
         else:
-            h5.create_dataset(name, data=arr)
+            ds = h5.create_dataset(name, data=arr)
+        ds.attrs[CHECKSUM] = _crc32(ds[()])  # of the values as stored, so a reader compares like with like
 
 
 def _put_planes(h5: h5py.File, name: str, value: np.ndarray) -> None:
@@ -339,19 +341,19 @@ def _from_planes(node: h5py.Group) -> np.ndarray:
     """The float32 array of a byte-plane group (see :data:`PLANES`), of any of its encodings."""
     from owks_cli.io.planes import join_planes, join_words  # here: the command line starts without numba
 
-    mid, low = node["mid"][()], node["low"][()]
+    mid, low = _read(node["mid"]), _read(node["low"])
     if low.dtype != np.dtype("<u2") or mid.dtype != np.uint8 or low.shape != mid.shape:
         raise ValueError(f"byte planes {node.name}: expected uint8 mid and <u2 low of one shape, got {mid.dtype} "
                          f"{mid.shape} and {low.dtype} {low.shape}")
     if node.attrs["encoding"] == PLANES_ENCODING:
         try:
             words = join_words(np.ascontiguousarray(low).ravel(), np.ascontiguousarray(mid).ravel(),
-                               *(np.ascontiguousarray(node[part][()]).ravel()
+                               *(np.ascontiguousarray(_read(node[part])).ravel()
                                  for part in ("top_codes", "top_table", "top_escapes")))
         except ValueError as exc:
             raise ValueError(f"byte planes {node.name}: {exc}") from None
         return words.view("<f4").astype(np.float32, copy=False).reshape(low.shape)
-    top = node["top"][()]
+    top = _read(node["top"])
     if node.attrs["encoding"] == PLANES_ENCODING_HUFFMAN:
         stream = zlib.decompressobj()
         try:  # never more than the plane's size, whatever a damaged stream claims
@@ -509,6 +511,25 @@ def _check_shapes(path: Path, art: dict, shapes: dict[str, tuple]) -> dict[str, 
     return sizes
 
 
+#: The attribute holding the CRC-32 of a numeric dataset's values: an edit that keeps the key (eigenvalues x3, a
+#: reversed signature) is found on reading and the artefact rebuilt, never used. Datasets without it (written by an
+#: earlier owks) are read unchecked.
+CHECKSUM = "crc32"
+
+
+def _crc32(values: np.ndarray) -> int:
+    return zlib.crc32(np.ascontiguousarray(values).view(np.uint8).ravel()) if np.size(values) else 0
+
+
+def _read(node: h5py.Dataset):
+    """A dataset's values, checked against its :data:`CHECKSUM` where it has one (ValueError on a mismatch)."""
+    value = node[()]
+    want = node.attrs.get(CHECKSUM)
+    if want is not None and isinstance(value, np.ndarray) and _crc32(value) != int(want):
+        raise ValueError(f"dataset {node.name} does not match its checksum (edited or damaged)")
+    return value
+
+
 def _get(node):
     if isinstance(node, h5py.Group):
         if "encoding" in node.attrs:
@@ -518,10 +539,10 @@ def _get(node):
         if node.attrs.get("sparse") == "csc":
             import scipy.sparse as sp
 
-            return sp.csc_matrix((node["data"][()], node["indices"][()], node["indptr"][()]),
+            return sp.csc_matrix((_read(node["data"]), _read(node["indices"]), _read(node["indptr"])),
                                  shape=tuple(node.attrs["shape"]))
         return {name: _get(node[name]) for name in node}
-    value = node[()]
+    value = _read(node)
     if isinstance(value, bytes):
         return value.decode()
     if isinstance(value, np.ndarray) and value.dtype.kind == "O":
