@@ -6,9 +6,13 @@ STAMP := $(VENV)/.installed
 # The tested dependency versions (pyproject.toml has the compatible ranges); refreshed by `make pins`.
 PINS := constraints.txt
 
-.PHONY: install install-cholmod pins test test-all demo bench bench-scale bench-query shrec11 shrec15 tosca clean
+.PHONY: help install install-cholmod pins test test-all demo bench bench-scale bench-query shrec11 shrec15 tosca clean
 
-install: $(STAMP)
+# The first target: `make` alone prints what each target does (its `##` line).
+help:
+	@awk 'BEGIN {FS = ":.*## "} /^[a-z0-9-]+:.*## / {printf "  make %-16s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
+
+install: $(STAMP) ## build .venv with the pinned dependencies (every target runs it first)
 
 $(STAMP): pyproject.toml $(PINS)
 	$(PYTHON) -m venv $(VENV)
@@ -18,7 +22,7 @@ $(STAMP): pyproject.toml $(PINS)
 
 # Resolve the newest versions pyproject.toml allows in a scratch venv and write them to constraints.txt;
 # then run `make test` (the stamp depends on the pins, so the venv is reinstalled) and commit the file.
-pins:
+pins: ## resolve the newest allowed versions into constraints.txt
 	rm -rf .pins-venv && $(PYTHON) -m venv .pins-venv
 	.pins-venv/bin/pip install --quiet --upgrade pip
 	.pins-venv/bin/pip install --quiet '.[test,dask]'
@@ -26,42 +30,42 @@ pins:
 	mv $(PINS).new $(PINS) && rm -rf .pins-venv
 
 # Optional: CHOLMOD for the fast eigensolver (about 1.2x faster at 100k vertices); needs root for apt.
-install-cholmod: install
+install-cholmod: install ## add CHOLMOD for the fast eigensolver (needs root for apt)
 	apt-get update -qq && apt-get install -y -qq libsuitesparse-dev
 	$(BIN)/pip install --quiet -c $(PINS) -e '.[cholmod]'
 
-test: install
+test: install ## the default test suite (what CI runs)
 	$(BIN)/python -m pytest -q
 
-test-all: install
+test-all: install ## the test suite with the slow real-data scenarios
 	$(BIN)/python -m pytest -q -m "slow or not slow"
 
-demo: install
+demo: install ## generate the demo collection and run it (runs/demo)
 	$(BIN)/owks demo-data demo-data --poses 6 --resolution 48
 	$(BIN)/owks run configs/demo.yaml
 
-bench: install
+bench: install ## micro-benchmarks, the eigensolver, whole processes (ratios)
 	$(BIN)/python benchmarks/bench.py
 	$(BIN)/python benchmarks/bench_eigen.py
 	$(BIN)/python benchmarks/bench_process.py
 
 # The whole pipeline on 40 SHREC'11 meshes (or generated ones), per stage, projected to 1200 meshes.
-bench-scale: install
+bench-scale: install ## the pipeline on 40 SHREC'11 meshes, projected to 1200
 	$(BIN)/python benchmarks/bench_scale.py
 
 # Query latency per step (5k, 10k, 50k vertices) and ranking against 1k-100k entries; WORKDIR=W for a real index.
-bench-query: install
+bench-query: install ## query latency per step and ranking at 1k-100k (WORKDIR=W)
 	$(BIN)/python benchmarks/bench_query.py $(if $(WORKDIR),--workdir $(WORKDIR))
 
-tosca: install
+tosca: install ## owks run configs/tosca.yaml
 	$(BIN)/owks run configs/tosca.yaml
 
 # SHREC'11 as assembled by ../shared/tools/get_shrec11.sh into ../data/SHREC11 (README: "SHREC'11").
-shrec11: install
+shrec11: install ## owks run configs/shrec11.yaml
 	$(BIN)/owks run configs/shrec11.yaml
 
-shrec15: install
+shrec15: install ## owks run configs/shrec15.yaml
 	$(BIN)/owks run configs/shrec15.yaml
 
-clean:
+clean: ## remove runs/, demo-data/ and the test caches
 	rm -rf runs demo-data .pytest_cache
