@@ -382,7 +382,8 @@ def _evaluate_queries(cfg: Config, folder: Path, labels: Optional[Path]) -> None
 
 @app.command()
 def run(
-    config: Path = typer.Argument(..., metavar="CONFIG", help="YAML config, e.g. configs/demo.yaml."),
+    config: Path = typer.Argument(..., metavar="CONFIG|DATASET", help="YAML config, e.g. configs/demo.yaml; or "
+                                  "a dataset folder, run with the defaults into runs/<folder name> (or -w)."),
     sets: List[str] = SetOpt,
     workdir: Optional[Path] = WorkdirOpt,
     jobs: Optional[int] = JobsOpt,
@@ -395,7 +396,12 @@ def run(
     """
     from owks_cli import pipeline
 
-    cfg = _config(config, sets, workdir=workdir, jobs=jobs)
+    dataset = None
+    if config.is_dir():  # a dataset folder: the defaults, its own work folder
+        dataset = config.resolve()
+        workdir = workdir if workdir is not None else Path("runs").resolve() / dataset.name
+        config = None
+    cfg = _config(config, sets, workdir=workdir, jobs=jobs, dataset=dataset)
     ds = pipeline.dataset_from(cfg)
     shown = ", ".join(ds.classes[:12]) + (", ..." if len(ds.classes) > 12 else "")
     typer.echo(f"{len(ds.ids)} meshes, {len(ds.classes)} classes (labels from {ds.rule}: {shown}); "

@@ -31,3 +31,12 @@ def test_a_dataset_of_one_mesh_stops_after_its_eigenpairs(tmp_path):
     assert r.returncode == 1 and "internal error" not in r.stderr, r.stderr
     assert "optimize, describe, retrieve and evaluate skipped: 1 of the 1 shapes have eigenpairs" in r.stderr
     assert "eigen: 1 built" in r.stderr
+
+
+def test_run_takes_a_dataset_folder_with_the_defaults(tmp_path):
+    generate_dataset(tmp_path / "my coll", classes=["biped", "star", "snake"], poses=4, resolution=22)
+    r = owks("run", tmp_path / "my coll", "--set", "eigen.k=30", "--set", "mpso.runs=1", "--set", "mpso.iterations=3",
+             "--set", "mpso.swarm_size=4", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "runs" / "my coll" / "index.h5").exists()
+    assert (tmp_path / "runs" / "my coll" / "evaluation" / "report.md").exists()
