@@ -352,6 +352,8 @@ def evaluate(
 
         raise ConfigError("--labels: only with --queries (the collection's own labels are in W/collection.json)")
     evaluation = run_evaluate(Path(cfg.workdir), cfg.published, **cfg.workers)
+    if evaluation.fresh:
+        typer.echo(f"  note: {FRESH_NOTE}", err=True)
     typer.echo(evaluation.summary)
     typer.echo(f"report: {evaluation.report}", err=True)
 
@@ -411,7 +413,7 @@ def run(
     result = pipeline.run(ds, cfg)
     for c in result.untuned:
         typer.echo(f"  {c}: fewer than 2 training shapes, not tuned (described with the global alpha)", err=True)
-    _notes(result.notes)
+    _notes(result.notes + ([FRESH_NOTE] if result.evaluation is not None and result.evaluation.fresh else []))
     if result.evaluation is not None:
         typer.echo(result.evaluation.summary)
     typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.times.items()), err=True)
@@ -421,6 +423,8 @@ def run(
     if result.evaluation is None:  # no mesh failed, yet the run could not end in a report
         raise typer.Exit(1)
 
+
+FRESH_NOTE = "evaluate: nothing redrawn, the report was drawn from these very artefacts"
 
 FORMATS = ("table", "tsv", "json")
 IndexedOpt = typer.Option(..., "--workdir", "-w", help="Work folder of an indexed collection (left by owks run or "

@@ -551,3 +551,22 @@ def test_a_class_result_replaced_by_another_class_is_tuned_again(tiny, tmp_path)
     assert "optimize: 1 built" in r.stderr
     assert owks("evaluate", "-w", w).returncode == 0
     assert metrics(w)["owks-paper"] == metrics(root / "work")["owks-paper"]
+
+
+def test_evaluate_redraws_nothing_on_unchanged_inputs_and_everything_otherwise(tiny, tmp_path):
+    import shutil
+
+    root, _, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    first = owks("evaluate", "-w", w)
+    assert first.returncode == 0, first.stderr
+    stamp = {f.name: f.stat().st_mtime_ns for f in (w / "evaluation").iterdir()}
+    again = owks("evaluate", "-w", w)
+    assert again.returncode == 0 and "nothing redrawn" in again.stderr and again.stdout == first.stdout
+    assert {f.name: f.stat().st_mtime_ns for f in (w / "evaluation").iterdir()} == stamp
+    (w / "evaluation" / "pr_curves.png").unlink()  # a file gone: drawn again
+    redo = owks("evaluate", "-w", w)
+    assert "nothing redrawn" not in redo.stderr and (w / "evaluation" / "pr_curves.png").exists()
+    other = owks("evaluate", "-w", w, "--set", "published=shrec11")  # another input: drawn again
+    assert "nothing redrawn" not in other.stderr and "SHREC'11" in (w / "evaluation" / "report.md").read_text()

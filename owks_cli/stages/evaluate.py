@@ -6,6 +6,7 @@ computed here. Every metric is reported on the test split (the shapes no optimis
 
 from __future__ import annotations
 
+import hashlib
 import json
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -166,18 +167,23 @@ class Evaluation:
 
     report: Path
     summary: str
+    fresh: bool = False  #: nothing was redrawn: the report on disk was drawn from the same inputs
 
 
 def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
     """Write ``W/evaluation/`` from the cached artefacts; ``published``: a key of :data:`PUBLISHED` whose
     figures are printed beside ours; ``run``: :func:`owks_cli.parallel.run_tasks`' ``jobs``, ``backend`` and
     ``scheduler``, for the MPSO figures."""
-    from owks_cli.io import figures  # matplotlib: imported only when drawing, to keep the command line quick
-
     workdir = Path(workdir)
     store = Store(workdir)
+    _check_collection(workdir, read_artefact(store.retrieval(), "retrieve", only=("ids", "labels")))
+    key = _inputs_key(store, published)
+    fresh = _fresh(store, key)
+    if fresh is not None:
+        return fresh
+    from owks_cli.io import figures  # matplotlib: imported only when drawing, to keep the command line quick
+
     art = read_artefact(store.retrieval(), "retrieve", require=("ids", "labels", "D", "test"))
-    _check_collection(workdir, art)
     out = store.evaluation()
     names = sorted(art["D"], key=lambda n: (not n.startswith("owks"), n))
     info = art.attrs["info"]
@@ -194,7 +200,46 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
     finally:
         background.shutdown(wait=True)
     path = write_text(store.evaluation("report.md"), "\n".join([*report.lines, optimize_md.result()]) + "\n")
+    files = sorted(f.name for f in out.iterdir() if f.is_file() and f.name != FRESH)
+    write_text(store.evaluation(FRESH), json.dumps({"key": key, "files": files, "summary": report.summary}) + "\n")
     return Evaluation(path, report.summary)
+
+
+#: ``W/evaluation/<FRESH>``: the key of the inputs the evaluation was drawn from, its files and its opening; a
+#: second evaluate on the same inputs redraws nothing (a SHREC'11 evaluation is ~16 s of figures).
+FRESH = "inputs.json"
+
+
+def _inputs_key(store: Store, published: str | None) -> str:
+    """Key of everything the evaluation reads: the retrieval artefact (its key names every shape's describe key,
+    the alphas and parameters), the optimize results it tabulates, the collection record, ``published`` and the
+    owks version (which decides the report's layout)."""
+    from owks_cli import __version__
+    from owks_cli.io.artefacts import artefact_info, artefact_key, canonical_json
+    from owks_cli.io.store import SUBSETS
+
+    info = artefact_info(store.retrieval(), "retrieve") or {}
+    results = {f"{subset}/{t}": artefact_key(store.optimize(t, subset)[0], "optimize")
+               for t in sorted(info.get("alphas", {})) for subset in SUBSETS}
+    collection = store.collection()
+    payload = {"retrieve": artefact_key(store.retrieval(), "retrieve"), "optimize": results, "published": published,
+               "owks": __version__,
+               "collection": collection.read_text(encoding="utf-8") if collection.exists() else None}
+    return hashlib.sha256(canonical_json(payload).encode()).hexdigest()
+
+
+def _fresh(store: Store, key: str) -> Evaluation | None:
+    """The evaluation already in ``W/evaluation`` when it was drawn from inputs of ``key`` and every file it wrote
+    is still there; else None."""
+    try:
+        record = json.loads(store.evaluation(FRESH).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("key") != key or not isinstance(record.get("files"), list):
+        return None
+    if not all(store.evaluation(str(name)).is_file() for name in record["files"]):
+        return None
+    return Evaluation(store.evaluation("report.md"), str(record.get("summary", "")), fresh=True)
 
 
 def _check_collection(workdir: Path, art) -> None:
