@@ -92,6 +92,10 @@ def describe_query(index: Index, key: str, mesh_path: Path, folder: Path, outcom
         raise ParameterError(f"{mesh_path}: {found} non-zero eigenvalues, fewer than the {n_dna} the index's "
                              "ShapeDNA compares (a mesh this small, or this many components, cannot be placed)")
     rows["shapedna"] = shape_dna(evals, n_dna, cfg.spectrum.form)
+    bad = [name for name in info["descriptors"] if not np.all(np.isfinite(rows[name]))]
+    if bad:  # ranked, it would sit anywhere in the list
+        raise ParameterError(f"{mesh_path}: descriptors {', '.join(bad)} are not finite (a degenerate mesh): not "
+                             "ranked")
     return {name: rows[name] for name in info["descriptors"]}
 
 
