@@ -19,7 +19,7 @@ import numpy as np
 
 from owks_cli.errors import check_array
 from owks_cli.stages.index import Index, read_index
-from owks_cli.stages.query import check_descriptor, content_key, place, ranked
+from owks_cli.stages.query import check_descriptor, content_key, default_descriptor, place, ranked
 
 
 @dataclasses.dataclass
@@ -59,13 +59,13 @@ class Collection:
         """The names :meth:`query` accepts."""
         return self.index.descriptors
 
-    def query(self, mesh, descriptor: str = "owks-fused", top: int = 10) -> QueryResult:
+    def query(self, mesh, descriptor: str | None = None, top: int = 10) -> QueryResult:
         """Rank the collection by likeness to ``mesh``.
 
         Parameters
         ----------
         mesh : path of a mesh file (OFF/OBJ/PLY/STL), or ``(V, F)``: V (n, 3) float array, F (m, 3) int array
-        descriptor : one of :attr:`descriptors`
+        descriptor : one of :attr:`descriptors`; None: ``owks-fused`` (``owks`` where the collection has no fusion)
         top : results to return (>= 1)
 
         Raises
@@ -76,6 +76,7 @@ class Collection:
         from owks_cli.errors import check_int
 
         check_int("top", top)
+        descriptor = default_descriptor(self.index) if descriptor is None else descriptor
         check_descriptor(self.index, descriptor)
         path = self._arrays_file(*mesh) if isinstance(mesh, tuple) else Path(mesh)
         placed = place(self.index, path, self.workdir, [])

@@ -437,8 +437,9 @@ def query(
                                         "searched recursively); none of them joins the collection."),
     workdir: Path = IndexedOpt,
     top: int = typer.Option(10, "--top", help="Results per query."),
-    descriptor: str = typer.Option("owks-fused", "--descriptor", "-d", help="Descriptor to rank by (any of the "
-                                   "index's but owks-paper, which needs the query's class)."),
+    descriptor: Optional[str] = typer.Option(None, "--descriptor", "-d", help="Descriptor to rank by (any of the "
+                                             "index's but owks-paper, which needs the query's class). Default: "
+                                             "owks-fused, or owks where the collection has no fusion."),
     fmt: str = typer.Option("table", "--format", help="table (for people), tsv (a row per result) or json (one "
                             "object a line per query: {query, descriptor, results: [{rank, id, class, distance}]})."),
     picture: Optional[bool] = typer.Option(None, "--picture/--no-picture", help="Also draw W/queries/<key>.png, "
@@ -459,7 +460,8 @@ def query(
 
     from owks_cli.errors import ConfigError
     from owks_cli.io.mesh_io import discover
-    from owks_cli.stages.query import check_descriptor, query_picture, ranked, result_object, save_result
+    from owks_cli.stages.query import (check_descriptor, default_descriptor, query_picture, ranked, result_object,
+                                       save_result)
 
     if fmt not in FORMATS:
         raise ConfigError(f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
@@ -467,7 +469,13 @@ def query(
     if top < 1:
         raise ConfigError(f"--top: expected an integer >= 1, got {top}")
     summary = Summary()
-    check_descriptor(pipeline.open_index(str(workdir)), descriptor)
+    index = pipeline.open_index(str(workdir))
+    if descriptor is None:
+        descriptor = default_descriptor(index)
+        if descriptor != "owks-fused":
+            typer.echo(f"  note: the collection has no owks-fused (its fusion was not tuned): ranking by {descriptor}",
+                       err=True)
+    check_descriptor(index, descriptor)
     paths = [p for arg in meshes for _, p in discover([arg])]  # in the order given; a folder's meshes sorted
     workers = {"jobs": jobs or 1, "backend": "loky", "scheduler": None}
     index, placed = pipeline.query(paths, workdir, summary, workers)

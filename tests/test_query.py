@@ -247,3 +247,15 @@ def test_nearest_is_the_head_of_the_stable_sort():
         d = rng.integers(0, 6, size=rng.integers(1, 40)).astype(float)  # many ties
         top = int(rng.integers(1, 45))
         assert nearest(d, top).tolist() == np.argsort(d, kind="stable")[:top].tolist()
+
+
+def test_a_collection_without_fusion_is_queried_by_owks(tmp_path):
+    generate_dataset(tmp_path / "data", classes=["biped", "star"], poses=3, resolution=22)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("dataset: data\nworkdir: w\njobs: 1\neigen: {k: 30}\nbaselines: {gps_pairs: 500}\n"
+                   "mpso: {swarm_size: 4, iterations: 3, runs: 1}\nfusion: {components: [shapedna]}\n")
+    assert owks("run", cfg).returncode == 0
+    r = owks("query", tmp_path / "data" / "star1.off", "-w", tmp_path / "w", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert "has no owks-fused" in r.stderr and json.loads(r.stdout)["descriptor"] == "owks"
+    assert json.loads(r.stdout)["results"][0]["id"] == "star1"

@@ -54,6 +54,12 @@ def content_key(raw: bytes) -> tuple[str, str]:
     return digest, digest[:KEY_DIGITS]
 
 
+def default_descriptor(index: Index) -> str:
+    """What a query is ranked by unless told: ``owks-fused``, else (a collection whose fusion was not tuned) the
+    paper's ``owks``."""
+    return "owks-fused" if "owks-fused" in index.descriptors else "owks"
+
+
 def check_descriptor(index: Index, name: str) -> str:
     """``name`` when a query can be ranked by it in ``index``; else a ConfigError naming what can."""
     if name in index.descriptors:
