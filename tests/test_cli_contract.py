@@ -75,7 +75,7 @@ def test_version_and_help():
 @pytest.mark.parametrize("args, error", [
     (("eigen", "missing.off"), "missing.off: no such file or folder"),
     (("run", "missing.yaml"), "missing.yaml: cannot read config"),
-    (("run", "."), "is a folder, expected a YAML config file"),
+    (("run", "empty"), "folder contains no OFF/OBJ/PLY/STL meshes"),  # a folder is a dataset (owks run DATASET)
     (("eigen", "x.off", "--set", "eigen.k=0"), "eigen.k: expected an integer from 4 to 100000 (WKS needs at least 2 non-zero eigenvalues), got 0"),
     (("eigen", "x.off", "--set", "nokey=1"), "unknown key 'nokey'"),
     (("describe", "x.off", "--alpha", "nan"), "--alpha: expected a number from 0.001 to 1000"),
@@ -86,6 +86,7 @@ def test_version_and_help():
 ])
 def test_owks_errors_exit_2_with_one_line(args, error, tmp_path):
     (tmp_path / "x.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    (tmp_path / "empty").mkdir()
     r = owks(*args, cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1 and r.stderr.startswith("owks: error: ") and error in r.stderr, r.stderr
