@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from sized_meshes import sized_meshes
 
 OWKS = Path(sys.executable).parent / "owks"
 ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
@@ -44,18 +45,6 @@ def wall(args: list[str]) -> float:
     t0 = time.perf_counter()
     subprocess.run(args, check=True, capture_output=True, env=ENV)
     return time.perf_counter() - t0
-
-
-def meshes(folder: Path, quick: bool) -> dict[int, Path]:
-    from owks_cli.demo.generator import generate_dataset
-    from owks_cli.io.mesh_io import read_mesh
-
-    out = {}
-    for target, resolution in ((1000, 34),) if quick else ((5000, 74), (10000, 104), (40000, 212)):
-        generate_dataset(folder / str(target), classes=["biped"], poses=1, resolution=resolution, seed=3)
-        path = next((folder / str(target)).glob("*.off"))
-        out[len(read_mesh(path)[0])] = path
-    return out
 
 
 _OPERATORS: dict[Path, tuple] = {}
@@ -96,7 +85,8 @@ def main() -> None:
     print(f"owks --version {best_of([str(OWKS), '--version']):.3f} s, owks eigen --help "
           f"{best_of([str(OWKS), 'eigen', '--help']):.3f} s (best of 5)")
     print("vertices  owks cold  owks no-op  in-process  igl+eigsh  | igl+eigsh / owks cold  owks cold - in-process")
-    for n, path in sorted(meshes(scratch / "meshes", args.quick).items()):
+    meshes = sized_meshes(scratch / "meshes", (1000,) if args.quick else (5000, 10000, 40000), seed=3)
+    for n, path in sorted(meshes.items()):
         times: dict[str, list[float]] = {"cold": [], "noop": [], "warm": [], "plain": []}
         for r in range(repeat):
             work = scratch / f"w{n}-{r}"

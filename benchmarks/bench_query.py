@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from sized_meshes import sized_meshes
 
 OWKS = Path(sys.executable).parent / "owks"
 
@@ -41,18 +42,6 @@ def collection(args) -> Path:
     (root / "c.yaml").write_text("dataset: data\nworkdir: work\njobs: 2\nkeypoints: {pictures: false}\n" + quick)
     subprocess.run([str(OWKS), "run", str(root / "c.yaml")], check=True, capture_output=True)
     return root / "work"
-
-
-def query_meshes(folder: Path, quick: bool) -> dict[int, Path]:
-    from owks_cli.demo.generator import generate_dataset
-    from owks_cli.io.mesh_io import read_mesh
-
-    out = {}
-    for target, resolution in ((1000, 34),) if quick else ((5000, 74), (10000, 104), (50000, 232)):
-        generate_dataset(folder / str(target), classes=["biped"], poses=1, resolution=resolution, seed=7)
-        path = next((folder / str(target)).glob("*.off"))
-        out[len(read_mesh(path)[0])] = path
-    return out
 
 
 def in_process(workdir: Path, path: Path) -> dict[str, float]:
@@ -149,7 +138,7 @@ def main() -> None:
 
     workdir = collection(args)
     scratch = Path(tempfile.mkdtemp(prefix="owks-bench-meshes-"))
-    meshes = query_meshes(scratch, args.quick)
+    meshes = sized_meshes(scratch, (1000,) if args.quick else (5000, 10000, 50000), seed=7)
     print(f"index: {workdir / 'index.h5'}; one BLAS thread; fresh query artefacts each time")
     print("vertices  read   laplacian  eigen  signatures  rows  ranking  | in-process  whole process  (python+numpy+"
           "scipy floor)")
