@@ -6,8 +6,8 @@ Per mesh (generated shapes, marching cubes at growing resolution), one BLAS thre
 
 - ``owks cold``: `owks eigen MESH -w FRESH --k 300` (laplacian, eigenpairs, both artefacts written);
 - ``owks no-op``: the same command again on the same work folder (everything fresh: decided from the keys);
-- ``in-process``: ``eigenpairs(L, M, k=300, solver="auto")`` (what owks eigen runs) in this process, after one warm-up solve (imports and compiled
-  code loaded), what a long-lived Python user pays;
+- ``in-process``: ``eigenpairs(L, M, k=300, solver="auto")`` (what owks eigen runs) in this process, after one
+  warm-up solve (imports and compiled code loaded), what a long-lived Python user pays;
 - ``igl+eigsh``: a fresh ``python -c`` that reads the mesh with igl, builds ``-cotmatrix`` and the Voronoi mass
   and calls ``scipy.sparse.linalg.eigsh(L, 300, M, sigma=-1e-8)`` (what one would write without owks).
 
