@@ -76,7 +76,8 @@ def test_version_and_help():
     (("eigen", "missing.off"), "missing.off: no such file or folder"),
     (("run", "missing.yaml"), "missing.yaml: cannot read config"),
     (("run", "empty"), "folder contains no OFF/OBJ/PLY/STL meshes"),  # a folder is a dataset (owks run DATASET)
-    (("eigen", "x.off", "--set", "eigen.k=0"), "eigen.k: expected an integer from 4 to 100000 (WKS needs at least 2 non-zero eigenvalues), got 0"),
+    (("eigen", "x.off", "--set", "eigen.k=0"), "eigen.k: expected an integer from 4 to 100000 (WKS needs at least 2 "
+                                               "non-zero eigenvalues), got 0"),
     (("eigen", "x.off", "--set", "nokey=1"), "unknown key 'nokey'"),
     (("describe", "x.off", "--alpha", "nan"), "--alpha: expected a number from 0.001 to 1000"),
     (("describe", "x.off", "--alpha", "-1"), "--alpha: expected a number from 0.001 to 1000"),

@@ -25,7 +25,8 @@ from owks_cli.errors import ConfigError, ParameterError
 from owks_cli.io.atomic import write_text
 from owks_cli.io.safe_names import check_class_name
 
-#: Letters are Unicode letters (``café``, ``日本``): an ASCII-only rule once made ``café_0`` and ``cafè_0`` one class.
+#: Letters are Unicode letters (``café``, ``日本``): an ASCII-only rule once made ``café_0`` and ``cafè_0`` one
+#: class.
 _NAME_RULE = re.compile(r"[\W\d_]*([^\W\d_]+)")
 _TRAILING_INT = re.compile(r"[A-Za-z_\-]*(\d+)")
 

@@ -4,8 +4,8 @@ Written by the retrieve stage beside ``distances.h5`` (same key) and read by ``o
 
 - the parameters every per-shape step used (the whole config but the run's own settings: paths and workers),
   so a query is described exactly as the collection's shapes were;
-- per descriptor, the database matrix ``X/<name>`` (N, length) in float32, its metric, its histograms' block length and
-  shared bin ranges ``range/<name>`` (c, 2);
+- per descriptor, the database matrix ``X/<name>`` (N, length) in float32, its metric, its histograms' block
+  length and shared bin ranges ``range/<name>`` (c, 2);
 - the bag-of-features vocabularies, the fusion's components, weights and robust scales, the ShapeDNA length,
   the alphas of the OWKS protocols and the descriptors that repeat another (aliases);
 - ``ids``, ``labels`` ("" for a shape added without one), ``sha256`` of each mesh file and ``added`` (1 for

@@ -2,7 +2,8 @@
 
 numpy's row expressions make float64 temporaries the size of the collection's matrix (chi2 several); these read
 float32 (or float64) rows in place in one pass, summing in float64 with the additions reassociated so that they
-vectorise (the sums differ from numpy's and scipy's by rounding only). :func:`owks_cli.core.retrieval.distances.cross_checked` uses them for large collections.
+vectorise (the sums differ from numpy's and scipy's by rounding only).
+:func:`owks_cli.core.retrieval.distances.cross_checked` uses them for large collections.
 
 numba compiles them on first use (:func:`owks_cli.core.compiled.compiled`); imported only where they run.
 """
