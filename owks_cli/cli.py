@@ -454,10 +454,10 @@ def query(
     its content (sha256), never by its file name. Only W/queries/ is written: the query's cached artefacts,
     W/queries/<key>.json (its ranked list) and the picture; the collection is untouched.
     """
-    from owks_cli import pipeline
-    from owks_cli.batch import Summary
     import json
 
+    from owks_cli import pipeline
+    from owks_cli.batch import Summary
     from owks_cli.errors import ConfigError
     from owks_cli.io.mesh_io import discover
     from owks_cli.stages.query import (check_descriptor, default_descriptor, query_picture, ranked, result_object,
@@ -502,8 +502,6 @@ def query(
             drawn = query_picture(workdir, index, one, results, descriptor, predicted)
             if drawn is not None:
                 typer.echo(f"  picture: {drawn}", err=True)
-    if not placed and not summary.failed_ids():
-        raise ConfigError("no query was placed")
     _finish(summary)
 
 
