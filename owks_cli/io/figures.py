@@ -382,7 +382,8 @@ def _frame(ax, colour, gid: str, lw: float = 2.6) -> Rectangle:
     return rect
 
 
-def ranked_lists_figure(queries: list[dict], title: str = "", frame_correct: bool = True):
+def ranked_lists_figure(queries: list[dict], title: str = "", frame_correct: bool = True,
+                        other: str = "other class than the query"):
     """Figure of :func:`ranked_lists_picture` (not saved)."""
     nrows = len(queries)
     ncols = max([len(q["results"]) for q in queries] + [1])
@@ -414,7 +415,7 @@ def ranked_lists_figure(queries: list[dict], title: str = "", frame_correct: boo
             elif frame_correct:
                 _frame(ax, "#2ca02c", GID_RIGHT, lw=1.4)
     handles = [Patch(facecolor="none", edgecolor="#1f4e9a", lw=1.6, label="query"),
-               Patch(facecolor="none", edgecolor="#d00000", lw=2.6, label="other class than the query")]
+               Patch(facecolor="none", edgecolor="#d00000", lw=2.6, label=other)]
     if frame_correct:
         handles.insert(1, Patch(facecolor="none", edgecolor="#2ca02c", lw=1.4, label="same class"))
     fig.suptitle(title or f"top {ncols} results of {nrows} queries", y=1 - 0.06 / height, va="top")
@@ -424,7 +425,7 @@ def ranked_lists_figure(queries: list[dict], title: str = "", frame_correct: boo
 
 
 def ranked_lists_picture(queries: list[dict], path: Path, title: str = "", frame_correct: bool = True,
-                         dpi: int = 110) -> Path:
+                         dpi: int = 110, other: str = "other class than the query") -> Path:
     """Ranked lists as pictures (like the paper's Tables 5 and 6): one row per query, the query then its results.
 
     queries : [{"query": (V, F, label, mesh_id), "results": [(V, F, label, mesh_id, distance), ...]}, ...],
@@ -432,9 +433,10 @@ def ranked_lists_picture(queries: list[dict], path: Path, title: str = "", frame
     Each mesh is a small flat-shaded grey picture seen along its thinnest principal axis (:func:`draw_mesh`),
     captioned with its rank, id, label and distance; results of another class than the query's are framed in
     red (and tinted), those of the query's class in green (``frame_correct=False``: unframed). An empty list
-    draws "no queries". About 0.1 s per 10k-face mesh.
+    draws "no queries". About 0.1 s per 10k-face mesh. ``other``: the legend of the red frame (a new shape's query
+    has no class of its own: it is captioned with its predicted one, which the frames compare with).
     """
-    return _save(ranked_lists_figure(queries, title, frame_correct), path, dpi=dpi, tight=False)
+    return _save(ranked_lists_figure(queries, title, frame_correct, other), path, dpi=dpi, tight=False)
 
 
 # --- fusion ---------------------------------------------------------------------------------------------------

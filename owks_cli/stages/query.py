@@ -262,7 +262,8 @@ def query_picture(workdir: Path, index: Index, placed: Placed, results: list[dic
     row = {"query": (*shown[0], predicted, Path(placed.source).name),
            "results": [(*m, r["class"], r["id"], r["distance"]) for m, r in zip(shown[1:], results)]}
     title = f"{descriptor}: top {len(results)} (the query captioned with its predicted class)"
-    return figures.ranked_lists_picture([row], store.query_result(key, ".png"), title, frame_correct=False)
+    return figures.ranked_lists_picture([row], store.query_result(key, ".png"), title, frame_correct=False,
+                                        other="other class than the predicted one")
 
 
 def score_queries(index: Index, placed: list[Placed], query_labels: list[str]) -> tuple[dict, dict]:
