@@ -338,6 +338,12 @@ def load_config(path: str | Path | None = None, overrides: list[str] = (),
 RUN_SETTINGS = ("dataset", "published", "workdir", "jobs", "backend", "scheduler")
 
 
+def result_settings(cfg: Config) -> dict[str, Any]:
+    """``cfg`` as a plain nested dict (sections as dicts, tuples as lists) without :data:`RUN_SETTINGS`: what a
+    collection's results were computed with (an index freezes it, a collection record flattens it)."""
+    return {k: v for k, v in _plain(cfg).items() if k not in RUN_SETTINGS}
+
+
 def config_from_plain(data: dict, source: str) -> Config:
     """A validated :class:`Config` from the plain-dict form (e.g. what an index froze), defaults where it is silent.
 

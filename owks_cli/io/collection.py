@@ -17,13 +17,12 @@ work folder inside the dataset folder is never taken for data.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
 from pathlib import Path
 
-from owks_cli.config import RUN_SETTINGS, Config
+from owks_cli.config import Config, result_settings
 from owks_cli.errors import ConfigError, OwksError
 from owks_cli.io.atomic import write_text
 from owks_cli.io.mesh_io import read_regular
@@ -46,14 +45,9 @@ def file_digest(path: str | os.PathLike) -> str | None:
 
 def parameters(cfg: Config) -> dict[str, object]:
     """The parameters a collection's artefacts depend on, flattened to ``section.key`` -> value."""
-    out = {}
-    for f in dataclasses.fields(cfg):
-        if f.name in RUN_SETTINGS or f.name == "labels":  # labels: the record holds each mesh's own
-            continue
-        value = getattr(cfg, f.name)
-        items = cfg.view(f.name).items() if dataclasses.is_dataclass(value) else [(None, value)]
-        out |= {f.name if key is None else f"{f.name}.{key}": v for key, v in items if (f.name, key) not in _FREE}
-    return out
+    return {f"{section}.{key}": v for section, values in result_settings(cfg).items()
+            if section != "labels"  # the record holds each mesh's own label
+            for key, v in values.items() if (section, key) not in _FREE}
 
 
 def identity(ds, cfg: Config, roots: list[str]) -> dict:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from owks_cli.config import Config, RUN_SETTINGS, config_from_plain
+from owks_cli.config import Config, config_from_plain, result_settings
 from owks_cli.core.retrieval.bag_of_features import Vocabulary
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import artefact_key, leaves, read_artefact, write_artefact
@@ -72,15 +72,6 @@ class Index:
         return self.info["aliases"].get(name, name)
 
 
-def frozen_config(cfg: Config) -> dict:
-    """``cfg`` as a plain dict without the run's own settings (paths, workers): what the index freezes."""
-    from owks_cli.config import DEFAULTS
-
-    plain = {section: cfg.view(section) if isinstance(DEFAULTS[section], dict) else getattr(cfg, section)
-             for section in DEFAULTS}
-    return {k: v for k, v in plain.items() if k not in RUN_SETTINGS}
-
-
 def write_index(workdir: Path, key: str, retrieval: dict, info: dict, protocols: dict[str, object],
                 sha256: list[str], vocabularies: dict[str, Vocabulary], cfg: Config) -> Path:
     """Write ``W/index.h5`` under the retrieval ``key`` from the retrieve stage's datasets (``retrieval``: ids,
@@ -115,7 +106,7 @@ def write_index(workdir: Path, key: str, retrieval: dict, info: dict, protocols:
         "label_rule": info["label_rule"], "n_collection": n, "added": [],
         "not_for_queries": NOT_FOR_QUERIES, "retrieval_key": key,
     }
-    return write_artefact(store.index(), "index", key, datasets, params={"config": frozen_config(cfg)},
+    return write_artefact(store.index(), "index", key, datasets, params={"config": result_settings(cfg)},
                           info=index_info)
 
 
