@@ -79,7 +79,7 @@ class Collection:
         descriptor = default_descriptor(self.index) if descriptor is None else descriptor
         check_descriptor(self.index, descriptor)
         path = self._arrays_file(*mesh) if isinstance(mesh, tuple) else Path(mesh)
-        placed = place(self.index, path, self.workdir, [])
+        placed = place(self.index, path, self.workdir, [], [descriptor])
         results, predicted, warnings = ranked(self.index, placed.distances[descriptor], top)
         return QueryResult(placed.source, descriptor, results, predicted, placed.distances[descriptor], warnings)
 

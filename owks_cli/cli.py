@@ -478,7 +478,7 @@ def query(
     check_descriptor(index, descriptor)
     paths = [p for arg in meshes for _, p in discover([arg])]  # in the order given; a folder's meshes sorted
     workers = {"jobs": jobs or 1, "backend": "loky", "scheduler": None}
-    index, placed = pipeline.query(paths, workdir, summary, workers)
+    index, placed = pipeline.query(paths, workdir, summary, workers, [descriptor])
     if fmt == "tsv":
         typer.echo("query\tdescriptor\trank\tid\tclass\tdistance")
     for one in placed:

@@ -265,14 +265,14 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     return RunResult(evaluation, summary, times, sorted(set(ds.classes) - set(tunable)), notes)
 
 
-def _query_task(workdir: str, path: str) -> tuple[list[Outcome], object]:
+def _query_task(workdir: str, path: str, names: list[str] | None) -> tuple[list[Outcome], object]:
     """One query's :class:`~owks_cli.stages.query.Placed` (None when it failed) and its outcomes, named by its file;
     picklable for the workers, each of which reads the index once."""
     from owks_cli.stages.query import place
 
     found = []
     outcomes = guarded("query", path, path, lambda out: found.append(place(open_index(workdir), Path(path),
-                                                                             Path(workdir), out)))
+                                                                             Path(workdir), out, names)))
     for o in outcomes:
         o.mesh_id = path
     return outcomes, (found[0] if found else None)
@@ -280,9 +280,10 @@ def _query_task(workdir: str, path: str) -> tuple[list[Outcome], object]:
 
 def open_index(workdir: str):
     """The work folder's index, read once a process (and again when the file changed)."""
+    from owks_cli.io.store import Store
     from owks_cli.stages.index import read_index
 
-    path = Path(workdir) / "index.h5"
+    path = Store(workdir).index()
     stamp = (str(path.resolve()), path.stat().st_mtime_ns) if path.exists() else None
     if _INDEX.get("stamp") != stamp or stamp is None:
         _INDEX.update(stamp=stamp, index=read_index(Path(workdir)))
@@ -292,14 +293,15 @@ def open_index(workdir: str):
 _INDEX: dict = {}
 
 
-def query(paths: list, workdir: Path, summary: Summary, workers: dict) -> tuple[object, list]:
-    """Place every mesh under ``paths`` in the index of ``workdir`` (:func:`owks_cli.stages.query.place`) on the
-    ``workers``; returns the index and the placed queries in the order of ``paths`` (failed ones are in
-    ``summary``)."""
+def query(paths: list, workdir: Path, summary: Summary, workers: dict,
+          names: list[str] | None = None) -> tuple[object, list]:
+    """Place every mesh under ``paths`` in the index of ``workdir`` (:func:`owks_cli.stages.query.place`, by the
+    descriptors ``names``, None: every one) on the ``workers``; returns the index and the placed queries in the
+    order of ``paths`` (failed ones are in ``summary``)."""
     index = open_index(str(workdir))
     files = [str(p) for p in paths]
     placed = {}
-    for outcomes, got in run_tasks(_query_task, [(str(workdir), f) for f in files], desc="queries", unit="query",
+    for outcomes, got in run_tasks(_query_task, [(str(workdir), f, names) for f in files], desc="queries", unit="query",
                                    progress=len(files) > 1, **workers):
         summary.add(outcomes)
         if got is not None:

@@ -45,7 +45,7 @@ class Placed:
     source: str  #: the query's file
     sha256: str  #: of the file's bytes
     rows: dict[str, np.ndarray]  #: descriptor name -> its row (as the index's ``X/<name>``)
-    distances: dict[str, np.ndarray]  #: every queryable name (:attr:`Index.descriptors`) -> (N,) distances
+    distances: dict[str, np.ndarray]  #: the names asked (by default every one of :attr:`Index.descriptors`) -> (N,)
 
 
 def content_key(raw: bytes) -> tuple[str, str]:
@@ -69,9 +69,11 @@ def check_descriptor(index: Index, name: str) -> str:
     raise ConfigError(f"--descriptor {name!r}: not in the index {index.path} (it has {', '.join(index.descriptors)})")
 
 
-def place(index: Index, mesh_path: Path, workdir: Path, outcomes: list[Outcome]) -> Placed:
+def place(index: Index, mesh_path: Path, workdir: Path, outcomes: list[Outcome],
+          names: list[str] | None = None) -> Placed:
     """Describe the mesh at ``mesh_path`` with the index's parameters (cached under ``W/queries``) and compute its
-    distances to every indexed shape; the per-mesh stages' outcomes are appended to ``outcomes``.
+    distances to every indexed shape by the descriptors ``names`` (None: every one; ranking a large collection by
+    one descriptor then reads only its matrices); the per-mesh stages' outcomes are appended to ``outcomes``.
 
     Raises
     ------
@@ -80,7 +82,7 @@ def place(index: Index, mesh_path: Path, workdir: Path, outcomes: list[Outcome])
     """
     digest, key = content_key(read_regular(mesh_path))
     rows = describe_query(index, key, mesh_path, Store(workdir).queries(), outcomes)
-    return Placed(str(mesh_path), digest, rows, distances(index, rows))
+    return Placed(str(mesh_path), digest, rows, distances(index, rows, names))
 
 
 def describe_query(index: Index, key: str, mesh_path: Path, folder: Path, outcomes: list[Outcome]) -> dict:
@@ -177,7 +179,8 @@ def ensure_index(ds, workdir: Path, cfg) -> tuple[Path, list[str]]:
         earlier = read_index(workdir).info["added"] if store.index().exists() else []
     except ArtefactError:
         earlier = []
-    retrieval = read_artefact(store.retrieval(), "retrieve", key=key)
+    # not the (N, N) matrices, the largest part of the file
+    retrieval = read_artefact(store.retrieval(), "retrieve", key=key, only=("ids", "labels", "X", "range"))
     protocols, _ = protocol_alphas(ds, retrieval.attrs["info"]["alphas"])
     sha = []
     for mid in ds.ids:
