@@ -1,4 +1,4 @@
-"""``make bench``: stage timings and the optimiser's hot path against plain reference implementations.
+"""``make bench``: stage timings and the optimizer's hot path against plain reference implementations.
 
 Prints medians and ratios measured in this run, on one BLAS thread:
 - stages of one mesh (read+validate, Laplacian, eigenpairs with the reference solver, describe) on TOSCA
@@ -33,8 +33,8 @@ from owks_cli.config import Config  # noqa: E402
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
 from owks_cli.core.mesh.validate import clean_mesh  # noqa: E402
 from owks_cli.core.histogram import row_histograms  # noqa: E402
-from owks_cli.core.optimise.fitness import ClassFitness  # noqa: E402
-from owks_cli.core.optimise.mpso import MPSOParams, mpso, mpso_runs  # noqa: E402
+from owks_cli.core.optimize.fitness import ClassFitness  # noqa: E402
+from owks_cli.core.optimize.mpso import MPSOParams, mpso, mpso_runs  # noqa: E402
 from owks_cli.core.signatures.owks_basis import OwksBasis  # noqa: E402
 from owks_cli.core.signatures.wks import Spectrum  # noqa: E402
 from owks_cli.core.spectral.eigen import eigenpairs  # noqa: E402
@@ -137,7 +137,7 @@ class FullProduct:
 
 def mpso_budget(basis64: Spectrum, shapes: int, runs: int) -> None:
     rng = np.random.default_rng(0)
-    # The optimiser's own precision (owks_cli/stages/optimize.py): float32 phi^2, then its rank-r basis.
+    # The optimizer's own precision (owks_cli/stages/optimize.py): float32 phi^2, then its rank-r basis.
     basis = Spectrum(basis64.phi2.astype(np.float32), basis64.log_E, basis64.energies, basis64.delta, basis64.mass)
     t0 = time.perf_counter()
     fitted = OwksBasis.from_spectrum(basis, (1.0, 30.0))

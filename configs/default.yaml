@@ -48,7 +48,7 @@ mpso:                    # the paper's Table 1
   velocity_clamp: 0.2    # fraction of the range
   runs: 10               # repeated runs with seeds seed .. seed + runs - 1; alpha_opt is their mean
   seed: 0
-split:                   # per-class train/test split: optimisers see only train, metrics use test
+split:                   # per-class train/test split: optimizers see only train, metrics use test
   train_fraction: 0.5
   seed: 0
 retrieval:

@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from owks_cli.core.optimise.mpso import MPSOParams
+from owks_cli.core.optimize.mpso import MPSOParams
 from owks_cli.core.retrieval.distances import METRICS
 from owks_cli.core.retrieval.fusion import OBJECTIVES
 from owks_cli.core.retrieval.names import DESCRIPTORS
@@ -80,7 +80,7 @@ class KeypointsConfig:
 
 @dataclass(frozen=True)
 class MpsoConfig:
-    # The paper's Table 1, written once: the defaults of core/optimise/mpso.MPSOParams.
+    # The paper's Table 1, written once: the defaults of core/optimize/mpso.MPSOParams.
     swarm_size: int = MPSOParams.swarm_size
     iterations: int = MPSOParams.iterations
     w_max: float = MPSOParams.w_max

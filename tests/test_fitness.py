@@ -4,7 +4,7 @@ import pytest
 from conftest import icosphere
 from owks_cli.core.histogram import shared_range, weighted_histogram
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness
+from owks_cli.core.optimize.fitness import ClassFitness, DiscriminativeFitness
 from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.core.signatures.wks import Spectrum, energy_grid, spectral_basis
 from owks_cli.core.spectral.eigen import eigenpairs
@@ -29,7 +29,7 @@ def shapes():
 
 
 def fitted(shapes, span=(1.0, 30.0)):
-    """The shapes' OWKS bases as the optimiser fits them."""
+    """The shapes' OWKS bases as the optimizer fits them."""
     return [OwksBasis.from_spectrum(s[0][0], span) for s in shapes]
 
 
@@ -91,7 +91,7 @@ def test_discriminative_fitness_is_the_within_between_ratio_over_the_pooled_rang
 
 def test_the_held_rows_budget_changes_the_blocks_not_the_fitness(shapes, monkeypatch):
     """Blocks of one particle (a budget below one row of every shape) give the default blocks' values bit for bit."""
-    import owks_cli.core.optimise.fitness as fitness
+    import owks_cli.core.optimize.fitness as fitness
 
     bases = fitted(shapes)
     labels = ["a", "a", "b", "b"]
@@ -114,7 +114,7 @@ def test_bad_inputs(shapes):
 def test_a_thread_pool_gives_the_builtin_maps_results_bit_for_bit(shapes):
     from concurrent.futures import ThreadPoolExecutor
 
-    from owks_cli.core.optimise.fitness import MeanClassFitness
+    from owks_cli.core.optimize.fitness import MeanClassFitness
 
     bases = fitted(shapes)
     X = np.linspace(1.0, 30.0, 23)[:, None]
@@ -132,7 +132,7 @@ def test_a_thread_pool_gives_the_builtin_maps_results_bit_for_bit(shapes):
 def test_pair_mse_is_numpys_mean_of_squared_differences_bit_for_bit(bins):
     """The compiled pairs (numpy's eight accumulators, up to 128 bins; beyond, numpy's expression itself) against
     numpy's expression row by row."""
-    from owks_cli.core.optimise.pair_mse import pair_mse
+    from owks_cli.core.optimize.pair_mse import pair_mse
 
     rng = np.random.default_rng(bins)
     H = rng.random((3, 13, bins))

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from owks_cli.core.optimise.mpso import MPSOParams, inertia_schedule, mpso, mpso_runs, summarize_runs
+from owks_cli.core.optimize.mpso import MPSOParams, inertia_schedule, mpso, mpso_runs, summarize_runs
 from owks_cli.errors import NumericalError, ParameterError
 
 
@@ -341,7 +341,7 @@ def test_equal_positions_are_evaluated_once_and_every_particle_gets_its_own_fitn
 
 
 def test_repeats_are_found_bit_for_bit_and_keep_their_order():
-    from owks_cli.core.optimise.mpso import _evaluate
+    from owks_cli.core.optimize.mpso import _evaluate
 
     seen = []
 

@@ -41,7 +41,7 @@ def test_rows_stay_within_the_bound_of_the_exact_product(seed):
 
 def test_a_row_depends_on_its_own_coefficients_only():
     # What the discriminative fitness's blocks of rows rely on: any subset of columns gives the same rows, bit for bit.
-    from owks_cli.core.optimise.fitness import _blocks
+    from owks_cli.core.optimize.fitness import _blocks
 
     b = OwksBasis.from_spectrum(_random_spectrum(np.random.default_rng(7), n=3000), (1.0, 30.0))
     for S in (1, 2, 31, 33, 64, 65, 100):

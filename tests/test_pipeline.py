@@ -307,7 +307,7 @@ def test_hostile_artefacts_are_verified_and_rebuilt(tiny, tmp_path):
         n = h5["owks"].shape[0]
         del h5["keypoints"]
         h5["keypoints"] = np.array([0, n + 5, -1])
-    # a malformed optimisation result and an edited one: rebuilt by run, refused by describe --alpha-from
+    # a malformed optimization result and an edited one: rebuilt by run, refused by describe --alpha-from
     (w / "optimize" / "train" / "star.json").write_text("{not json")
     snake = json.loads((w / "optimize" / "train" / "snake.json").read_text())
     (w / "optimize" / "train" / "snake.json").write_text(json.dumps(dict(snake, alpha_opt=None)))
@@ -378,7 +378,7 @@ def test_retrieval_on_two_workers_equals_one_process(tiny, tmp_path):
         np.testing.assert_array_equal(out[1][name], out[2][name], err_msg=name)
 
 
-def test_retrieve_without_optimisation_results_tunes_the_global_alpha_first(tiny, tmp_path):
+def test_retrieve_without_optimization_results_tunes_the_global_alpha_first(tiny, tmp_path):
     root, cfg, _ = tiny
     r = owks("retrieve", root / "data", "-c", cfg, "-w", tmp_path)
     assert r.returncode == 0, r.stderr

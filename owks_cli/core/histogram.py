@@ -313,7 +313,7 @@ def weighted_histograms(values: np.ndarray, weights: np.ndarray | None, bins: in
 
 def row_histograms(values: np.ndarray, weights: np.ndarray | None, bins: int, lo: np.ndarray,
                    hi: np.ndarray) -> np.ndarray:
-    """:func:`weighted_histograms` of the rows of ``values`` (S, n): the optimiser's layout, one row a particle.
+    """:func:`weighted_histograms` of the rows of ``values`` (S, n): the optimizer's layout, one row a particle.
 
     The bin index is ``floor((v - lo) * (bins / (hi - lo)))`` in float64, whatever the values' precision, clipped
     into the first and last bins; the compiled loops of :mod:`owks_cli.core.binning` count them.

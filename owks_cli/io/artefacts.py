@@ -551,7 +551,7 @@ def _get(node):
 
 
 def read_optimize_result(json_path: str | os.PathLike, key: str | None = None) -> dict:
-    """A verified optimisation result: the JSON, equal to the provenance of its verified ``.h5`` trace.
+    """A verified optimization result: the JSON, equal to the provenance of its verified ``.h5`` trace.
 
     Raises
     ------

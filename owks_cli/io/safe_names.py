@@ -1,4 +1,4 @@
-"""Names that become paths: mesh ids, class names and optimisation targets, checked before any work.
+"""Names that become paths: mesh ids, class names and optimization targets, checked before any work.
 
 owks refuses an unsafe name (one clear line, exit 2) rather than mapping it to another file name: a
 refused name is visible and fixable in the user's data, while a silent mapping would make artefact names
@@ -17,7 +17,7 @@ from pathlib import Path
 
 from owks_cli.errors import ArtefactError, ConfigError
 
-#: Optimisation targets owks names itself; a class may not take these names.
+#: Optimization targets owks names itself; a class may not take these names.
 RESERVED = ("global", "global-discriminative")
 
 MAX_BYTES = 200

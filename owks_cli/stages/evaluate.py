@@ -1,7 +1,7 @@
 """The evaluate stage: SHREC metrics, PR curves, embeddings, scatter and MPSO tables, and ``report.md``.
 
 Works from cached artefacts only (``distances.h5``, ``optimize/*``, ``describe.h5``): no eigenpair is
-computed here. Every metric is reported on the test split (the shapes no optimiser saw) and on all shapes.
+computed here. Every metric is reported on the test split (the shapes no optimizer saw) and on all shapes.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The fused descriptor ``owks-fused`` (docs/method.md §13): MPSO tunes the weights of a sum of distance matrices.
 
-The paper's optimiser grown up: the same swarm (Table 1 settings, the paper's 1-D case generalised to one
+The paper's optimizer grown up: the same swarm (Table 1 settings, the paper's 1-D case generalised to one
 weight per descriptor, bounds ``[0, fusion.weight_max]``) minimises one minus a retrieval score of the
 training queries among the training shapes. Scales, weights and the choice below use training shapes only.
 
@@ -18,7 +18,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from owks_cli.config import Config
-from owks_cli.core.optimise.mpso import mpso_runs
+from owks_cli.core.optimize.mpso import mpso_runs
 from owks_cli.core.retrieval.fusion import FusionFitness, fused_distance, robust_scales
 from owks_cli.errors import ParameterError
 from owks_cli.io.artefacts import write_artefact
@@ -28,7 +28,7 @@ from owks_cli.io.store import Store
 
 def components(cfg: Config, D: dict[str, np.ndarray], aliases: dict[str, str]) -> tuple[list[str], list[str]]:
     """The configured components that were computed (each named by the descriptor computed for it, once) and
-    the ones that were not (e.g. ``owks-global`` without its optimisation result)."""
+    the ones that were not (e.g. ``owks-global`` without its optimization result)."""
     found, missing = [], []
     for name in cfg.fusion.components:
         real = aliases.get(name, name)

@@ -15,8 +15,8 @@ import numpy as np
 from tqdm import tqdm
 
 from owks_cli.config import Config
-from owks_cli.core.optimise.fitness import ClassFitness, DiscriminativeFitness, MeanClassFitness
-from owks_cli.core.optimise.mpso import mpso_runs, summarize_runs
+from owks_cli.core.optimize.fitness import ClassFitness, DiscriminativeFitness, MeanClassFitness
+from owks_cli.core.optimize.mpso import mpso_runs, summarize_runs
 from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ArtefactError, ParameterError
@@ -82,7 +82,7 @@ def _fitness(ds: Dataset, target: str, idx: list[int], bases: list[OwksBasis], c
 
 def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: str, progress: bool = True,
                     map_=map) -> dict:
-    """Optimise alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
+    """Optimize alpha for one class, or for ``global``/``global-discriminative``; reuse a fresh result.
 
     The R seeded runs advance in lockstep in this process (:func:`mpso_runs`): each step streams every shape's
     basis once for all R x S particles. ``map_``: how the global objectives evaluate their classes or shapes (a

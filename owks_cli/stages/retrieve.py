@@ -5,7 +5,7 @@ the dissimilarity matrix ``D/<name>`` (N, N), with ``ids``, ``labels``, ``train`
 
 Descriptors: the baselines ``wks`` (alpha = 7 at e_1), ``wks-multiscale``, ``hks``, ``hks-multiscale``,
 ``sihks``, ``gps``; ``owks`` at the alpha ``describe`` used; the protocols of docs/method.md §9 when their
-optimisation results exist: ``owks-paper`` (each shape with its own class's alpha), ``owks-global``,
+optimization results exist: ``owks-paper`` (each shape with its own class's alpha), ``owks-global``,
 ``owks-global-discriminative`` and ``owks-multi-alpha`` (every class's alpha, concatenated); and those of
 docs/method.md §13: ``shapedna`` (the spectrum), ``area`` (|log area ratio|: the shapes' sizes), ``bof-wks`` and
 ``bof-hks`` (bags of features), ``owks-fused``.

@@ -151,7 +151,7 @@ def spectral_task(mesh_id: str, mesh_path: str, workdir: str, cfg: Config, upto:
                   by_keys: bool = False) -> list[Outcome]:
     """Picklable per-mesh entry point for the batch runner. ``by_keys``: fresh artefacts are recognised by their keys
     (:func:`fresh_by_keys`), for the per-mesh commands; the stages before one that reads the eigenpairs of every
-    mesh without rebuilding them (the optimiser's bases) verify them whole."""
+    mesh without rebuilding them (the optimizer's bases) verify them whole."""
     def work(out: list[Outcome]) -> None:
         if by_keys and fresh_by_keys(mesh_id, Path(mesh_path), Path(workdir), cfg, upto):
             out += [Outcome(mesh_id, stage, "reused") for stage in ("laplacian", "eigen")[:2 if upto == "eigen" else 1]]

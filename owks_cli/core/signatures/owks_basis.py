@@ -1,4 +1,4 @@
-"""OWKS for any alpha of a range from a rank-r basis of the WKS weights: the optimiser's fast path (docs/method.md §4).
+"""OWKS for any alpha of a range from a rank-r basis of the WKS weights: the optimizer's fast path (docs/method.md §4).
 
 At e_1 the WKS weights ``w(alpha) = g / sum g``, ``g_k = exp(-(e_1 - log E_k)^2 / (2 alpha^2 delta^2))``, form a
 one-parameter family of vectors that is numerically of low rank: on SHREC'11, 16 to 25 orthonormal vectors U

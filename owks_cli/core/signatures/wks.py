@@ -159,7 +159,7 @@ def wks(phi2: np.ndarray, log_E: np.ndarray, energies, sigmas) -> np.ndarray:
 
     The one WKS function: ``energies`` and ``sigmas`` (scalars or 1-D) broadcast to P columns, computed in
     one (n, K) @ (K, P) product: all M energies at one sigma (the multi-scale signature), or one energy at
-    a whole swarm's sigmas (the optimiser). The weights take phi2's precision: a float32 basis streams half
+    a whole swarm's sigmas (the optimizer). The weights take phi2's precision: a float32 basis streams half
     the memory (the product is memory-bound).
 
     Parameters
@@ -173,7 +173,7 @@ def wks(phi2: np.ndarray, log_E: np.ndarray, energies, sigmas) -> np.ndarray:
     -------
     (n, P) float array, >= 0
     """
-    # phi2 is not scanned for NaN here: this is the optimiser's hot path and spectral_basis already checked it.
+    # phi2 is not scanned for NaN here: this is the optimizer's hot path and spectral_basis already checked it.
     phi2 = np.asarray(phi2)
     log_E = check_array("log_E", log_E, ndim=1)
     if phi2.ndim != 2 or phi2.shape[1] != log_E.size:
@@ -221,7 +221,7 @@ class Spectrum:
     @classmethod
     def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray | None = None,
                    n_energies: int = 100, dtype=np.float64) -> "Spectrum":
-        """``dtype=np.float32`` halves phi2's memory (the optimiser's choice, before its :class:`OwksBasis`)."""
+        """``dtype=np.float32`` halves phi2's memory (the optimizer's choice, before its :class:`OwksBasis`)."""
         log_E, phi2 = spectral_basis(evals, evecs, dtype=dtype)
         energies, delta = energy_grid(log_E, n_energies)
         return cls(phi2, log_E, energies, float(delta),

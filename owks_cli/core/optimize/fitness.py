@@ -2,7 +2,7 @@
 discriminative one.
 
 All evaluate WKS at the first energy only, for every particle of a call at once (the R lockstep runs' swarms,
-:func:`owks_cli.core.optimise.mpso.mpso_runs`): one rank-r product per shape and call
+:func:`owks_cli.core.optimize.mpso.mpso_runs`): one rank-r product per shape and call
 (:meth:`OwksBasis.owks_rows`), then histograms along rows. The objectives over many shapes take a
 ``map_`` for their independent pieces (classes, shapes): a thread pool's ``map`` runs them on its threads, with
 results identical to the builtin ``map``'s.
@@ -134,7 +134,7 @@ class DiscriminativeFitness:
         return out
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
-        from owks_cli.core.optimise.pair_mse import pair_mse  # here: the command line starts without numba
+        from owks_cli.core.optimize.pair_mse import pair_mse  # here: the command line starts without numba
 
         D = pair_mse(self.histograms(_alphas(X)))  # (S, pairs) in np.triu_indices order
         between = D[:, self.between].mean(axis=1)

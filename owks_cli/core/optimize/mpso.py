@@ -1,4 +1,4 @@
-"""Modified particle swarm optimisation (MPSO, paper section 2.3; docs/method.md §8): minimises a fitness.
+"""Modified particle swarm optimization (MPSO, paper section 2.3; docs/method.md §8): minimises a fitness.
 
 The inertia weight falls linearly from ``w_max`` to ``w_min``; personal bests follow equation (10)
 (a position replaces the personal best when its fitness is ``<=``), the global best equation (11)
