@@ -137,146 +137,44 @@ def test_the_laplacians_integer_arrays_are_compressed_and_its_floats_raw_and_rea
     assert (art["stiffness"] != stiffness).nnz == 0 and art["stiffness"].shape == (40, 40)
 
 
-def _top_plane(g) -> np.ndarray:
-    """The top plane of a group of the current encoding, decoded here with numpy (independent of io/planes.py)."""
-    codes, table, escapes = g["top_codes"][()], g["top_table"][()], g["top_escapes"][()]
-    m = g["mid"].size
-    nibbles = np.stack([codes & 15, codes >> 4], axis=1).ravel()[:m]
-    top = np.where(nibbles < 15, table[np.minimum(nibbles, 14)], 0).astype(np.uint8)
-    top[nibbles == 15] = escapes
-    return top.reshape(g["mid"].shape)
-
-
 @pytest.mark.parametrize("shape", [(257, 33), (4, 1), (1, 1)])
-def test_eigenvectors_as_byte_planes_round_trip_bit_for_bit(tmp_path, shape):
-    from owks_cli.io.artefacts import PLANES_ENCODING, _from_planes
-
+def test_eigenvectors_are_one_plain_float32_dataset(tmp_path, shape):
+    """Any HDF5 reader reads eigen.h5: one contiguous little-endian float32 dataset, no filter, the values bit for bit
+    (h5py alone reads them here, not owks)."""
     rng = np.random.default_rng(0)
-    # Every binade from subnormal to near the largest float32: far more than 15 top bytes, so escapes too.
     X = (rng.standard_normal(shape) * 10.0 ** rng.integers(-44, 38, shape)).astype(np.float32)
-    X.ravel()[:6] = [0.0, -0.0, np.finfo(np.float32).tiny / 8, -np.finfo(np.float32).max, np.inf, np.nan][:X.size]
     k = shape[1]
     path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(float(k)), "evecs": X})
     with h5py.File(path) as h5:
-        g = h5["evecs"]
-        assert g.attrs["encoding"] == PLANES_ENCODING
-        assert all(g[part].compression is None for part in g)
-        assert g["low"].shape == shape and g["top_codes"].shape == ((X.size + 1) // 2,)
-        # Independent of owks's reader: the planes are the bytes of the little-endian values.
-        b = X.astype("<f4").view(np.uint8).reshape(shape + (4,))
-        np.testing.assert_array_equal(_top_plane(g), b[..., 3])
-        np.testing.assert_array_equal(g["mid"][()], b[..., 2])
-        np.testing.assert_array_equal(g["low"][()], b[..., 0] + 256 * b[..., 1].astype(np.uint16))
-        counts = np.bincount(b[..., 3].ravel(), minlength=256)
-        table = g["top_table"][()]
-        used = min(15, np.count_nonzero(counts))
-        # The table holds the commonest top bytes, so the escapes are as few as they can be.
-        assert len(set(table[:used])) == used and counts[table[:used]].sum() == np.sort(counts)[::-1][:used].sum()
-        assert g["top_escapes"].size == X.size - counts[table[:used]].sum()
-        Y = _from_planes(g)
-    assert Y.dtype == np.float32 and Y.shape == X.shape
-    np.testing.assert_array_equal(Y.view(np.uint32), X.view(np.uint32))  # NaN and -0.0 included
-    if X.size >= 5:
-        with pytest.raises(ArtefactError, match="evecs has NaN or inf"):
-            read_artefact(path, "eigen")
-        X.ravel()[4:6] = 1.0
-    art = read_artefact(write_artefact(tmp_path / "ok.h5", "eigen", "k", {"evals": np.arange(float(k)), "evecs": X}),
-                        "eigen")
-    np.testing.assert_array_equal(art["evecs"], X)
-
-
-@pytest.mark.parametrize("encoding", ["huffman", "gzip"])
-def test_byte_planes_of_the_earlier_encodings_still_read_bit_for_bit(tmp_path, encoding):
-    """eigen.h5 files of the same schema written before the 4-bit codes (built here by hand): ``top`` the (n, k) uint8
-    plane as a zlib stream of Huffman-only deflate, or before that the plane itself, gzip-compressed by HDF5."""
-    import zlib
-
-    from owks_cli.io.artefacts import PLANES_ENCODING_GZIP, PLANES_ENCODING_HUFFMAN
-
-    rng = np.random.default_rng(1)
-    X = (rng.standard_normal((40, 7)) * 10.0 ** rng.integers(-30, 30, (40, 7))).astype(np.float32)
-    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(7.0), "evecs": X})
-    top = np.ascontiguousarray(X.astype("<f4").view(np.uint8).reshape(40, 7, 4)[..., 3])
-    with h5py.File(path, "a") as h5:
-        g = h5["evecs"]
-        for part in ("top_codes", "top_table", "top_escapes"):
-            del g[part]
-        if encoding == "huffman":
-            g.attrs["encoding"] = PLANES_ENCODING_HUFFMAN
-            huffman = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_HUFFMAN_ONLY)
-            g["top"] = np.frombuffer(huffman.compress(top.tobytes()) + huffman.flush(), np.uint8)
-        else:
-            g.attrs["encoding"] = PLANES_ENCODING_GZIP
-            g.create_dataset("top", data=top, compression="gzip", compression_opts=1)
+        ds = h5["evecs"]
+        assert isinstance(ds, h5py.Dataset) and ds.dtype == np.dtype("<f4") and ds.shape == shape
+        assert ds.compression is None and ds.chunks is None
+        np.testing.assert_array_equal(ds[()].view(np.uint32), X.view(np.uint32))
+        np.testing.assert_array_equal(ds[:, -1], X[:, -1])  # one column alone
     np.testing.assert_array_equal(read_artefact(path, "eigen")["evecs"].view(np.uint32), X.view(np.uint32))
 
 
-@pytest.mark.parametrize("damage", ["garbage", "truncated", "too long", "gzip encoding"])
-def test_a_damaged_huffman_top_plane_is_a_corrupt_artefact(tmp_path, damage):
-    import zlib
-
-    from owks_cli.io.artefacts import PLANES_ENCODING_GZIP, PLANES_ENCODING_HUFFMAN
-
-    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(3.0), "evecs": np.ones((50, 3))})
-    with h5py.File(path, "a") as h5:
-        g = h5["evecs"]
-        g.attrs["encoding"] = PLANES_ENCODING_HUFFMAN
-        stream = zlib.compress(bytes(150))
-        if damage == "garbage":
-            g["top"] = np.frombuffer(b"not a zlib stream", np.uint8)
-        elif damage == "truncated":
-            g["top"] = np.frombuffer(stream[:len(stream) // 2], np.uint8)
-        elif damage == "too long":  # a stream of a million bytes, 150 expected: read no further than that
-            g["top"] = np.frombuffer(zlib.compress(bytes(10 ** 6)), np.uint8)
-        else:  # the stream under the earliest encoding's name: a 1-D plane of the wrong shape
-            g["top"] = np.frombuffer(stream, np.uint8)
-            g.attrs["encoding"] = PLANES_ENCODING_GZIP
-    with pytest.raises(ArtefactError, match="corrupt artefact.*byte planes /evecs"):
-        read_artefact(path, "eigen")
-
-
-@pytest.mark.parametrize("damage", ["escape missing", "escape extra", "codes short", "table short", "codes float"])
-def test_damaged_top_codes_are_a_corrupt_artefact(tmp_path, damage):
-    X = np.array([[1.0, 2.0 ** -100, -3.0], [2.0 ** 100, 5.0, 6.0]] * 10, np.float32)  # 4 top bytes with > 15
-    X[:, 0] *= 2.0 ** np.arange(-10, 10)  # 20 binades in column 0: some escaped
+def test_non_finite_eigenvectors_are_refused_on_reading(tmp_path):
+    X = np.ones((6, 3), np.float32)
+    X[2, 1] = np.nan
     path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(3.0), "evecs": X})
-    with h5py.File(path, "a") as h5:
-        g = h5["evecs"]
-        part = {"escape missing": "top_escapes", "escape extra": "top_escapes", "codes short": "top_codes",
-                "table short": "top_table", "codes float": "top_codes"}[damage]
-        data = g[part][()]
-        assert part != "top_escapes" or data.size > 0
-        del g[part]
-        g[part] = {"escape missing": data[:-1], "escape extra": np.append(data, np.uint8(7)),
-                   "codes short": data[:-1], "table short": data[:-1],
-                   "codes float": data.astype(float)}[damage]
-    with pytest.raises(ArtefactError, match="corrupt artefact.*byte planes /evecs"):
+    with pytest.raises(ArtefactError, match="evecs has NaN or inf"):
         read_artefact(path, "eigen")
 
 
-def test_byte_planes_of_mismatched_shapes_are_a_corrupt_artefact(tmp_path):
-    path = write_artefact(tmp_path / "eigen.h5", "eigen", "k", {"evals": np.arange(3.0), "evecs": np.ones((5, 3))})
-    with h5py.File(path, "a") as h5:
-        low = h5["evecs/low"][()]
-        del h5["evecs/low"]
-        h5["evecs/low"] = low[:4]
-    with pytest.raises(ArtefactError, match="corrupt artefact.*byte planes /evecs"):
-        read_artefact(path, "eigen")
-
-
-def test_eigenpairs_of_the_plain_float32_layout_are_rebuilt_with_a_note(tmp_path):
+def test_eigenpairs_of_the_byte_plane_layout_are_rebuilt_with_a_note(tmp_path):
     from owks_cli.stages.common import ensure
 
     path = tmp_path / "eigen.h5"
-    with h5py.File(path, "w") as h5:  # eigen schema 3: evecs one gzip-compressed float32 dataset
-        h5.attrs["stage"], h5.attrs["schema_version"], h5.attrs["key"] = "eigen", 3, "k"
-        h5.create_dataset("evecs", data=np.ones((5, 3), np.float32), compression="gzip", shuffle=True)
+    with h5py.File(path, "w") as h5:  # eigen schema 4: evecs a group of byte planes, owks-only
+        h5.attrs["stage"], h5.attrs["schema_version"], h5.attrs["key"] = "eigen", 4, "k"
+        h5.create_dataset("evecs/low", data=np.ones((5, 3), np.uint16))
     assert artefact_key(path, "eigen") is None
     outcomes = []
-    ensure(path, "eigen", "k", lambda: ({"evals": np.arange(3.0), "evecs": np.ones((5, 3))}, {}), {}, outcomes, "m",
-           "m.off")
-    assert outcomes[0].notes == ["rebuilt: written by an older owks (eigen schema 3, now 4)"]
-    assert read_artefact(path, "eigen", key="k")["evecs"].dtype == np.float32
+    ensure(path, "eigen", "k", lambda: ({"evals": np.arange(3.0), "evecs": np.full((5, 3), 0.5, np.float32)}, {}), {},
+           outcomes, "m", "m.off")
+    assert outcomes[0].notes == ["rebuilt: written by an older owks (eigen schema 4, now 5)"]
+    np.testing.assert_array_equal(read_artefact(path, "eigen", key="k")["evecs"], np.full((5, 3), 0.5))
 
 
 def test_an_artefact_of_an_older_schema_is_rebuilt_with_a_note(tmp_path):

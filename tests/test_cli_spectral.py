@@ -1,6 +1,7 @@
 """The laplacian and eigen commands, run in-process through main() (exit codes, stderr), and the artefacts."""
 
 import json
+import zlib
 
 import h5py
 import numpy as np
@@ -30,7 +31,7 @@ def test_eigen_builds_parents_reports_bad_mesh_and_resumes(dataset, tmp_path):
     assert "Traceback" not in r.stderr
     for mid in ["ball0", "poses/egg1"]:
         with h5py.File(w / "meshes" / mid / "eigen.h5") as h5:
-            assert h5["evals"].shape == (20,) and h5["evecs/mid"].shape[1] == 20
+            assert h5["evals"].shape == (20,) and h5["evecs"].shape[1] == 20
             assert h5.attrs["stage"] == "eigen" and len(h5.attrs["key"]) == 64
             info = json.loads(h5.attrs["info"])
         phi = read_artefact(w / "meshes" / mid / "eigen.h5", "eigen")["evecs"]
@@ -107,18 +108,13 @@ def test_artefact_with_valid_header_but_bad_data_is_rebuilt(dataset, tmp_path, d
     w = tmp_path / "w"
     assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
     with h5py.File(w / "meshes/ball0/eigen.h5", "a") as h5:
-        # nan: all bits set but the sign in every value (every top code 0, the table's 0 the byte 0x7F); shape: the
-        # raw planes of 5 columns where the eigenvalues are 10
-        for plane, fill in (("low", 0xFFFF), ("mid", 0xFF), ("top_codes", 0), ("top_table", 0x7F)):
-            values = h5[f"evecs/{plane}"][()]
-            if damage == "shape" and plane not in ("low", "mid"):
-                continue
-            del h5[f"evecs/{plane}"]
-            h5[f"evecs/{plane}"] = (np.full_like(values, fill) if damage == "nan"
-                                    else np.ascontiguousarray(values[:, :5]))
-        if damage == "nan":
-            del h5["evecs/top_escapes"]
-            h5["evecs/top_escapes"] = np.zeros(0, np.uint8)
+        # nan: every value replaced by NaN, its checksum rewritten to match; shape: 5 columns where the eigenvalues
+        # are 10
+        values = h5["evecs"][()]
+        del h5["evecs"]
+        bad = np.full_like(values, np.nan) if damage == "nan" else np.ascontiguousarray(values[:, :5])
+        h5["evecs"] = bad
+        h5["evecs"].attrs["crc32"] = zlib.crc32(bad.view(np.uint8).ravel())
     # owks eigen decides from the keys alone that there is nothing to do; the stage that reads the arrays verifies
     # them and rebuilds what is damaged, so a damaged artefact is never used
     r = owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10)
@@ -136,7 +132,7 @@ def test_damaged_eigenpairs_over_a_damaged_stiffness_rebuild_both(dataset, tmp_p
     w = tmp_path / "w"
     assert owks("eigen", dataset / "ball0.off", "-w", w, "--k", 10).returncode == 0
     before = read_artefact(w / "meshes/ball0/eigen.h5", "eigen")["evals"]
-    for name, dataset_ in (("eigen.h5", "evecs/mid"), ("laplacian.h5", "stiffness/data")):
+    for name, dataset_ in (("eigen.h5", "evecs"), ("laplacian.h5", "stiffness/data")):
         with h5py.File(w / "meshes/ball0" / name, "a") as h5:
             values = h5[dataset_][()]
             del h5[dataset_]

@@ -31,7 +31,7 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 4, "describe": 3, "optimize": 4, "retrieve": 2, "vocabulary": 1,
+SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 5, "describe": 3, "optimize": 4, "retrieve": 2, "vocabulary": 1,
                    "fusion": 1, "index": 1}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py", "numba")
@@ -71,20 +71,7 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
     "eigen": {
         "evals": "(k,) eigenvalues of L phi = lambda M phi, ascending, lambda_0 ~ 0 (unit-area mesh)",
         "evecs": "(n, k) eigenvectors, float32 (rounded from float64 pairs whose residuals info records), "
-                 "M-orthonormal, largest-magnitude entry of each column positive; stored as byte planes (see "
-                 "the group's encoding): read with owks_cli.io.artefacts.read_artefact",
-        "evecs/top_codes": "uint8, two 4-bit codes a byte (entry i of the (n, k) eigenvectors in the low nibble of "
-                           "byte i // 2 when i is even, else the high one) of byte 3 of each little-endian float32 "
-                           "entry (sign, 7 exponent bits): code c < 15 is top_table[c], code 15 the next of "
-                           "top_escapes",
-        "evecs/top_table": "(15,) uint8: the commonest values of byte 3 of the eigenvector entries, most frequent "
-                           "first (unused entries 0)",
-        "evecs/top_escapes": "(e,) uint8: byte 3 of each entry coded 15 in top_codes, in order",
-        "evecs/top": "byte 3 of each little-endian float32 eigenvector entry in eigen.h5 files of the earlier "
-                     "encodings (the group's encoding names it): a zlib stream of Huffman-only deflate, or the (n, "
-                     "k) uint8 plane gzip-compressed",
-        "evecs/mid": "(n, k) uint8: byte 2 of each little-endian float32 eigenvector entry",
-        "evecs/low": "(n, k) little-endian uint16: bytes 0-1 of each little-endian float32 eigenvector entry",
+                 "M-orthonormal, largest-magnitude entry of each column positive",
     },
     "describe": {
         "evals": "(k,) eigenvalues, as in eigen.h5 (ShapeDNA reads them from here)",
@@ -243,10 +230,7 @@ def write_artefact(
         for k, v in (subject or {}).items():
             h5.attrs[k] = str(v)
         for name, value in datasets.items():
-            if name in PLANES.get(stage, ()):
-                _put_planes(h5, name, value)
-            else:
-                _put(h5, name, value, COMPRESSED.get(stage))
+            _put(h5, name, value, COMPRESSED.get(stage))
         h5.visititems(lambda name, node: _describe(stage, name, node))
     with replacing(path) as tmp, open(tmp, "wb") as f:
         f.write(buffer.getbuffer())
@@ -267,27 +251,11 @@ def _hdf5_io_errors():
 
 #: Datasets written gzip-compressed with HDF5's byte shuffle, by HDF5 path, and the level: the signatures (level 4);
 #: the laplacian's integer arrays at level 1 (triangles and the stiffness's row indices shrink to a third), its floats
-#: raw: deflate barely shrinks them and took most of the write, in the eigen stage's hot loop (12 SHREC'11 meshes,
-#: written 3 times each, two rounds: 38.0-47.8 ms and 0.947 MB a laplacian.h5 with every dataset at level 1, 24.0-25.1
-#: ms and 1.006 MB with the floats raw; everything raw 12.3-12.6 ms and 1.352 MB).
+#: raw: deflate barely shrinks them and took most of the write, in the eigen stage's hot loop. The eigenvectors are
+#: raw float32 too: shuffle + deflate saved 15 % of their bytes but made each write ~0.3 s and each read ~4x slower
+#: (docs/method.md §13), and an eigen.h5 is written once and read by optimize, describe and retrieve.
 COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
               "laplacian": {"F": 1, "stiffness/indices": 1, "stiffness/indptr": 1}}
-#: Float32 datasets stored as byte planes: a group (attribute ``encoding`` = :data:`PLANES_ENCODING`) of ``low``
-#: (bytes 0-1 of each little-endian value, uint16) and ``mid`` (byte 2), raw (of the eigenvectors' byte 2, gzip kept
-#: 2.807 of 2.806 MB), and the top byte (sign and 7 exponent bits, the only one that compresses) as 4-bit codes
-#: ``top_codes`` into the 15-byte ``top_table``, code 15 taking the next of ``top_escapes`` (io/planes.py). Against the
-#: Huffman-only zlib stream before it (:data:`PLANES_ENCODING_HUFFMAN`), on 20 SHREC'11 meshes: the top plane 1.02 ->
-#: 1.42 MB, the top plane's Huffman coding (32.6 ms) replaced by a 7.1 ms split of all three planes, its decoding with
-#: the join of the planes 12.6 -> 3.9 ms (an eigen.h5 is written once and read by optimize, describe and twice by
-#: retrieve).
-PLANES = {"eigen": ("evecs",)}
-PLANES_ENCODING = ("float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top (4-bit codes of a 15-byte "
-                   "table, code 15 the next escaped byte) of each <f4 value")
-#: The encodings of eigen.h5 files written before (the same schema), still read: ``top`` the (n, k) uint8 plane as a
-#: zlib stream of Huffman-only deflate, and before that the plane itself, HDF5 gzip level 1.
-PLANES_ENCODING_HUFFMAN = ("float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top (a zlib stream) of "
-                           "each <f4 value")
-PLANES_ENCODING_GZIP = "float32 byte planes: bytes 0-1 = low (<u2), byte 2 = mid, byte 3 = top of each <f4 value"
 
 
 def _describe(stage: str, name: str, node) -> None:
@@ -321,56 +289,8 @@ def _put(h5: h5py.File, name: str, value: Any, levels: dict[str, int] | None = N
             ds = h5.create_dataset(name, data=arr, compression="gzip", compression_opts=level, shuffle=True)
         else:
             ds = h5.create_dataset(name, data=arr)
-        ds.attrs[CHECKSUM] = _crc32(ds[()])  # of the values as stored, so a reader compares like with like
-
-
-def _put_planes(h5: h5py.File, name: str, value: np.ndarray) -> None:
-    """``value`` as float32 byte planes (see :data:`PLANES`)."""
-    from owks_cli.io.planes import split_words  # here: the command line starts without numba
-
-    shape = np.shape(value)
-    low, mid, codes, table, escapes = split_words(np.ascontiguousarray(value, dtype="<f4").view("<u4").ravel())
-    g = h5.create_group(name)
-    g.attrs["encoding"] = PLANES_ENCODING
-    for part, data in (("low", low.reshape(shape)), ("mid", mid.reshape(shape)), ("top_codes", codes),
-                       ("top_table", table), ("top_escapes", escapes)):
-        _put(g, part, data)
-
-
-def _from_planes(node: h5py.Group) -> np.ndarray:
-    """The float32 array of a byte-plane group (see :data:`PLANES`), of any of its encodings."""
-    from owks_cli.io.planes import join_planes, join_words  # here: the command line starts without numba
-
-    mid, low = _read(node["mid"]), _read(node["low"])
-    if low.dtype != np.dtype("<u2") or mid.dtype != np.uint8 or low.shape != mid.shape:
-        raise ValueError(f"byte planes {node.name}: expected uint8 mid and <u2 low of one shape, got {mid.dtype} "
-                         f"{mid.shape} and {low.dtype} {low.shape}")
-    if node.attrs["encoding"] == PLANES_ENCODING:
-        try:
-            words = join_words(np.ascontiguousarray(low).ravel(), np.ascontiguousarray(mid).ravel(),
-                               *(np.ascontiguousarray(_read(node[part])).ravel()
-                                 for part in ("top_codes", "top_table", "top_escapes")))
-        except ValueError as exc:
-            raise ValueError(f"byte planes {node.name}: {exc}") from None
-        return words.view("<f4").astype(np.float32, copy=False).reshape(low.shape)
-    top = _read(node["top"])
-    if node.attrs["encoding"] == PLANES_ENCODING_HUFFMAN:
-        stream = zlib.decompressobj()
-        try:  # never more than the plane's size, whatever a damaged stream claims
-            plane = stream.decompress(np.ascontiguousarray(top, np.uint8).tobytes(), mid.size + 1)
-        except zlib.error as exc:
-            raise ValueError(f"byte planes {node.name}: the top plane's stream is damaged ({exc})") from None
-        if len(plane) != mid.size or not stream.eof:
-            raise ValueError(f"byte planes {node.name}: the top plane's stream holds {len(plane)}"
-                             f"{'' if stream.eof else '+'} bytes, expected {mid.size}")
-        top = np.frombuffer(plane, np.uint8).reshape(mid.shape)
-    if top.dtype != np.uint8 or top.shape != mid.shape:
-        raise ValueError(f"byte planes {node.name}: expected a uint8 top plane of shape {mid.shape}, got {top.dtype} "
-                         f"{top.shape}")
-    words = np.empty(top.shape, "<u4")
-    join_planes(np.ascontiguousarray(low).ravel(), np.ascontiguousarray(mid).ravel(), np.ascontiguousarray(top).ravel(),
-                words.ravel())
-    return words.view("<f4").astype(np.float32, copy=False)
+        # Of the values as stored (the dataset's dtype), so a reader compares like with like.
+        ds.attrs[CHECKSUM] = _crc32(arr.astype(ds.dtype, copy=False))
 
 
 def artefact_key(path: str | os.PathLike, stage: str) -> str | None:
@@ -532,10 +452,6 @@ def _read(node: h5py.Dataset):
 
 def _get(node):
     if isinstance(node, h5py.Group):
-        if "encoding" in node.attrs:
-            if node.attrs["encoding"] not in (PLANES_ENCODING, PLANES_ENCODING_HUFFMAN, PLANES_ENCODING_GZIP):
-                raise ValueError(f"{node.name}: unknown encoding {str(node.attrs['encoding'])[:80]!r}")
-            return _from_planes(node)
         if node.attrs.get("sparse") == "csc":
             import scipy.sparse as sp
 

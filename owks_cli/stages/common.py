@@ -39,13 +39,15 @@ def ensure(
     mesh_id: str,
     source: str | os.PathLike,
     only: tuple[str, ...] | None = None,
+    check: Callable[[Artefact], object] | None = None,
 ) -> dict[str, Any]:
     """Reuse the artefact at ``path`` when its key matches and it reads back whole (``only``: these datasets of it,
     verified as :func:`read_artefact` verifies them), else build and write it (naming ``mesh_id`` and its ``source``
     file in its attributes).
 
-    ``build`` returns (datasets, info); the artefact is verified on reuse (see read_artefact), so that a
-    corrupt file is rebuilt, never used. Appends an Outcome; returns the artefact (as read back, or as built:
+    ``build`` returns (datasets, info); the artefact is verified on reuse (see read_artefact, then ``check``, which
+    raises ArtefactError where it disagrees with what else is known of the mesh), so that a corrupt file is rebuilt,
+    never used. Appends an Outcome; returns the artefact (as read back, or as built:
     datasets, and ``attrs`` with key, params and info), so that callers need not read it again.
     """
     found = artefact_key(path, stage)
@@ -56,6 +58,8 @@ def ensure(
     if found == key:
         try:
             found_data = read_artefact(path, stage, key=key, only=only)
+            if check is not None:
+                check(found_data)
             outcomes.append(Outcome(mesh_id, stage, "reused"))
             return found_data
         except ArtefactError as exc:

@@ -119,7 +119,9 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
         info["float32_orthogonality_bound"] = float32_orthogonality_bound(res.orthogonality, n)
         return {"evals": res.evals, "evecs": evecs}, info
 
-    eig = ensure(eig_path, "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path)
+    # Eigenvectors of another vertex count than the laplacian's (a damaged file with a valid header) are rebuilt.
+    eig = ensure(eig_path, "eigen", key, build, eigen_params(cfg), outcomes, mesh_id, mesh_path,
+                 check=lambda found: joined_eigen(eig_path, lap, found, key))
     return joined_eigen(eig_path, lap, eig, key)
 
 
