@@ -160,15 +160,18 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
     from owks_cli.stages.bases import shared_bases
     from owks_cli.stages.optimize import GLOBAL
 
-    firsts = [t for t in targets if t in GLOBAL]
-    ordered = firsts + [t for t in targets if t not in GLOBAL]
+    # Fresh results are read here: no worker starts to read a JSON file.
+    done = [(t, found, 0.0) for t in targets for found in [_fresh_result(ds, cfg, t, subset)] if found is not None]
+    stale = [t for t in targets if t not in {d[0] for d in done}]
+    firsts = [t for t in stale if t in GLOBAL]
+    ordered = firsts + [t for t in stale if t not in GLOBAL]
     threads = max(1, cfg.jobs // max(1, len(ordered)))
     with shared_bases(Path(cfg.workdir)) as kept:  # the targets' shared bases (stages/bases.py), removed after them
-        if len(ordered) == 1 or cfg.jobs == 1:  # here, with a bar counting the swarm's steps
+        if len(ordered) <= 1 or cfg.jobs == 1:  # here, with a bar counting the swarm's steps
             with threadpool_limits(limits=1):
-                done = [_optimize_task(ds, cfg.workdir, cfg, t, subset, threads, progress=True) for t in ordered]
+                done += [_optimize_task(ds, cfg.workdir, cfg, t, subset, threads, progress=True) for t in ordered]
         else:
-            done = list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset, threads) for t in ordered],
+            done += list(run_tasks(_optimize_task, [(ds, cfg.workdir, cfg, t, subset, threads) for t in ordered],
                                   desc=f"optimize ({len(firsts)} global first)" if firsts else "optimize",
                                   unit="target", **cfg.workers))
     by_target = {target: (res, seconds) for target, res, seconds in done}
@@ -197,6 +200,64 @@ def _optimize_outcome(target: str, res: dict | str, seconds: float) -> Outcome:
     return out
 
 
+def _targets(ds: Dataset) -> tuple[list[str], list[str]]:
+    """The classes with at least 2 training shapes, and the optimize targets of a run: those and the global ones."""
+    from owks_cli.stages.optimize import GLOBAL
+
+    tunable = [c for c in ds.classes if len(ds.members(c, "train")) >= 2]
+    targets = tunable + ([g for g in GLOBAL if g != "global-discriminative" or len(ds.classes) >= 2]
+                         if tunable else [])
+    return tunable, targets
+
+
+def _fresh_result(ds: Dataset, cfg: Config, target: str, subset: str) -> dict | None:
+    """``target``'s stored result when it is fresh (its key: the parameters, members and their eigen keys), else
+    None, also where the target cannot be tuned (the optimize task reports that)."""
+    from owks_cli.io.store import Store
+    from owks_cli.stages.optimize import optimize_key, stored_result
+
+    try:
+        key = optimize_key(ds, Path(cfg.workdir), cfg, target, subset)[0]
+    except OwksError:
+        return None
+    return stored_result(Store(cfg.workdir).optimize(target, subset)[1], key)[0]
+
+
+def _fresh_meshes(ds: Dataset, cfg: Config) -> float | None:
+    """The describe alpha when every per-mesh artefact of a run (laplacian, eigen, describe, keypoint files) and
+    every optimize result is fresh by its key alone, else None.
+
+    Decided from the mesh files' hashes and the artefacts' attributes, no array read. The spectral and describe
+    stages otherwise verify every array on every run, because the optimizer reads the eigenpairs without rebuilding
+    them; when all of them and every result built from them are fresh, nothing in the run reads them, so a rerun
+    on an unchanged collection skips the verification (and its worker pool) instead of paying it.
+    """
+    from owks_cli.io.artefacts import artefact_key
+    from owks_cli.io.exports import keypoints_fresh
+    from owks_cli.io.store import Store
+    from owks_cli.stages.describe import describe_key
+    from owks_cli.stages.spectral import fresh_by_keys
+
+    workdir, store = Path(cfg.workdir), Store(cfg.workdir)
+    try:
+        if len(ds.ids) < 2 or not all(fresh_by_keys(m, Path(p), workdir, cfg) for m, p in zip(ds.ids, ds.paths)):
+            return None
+    except OwksError:  # a mesh the normal path reports (unreadable, over the vertex limit): it takes that path
+        return None
+    results = {}
+    for target in _targets(ds)[1]:
+        results[target] = _fresh_result(ds, cfg, target, "train")
+        if results[target] is None:
+            return None
+    alpha = results.get("global", {}).get("alpha_opt", cfg.wks.alpha)
+    for m in ds.ids:
+        key = describe_key(cfg, alpha, artefact_key(store.mesh(m, "eigen"), "eigen"))
+        if artefact_key(store.mesh(m, "describe"), "describe") != key or not keypoints_fresh(
+                workdir, m, cfg.keypoints.pictures):
+            return None
+    return alpha
+
+
 @dataclasses.dataclass
 class RunResult:
     """What :func:`run` did: the evaluation (report and its opening; None when a stage could not run, ``notes`` say
@@ -218,7 +279,6 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     the stages after it; the result's ``evaluation`` is then None and the outcomes hold every failure.
     """
     from owks_cli.stages.evaluate import evaluate
-    from owks_cli.stages.optimize import GLOBAL
     from owks_cli.stages.query import ensure_index
     from owks_cli.stages.retrieve import build_retrieval
 
@@ -227,16 +287,20 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     notes: list[str] = []
     t = time.perf_counter()
     n_given = len(ds.ids)
-    ds = spectral(ds, cfg, summary)
+    fresh = _fresh_meshes(ds, cfg)
+    if fresh is None:
+        ds = spectral(ds, cfg, summary)
+    else:
+        summary.add([Outcome(m, stage, "reused") for m in ds.ids for stage in ("laplacian", "eigen")])
+        notes.append(f"the {len(ds.ids)} meshes' artefacts and every alpha are fresh (decided from their keys): no "
+                     "mesh was read again")
     times["laplacian+eigen"] = time.perf_counter() - t
-    tunable = [c for c in ds.classes if len(ds.members(c, "train")) >= 2]
+    tunable, targets = _targets(ds)
     if len(ds.ids) < 2:
         notes.append(f"optimize, describe, retrieve and evaluate skipped: {len(ds.ids)} of the {n_given} shapes "
                      "have eigenpairs, and retrieval needs 2")
         return RunResult(None, summary, times, sorted(set(ds.classes) - set(tunable)), notes)
     t = time.perf_counter()
-    targets = tunable + ([g for g in GLOBAL if g != "global-discriminative" or len(ds.classes) >= 2]
-                         if tunable else [])
     if not tunable:
         notes.append("global alphas not tuned: no class has 2 training shapes (every shape is described at "
                      f"wks.alpha = {cfg.wks.alpha:g})")
@@ -244,7 +308,11 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     times["optimize"] = time.perf_counter() - t
     t = time.perf_counter()
     alpha = results.get("global", {}).get("alpha_opt", cfg.wks.alpha)
-    ds = describe(ds, cfg, summary, alpha, collection=True)
+    if fresh == alpha:
+        record_describe_alpha(cfg.workdir, alpha)
+        summary.add([Outcome(m, "describe", "reused") for m in ds.ids])
+    else:
+        ds = describe(ds, cfg, summary, alpha, collection=True)
     times["describe"] = time.perf_counter() - t
     if len(ds.ids) < 2:
         notes.append(f"retrieve and evaluate skipped: {len(ds.ids)} of the {n_given} shapes are described, and "

@@ -114,6 +114,21 @@ def test_second_run_reuses_everything(tiny):
     for stage in ["laplacian", "eigen", "describe"]:
         assert f"{stage}: 0 built, 12 reused" in r.stderr
     assert "optimize: 0 built, 5 reused" in r.stderr
+    assert "the 12 meshes' artefacts and every alpha are fresh" in r.stderr and "nothing redrawn" in r.stderr
+
+
+def test_a_rerun_missing_one_keypoint_picture_verifies_and_redraws_it(tiny, tmp_path):
+    import shutil
+
+    root, cfg, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    picture = next((w / "keypoints").glob("*.png"))
+    picture.unlink()
+    r = owks("run", cfg, "-w", w)
+    assert r.returncode == 0, r.stderr
+    assert "are fresh (decided from their keys)" not in r.stderr and picture.exists()
+    assert "describe: 0 built, 12 reused" in r.stderr and "optimize: 0 built, 5 reused" in r.stderr
 
 
 def test_changed_mpso_parameter_redoes_no_eigendecomposition(tiny, tmp_path):

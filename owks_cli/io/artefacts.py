@@ -294,7 +294,21 @@ def _put(h5: h5py.File, name: str, value: Any, levels: dict[str, int] | None = N
 
 
 def artefact_key(path: str | os.PathLike, stage: str) -> str | None:
-    """The key stored in a readable artefact of the right stage and schema, else None."""
+    """The key stored in a readable artefact of the right stage and schema, else None.
+
+    Remembered for the file as it is (device, inode, size, modification time): artefacts are replaced by a rename,
+    never rewritten in place, so another file gets another entry; a run's freshness checks ask for the same eigen key
+    once per target that reads the shape.
+    """
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return _stored_key(os.fspath(path), stage, (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns))
+
+
+@functools.lru_cache(maxsize=4096)
+def _stored_key(path: str, stage: str, stamp: tuple) -> str | None:
     try:
         with h5py.File(path, "r") as h5:
             if h5.attrs.get("stage") != stage or int(h5.attrs.get("schema_version", -1)) != SCHEMA_VERSIONS[stage]:

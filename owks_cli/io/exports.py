@@ -14,6 +14,14 @@ from owks_cli.io.mesh_io import write_ply
 from owks_cli.io.store import Store
 
 
+def keypoints_fresh(workdir: Path, mesh_id: str, picture: bool = True) -> bool:
+    """Whether ``W/keypoints/<id>.ply`` (and, with ``picture``, ``.png``) exist and are newer than its describe.h5."""
+    store = Store(workdir)
+    source = store.mesh(mesh_id, "describe")
+    wanted = [store.keypoints(mesh_id, ".ply")] + ([store.keypoints(mesh_id, ".png")] if picture else [])
+    return source.exists() and all(f.exists() and f.stat().st_mtime >= source.stat().st_mtime for f in wanted)
+
+
 def export_keypoints(workdir: Path, mesh_id: str, picture: bool = True, held=None) -> list[Path] | None:
     """``W/keypoints/<id>.ply`` (grey mesh, keypoints red) and, with ``picture``, ``<id>.png`` (OWKS colours,
     keypoints), unless they are newer than the mesh's describe.h5 (then None: nothing to redo).
@@ -27,7 +35,7 @@ def export_keypoints(workdir: Path, mesh_id: str, picture: bool = True, held=Non
     ply, png = store.keypoints(mesh_id, ".ply"), store.keypoints(mesh_id, ".png")
     source = store.mesh(mesh_id, "describe")
     wanted = [ply, png] if picture else [ply]
-    if all(f.exists() and f.stat().st_mtime >= source.stat().st_mtime for f in wanted):
+    if keypoints_fresh(workdir, mesh_id, picture):
         return None
     if held is None:
         lap = read_artefact(store.mesh(mesh_id, "laplacian"), "laplacian")

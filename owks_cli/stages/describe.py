@@ -108,10 +108,15 @@ def signatures(eig: dict, p: dict) -> tuple[dict, dict]:
     return data, info
 
 
+def describe_key(cfg: Config, alpha: float, eigen_key: str) -> str:
+    """Content key of a describe artefact at ``alpha`` from the eigenpairs of key ``eigen_key``."""
+    return make_key("describe", describe_params(cfg, alpha), parents=[eigen_key])
+
+
 def ensure_describe(mesh_id: str, eig: dict, workdir: Path, cfg: Config, alpha: float,
                     outcomes: list[Outcome]) -> Artefact:
     """Bring describe.h5 of one mesh up to date from its eigenpairs (see :func:`joined_eigen`); returns it."""
     p = describe_params(cfg, alpha)
-    key = make_key("describe", p, parents=[eig["eigen_key"]])
+    key = describe_key(cfg, alpha, eig["eigen_key"])
     return ensure(Store(workdir).mesh(mesh_id, "describe"), "describe", key, lambda: signatures(eig, p), p,
                   outcomes, mesh_id, eig["source"])

@@ -57,7 +57,9 @@ def optimize_key(ds: Dataset, workdir: Path, cfg: Config, target: str, subset: s
     return make_key("optimize", params, parents=eig_keys), idx, params
 
 
-def _stored_result(json_path: Path, key: str) -> tuple[dict | None, str]:
+def stored_result(json_path: Path, key: str) -> tuple[dict | None, str]:
+    """The verified result at ``json_path`` of content key ``key`` (None when absent or not reusable) and why it was
+    not reusable ("" when absent)."""
     if not json_path.exists():
         return None, ""
     try:
@@ -93,7 +95,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset
     """
     key, idx, params = optimize_key(ds, workdir, cfg, target, subset)
     h5_path, json_path = Store(workdir).optimize(target, subset)
-    found, replaced = _stored_result(json_path, key)
+    found, replaced = stored_result(json_path, key)
     if found is not None:
         return found
     m, seeds = params["mpso"], params["seeds"]
