@@ -44,10 +44,8 @@ demo: install ## generate the demo collection and run it (runs/demo)
 	$(BIN)/owks demo-data demo-data --poses 6 --resolution 48
 	$(BIN)/owks run configs/demo.yaml
 
-bench: install ## micro-benchmarks, the eigensolver, whole processes (ratios)
-	$(BIN)/python benchmarks/bench.py
-	$(BIN)/python benchmarks/bench_eigen.py
-	$(BIN)/python benchmarks/bench_process.py
+bench: install ## micro-benchmarks, the eigensolver, whole processes (ratios) -> docs/benchmarks.md
+	$(BIN)/python benchmarks/bench_all.py
 
 # The whole pipeline on 40 SHREC'11 meshes (or generated ones), per stage, projected to 1200 meshes.
 bench-scale: install ## the pipeline on 40 SHREC'11 meshes, projected to 1200
