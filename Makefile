@@ -55,13 +55,18 @@ bench-scale: install ## the pipeline on 40 SHREC'11 meshes, projected to 1200
 bench-query: install ## query latency per step and ranking at 1k-100k (WORKDIR=W)
 	$(BIN)/python benchmarks/bench_query.py $(if $(WORKDIR),--workdir $(WORKDIR))
 
+# The benchmarks' configs find their data under $OWKS_DATA: unless it is set, the research data's places beside
+# this checkout.
+tosca: export OWKS_DATA ?= $(abspath ../shared/data)
 tosca: install ## owks run configs/tosca.yaml
 	$(BIN)/owks run configs/tosca.yaml
 
 # SHREC'11 as assembled by ../shared/tools/get_shrec11.sh into ../data/SHREC11 (README: "SHREC'11").
+shrec11: export OWKS_DATA ?= $(abspath ../data)
 shrec11: install ## owks run configs/shrec11.yaml
 	$(BIN)/owks run configs/shrec11.yaml
 
+shrec15: export OWKS_DATA ?= $(abspath ../data)
 shrec15: install ## owks run configs/shrec15.yaml
 	$(BIN)/owks run configs/shrec15.yaml
 

@@ -1,9 +1,10 @@
 # owks: every parameter with its default (the paper's values where the paper gives one).
-# Relative paths are taken relative to this file's folder.
+# Relative paths in a config are taken relative to its file's folder; in the configs shipped with owks (this
+# folder: `owks run NAME`), relative to the current folder. A path may start with ${NAME}: environment variable NAME.
 dataset: null            # folder of meshes (OFF/OBJ/PLY/STL, searched recursively)
 published: null          # published figures printed beside ours: shrec11 (Pickup et al. 2015) or shrec15; the
                          # paper's own SHREC'15 figures are always shown
-workdir: ../runs/default # artefacts: meshes/<id>/*.h5, optimize/, retrieval/, evaluation/
+workdir: runs/default    # artefacts: meshes/<id>/*.h5, optimize/, retrieval/, evaluation/
 jobs: 2                  # parallel workers; each gets one BLAS thread
 backend: loky            # loky (this machine), dask (a dask.distributed cluster), sequential
 scheduler: null          # dask scheduler address, e.g. tcp://10.0.0.1:8786 (backend: dask)

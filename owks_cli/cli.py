@@ -26,7 +26,8 @@ app = typer.Typer(
 
 _state = {"debug": False}
 
-ConfigOpt = typer.Option(None, "--config", "-c", help="YAML config (defaults: configs/default.yaml values).")
+ConfigOpt = typer.Option(None, "--config", "-c", help="YAML config file, or the name of one shipped with owks "
+                         "(e.g. shrec11); see owks config show.")
 SetOpt = typer.Option([], "--set", help="Override a config value, e.g. --set eigen.k=200 (repeatable).")
 WorkdirOpt = typer.Option(None, "--workdir", "-w", help="Artefact folder (default: the config's workdir).")
 JobsOpt = typer.Option(None, "--jobs", "-j", help="Parallel workers (joblib loky); one BLAS thread each.")
@@ -384,8 +385,9 @@ def _evaluate_queries(cfg: Config, folder: Path, labels: Optional[Path]) -> None
 
 @app.command()
 def run(
-    config: Path = typer.Argument(..., metavar="CONFIG|DATASET", help="YAML config, e.g. configs/demo.yaml; or "
-                                  "a dataset folder, run with the defaults into runs/<folder name> (or -w)."),
+    config: Path = typer.Argument(..., metavar="CONFIG|DATASET", help="YAML config file or the name of one "
+                                  "shipped with owks (e.g. demo, shrec11; see owks config show); or a dataset "
+                                  "folder, run with the defaults into runs/<folder name> (or -w)."),
     sets: List[str] = SetOpt,
     workdir: Optional[Path] = WorkdirOpt,
     jobs: Optional[int] = JobsOpt,
@@ -552,6 +554,46 @@ def demo_data(
         raise ConfigError(f"{out}: exists and is not a folder; give a folder to write the demo dataset into")
     files = generate_dataset(out, poses=poses, resolution=resolution, seed=seed)
     typer.echo(f"{len(files)} meshes in {out}", err=True)
+
+
+config_app = typer.Typer(rich_markup_mode=None, pretty_exceptions_enable=False, no_args_is_help=True,
+                         help="The effective config and where each value comes from (owks config show).")
+app.add_typer(config_app, name="config")
+
+
+@config_app.command("show")
+def config_show(
+    config: Optional[str] = typer.Argument(None, metavar="[CONFIG]", help="YAML config file, or the name of a "
+                                           "config shipped with owks (e.g. shrec11; an unknown name lists them). "
+                                           "Without it: the defaults."),
+    sets: List[str] = SetOpt,
+) -> None:
+    """Print the effective config, every key, each value with where it came from: default, the config file or --set.
+
+    The output is YAML (the sources are comments), so it can be saved as a config and edited.
+    """
+    from owks_cli.config import effective_config
+
+    cfg, sources = effective_config(config, list(sets))
+    lines = _sourced_lines(cfg, sources)
+    # the comments in one column, but a long value (a path, a list) not pushing every other line's far right
+    width = min(max(len(text) for text, _ in lines), 40)
+    typer.echo("\n".join(f"{text:<{width}}  # {source}" if source else text for text, source in lines))
+
+
+def _sourced_lines(cfg: dict, sources: dict, indent: str = "") -> list[tuple[str, str | None]]:
+    """``cfg`` as YAML lines, each with its value's source (None on a section's line)."""
+    import yaml
+
+    lines = []
+    for key, value in cfg.items():
+        if isinstance(value, dict):
+            lines += [(f"{indent}{key}:", None), *_sourced_lines(value, sources[key], indent + "  ")]
+        else:
+            # flow style keeps a value on its line; a lone scalar's dump ends with the document end marker
+            text = yaml.safe_dump(value, default_flow_style=True, width=1 << 30).removesuffix("...\n").strip()
+            lines.append((f"{indent}{key}: {text}", sources[key]))
+    return lines
 
 
 def main() -> None:

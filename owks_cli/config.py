@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import re
 import reprlib
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
@@ -293,44 +294,126 @@ def _parse_yaml(text: str):
         raise yaml.YAMLError("nested too deeply") from None
 
 
+#: The configs shipped with owks. The repository keeps them in its top-level configs/ folder, which pyproject.toml
+#: installs as owks_cli/configs; an editable install maps that package onto configs/ but cannot import it (a
+#: namespace package inside a regular one), so the folder is found on disk: the installed one, else the checkout's.
+SHIPPED = next((p for p in (Path(__file__).parent / "configs", Path(__file__).parents[1] / "configs")
+                if p.is_dir()), None)
+
+#: The keys holding paths: a config file's relative ones are rebased, a leading ``${NAME}`` is expanded.
+_PATH_KEYS = (("dataset",), ("workdir",), ("labels", "cla"))
+#: The path keys that must exist to be used (the work folder is created).
+_INPUT_KEYS = (("dataset",), ("labels", "cla"))
+_ENV_PATH = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}(/.*)?")
+
+
+def shipped_configs() -> dict[str, Path]:
+    """The configs shipped with owks, by name (the file's stem: ``shrec11``), sorted; empty without the folder."""
+    return {p.stem: p for p in sorted(SHIPPED.glob("*.yaml"))} if SHIPPED is not None else {}
+
+
+def find_config(name: str | Path) -> Path:
+    """The config file ``name`` stands for: an existing path; else the shipped config of a bare name (no folder,
+    ``.yaml`` optional, e.g. ``shrec11``); else ``name`` as a path, which the reader reports as missing.
+
+    Raises
+    ------
+    ConfigError
+        ``name`` is a bare name that is neither a file nor a shipped config; the message lists the shipped ones.
+    """
+    path = Path(name)
+    if path.exists() or "/" in str(name) or os.sep in str(name):
+        return path
+    shipped = shipped_configs()
+    stem = str(name).removesuffix(".yaml")
+    if stem not in shipped:
+        raise ConfigError(f"{name}: cannot read config: no such file, nor a config shipped with owks (shipped: "
+                          f"{', '.join(shipped) or 'none, the package has no configs folder'})")
+    return shipped[stem]
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] = (),
                 values: dict[str, Any] | None = None, base: dict[str, Any] | None = None) -> Config:
     """Defaults, updated by ``base`` (dotted key -> value: e.g. the parameters a work folder's collection was built
-    with), the YAML file at ``path``, ``key.sub=value`` overrides (values parsed as YAML) and ``values`` (dotted
-    key -> Python value, e.g. typed command-line options), validated.
+    with), the YAML file at ``path`` (or a shipped config's name: :func:`find_config`), ``key.sub=value``
+    overrides (values parsed as YAML) and ``values`` (dotted key -> Python value, e.g. typed command-line options),
+    validated.
 
-    Relative paths inside the file (dataset, workdir, labels.cla) are taken relative to the file's folder.
+    Relative paths inside the file (dataset, workdir, labels.cla) are taken relative to the file's folder; in a
+    shipped config, relative to the current folder (nothing is to be written inside the installed package). A path
+    may start with ``${NAME}``, the folder in the environment variable NAME (relative to the current folder).
     """
-    cfg = copy.deepcopy(DEFAULTS)
+    return _typed(effective_config(path, overrides, values, base)[0])
+
+
+def effective_config(path: str | Path | None = None, overrides: list[str] = (),
+                     values: dict[str, Any] | None = None,
+                     base: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The validated config of :func:`load_config` in plain form (as :data:`DEFAULTS`), and where each value came
+    from.
+
+    Returns
+    -------
+    cfg : dict
+        Nested like :data:`DEFAULTS`, with the effective values (paths rebased and expanded).
+    sources : dict
+        Nested like ``cfg``, a string for each value: ``"default"``, the config file's path, ``"--set"``,
+        ``"command line"`` (``values``) or ``"the work folder's collection.json"`` (``base``): the last that set it.
+
+    Raises
+    ------
+    ConfigError
+        An unreadable file, an unknown key, a value of the wrong type or out of range, a ``${NAME}`` path whose
+        variable is unset or (dataset, labels.cla) names nothing; one line naming the key or file.
+    """
+    cfg, sources = copy.deepcopy(DEFAULTS), _sources(DEFAULTS, "default")
     for key, value in (base or {}).items():
-        _merge(cfg, _nest(key.split("."), value), DEFAULTS, (), "the work folder's collection.json")
+        _merge(cfg, _nest(key.split("."), value), DEFAULTS, (), "the work folder's collection.json", sources)
+    unusable = {}
     if path is not None:
-        path = Path(path)
-        try:
-            if path.is_dir():
-                raise ConfigError(f"{path}: is a folder, expected a YAML config file")
-            if path.stat().st_size > MAX_CONFIG_BYTES:
-                raise ConfigError(f"{path}: {path.stat().st_size} bytes, not a config (limit {MAX_CONFIG_BYTES})")
-            data = _parse_yaml(path.read_bytes().decode("utf-8-sig")) or {}
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
-        except UnicodeDecodeError as exc:
-            raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: invalid YAML ({str(exc).splitlines()[0]})") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
-        _merge(cfg, data, DEFAULTS, (), str(path))
-        for keys in (("dataset",), ("workdir",), ("labels", "cla")):
-            _rebase(cfg, keys, path.parent, data)
+        path = find_config(path)
+        data = _read_config(path)
+        _merge(cfg, data, DEFAULTS, (), str(path), sources)
+        folder = Path.cwd() if SHIPPED is not None and path.resolve().parent == SHIPPED.resolve() else path.parent
+        for keys in _PATH_KEYS:
+            why = _rebase(cfg, keys, folder, data, str(path))
+            if why:
+                unusable[keys] = why
     for item in overrides:
         keys, value = _parse_override(item)
-        _merge(cfg, _nest(keys, value), DEFAULTS, (), "--set")
+        _merge(cfg, _nest(keys, value), DEFAULTS, (), "--set", sources)
     for key, value in (values or {}).items():
         _merge(cfg, _nest(key.split("."), str(value) if isinstance(value, Path) else value), DEFAULTS, (),
-               "command line")
+               "command line", sources)
+    for keys, why in unusable.items():
+        if _value(sources, keys) == str(path):  # not replaced by --set or an option
+            raise ConfigError(why)
     _check_values(cfg)
-    return _typed(cfg)
+    return cfg, sources
+
+
+def _sources(schema: dict, source: str) -> dict:
+    """``schema``'s nesting with ``source`` for every value."""
+    return {k: _sources(v, source) if isinstance(v, dict) else source for k, v in schema.items()}
+
+
+def _read_config(path: Path) -> dict:
+    """The mapping of the YAML file at ``path`` (not yet checked against the schema)."""
+    try:
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a folder, expected a YAML config file")
+        if path.stat().st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{path}: {path.stat().st_size} bytes, not a config (limit {MAX_CONFIG_BYTES})")
+        data = _parse_yaml(path.read_bytes().decode("utf-8-sig")) or {}
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: invalid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
 
 
 #: Settings of a run rather than of its results: where it reads and writes and on how many workers, what it prints
@@ -377,7 +460,9 @@ def _nest(keys: list[str], value: Any) -> dict:
     return value
 
 
-def _merge(cfg: dict, data: dict, schema: dict, where: tuple, source: str) -> None:
+def _merge(cfg: dict, data: dict, schema: dict, where: tuple, source: str, sources: dict | None = None) -> None:
+    """Check ``data`` against ``schema`` and write it into ``cfg``; ``sources`` (nested like ``cfg``) records
+    ``source`` for each value written."""
     for k, v in data.items():
         if not isinstance(k, str):
             raise ConfigError(f"{source}: key {_short(k)} in {'.'.join(where) or 'the top level'} is not a name "
@@ -390,9 +475,11 @@ def _merge(cfg: dict, data: dict, schema: dict, where: tuple, source: str) -> No
         if isinstance(default, dict):
             if not isinstance(v, dict):
                 raise ConfigError(f"{source}: {name} expected a mapping, got {type(v).__name__}")
-            _merge(cfg[k], v, default, here, source)
+            _merge(cfg[k], v, default, here, source, None if sources is None else sources[k])
             continue
         cfg[k] = _coerce(v, default, here, source)
+        if sources is not None:
+            sources[k] = source
 
 
 def _coerce(v: Any, default: Any, here: tuple, source: str) -> Any:
@@ -444,17 +531,40 @@ def _finite_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _rebase(cfg: dict, keys: tuple, base: Path, data: dict) -> None:
+def _rebase(cfg: dict, keys: tuple, base: Path, data: dict, source: str) -> str | None:
+    """Take the path at ``keys`` of a config file's ``data`` relative to ``base``, into ``cfg``; a leading
+    ``${NAME}`` from the environment instead.
+
+    Returns
+    -------
+    str or None
+        Why the path cannot be used (NAME unset; an input that does not exist), for the caller to raise unless a
+        later ``--set`` replaces it.
+    """
     node = data
     for k in keys:
         if not isinstance(node, dict) or k not in node:
-            return
+            return None
         node = node[k]
     target = cfg
     for k in keys[:-1]:
         target = target[k]
-    if isinstance(node, str) and not Path(node).expanduser().is_absolute():
-        target[keys[-1]] = str((base / node).resolve())
+    env = _ENV_PATH.fullmatch(node) if isinstance(node, str) else None
+    if env is None:
+        if isinstance(node, str) and not Path(node).expanduser().is_absolute():
+            target[keys[-1]] = str((base / node).resolve())
+        return None
+    name, var, rest = ".".join(keys), env[1], (env[2] or "").lstrip("/")
+    what = f"the folder that holds {rest}" if rest else "the path"
+    if not os.environ.get(var):
+        return (f"{name}: {node} in {source} needs the environment variable {var}, which is not set: set {var} to "
+                f"{what}, or give --set {name}=PATH")
+    tried = Path(os.environ[var], rest).expanduser().resolve()
+    target[keys[-1]] = str(tried)
+    if keys in _INPUT_KEYS and not tried.exists():
+        return (f"{name}: {tried} does not exist ({node} with {var}={os.environ[var]}, in {source}): set {var} to "
+                f"{what}, or give --set {name}=PATH")
+    return None
 
 
 def _value(cfg: dict, keys: tuple) -> Any:

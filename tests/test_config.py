@@ -29,7 +29,8 @@ def test_default_yaml_documents_every_parameter_with_the_defaults():
 
 def test_all_shipped_configs_load():
     for f in CONFIGS.glob("*.yaml"):
-        load_config(f)
+        # the benchmarks' datasets come from $OWKS_DATA (tests/test_config_show.py); the rest must validate alone
+        assert load_config(f, ["dataset=null"]).dataset is None, f
 
 
 def test_overrides_and_relative_paths(tmp_path):
