@@ -204,3 +204,17 @@ def test_split_per_class_counts(fraction, expected_train):
 def test_split_rejects_bad_fraction(fraction):
     with pytest.raises(ParameterError):
         train_test_split(["a", "a"], fraction)
+
+
+def test_a_dataset_takes_its_classes_from_a_tsv_of_file_names(tmp_path):
+    from conftest import icosphere, write_off
+
+    from owks_cli.io.dataset import load_dataset
+
+    V, F = icosphere(1)
+    for name in ("a1", "a2", "b1", "b2"):
+        write_off(tmp_path / "shapes" / f"{name}.off", V, F)
+    tsv = tmp_path / "classes.tsv"
+    tsv.write_text("# file\tclass\na1.off\tcup\na2\tcup\nb1.off\tvase\nb2.off\tvase\n", encoding="utf-8")
+    ds = load_dataset([tmp_path / "shapes"], tsv, 0.5, 0)
+    assert dict(zip(ds.ids, ds.labels)) == {"a1": "cup", "a2": "cup", "b1": "vase", "b2": "vase"}
