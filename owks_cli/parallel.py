@@ -30,8 +30,8 @@ def run_tasks(
     (what one task is: a mesh, an MPSO run).
 
     ``jobs == 1``, a single task or backend ``sequential`` runs in this process (loky starts no more workers than
-    there are tasks). Workers get one BLAS thread each: 2 workers each running a 2-thread BLAS on 2 cores was
-    measured 3.7x slower than 1 thread each.
+    there are tasks). Workers get one BLAS thread each: 2 workers each running a 2-thread BLAS on 2 cores are
+    3.7x slower than with 1 thread each (oversubscribed cores).
     """
     arglists = list(arglists)
     jobs = max(1, min(jobs, len(arglists)))
@@ -67,9 +67,10 @@ def _one_thread(func: Callable[..., Any], args: tuple) -> Any:
 
 #: A worker hands its free memory back to the kernel after a task that leaves it this much larger than its first task
 #: did. loky restarts a worker that grew by 300 MB over that, with a UserWarning about a memory leak, and one worker
-#: runs every stage of ``owks run``: SHREC'11, a reused eigen check left a worker at ~115 MB, a describe task at
-#: 300-410 MB, ~160 of them free heap that :func:`tune_memory` keeps (a worker was restarted in two full runs).
-#: Below this, the heap stays for the next task: trimming after every task gave an eigen solve its ~10k faults back.
+#: runs every stage of ``owks run``: on SHREC'11 a reused eigen check leaves a worker at ~115 MB, a describe task at
+#: 300-410 MB, ~160 of them free heap that :func:`tune_memory` keeps (enough, untrimmed, to get a worker restarted
+#: in a full run). Below this, the heap stays for the next task: trimming after every task would give an eigen solve
+#: its ~10k page faults back.
 HAND_BACK_ABOVE = 128 << 20
 _first_size: int | None = None
 
@@ -120,7 +121,7 @@ def _backend(backend: str, scheduler: str | None, jobs: int):
 
 
 #: glibc's mallopt parameters (malloc.h) and the values set: blocks up to 32 MiB (the documented maximum on 64-bit)
-#: from the heap, and up to 256 MiB of free heap kept (64 MiB gave back the ~10k faults of an eigen solve).
+#: from the heap, and up to 256 MiB of free heap kept (64 MiB leaves an eigen solve its ~10k faults).
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 _MMAP_THRESHOLD, _TRIM_THRESHOLD = 32 << 20, 256 << 20
 _memory_tuned = False
@@ -154,11 +155,11 @@ def tune_memory() -> None:
 
     A SHREC'11 eigen solve allocates and frees dozens of (n, k) float64 arrays of ~23 MB; by default freed ones go
     back to the kernel, which faults their pages in and zeroes them again on the next use: ~10k page faults and
-    0.11-0.13 s of system time a solve, against ~1.1k and 0.06 s with the malloc settings (6 meshes, one process).
+    0.11-0.13 s of system time a solve, against ~1.1k and 0.06 s with the malloc settings.
     numpy advises huge pages (madvise) for every array of 4 MB or more, and where the kernel compacts memory to
     satisfy such advice (``/sys/kernel/mm/transparent_hugepage/defrag`` = madvise, a common default) each first touch
-    of a fresh array can stall: a 40k-vertex solve spent 4.5-4.8 s of its 13.4-14.0 s in the kernel, 0.9 s
-    without the advice (wall 9.5-10.2 s; the reference solver 46.9 -> 43.6 s; one core).
+    of a fresh array can stall: with the advice a 40k-vertex solve spends 4.5-4.8 s of its 13.4-14.0 s in the kernel,
+    without it 0.9 s of 9.5-10.2 s (the reference solver 43.6 s against 46.9 s; one core).
     """
     global _memory_tuned
     if _memory_tuned:

@@ -6,9 +6,10 @@ the bins of eight rows at once. Neighbouring vertices' values share a bin, so ea
 previous one to it; eight rows' additions do not wait for each other. The arithmetic is numpy's, operation for
 operation: the bin index ``floor(clip((float64(v) - lo) * scale, 0, bins - 1))`` and each bin's weights summed in
 vertex order, so the counts agree bit for bit (one core, 100 SHREC'11 OWKS rows x 9.4k float32 values: one loop a
-row took 2.6 ms, eight rows at once take 0.89 ms; the class fitness's reference over 9 ranges: 18.2 -> 7.6 ms).
+row takes 2.6 ms, eight rows at once 0.89 ms; the class fitness's reference over 9 ranges: 7.6 ms against 18.2).
 It runs without the GIL: the thread pools of the global objectives run it in parallel. It indexes without bounds
-checks, so its caller checks the shapes, and it counts the NaN values it skips (numpy's bincount refused them).
+checks, so its caller checks the shapes, and it counts the NaN values it skips (the caller refuses them, as numpy's
+bincount does).
 
 numba compiles it on first use (:func:`owks_cli.core.compiled.compiled`: machine code cached on disk); the module is
 imported only where histograms are binned, so that the command line starts without numba.

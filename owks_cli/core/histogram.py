@@ -58,7 +58,7 @@ def shared_row_ranges(rows_list, quantile: float = 0.99, map_=map) -> tuple[np.n
     A row of values >= 0 (every signature owks bins) gets its upper end from each part's largest values
     (:class:`PooledRowQuantile`: ``np.quantile`` of the pooled float64 values bit for bit, without pooling them); a
     row with a negative value pools its float64 values for both ends. SHREC'11's retrieve stage, 242 rows of 300
-    training shapes' 4096 samples: 7.4 s pooled and partitioned row by row.
+    training shapes' 4096 samples: 1.2 s, against 7.4 s pooled and partitioned row by row.
 
     Parameters
     ----------
@@ -208,7 +208,7 @@ def _top_statistic(merged: np.ndarray, r: int, gamma: float) -> tuple[np.ndarray
 
     ``merged`` is the caller's scratch: partitioned in place, in its own precision (order statistics are exact in
     any), only the two values per row taken to float64 (300 SHREC'11 shapes' float32 tails: 60 MB, where a float64
-    copy and a partitioned copy of it took 240 MB more).
+    copy and a partitioned copy of it take 240 MB more).
     """
     M = merged.shape[1]
     merged.partition([M - 1 - r] + ([M - r] if r >= 1 else []), axis=1)  # a partition, not a sort
@@ -283,7 +283,7 @@ class PooledRowQuantile:
             lower, value = _top_statistic(np.concatenate(kept[b])[None, :], r, gamma)
             statistic[b], out[i] = lower[0], value[0]
         # A part needs its values at or above the pooled statistic (not above the floor, which a short part holding
-        # much of the top pulls far down: every part then kept ~3 times its share for the rest of the run).
+        # much of the top pulls far down: every part would then keep ~3 times its share for the rest of the run).
         for j in recomputed:
             needed = max(int(np.count_nonzero(kept[b][j] >= statistic[b])) for b in range(len(bad)))
             self.counts[j] = min(self.sizes[j], max(self.counts[j], int(np.ceil(TAIL_GROWTH * needed)) + 2))

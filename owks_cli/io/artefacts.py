@@ -253,7 +253,7 @@ def _hdf5_io_errors():
 #: the laplacian's integer arrays at level 1 (triangles and the stiffness's row indices shrink to a third), its floats
 #: raw: deflate barely shrinks them and took most of the write, in the eigen stage's hot loop. The eigenvectors are
 #: raw float32 too: shuffle + deflate saved 15 % of their bytes but made each write ~0.3 s and each read ~4x slower
-#: (docs/method.md §13), and an eigen.h5 is written once and read by optimize, describe and retrieve.
+#: (docs/method.md §12), and an eigen.h5 is written once and read by optimize, describe and retrieve.
 COMPRESSED = {"describe": {"sihks": 4, "gps_distances": 4},
               "laplacian": {"F": 1, "stiffness/indices": 1, "stiffness/indptr": 1}}
 

@@ -1,7 +1,7 @@
 """Reading triangle meshes (OFF, OBJ, PLY, STL) into (V, F) arrays; nothing else.
 
 Every format is parsed here, so that every defect gets a precise message with a line number: libigl's readers
-aborted the whole process (C++ abort, not an exception) on fuzzed OBJ and PLY files, which a batch cannot
+abort the whole process (C++ abort, not an exception) on fuzzed OBJ and PLY files, which a batch cannot
 survive.
 """
 

@@ -90,8 +90,8 @@ def shared_bases(workdir: Path) -> Iterator[str | None]:
     next run to reuse.
 
     Each block holds a shared ``flock`` on the work folder itself (no lock file to clean up); the removal needs the
-    exclusive lock, tried without waiting. Before, the first run to end removed the folder while the other could be
-    writing a basis into it, which failed that target (seen once, in the test of two concurrent runs). On a file
+    exclusive lock, tried without waiting: else the first run to end could remove the folder while the other is
+    writing a basis into it, which fails that target (the test of two concurrent runs can show it). On a file
     system without ``flock`` nothing tells whether another run uses them, so they are kept: the block gets a note
     saying so (else None).
     """

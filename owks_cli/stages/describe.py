@@ -58,9 +58,9 @@ def read_described(workdir: Path, mesh_id: str) -> Described:
     from the eigenpairs at the artefact's parameters.
 
     They take ~19 ms (WKS) and ~30 ms (HKS) at 9.5k vertices (median of 5 SHREC'11 meshes), about what reading
-    their compressed (n, 100) float32 columns took, and together they were 4.5 of describe.h5's 5.2 MB a SHREC'11
-    mesh. They are rounded to float32 as describe stored them before schema 3, so the descriptors built from them
-    did not change.
+    their compressed (n, 100) float32 columns would take, and stored they would be 4.5 of describe.h5's 5.2 MB a
+    SHREC'11 mesh. They are rounded to float32, so the descriptors built from them equal those of stored float32
+    columns.
     """
     art = read_artefact(Store(workdir).mesh(mesh_id, "describe"), "describe")
     return described(art, load_eigen(workdir, mesh_id, mesh=False))

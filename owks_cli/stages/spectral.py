@@ -115,7 +115,7 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
         # The build returns what a reuse reads back, so a fresh and a resumed run describe the same numbers.
         evecs = res.evecs.astype(np.float32)
         info["stored"] = "float32"
-        # A bound, not a measurement: measuring (a Gram matrix of the rounded values) took ~30 ms a SHREC'11 mesh.
+        # A bound, not a measurement: measuring (a Gram matrix of the rounded values) costs ~30 ms a SHREC'11 mesh.
         info["float32_orthogonality_bound"] = float32_orthogonality_bound(res.orthogonality, n)
         return {"evals": res.evals, "evecs": evecs}, info
 

@@ -78,7 +78,7 @@ def learn_vocabularies(ds: Dataset, workdir: Path, cfg: Config, key: str, featur
     t0 = time.perf_counter()
     b = cfg.bof
     # One k-means per worker, each with its own seeded generator: in processes their temporaries stay out of this
-    # one, which holds the retrieval's range samples (on two threads here, SHREC'11's peak rose from 1.92 to 2.34 GB).
+    # one, which holds the retrieval's range samples (on two threads here, SHREC'11's peak would be 2.34 GB, not 1.92).
     tasks = [(name, np.concatenate([f[name] for f in features]), b.words, b.seed) for name in BOF_SIGNATURES]
     learnt = dict(run_tasks(_learn_task, tasks, desc="vocabulary", unit="k-means", **cfg.workers))
     vocabularies = {name: learnt[name] for name in BOF_SIGNATURES}

@@ -24,7 +24,7 @@ def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     (m,) float array
     """
     # One coordinate at a time: the same products and sums as np.cross and np.linalg.norm, in the same order (the same
-    # areas bit for bit: 120 SHREC'11 meshes), without their (m, 3) temporaries (~19k faces: 4.1 -> 1.1 ms).
+    # areas bit for bit: 120 SHREC'11 meshes), without their (m, 3) temporaries (~19k faces: 1.1 ms against 4.1).
     X, Y, Z = (np.ascontiguousarray(V[:, c]) for c in range(3))
     a, b, c = F[:, 0], F[:, 1], F[:, 2]
     ux, uy, uz = X[b] - X[a], Y[b] - Y[a], Z[b] - Z[a]
@@ -66,7 +66,7 @@ def normalize_unit_area(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.nd
     total = float(A.sum())
     if not (np.isfinite(total) and total > 0):
         # Coordinates so small or so large that the area under- or overflows (a sphere scaled by 1e-160): the same
-        # normalisation in units of the extent. Other meshes never take this path, so their values are unchanged.
+        # normalisation in units of the extent. Other meshes never take this path: their values are the plain formula's.
         if coordinates_out_of_range(V):
             middle = V.mean(axis=0)
             extent = float(np.abs(V - middle).max())

@@ -18,8 +18,9 @@ from owks_cli.errors import ParameterError
 
 
 #: Most particles per block of the discriminative fitness's rows: a (32, 9.6k) float32 block is 1.2 MB, still in cache
-#: when its tails are taken or it is binned (TOSCA's 38 training shapes, 100 particles, interleaved: 5-11 % a call, the
-#: same results bit for bit; the class fitness, whose members' rows are used once each, gained nothing).
+#: when its tails are taken or it is binned (TOSCA's 38 training shapes, 100 particles: 5-11 % quicker a call than all
+#: particles' rows at once, the same results bit for bit; the class fitness, whose members' rows are used once each,
+#: gains nothing from blocks).
 ROWS = 32
 #: Most bytes of float32 OWKS rows the discriminative fitness holds at once (one block of particles, every shape).
 HELD_BYTES = 512 << 20

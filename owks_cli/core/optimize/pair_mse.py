@@ -4,7 +4,7 @@ numpy's ``np.mean((H[:, i, None] - H[:, i + 1:]) ** 2, axis=-1)`` row by row for
 row; this loop forms each pair's b squares in a buffer and sums them as ``np.add.reduce`` does along a contiguous axis
 of at most 128 values (numpy's pairwise summation: eight accumulators), then divides by b as ``np.mean`` does, so the
 values agree bit for bit. SHREC'11's 300 training shapes x 100 particles x 10 bins:
-0.25 -> 0.086 s a call, one core.
+0.086 s a call against numpy's 0.25 s, one core.
 
 numba compiles it on first use (:func:`owks_cli.core.compiled.compiled`); imported only where the fitness runs.
 """

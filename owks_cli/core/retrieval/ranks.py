@@ -4,7 +4,7 @@ The PSB metrics need only where each query's class mates fall in its ranked list
 shapes ranked before it (nearer, or as near with a lower index: the stable sort's order, the query excluded) gives
 the same positions as sorting every row, in ``N C`` comparisons a row instead of a sort: SHREC'11's fusion, 300
 training shapes in classes of 10, 100 particles, one thread: 0.098 s a call instead of 0.295 s (the fusion's swarm
-9.4 -> 4.2 s on two threads), the same metrics bit for bit.
+4.2 s instead of 9.4 s on two threads), the same metrics bit for bit.
 
 numba compiles it on first use (:func:`owks_cli.core.compiled.compiled`); imported only where it runs.
 """

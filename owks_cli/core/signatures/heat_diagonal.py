@@ -4,8 +4,8 @@ low-rank factor of the heat weights where one certifiably reproduces them (docs/
 The weights ``W[k, j] = exp(-lambda_k t_j)`` of a log-spaced time grid are numerically of low rank in the same way as
 the WKS weights (§4): on SHREC'11, 38 to 43 orthonormal vectors U (of K = 300) reproduce SI-HKS's 513 columns of
 ``D W``, ``D = diag`` of the largest value of each column of phi^2, within the bound below. Then ``phi2 @ W ~
-(phi2 D^{-1} U) (U^T D W)`` costs ``n r (K + T)`` multiply-adds instead of ``n K T``: SI-HKS's product 96-136 ms ->
-15-26 ms at 9.5k vertices (one thread).
+(phi2 D^{-1} U) (U^T D W)`` costs ``n r (K + T)`` multiply-adds instead of ``n K T``: SI-HKS's product takes
+15-26 ms instead of 96-136 ms at 9.5k vertices (one thread).
 
 Bound: since ``0 <= phi2[s, k] <= D_k``, every value of column j moves by at most ``e_j = ||(I - U U^T) D W[:, j]||_1``,
 computed exactly for every column; the factor is used only where ``e_j <= HEAT_BOUND * l_j`` for all j, with
@@ -29,7 +29,7 @@ from owks_cli.core.signatures.wks import in_precision
 HEAT_BOUND = 1e-10
 #: Vertices per block: a (256, 513) float64 block of h is 1 MB, in cache while the caller turns it into its signature.
 ROWS = 256
-#: Columns of the random sketch of D W whose range the factor is sought in (SHREC'11 used ranks 34-43 of it).
+#: Columns of the random sketch of D W whose range the factor is sought in (SHREC'11 needs ranks 34-43 of it).
 SKETCH = 64
 
 
@@ -48,7 +48,8 @@ def heat_diagonal_blocks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray
     block : slice of the vertices
     H : (b, T) float64 array, > 0 where some eigenvector is nonzero at the vertex
     """
-    # phi^2 in the eigenvectors' precision (float32 as stored), then float64: the signatures owks always computed.
+    # phi^2 squared in the eigenvectors' precision (float32 as stored), then float64: the values HKS and SI-HKS are
+    # defined on, whichever product (factor or full) follows.
     W = np.exp(-np.outer(evals, times))
     colmax = (np.abs(evecs).max(axis=0) ** 2).astype(float)
     factor = _factor(W, colmax, float(np.min(evecs[:, 0] ** 2)))

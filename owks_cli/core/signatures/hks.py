@@ -136,8 +136,9 @@ def sihks(
     # The transform of the differences is linear in log h: one (n, T) x (T, 2 n_freqs) product of log h with the
     # differencing folded into the DFT's first n_freqs columns (N = T - 1), so the tau_step factors cancel:
     # sum_j (x_{j+1} - x_j) w^(f j) = sum_m x_m (w^(f (m - 1)) [m >= 1] - w^(f m) [m <= N - 1]), w = exp(-2 pi i / N).
-    # It replaces a copy of the differences and full-length FFTs (a SHREC'11 mesh, side by side: 0.54 -> 0.30 s);
-    # a block of h at a time, while it is in cache (with the low-rank heat weights: 90 -> 40-44 ms, docs/method.md §5).
+    # Cheaper than a copy of the differences and full-length FFTs (a SHREC'11 mesh: 0.30 s against 0.54 s); a block
+    # of h at a time, while it is in cache (with the low-rank heat weights: 40-44 ms a SHREC'11 mesh against 90 ms for
+    # the full product of the whole h, docs/method.md §5).
     N = taus.size - 1
     m = np.arange(N + 1)[:, None]
     angle = -2 * np.pi * np.arange(n_freqs)[None, :] / N

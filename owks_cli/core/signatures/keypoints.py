@@ -76,8 +76,8 @@ def local_maxima(values: np.ndarray, F: np.ndarray) -> np.ndarray:
     A = _adjacency(F, values.size)
     has = np.diff(A.indptr) > 0
     # The maximum over the closed one-ring, twice, is the maximum over the closed two-ring: a keypoint holds it. Only
-    # those candidates' two-rings are formed, to rule out ties (the whole two-ring's sparse product took 15-27 ms of
-    # 17-20 at 9.5k vertices).
+    # those candidates' two-rings are formed, to rule out ties (forming every two-ring by a sparse product costs
+    # 15-27 ms at 9.5k vertices; the keypoints found so, 3.4-5 ms in all).
     top = _ring_max(A, _ring_max(A, values, has), has)
     candidates = np.flatnonzero(has & (values >= top))
     if not candidates.size:

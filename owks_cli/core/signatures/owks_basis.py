@@ -81,7 +81,7 @@ class OwksBasis:
         U, sv = np.linalg.svd(fit, full_matrices=False)[:2]
         # A rank r leaves the fit's columns an error of Frobenius norm sqrt(sum_{i >= r} s_i^2), so one of them an l1
         # norm of at least that / sqrt(GRID): ranks where this is twice the bound cannot pass and are not tried
-        # (SHREC'11: 3 or 4 ranks tried instead of 16-23, a basis 21 -> 14 ms; the rank chosen is the same).
+        # (SHREC'11: 3 or 4 ranks tried instead of 16-23, a basis in 14 ms instead of 21; the same rank either way).
         tail = np.sqrt(np.cumsum((sv ** 2)[::-1])[::-1]) / np.sqrt(fit.shape[1])
         first = 1 + int(np.count_nonzero(tail[1:] > 2 * bound / RANK_MARGIN))
         r = next((r for r in range(first, U.shape[1] + 1) if _error(U[:, :r], check).max() <= bound / RANK_MARGIN),

@@ -221,7 +221,7 @@ class Spectrum:
     @classmethod
     def from_eigen(cls, evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray | None = None,
                    n_energies: int = 100, dtype=np.float64) -> "Spectrum":
-        """``dtype=np.float32`` halves phi2's memory (the optimizer's choice, before its :class:`OwksBasis`)."""
+        """``dtype=np.float32`` halves phi2's memory (the optimizer's choice: its :class:`OwksBasis` fits to it)."""
         log_E, phi2 = spectral_basis(evals, evecs, dtype=dtype)
         energies, delta = energy_grid(log_E, n_energies)
         return cls(phi2, log_E, energies, float(delta),

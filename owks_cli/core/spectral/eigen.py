@@ -12,8 +12,8 @@ import scipy.sparse.linalg as sla
 from owks_cli.errors import NumericalError, ParameterError, check_int
 
 #: The reference call's shift: below 0 so that L - sigma M is positive definite, yet far below lambda_1 (> 1 on a
-#: unit-area mesh). Not closer to 0: with two components, -1e-8 gave null-space residuals of 4.4e-8 (the
-#: factor is nearly singular twice over), -1e-5 gave 4.4e-12, and the connected case is unchanged (1.1e-13).
+#: unit-area mesh). Not closer to 0: with two components, -1e-8 gives null-space residuals of 4.4e-8 (the
+#: factor is nearly singular twice over), -1e-5 gives 4.4e-12, and a connected mesh 1.1e-13 with either.
 REFERENCE_SIGMA = -1e-5
 
 
@@ -84,7 +84,7 @@ SOLVER_CHOICES = ("auto", *SOLVERS)
 def canonicalize(evals: np.ndarray, evecs: np.ndarray, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Sort pairs ascending and flip each eigenvector so its largest-magnitude entry is positive.
 
-    ``copy=False``: ascending C-ordered float64 ``evecs`` are flipped in place (a solver's own array; the copy took
+    ``copy=False``: ascending C-ordered float64 ``evecs`` are flipped in place (a solver's own array; a copy costs
     ~10 ms at 9.5k x 300).
     """
     order = np.argsort(evals, kind="stable")
@@ -113,7 +113,7 @@ def quality(L: sp.spmatrix, mass: np.ndarray, evals: np.ndarray, evecs: np.ndarr
     keeps lambda_0 ~ 0 from dividing by zero while staying relative for every other pair of a unit-area
     mesh (lambda_1 > 1 there).
     """
-    # Column norms by einsum and in-place updates: the plain expressions' temporaries and strided norms took twice
+    # Column norms by einsum and in-place updates: the plain expressions' temporaries and strided norms take twice
     # as long at 9.5k x 300.
     Mphi = evecs * mass[:, None]
     R = L @ evecs

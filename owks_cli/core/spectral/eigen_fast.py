@@ -12,8 +12,8 @@ one block inverse-iteration step with a second, positive-definite factor near 0 
 solve errors that dominate the residual of pairs far from sigma), followed by a Rayleigh-Ritz on the pencil; a
 third factorisation at the cut certifies completeness. Should some pairs still miss the residual bound, a
 Rayleigh-Ritz on the basis enlarged by their inverse-iteration corrections refines them before the certification.
-Spectrum slicing (two shifts, two half-size bases) was measured and rejected: each slice needed a basis of ~3x its
-pairs instead of ~1.9x (9.6k vertices, k = 300: 1000 basis vectors in all instead of 592, Lanczos 2.4 s
+Not spectrum slicing (two shifts, two half-size bases): each slice needs a basis of ~3x its pairs
+instead of ~1.9x (9.6k vertices, k = 300: 1000 basis vectors in all instead of 592, Lanczos 2.4 s
 instead of 1.6 s).
 
 Certification (the result is returned only if all of these hold, otherwise NumericalError):
@@ -33,11 +33,11 @@ Certification (the result is returned only if all of these hold, otherwise Numer
    that norm.
 
 Factorisations (:data:`BACKEND`): CHOLMOD's simplicial LDL^T from scikit-sparse when it is importable, else
-SuperLU; both pivot only on the diagonal, which the inertia counts need. At n = 1e5, k = 300, on one core,
-CHOLMOD's solves took ~5.6 ms per column against SuperLU's own ~8.4 ms (the factorisations take ~0.7 s either
-way): the whole solve took ~15.9 s instead of ~19.3 s; SuperLU's factor is now solved by owks's compiled sweep
-(:mod:`owks_cli.core.spectral.triangular`, ~1.5x SuperLU's solve from 9.4k to 164k vertices), not compared with
-CHOLMOD since. For SuperLU the vertices are first shuffled, once, by a seeded random permutation: SuperLU's
+SuperLU; both pivot only on the diagonal, which the inertia counts need. CHOLMOD comes first: at n = 1e5, k = 300,
+on one core, its solves take ~5.6 ms per column against SuperLU's own ~8.4 ms (the factorisations ~0.7 s either
+way), the whole solve ~15.9 s against ~19.3 s. SuperLU's factor is solved by owks's compiled sweep
+(:mod:`owks_cli.core.spectral.triangular`, ~1.5x faster than SuperLU's own solve from 9.4k to 164k vertices; not
+timed against CHOLMOD). For SuperLU the vertices are first shuffled, once, by a seeded random permutation: SuperLU's
 MMD_AT_PLUS_A ordering takes 33-41 s per factor on a 41k-vertex loop-subdivided sphere in its subdivision order and
 under a second after a shuffle, and a symmetric permutation changes neither the eigenvalues nor the inertia; the
 first factor's elimination order then serves the other factors.
@@ -60,7 +60,7 @@ from owks_cli.core.spectral.eigen import gram_deviation
 from owks_cli.core.spectral.triangular import TriangularSolve
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
-try:  # optional: scikit-sparse (CHOLMOD); its solves were ~1.5x faster than SuperLU's own at n = 1e5
+try:  # optional: scikit-sparse (CHOLMOD); its solves are ~1.5x faster than SuperLU's own at n = 1e5
     from sksparse.cholmod import CholmodError, cholesky as _cholmod_ldl
 except ImportError:
     _cholmod_ldl = None
@@ -76,7 +76,7 @@ KRYLOV_TOL = 1e-10
 #: The second Gram-Schmidt pass of a Lanczos step covers only the last two blocks when the new block's estimated loss of
 #: orthogonality to the basis, ``||Q^T w|| / ||w||`` per column, is at most this (else every basis vector): below
 #: semi-orthogonality's sqrt(eps) ~ 1.5e-8, and above the 1.3e-9 that a 41k-vertex operator's rounding alone leaves
-#: after a full pass (with 1e-9 that mesh took the full pass on 63 of 72 steps, with 1e-8 on 34; docs/method.md §3).
+#: after a full pass (that mesh takes the full pass on 34 of 72 steps at 1e-8, on 63 at 1e-9; docs/method.md §3).
 ORTHO_SKIP = 1e-8
 #: Random combinations of the basis vectors that estimate that loss: each gives ``N(0, ||Q^T w||^2)``, so with 8 an
 #: estimate below a tenth of the true loss has a chance of 1e-7 (chi-squared with 8 degrees below 0.08).
@@ -86,7 +86,7 @@ PROBES = 8
 CHOLQR_MIN = 1e-5
 #: First convergence check at this many basis vectors per wanted pair, later ones at most 1 / CHECK_EVERY apart.
 #: A check (a dense eigh of the basis' size) costs about five Lanczos steps at k = 300; 30 SHREC'11 and TOSCA meshes
-#: converged at 1.81-2.0 k (1.6 and 10: 3.2 checks a mesh, 15 meshes 1.36 s a mesh against 1.29 s with these).
+#: converge at 1.81-2.0 k (with 1.6 and 10 instead: 3.2 checks a mesh, 1.36 s a mesh against 1.29 s on 15 meshes).
 CHECK_START = 1.85
 CHECK_EVERY = 35
 #: Acceptance of the final pairs (the residual of docs/method.md §3, see module docstring).
@@ -152,9 +152,9 @@ def measured_solver(L: sp.spmatrix, mass: np.ndarray, k: int,
         return _certified_pairs(L, mass, k, seed)
     # SuperLU's MMD ordering is slow on some vertex orders (a loop-subdivided sphere in subdivision order:
     # 162 s for the whole solve at 41k vertices), fast on a shuffled one whatever the input order was.
-    # Measured against an ordering of owks's own (nested dissection, kept by all factors), the shuffle was
-    # as robust and faster: TOSCA 4.3k vertices 0.78 s vs 0.96 s per mesh, 10k 1.86 vs 1.95 s, 41k in
-    # subdivision order 9.9 vs 10.6 s (one core, k = 300).
+    # An ordering of owks's own (nested dissection, kept by all factors) is as robust but slower than the
+    # shuffle: TOSCA 4.3k vertices 0.96 s vs 0.78 s per mesh, 10k 1.95 vs 1.86 s, 41k in subdivision order
+    # 10.6 vs 9.9 s (one core, k = 300).
     order = np.random.default_rng(seed).permutation(L.shape[0])
     evals, Phi, measured = _certified_pairs(L[order][:, order].tocsc(), mass[order], k, seed)
     evecs = np.empty_like(Phi)
@@ -188,7 +188,7 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     if len(rough):
         X = _block_solve(solve0, mass[:, None] * B[:, rough])
         # Unit M-norm, as the other columns: the step scales pair i by ~1 / (lambda_i - s); on SHREC'11's T258
-        # (cotangent weights up to 4e4) the largest residual was 5.3e-9 unscaled, 2.2e-9 scaled.
+        # (cotangent weights up to 4e4) the largest residual is 2.2e-9 scaled, 5.3e-9 unscaled.
         X /= np.sqrt(np.einsum("ij,ij,i->j", X, X, mass))
         B[:, rough] = X
         LB[:, rough] = L @ X
@@ -280,7 +280,7 @@ def _residual_sums(LPhi, Phi, evals, mass, inv_sqrt_mass):  # pragma: no cover (
     ``Phi_ij^2 mass_i^2``, ``r_ij = LPhi_ij - (Phi_ij evals_j) mass_i``.
 
     numpy's in-place passes over (n, p) temporaries (the same operations in the same order, so the same sums bit for
-    bit) took 13 ms at 9.5k x 300 in isolation and ~20 ms inside a solve; this 2 ms.
+    bit) take 13 ms at 9.5k x 300 in isolation and ~20 ms inside a solve; this loop 2 ms.
     """
     n, p = Phi.shape
     r2 = np.zeros(p)
@@ -307,7 +307,8 @@ def _rounding_floor(L: sp.csc_matrix, mass: np.ndarray, evals: np.ndarray, Phi: 
 
     Large cotangent weights raise it above RESIDUAL_TOL for the null space: SHREC'11's T132 (diagonal up to
     6.7e4) has 3.0e-8 for lambda_0, whose exact constant eigenvector itself shows 3.1e-10 and the reference
-    solver's 5.1e-10; the fast solver's 5.8e-9 used to send the mesh to the reference.
+    solver's 5.1e-10; the fast solver's 5.8e-9 there would otherwise fail RESIDUAL_TOL and send the mesh to the
+    reference.
     """
     d = int(np.diff(L.indptr).max())
     gamma = d * np.finfo(float).eps / 2 / (1 - d * np.finfo(float).eps / 2)
@@ -360,7 +361,7 @@ def _factor(A: sp.csc_matrix, shift: float, what: str, order: np.ndarray | None 
     the signs of the pivots are the inertia of A. CHOLMOD's simplicial ``L D L^T`` never pivots (a zero pivot
     is an error) and chooses P (AMD). SuperLU chooses P by MMD on ``A + A^T``, or takes ``order`` (an earlier
     factor's :attr:`TriangularSolve.order`: the pattern of L - shift M is the same for every shift, so is MMD's
-    order; reusing it took the two later factors from 0.36 / 0.38 s to 0.31 / 0.31 s at 41k vertices) and, with
+    order; reused, the two later factors take 0.31 / 0.31 s at 41k vertices, against 0.36 / 0.38 s) and, with
     ``diag_pivot_thresh=0``, computes ``L_u U``, ``U = D L_u^T``; if it had to pivot off the diagonal (an
     exactly zero pivot) we refuse to certify.
 
@@ -398,9 +399,9 @@ def _shift_factor(L: sp.csc_matrix, mass: np.ndarray, sigma: float):
 
     Without off-diagonal pivots, ``L - sigma M`` (indefinite) can have element growth in some elimination orders,
     and then every solve's error, which sets each Lanczos step's loss of orthogonality (docs/method.md §3): on a 40k
-    geodesic sphere in random order the backward error 7.4e-13 came with a loss of 2.2e-8 after each full Gram-Schmidt
+    geodesic sphere in random order the backward error 7.4e-13 comes with a loss of 2.2e-8 after each full Gram-Schmidt
     pass (above ORTHO_SKIP: the full pass on 66 of 72 steps, 8.7 s); at 1.02 sigma, 6.7e-15, 3.5e-9 and 34 of 72
-    (6.7 s, the same run, one core). The test solve costs one sweep and one product with A.
+    (6.7 s, one core). The test solve costs one sweep and one product with A.
 
     Returns
     -------
