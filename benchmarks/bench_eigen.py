@@ -127,7 +127,8 @@ def child(name: str, order: str, k: int, repeat: int, with_ref: bool, backend: s
     """Run in the subprocess: build the mesh, time both solvers, return the row as a dict."""
     from threadpoolctl import threadpool_limits
 
-    from owks_cli.core.spectral.eigen import canonicalize, quality, reference_solver
+    from owks_cli.core.spectral.checks import quality
+    from owks_cli.core.spectral.eigen import canonicalize, reference_solver
     import owks_cli.core.spectral.eigen_fast as ef
     from owks_cli.parallel import tune_memory
 

@@ -46,7 +46,7 @@ def collection(args) -> Path:
 
 def in_process(workdir: Path, path: Path) -> dict[str, float]:
     from owks_cli.stages.common import Outcome
-    from owks_cli.stages.index import read_index
+    from owks_cli.io.index import read_index
     from owks_cli.stages.query import content_key, describe_query, distances
     from owks_cli.io.artefacts import read_artefact
     from owks_cli.io.store import Store
@@ -102,7 +102,7 @@ def ranking_scale(workdir: Path, sizes: tuple[int, ...]) -> list[tuple[int, dict
     RSS in MB."""
     import dataclasses
 
-    from owks_cli.stages.index import read_index
+    from owks_cli.io.index import read_index
     from owks_cli.stages.query import distances, ranked
 
     index = read_index(workdir)

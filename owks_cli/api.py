@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from owks_cli.errors import check_array
-from owks_cli.stages.index import Index, read_index
+from owks_cli.io.index import Index, read_index
 from owks_cli.stages.query import check_descriptor, content_key, default_descriptor, place, ranked
 
 

@@ -421,6 +421,11 @@ def _read_config(path: Path) -> dict:
 RUN_SETTINGS = ("dataset", "published", "workdir", "jobs", "backend", "scheduler")
 
 
+def histogram_block(name: str, cfg: Config) -> int:
+    """Values per histogram in a histogrammed descriptor's row: its bins (the metric emd compares block by block)."""
+    return cfg.baselines.gps_bins if name == "gps" else cfg.histogram.bins
+
+
 def result_settings(cfg: Config) -> dict[str, Any]:
     """``cfg`` as a plain nested dict (sections as dicts, tuples as lists) without :data:`RUN_SETTINGS`: what a
     collection's results were computed with (an index freezes it, a collection record flattens it)."""

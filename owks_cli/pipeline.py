@@ -349,7 +349,7 @@ def _query_task(workdir: str, path: str, names: list[str] | None) -> tuple[list[
 def open_index(workdir: str):
     """The work folder's index, read once a process (and again when the file changed)."""
     from owks_cli.io.store import Store
-    from owks_cli.stages.index import read_index
+    from owks_cli.io.index import read_index
 
     path = Store(workdir).index()
     stamp = (str(path.resolve()), path.stat().st_mtime_ns) if path.exists() else None

@@ -12,7 +12,7 @@ from owks_cli.errors import ParameterError
 from owks_cli.io.artefacts import make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
-from owks_cli.stages.describe import read_described
+from owks_cli.io.readers import read_described
 from owks_cli.stages.vocabulary import (bag_features, learn_vocabularies, stored_vocabularies, training_shapes,
                                         vocabulary_key)
 

@@ -4,7 +4,8 @@ import scipy.sparse as sp
 
 from conftest import icosphere, random_rotation
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.core.spectral.eigen import eigenpairs, quality
+from owks_cli.core.spectral.checks import quality
+from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import NumericalError, ParameterError
 
 
@@ -145,7 +146,7 @@ def test_canonicalize_by_hand():
 def test_float32_orthogonality_bound_holds_for_rounded_eigenvectors():
     """The bound stored for float32 eigenvectors (eigen.h5's info) against the Gram matrix of the rounded values,
     measured in float64: M-orthonormal columns of uneven magnitude, some entries far below float32's normal range."""
-    from owks_cli.core.spectral.eigen import float32_orthogonality_bound, orthogonality
+    from owks_cli.core.spectral.checks import float32_orthogonality_bound, orthogonality
 
     rng = np.random.default_rng(11)
     n, k = 4000, 60

@@ -12,7 +12,8 @@ from threadpoolctl import threadpool_limits
 
 import owks_cli.core.spectral.eigen_fast as ef
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
-from owks_cli.core.spectral.eigen import quality, reference_solver
+from owks_cli.core.spectral.checks import quality
+from owks_cli.core.spectral.eigen import reference_solver
 from owks_cli.errors import NumericalError, ParameterError
 
 
@@ -417,7 +418,7 @@ def test_a_null_space_at_the_rounding_floor_is_certified(sphere3, monkeypatch):
 
 
 def test_measured_quality_is_that_of_the_returned_pairs(op4, monkeypatch):
-    """What the certification measured (in the shuffled order) is eigen.quality of the pairs returned: the caller
+    """What the certification measured (in the shuffled order) is checks.quality of the pairs returned: the caller
     records it instead of computing it again."""
     import owks_cli.core.spectral.eigen as eigen
 

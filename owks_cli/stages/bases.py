@@ -33,7 +33,7 @@ from owks_cli.io.artefacts import artefact_key, canonical_json
 from owks_cli.io.atomic import replacing
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.store import Store
-from owks_cli.stages.common import load_eigen
+from owks_cli.io.readers import load_eigen
 
 _ARRAYS = ("Bt", "U", "colmax", "log_E")
 # flock(2)'s errors where the file system has no locks (some network and FUSE file systems).
@@ -54,7 +54,7 @@ def basis_key(eigen_key: str, cfg: Config) -> str:
     return hashlib.sha256(canonical_json({"basis": params, "eigen": eigen_key}).encode()).hexdigest()
 
 
-def load_bases(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[OwksBasis]:
+def bases_for(ds: Dataset, workdir: Path, idx: list[int], cfg: Config) -> list[OwksBasis]:
     """The OWKS bases of the shapes ``idx`` (module docstring), one eigen artefact read at a time.
 
     One float64 artefact and its float32 phi^2 at a time: SHREC'11's 300 training shapes would otherwise need 6.6 GB

@@ -9,11 +9,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 
 from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import SCHEMA_VERSIONS, Artefact, artefact_key, older_schema, read_artefact, write_artefact
-from owks_cli.io.store import Store
 
 
 @dataclass
@@ -81,26 +79,6 @@ def ensure(
     out.notes.extend(info.get("repairs", []) + info.get("warnings", []))
     outcomes.append(out)
     return datasets
-
-
-def load_eigen(workdir: Path, mesh_id: str, mesh: bool = True) -> dict:
-    """A mesh's verified eigen artefact, with its laplacian's mass (and, with ``mesh``, vertices and faces) attached."""
-    store = Store(workdir)
-    eig = read_artefact(store.mesh(mesh_id, "eigen"), "eigen")
-    lap = read_artefact(store.mesh(mesh_id, "laplacian"), "laplacian", only=None if mesh else ("mass",))
-    return joined_eigen(store.mesh(mesh_id, "eigen"), lap, eig, eig.attrs["key"])
-
-
-def joined_eigen(path: Path, lap: dict, eig: dict, eig_key: str) -> dict:
-    """Eigenpairs with the laplacian's ``mass``, ``V`` and ``F`` (where read), the surface's ``area`` before its
-    normalisation to unit area, the eigen key and the seconds the eigenpairs took (what describe and optimize read)."""
-    if eig["evecs"].shape[0] != lap["mass"].shape[0]:
-        raise ArtefactError(f"{path}: {eig['evecs'].shape[0]} rows, the mesh has "
-                            f"{lap['mass'].shape[0]} vertices")
-    return {"evals": eig["evals"], "evecs": np.asarray(eig["evecs"]), "mass": lap["mass"],
-            **{name: lap[name] for name in ("V", "F") if name in lap},
-            "area": float(lap.attrs["info"]["scale"]) ** -2, "eigen_key": eig_key,
-            "eigen_seconds": eig.attrs["info"].get("seconds"), "source": lap.attrs["info"]["source"]}
 
 
 def guarded(stage: str, mesh_id: str, source: str, work: Callable[[list[Outcome]], None]) -> list[Outcome]:

@@ -24,7 +24,7 @@ from owks_cli.io.atomic import write_text
 from owks_cli.io.markup import md
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
-from owks_cli.stages.describe import read_described
+from owks_cli.io.readers import read_described
 from owks_cli.stages.report import optimize_summary
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")

@@ -25,7 +25,7 @@ from owks_cli.io.atomic import write_text
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import SUBSETS, Store
-from owks_cli.stages.bases import load_bases
+from owks_cli.stages.bases import bases_for
 
 GLOBAL = RESERVED
 
@@ -99,7 +99,7 @@ def optimize_target(ds: Dataset, workdir: Path, cfg: Config, target: str, subset
     if found is not None:
         return found
     m, seeds = params["mpso"], params["seeds"]
-    fitness = _fitness(ds, target, idx, load_bases(ds, workdir, idx, cfg), cfg, map_)
+    fitness = _fitness(ds, target, idx, bases_for(ds, workdir, idx, cfg), cfg, map_)
     t0 = time.perf_counter()
     params_ = cfg.mpso.params()
     with tqdm(total=params_.iterations + 1, desc=f"optimize {target}", unit="step", dynamic_ncols=True,

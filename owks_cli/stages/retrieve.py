@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from owks_cli.config import Config
+from owks_cli.config import Config, histogram_block
 from owks_cli.core.histogram import shared_row_ranges, weighted_histograms
 from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features
 from owks_cli.core.retrieval.distances import pairwise_distances
@@ -35,7 +35,7 @@ from owks_cli.io.dataset import Dataset
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.describe import Described, read_described
+from owks_cli.io.readers import Described, read_described
 from owks_cli.stages.fusion import fuse
 from owks_cli.stages.vocabulary import (BOF_SIGNATURES, bag_features, learn_vocabularies, stored_vocabularies,
                                         training_shapes, vocabulary_key)
@@ -180,11 +180,6 @@ def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cf
     """Pass 2 of :func:`build_retrieval` for shape i: its :func:`descriptor_rows`."""
     return i, descriptor_rows(_read_shape(ds, workdir, i, protocols, aliases, describe_alpha, vocabularies, cfg),
                               ranges, cfg)
-
-
-def histogram_block(name: str, cfg: Config) -> int:
-    """Values per histogram in a histogrammed descriptor's row: its bins (the metric emd compares block by block)."""
-    return cfg.baselines.gps_bins if name == "gps" else cfg.histogram.bins
 
 
 def metric_of(name: str, cfg: Config) -> str:

@@ -13,7 +13,8 @@ from owks_cli.errors import MeshError
 from owks_cli.io.artefacts import artefact_info, artefact_key, make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
 from owks_cli.io.store import Store
-from owks_cli.stages.common import Outcome, ensure, guarded, joined_eigen
+from owks_cli.io.readers import joined_eigen
+from owks_cli.stages.common import Outcome, ensure, guarded
 
 
 
@@ -91,7 +92,8 @@ def ensure_spectral(mesh_id: str, mesh_path: Path, workdir: Path, cfg: Config, o
 
     def build() -> tuple[dict, dict]:
         # here: a command whose eigenpairs are fresh starts without the solvers and numba
-        from owks_cli.core.spectral.eigen import eigenpairs, float32_orthogonality_bound
+        from owks_cli.core.spectral.checks import float32_orthogonality_bound
+        from owks_cli.core.spectral.eigen import eigenpairs
 
         p = eigen_params(cfg)
         n = lap["mass"].shape[0]

@@ -56,7 +56,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from owks_cli.core.compiled import compiled
-from owks_cli.core.spectral.eigen import gram_deviation
+from owks_cli.core.spectral.checks import gram_deviation
 from owks_cli.core.spectral.triangular import TriangularSolve
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
@@ -143,7 +143,7 @@ def fast_solver(L: sp.spmatrix, mass: np.ndarray, k: int, seed: int = 0) -> tupl
 def measured_solver(L: sp.spmatrix, mass: np.ndarray, k: int,
                     seed: int = 0) -> tuple[np.ndarray, np.ndarray, tuple[float, float] | None]:
     """:func:`fast_solver`'s pairs and what its certification measured of them: the largest residual and
-    ``max |Phi^T M Phi - I|`` of the k returned pairs, as :func:`owks_cli.core.spectral.eigen.quality` defines them
+    ``max |Phi^T M Phi - I|`` of the k returned pairs, as :func:`owks_cli.core.spectral.checks.quality` defines them
     (None where LAPACK solved a small problem without certification)."""
     L, mass, k = _validated(L, mass, k)
     if 3 * k + 2 * BLOCK >= L.shape[0]:
@@ -207,7 +207,7 @@ def _certified_pairs(L: sp.csc_matrix, mass: np.ndarray, k: int,
     count, tau = _cut(evals, k)
     G = _certify(L, mass, evals[:count], Phi[:, :count], residual[:count], bound[:count], rnorm[:count], tau,
                 elimination)
-    # The caller's check of the k pairs (eigen.quality: another L product and Gram matrix, ~55 ms at 9.5k x 300)
+    # The caller's check of the k pairs (checks.quality: another L product and Gram matrix, ~55 ms at 9.5k x 300)
     # is this, row permutation aside: the residuals' values and the leading block of the Gram matrix.
     return evals[:k], np.ascontiguousarray(Phi[:, :k]), (float(residual[:k].max()), float(G[:k, :k].max()))
 

@@ -24,12 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from owks_cli.config import Config, config_from_plain, result_settings
+from owks_cli.config import Config, config_from_plain, histogram_block, result_settings
 from owks_cli.core.retrieval.bag_of_features import Vocabulary
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import artefact_key, leaves, read_artefact, write_artefact
 from owks_cli.io.store import Store
-from owks_cli.stages.retrieve import histogram_block
 
 #: What a query cannot be given, and why.
 NOT_FOR_QUERIES = {"owks-paper": "it describes each shape with its own class's alpha, which a query does not have"}
