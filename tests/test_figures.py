@@ -121,6 +121,27 @@ def test_pr_curves_coincident_curves_both_show(tmp_path):
         plt.close(fig)
 
 
+def test_pr_curves_of_15_descriptors_tell_the_highlighted_ones_apart(tmp_path):
+    curves = _curves(15)
+    best = ["d0", "d1", "d2", "d3"]
+    fig = figures.pr_figure(curves, "test split", highlight=best)
+    try:
+        ax = fig.axes[0]
+        grey = [ln for ln in ax.get_lines() if ln.get_gid() == figures.GID_OTHERS]
+        styled = [ln for ln in ax.get_lines() if ln.get_gid() != figures.GID_OTHERS]
+        assert [ln.get_label() for ln in styled] == best and len(grey) == 11
+        assert len({(to_rgb(ln.get_color()), _dash(ln)) for ln in styled}) == 4
+        assert min(ln.get_linewidth() for ln in styled) > 2 * max(ln.get_linewidth() for ln in grey)
+        assert all(np.ptp(to_rgb(ln.get_color())) == 0 and to_rgb(ln.get_color())[0] > 0.7 for ln in grey)  # light
+        assert min(ln.get_zorder() for ln in styled) > max(ln.get_zorder() for ln in grey)
+        texts = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert texts == [*best, "the other 11 (grey)"]
+        _no_overlapping_texts(fig)
+    finally:
+        plt.close(fig)
+    _png_ok(figures.pr_curves(curves, tmp_path / "pr.png", "test split", highlight=best))
+
+
 # --- embeddings -----------------------------------------------------------------------------------------------
 
 
@@ -197,6 +218,32 @@ def test_mpso_traces_draw_bounds_and_a_run_legend(tmp_path):
     finally:
         plt.close(fig)
     _png_ok(figures.mpso_traces(gbest, fit, "biped", tmp_path / "mpso.png", bounds=(1.0, 30.0)))
+
+
+def test_mpso_traces_mark_the_alpha_kept_and_label_a_log_axis_in_plain_numbers(tmp_path):
+    gbest, fit = _traces()
+    fig = figures.mpso_figure(gbest, fit, "biped", bounds=(1.0, 30.0), kept=12.5)
+    try:
+        alpha_ax, fit_ax = fig.axes[:2]
+        [kept] = [ln for ln in alpha_ax.get_lines() if ln.get_gid() == figures.GID_KEPT]
+        assert list(kept.get_ydata()) == [12.5, 12.5]
+        assert "alpha kept: 12.5" in [t.get_text() for t in fig.legends[0].get_texts()]
+        assert fit_ax.get_yscale() == "log"
+        fig.canvas.draw()
+        labels = [t.get_text() for t in fit_ax.get_yticklabels(which="both") if t.get_text()]
+        assert labels and not any("$" in t for t in labels), labels  # no mathtext shown as its source
+        assert all(float(t) > 0 for t in labels)
+        _no_overlapping_texts(fig)
+    finally:
+        plt.close(fig)
+    # Within a decade the minor ticks carry the labels, as plain numbers too.
+    fig = figures.mpso_figure(gbest, 1e-4 * (1 + 0.5 * fit / fit.max()), "star")
+    try:
+        fig.canvas.draw()
+        labels = [t.get_text() for t in fig.axes[1].get_yticklabels(which="both") if t.get_text()]
+        assert len(labels) >= 2 and all(float(t) > 0 for t in labels), labels
+    finally:
+        plt.close(fig)
 
 
 def test_mpso_traces_old_call_without_bounds(tmp_path):

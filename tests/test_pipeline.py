@@ -64,7 +64,8 @@ def test_run_writes_every_result(tiny):
     report = (w / "evaluation" / "report.md").read_text()
     for png in ["pr_curves.png", "mds_shapes.png", "mds_keypoints.png", "keypoints.png", "mpso_star.png"]:
         assert (w / "evaluation" / png).stat().st_size > 1000 and png in report
-    assert "OWKS (paper)" in report and "time per stage" in first.stderr
+    # the paper's SHREC'15 table only where the config names that benchmark (published: shrec15), not here
+    assert "OWKS (paper)" not in report and "time per stage" in first.stderr
     unlinked = [f.name for f in (w / "evaluation").glob("*.png") if f"({f.name})" not in report]
     assert not unlinked and (w / "evaluation" / "ranked_owks.png").exists()
     assert "| owks (= owks-global) |" in report
@@ -472,11 +473,11 @@ def test_optimize_bases_are_shared_through_the_cache_and_never_misread(tiny, tmp
     real = bases._built
     monkeypatch.setattr(bases, "_built", lambda mesh_id, *a: built.append(mesh_id) or real(mesh_id, *a))
 
-    first = bases.load_bases(ds, w, idx, cfg)
+    first = bases.bases_for(ds, w, idx, cfg)
     assert sorted(built) == sorted(ds.ids[i] for i in idx)
     assert not list((w / "cache").rglob("*.claim"))
     built.clear()
-    again = bases.load_bases(ds, w, idx, cfg)
+    again = bases.bases_for(ds, w, idx, cfg)
     assert built == []
     for a, b in zip(first, again):
         for name in ("Bt", "U", "colmax", "log_E", "mass"):
@@ -484,16 +485,16 @@ def test_optimize_bases_are_shared_through_the_cache_and_never_misread(tiny, tmp
         assert (a.e1, a.delta, a.alpha_range) == (b.e1, b.delta, b.alpha_range)
 
     other = load_config(cfg_path, [f"workdir={w}", "wks.n_energies=50"])  # another energy grid: stale
-    bases.load_bases(ds, w, idx, other)
+    bases.bases_for(ds, w, idx, other)
     assert len(built) == len(idx)
     built.clear()
     damaged, claimed = (Store(w).basis_cache(ds.ids[i]) for i in idx[:2])
     damaged.write_bytes(b"not a basis")
     claimed.unlink()
     claimed.with_name(claimed.name + ".claim").touch()  # as if another process were building it
-    out = bases.load_bases(ds, w, idx[:3], other)
+    out = bases.bases_for(ds, w, idx[:3], other)
     assert built == [ds.ids[idx[0]], ds.ids[idx[1]]]  # the claimed one last
-    assert np.array_equal(out[1].Bt, bases.load_bases(ds, w, idx[1:2], other)[0].Bt)
+    assert np.array_equal(out[1].Bt, bases.bases_for(ds, w, idx[1:2], other)[0].Bt)
     bases.clear_bases(w)
     assert not (w / "cache").exists()
 

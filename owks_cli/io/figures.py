@@ -25,6 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
+from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 
 from owks_cli.io.atomic import replacing  # noqa: E402
 
@@ -41,6 +42,8 @@ MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", "*")
 
 #: Tags (``artist.get_gid()``) of what the tests and callers look for in a figure.
 GID_BOUND = "search-bound"
+GID_KEPT = "alpha-kept"
+GID_OTHERS = "not-highlighted"
 GID_WRONG = "wrong-class"
 GID_RIGHT = "right-class"
 GID_QUERY = "query"
@@ -96,7 +99,7 @@ def _bound_pair(bounds) -> tuple[float, float] | None:
     return (lo, hi) if np.isfinite(lo) and np.isfinite(hi) else None
 
 
-def mpso_figure(gbest: np.ndarray, best_fitness: np.ndarray, title: str, bounds=None):
+def mpso_figure(gbest: np.ndarray, best_fitness: np.ndarray, title: str, bounds=None, kept: float | None = None):
     """Figure of :func:`mpso_traces` (not saved)."""
     gbest, best_fitness = np.atleast_2d(gbest), np.atleast_2d(best_fitness)
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
@@ -114,10 +117,18 @@ def mpso_figure(gbest: np.ndarray, best_fitness: np.ndarray, title: str, bounds=
                       label=f"search bounds [{pair[0]:g}, {pair[1]:g}]" if k == 0 else None)
         span = pair[1] - pair[0]
         a.set_ylim(pair[0] - 0.04 * span, pair[1] + 0.04 * span)
+    if kept is not None:
+        a.axhline(kept, color="#c00000", lw=2.0, zorder=4, gid=GID_KEPT, label=f"alpha kept: {kept:.3g}")
     a.set(xlabel="iteration", ylabel="alpha (global best)", title="global best alpha")
     log = bool(np.all(np.isfinite(best_fitness)) and np.all(best_fitness > 0))
     b.set(xlabel="iteration", ylabel="best fitness" + (" (log scale)" if log else ""), title="best fitness",
           yscale="log" if log else "linear")
+    if log:
+        # The log scale's own labels are mathtext, which owks turns off (text.parse_math): plain numbers instead, the
+        # minor ticks labelled only within a decade, where no major tick may fall.
+        plain = FuncFormatter(lambda v, _: f"{v:.3g}")
+        b.yaxis.set_major_formatter(plain)
+        b.yaxis.set_minor_formatter(plain if best_fitness.max() < 10 * best_fitness.min() else NullFormatter())
     for ax in (a, b):
         ax.grid(alpha=0.3)
     handles, names = a.get_legend_handles_labels()
@@ -127,7 +138,8 @@ def mpso_figure(gbest: np.ndarray, best_fitness: np.ndarray, title: str, bounds=
     return fig
 
 
-def mpso_traces(gbest: np.ndarray, best_fitness: np.ndarray, title: str, path: Path, bounds=None) -> Path:
+def mpso_traces(gbest: np.ndarray, best_fitness: np.ndarray, title: str, path: Path, bounds=None,
+                kept: float | None = None) -> Path:
     """The paper's Fig. 7a/b: global best alpha and best fitness per iteration, one line per run.
 
     gbest, best_fitness : (R, T + 1) float arrays
@@ -135,41 +147,56 @@ def mpso_traces(gbest: np.ndarray, best_fitness: np.ndarray, title: str, path: P
     bounds : optional (lo, hi) of the search (``MPSOParams.bounds``, the ``"bounds"`` of an optimize result):
         two floats, or two per-dimension sequences (dimension 0, alpha, is drawn); drawn as dashed horizontal
         lines on the alpha panel, which is then scaled to the box
+    kept : optional alpha the result keeps (its ``alpha_opt``, the runs' mean): a solid red line on the alpha panel,
+        so the runs' ends read against it
     """
-    return _save(mpso_figure(gbest, best_fitness, title, bounds), path)
+    return _save(mpso_figure(gbest, best_fitness, title, bounds, kept), path)
 
 
 # --- precision-recall -----------------------------------------------------------------------------------------
 
 
-def pr_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], title: str = ""):
+def pr_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], title: str = "", highlight=None):
     """Figure of :func:`pr_curves` (not saved)."""
     fig, ax = plt.subplots(figsize=(6.4, 5), layout="constrained")
-    n = len(curves)
-    for i, (name, (recall, precision)) in enumerate(curves.items()):
+    shown = [n for n in curves if highlight is None or n in highlight]
+    others = [n for n in curves if n not in shown]
+    for name in others:
+        ax.plot(*curves[name], color="0.78", lw=0.8, zorder=2, gid=GID_OTHERS, label="_nolegend_")
+    n = len(shown)
+    for i, name in enumerate(shown):
+        recall, precision = curves[name]
         colour, ls, marker = curve_style(i)
         m = len(np.atleast_1d(recall))
         step = max(1, min(5, m // 4))
         # Markers at offset positions and the first curve on top (lines drawn later lie above earlier ones):
         # curves that coincide still show every colour, marker and the gaps of each dash pattern.
-        ax.plot(recall, precision, color=colour, ls=ls, lw=1.5, alpha=0.9, marker=marker, ms=5,
+        ax.plot(recall, precision, color=colour, ls=ls, lw=2.2 if others else 1.5, alpha=0.9, marker=marker, ms=5,
                 markevery=(i % step, step), zorder=3 + (n - i) / max(n, 1), label=str(name))
     ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1.01), ylim=(0, 1.02), title=title)
     ax.grid(alpha=0.3)
     if n:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0, fontsize=8,
-                  ncol=1 if n <= 16 else 2, handlelength=3.2)
+        handles, _ = ax.get_legend_handles_labels()
+        if others:
+            handles.append(Line2D([], [], color="0.78", lw=0.8, label=f"the other {len(others)} (grey)"))
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0, fontsize=8,
+                  ncol=1 if len(handles) <= 16 else 2, handlelength=3.2)
     return fig
 
 
-def pr_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path, title: str = "") -> Path:
+def pr_curves(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Path, title: str = "",
+              highlight=None) -> Path:
     """Precision-recall curves of several descriptors on one plot (the paper's Fig. 9).
 
-    curves : descriptor -> (recall, precision), in the order drawn; the first is drawn on top
+    curves : descriptor -> (recall, precision), each (levels,) float arrays, in the order drawn; the first is drawn
+        on top
     title : what was scored, e.g. "test split, 60 shapes"
-    Every curve has its own (colour, line style, marker) (:func:`curve_style`); the legend is outside the axes.
+    highlight : optional collection of the descriptors to tell apart (e.g. the best few): drawn bold, each with its
+        own style and a legend entry; the rest thin and light grey behind them, one legend entry for all (15 styled
+        curves on one plot cannot be told apart). None: every curve styled.
+    Every styled curve has its own (colour, line style, marker) (:func:`curve_style`); the legend is outside the axes.
     """
-    return _save(pr_figure(curves, title), path)
+    return _save(pr_figure(curves, title, highlight), path)
 
 
 # --- embeddings -----------------------------------------------------------------------------------------------

@@ -15,21 +15,28 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from owks_cli.core.retrieval.distances import pairwise_distances, ranked_list, scatter
+from owks_cli.core.retrieval.bootstrap import RESAMPLES, SEED, bootstrap_interval
+from owks_cli.core.retrieval.distances import check_distance_matrix, pairwise_distances, ranked_list, scatter
 from owks_cli.core.retrieval.embedding import classical_mds
-from owks_cli.core.retrieval.metrics import E_DEPTH, pr_curve, retrieval_metrics
+from owks_cli.core.retrieval.fusion import SCORES
+from owks_cli.core.retrieval.metrics import E_DEPTH, Queries, pr_curve
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.atomic import write_text
-from owks_cli.io.markup import md
+from owks_cli.io.report import (BEST, TIED, Block, Bullets, Heading, Image, Name, Para, Table, Value, render_html,
+                                render_md)
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.io.readers import read_described
-from owks_cli.stages.report import optimize_summary
+from owks_cli.stages.report import PAPER_BENCHMARK, optimize_section
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")
+#: The scores shown with a bootstrap interval over the scored queries, and its level (docs/method.md §11).
+INTERVALS, LEVEL = ("NN", "FT", "DCG"), 0.95
+#: Descriptors drawn bold and coloured on the PR plot (the best by test FT); the others thin and grey.
+PR_HIGHLIGHT = 4
 
-#: docs/method.md §11: the paper's SHREC'15 figures, printed beside ours and labelled as the paper's.
+#: docs/method.md §11: the paper's SHREC'15 figures, printed beside ours (``published: shrec15``) as the paper's.
 PAPER = {
     "WKS (plain)": (0.134, 0.074, 0.137, 0.083, 0.408),
     "FVF-HKS": (0.960, 0.725, 0.809, 0.644, 0.913),
@@ -43,7 +50,7 @@ PUBLISHED = {
     "shrec11": ("SHREC'11 non-rigid, 600 shapes, as tabulated by Pickup et al. (Pattern Recognition, 2015)", {
         "ShapeDNA": (0.992, 0.915, None, None, None),
         "SD-GDM+meshSIFT (best run)": (1.000, 0.972, None, None, None)}),
-    "shrec15": ("SHREC'15 non-rigid, 1200 shapes, as printed in the paper", PAPER),
+    PAPER_BENCHMARK: ("SHREC'15 non-rigid, 1200 shapes, as printed in the paper", PAPER),
 }
 
 #: What each descriptor learnt from (docs/method.md §9, §13). Histogram bin ranges and the fusion's scales
@@ -51,23 +58,6 @@ PUBLISHED = {
 FREE, TUNED, TUNED_ALL, LABEL = ("training-free", "tuned on the training split",
                                  "tuned on all shapes (saw the test split)", "uses the query's label")
 _TUNED = {"bof-wks", "bof-hks"}
-
-
-def _labelled(rows: dict[str, object], aliases: dict[str, str]) -> dict[str, object]:
-    """Rows keyed ``name (= alias, ...)`` where other descriptors are the same one (computed once)."""
-    same = {name: sorted(a for a, b in aliases.items() if b == name) for name in rows}
-    return {(f"{n} (= {', '.join(same[n])})" if same[n] else n): m for n, m in rows.items()}
-
-
-def _table(rows: dict[str, dict], title: str, extra: dict[str, tuple] | None = None,
-           extra_heads: tuple = ()) -> str:
-    """Markdown table of METRICS per row (None shown as -), with ``extra`` columns per row after the name."""
-    out = [f"| {title} | " + "".join(f"{h} | " for h in extra_heads) + " | ".join(METRICS) + " |",
-           "|---|" + "---|" * (len(extra_heads) + len(METRICS))]
-    for name, m in rows.items():
-        cells = list((extra or {}).get(name, ())) + ["-" if m.get(k) is None else f"{m[k]:.3f}" for k in METRICS]
-        out.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(out)
 
 
 def _leakage_free(protocol: str) -> bool:
@@ -141,8 +131,9 @@ def _optimize_seconds(workdir: Path, target: str, subset: str) -> float | None:
         return None
 
 
-def _standing(on: dict[str, dict], protocols: dict[str, str], scope: str) -> str:
-    """One sentence: where the paper's OWKS stands against the baselines and owks' best leakage-free entry."""
+def _standing(on: dict[str, dict], protocols: dict[str, str], marks: dict[str, str], scope: str) -> str:
+    """One sentence: where the paper's OWKS stands against the baselines and owks' best leakage-free entry; its rank
+    by FT said with its standing in its protocol (:func:`_marks`), which a rank alone overstates."""
     by_ft = sorted(on, key=lambda n: -on[n]["FT"])
     fair = [n for n in by_ft if _leakage_free(protocols[n])]
     free = [n for n in fair if protocols[n].startswith(FREE) and not n.startswith("owks")]
@@ -150,8 +141,9 @@ def _standing(on: dict[str, dict], protocols: dict[str, str], scope: str) -> str
     parts = []
     if paper:
         p = paper[0]
+        standing = {BEST: ", the best of its protocol", TIED: ", tied with the best of its protocol"}.get(marks[p], "")
         parts.append(f"the paper's OWKS (`{p}`, {protocols[p]}) ranks {by_ft.index(p) + 1} of {len(by_ft)} by FT "
-                     f"on {scope} (FT {on[p]['FT']:.3f}, NN {on[p]['NN']:.3f})")
+                     f"on {scope} (FT {on[p]['FT']:.3f}, NN {on[p]['NN']:.3f}{standing})")
     if free:
         parts.append(f"the best training-free baseline is `{free[0]}` (FT {on[free[0]]['FT']:.3f}, "
                      f"NN {on[free[0]]['NN']:.3f})")
@@ -163,7 +155,8 @@ def _standing(on: dict[str, dict], protocols: dict[str, str], scope: str) -> str
 
 @dataclass(frozen=True)
 class Evaluation:
-    """The report written, and its opening (what was scored and the metrics of the scored shapes)."""
+    """The report written (``report.md``; ``report.html`` beside it), and its opening (what was scored and the
+    metrics of the scored shapes)."""
 
     report: Path
     summary: str
@@ -191,7 +184,7 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
     # The MPSO figures (the optimize summary) go to the workers while this process draws the others (a SHREC'11 work
     # folder, 5 runs each, interleaved: 14.1-17.2 s one after the other, 12.3-15.0 s side by side).
     background = ThreadPoolExecutor(1)
-    optimize_md = background.submit(optimize_summary, workdir, out, sorted(info.get("alphas", {})), **run)
+    optimize = background.submit(optimize_section, workdir, out, sorted(info.get("alphas", {})), published, **run)
     try:
         # One BLAS thread here: the workers hold the other cores (two threads each fighting them for the cores made
         # the SHREC'11 evaluation take 19.0 s instead of 15.8-16.3 s).
@@ -199,7 +192,9 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
             report = _report(store, art, names, info, aliases, published, figures)
     finally:
         background.shutdown(wait=True)
-    path = write_text(store.evaluation("report.md"), "\n".join([*report.lines, optimize_md.result()]) + "\n")
+    blocks = [*report.blocks, *optimize.result()]
+    path = write_text(store.evaluation("report.md"), render_md(blocks))
+    write_text(store.evaluation(HTML), render_html(blocks, out, "owks evaluation report"))
     files = sorted(f.name for f in out.iterdir() if f.is_file() and f.name != FRESH)
     write_text(store.evaluation(FRESH), json.dumps({"key": key, "files": files, "summary": report.summary}) + "\n")
     return Evaluation(path, report.summary)
@@ -208,12 +203,16 @@ def evaluate(workdir: Path, published: str | None = None, **run) -> Evaluation:
 #: ``W/evaluation/<FRESH>``: the key of the inputs the evaluation was drawn from, its files and its opening; a
 #: second evaluate on the same inputs redraws nothing (a SHREC'11 evaluation is ~16 s of figures).
 FRESH = "inputs.json"
+#: The page beside report.md, the same report with its pictures inside.
+HTML = "report.html"
+#: The report's layout, part of the inputs' key: a folder drawn by a layout without report.html is drawn again.
+LAYOUT = 2
 
 
 def _inputs_key(store: Store, published: str | None) -> str:
     """Key of everything the evaluation reads: the retrieval artefact (its key names every shape's describe key,
-    the alphas and parameters), the optimize results it tabulates, the collection record, ``published`` and the
-    owks version (which decides the report's layout)."""
+    the alphas and parameters), the optimize results it tabulates, the collection record, ``published``, the
+    report's layout and the owks version."""
     from owks_cli import __version__
     from owks_cli.io.artefacts import artefact_info, artefact_key, canonical_json
     from owks_cli.io.store import SUBSETS
@@ -223,21 +222,21 @@ def _inputs_key(store: Store, published: str | None) -> str:
                for t in sorted(info.get("alphas", {})) for subset in SUBSETS}
     collection = store.collection()
     payload = {"retrieve": artefact_key(store.retrieval(), "retrieve"), "optimize": results, "published": published,
-               "owks": __version__,
+               "owks": __version__, "layout": LAYOUT,
                "collection": collection.read_text(encoding="utf-8") if collection.exists() else None}
     return hashlib.sha256(canonical_json(payload).encode()).hexdigest()
 
 
 def _fresh(store: Store, key: str) -> Evaluation | None:
     """The evaluation already in ``W/evaluation`` when it was drawn from inputs of ``key`` and every file it wrote
-    is still there; else None."""
+    (both reports among them) is still there; else None."""
     try:
         record = json.loads(store.evaluation(FRESH).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     if not isinstance(record, dict) or record.get("key") != key or not isinstance(record.get("files"), list):
         return None
-    if not all(store.evaluation(str(name)).is_file() for name in record["files"]):
+    if not all(store.evaluation(str(name)).is_file() for name in [*record["files"], "report.md", HTML]):
         return None
     return Evaluation(store.evaluation("report.md"), str(record.get("summary", "")), fresh=True)
 
@@ -259,15 +258,80 @@ def _check_collection(workdir: Path, art) -> None:
 
 @dataclass
 class _Report:
-    """The report's lines before the optimize summary, and its opening (what ``owks run`` prints)."""
+    """The report's blocks before the optimize section, and its opening as Markdown (what ``owks run`` prints)."""
 
-    lines: list[str]
+    blocks: list[Block]
     summary: str
+
+
+@dataclass(frozen=True)
+class _Scores:
+    """Every descriptor's mean scores over the queries of one scope, and the bootstrap intervals of
+    :data:`INTERVALS` (name -> score -> (lo, hi))."""
+
+    means: dict[str, dict[str, float]]
+    intervals: dict[str, dict[str, tuple[float, float]]]
+
+
+def _scores(D: dict[str, np.ndarray], names: list[str], labels: np.ndarray) -> _Scores:
+    """Scores of every descriptor of ``D`` (N, N) over the queries of ``labels`` (N,) that have a class mate, the
+    intervals from one resampling of those queries shared by every descriptor (paired)."""
+    queries = Queries(labels)
+    per = {n: queries.per_query(check_distance_matrix(D[n])[0]) for n in names}
+    means = {}
+    for n in names:
+        average = queries.average(per[n])
+        means[n] = {k: average[k] for k in METRICS}
+    columns = [(n, k) for n in names for k in INTERVALS]
+    lo, hi = bootstrap_interval(np.column_stack([per[n][k][queries.valid] for n, k in columns]), LEVEL)
+    intervals: dict[str, dict[str, tuple[float, float]]] = {n: {} for n in names}
+    for (n, k), a, b in zip(columns, lo, hi):
+        intervals[n][k] = (float(a), float(b))
+    return _Scores(means, intervals)
+
+
+def _group(protocol: str) -> str:
+    """The protocol an entry is ranked within: the training-free ones together, whatever alpha they were given."""
+    return FREE if protocol.startswith(FREE) else protocol
+
+
+def _marks(order: list[str], scores: _Scores, protocols: dict[str, str]) -> dict[str, str]:
+    """Each entry's standing within its protocol: the highest FT is the best; an entry whose FT interval overlaps
+    the best's is tied with it (these queries do not tell the two apart); the others nothing."""
+    best: dict[str, str] = {}
+    for n in sorted(order, key=lambda n: -scores.means[n]["FT"]):
+        best.setdefault(_group(protocols[n]), n)
+    marks = {}
+    for n in order:
+        top = best[_group(protocols[n])]
+        lo_top = scores.intervals[top]["FT"][0]
+        marks[n] = BEST if n == top else TIED if scores.intervals[n]["FT"][1] >= lo_top else ""
+    return marks
+
+
+def _retrieval_table(order: list[str], scores: _Scores, marks: dict[str, str], label: dict[str, str],
+                     extra: dict[str, tuple]) -> Table:
+    """The retrieval table of one scope, rows in ``order``: name, ``extra`` cells (protocol, costs), the scores with
+    their intervals, the standing (``marks``)."""
+    rows = tuple((label[n], *extra[n], *(Value(scores.means[n][k], *scores.intervals[n].get(k, (None, None)))
+                                         for k in METRICS)) for n in order)
+    return Table(("descriptor", "protocol", "s/mesh", "tuning s", *METRICS), rows, kind="retrieval",
+                 marks=tuple(marks[n] for n in order), mark_head="standing in its protocol")
+
+
+def _published_table(table: dict[str, tuple], title: str) -> Table:
+    return Table((title, *METRICS), tuple((k, *map(Value, v)) for k, v in table.items()), kind="published")
+
+
+def _labels(names: list[str], aliases: dict[str, str]) -> dict[str, str]:
+    """Each descriptor's name in the report: ``name (= alias, ...)`` where other descriptors are the same one."""
+    same = {name: sorted(a for a, b in aliases.items() if b == name) for name in names}
+    return {n: f"{n} (= {', '.join(same[n])})" if same[n] else n for n in names}
 
 
 def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, str], published: str | None,
             figures) -> _Report:
-    """Metrics, figures and the report's lines but the optimize summary's, from the retrieval artefact."""
+    """Metrics, figures and the report's blocks but the optimize section's, from the retrieval artefact."""
     ids, labels = list(art["ids"]), np.asarray(art["labels"])
     test = np.asarray(art["test"], dtype=int)
     D = art["D"]
@@ -277,89 +341,101 @@ def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, 
     scored = test if test.size and counts.max(initial=0) >= 2 else np.arange(len(ids))
     scope = (f"the test split ({len(scored)} shapes)" if scored is test else
              f"all {len(ids)} shapes (the test split has no class with 2 shapes)")
-    on_test, on_all, curves = {}, {}, {}
-    for name in names:
-        Dt = D[name][np.ix_(scored, scored)]
-        on_test[name] = retrieval_metrics(Dt, labels[scored])
-        on_all[name] = retrieval_metrics(D[name], labels)
-        curves[name] = pr_curve(Dt, labels[scored])
+    Dt = {n: D[n][np.ix_(scored, scored)] for n in names}
+    on_test, on_all = _scores(Dt, names, labels[scored]), _scores(D, names, labels)
     for name, rows in (("metrics.json", on_test), ("metrics_all.json", on_all)):
-        write_text(store.evaluation(name), json.dumps({n: {k: rows[n][k] for k in METRICS} for n in names}, indent=2) + "\n")
-    figures.pr_curves(_labelled(curves, aliases), store.evaluation("pr_curves.png"),
-                      title=f"precision-recall on {scope}")
+        write_text(store.evaluation(name), json.dumps(rows.means, indent=2) + "\n")
+    order = sorted(names, key=lambda n: -on_test.means[n]["FT"])  # stable: equal FT keep the owks-first order
+    label = _labels(names, aliases)
+    curves = {label[n]: pr_curve(Dt[n], labels[scored]) for n in order}
+    highlight = [label[n] for n in order[:PR_HIGHLIGHT]] if len(order) > PR_HIGHLIGHT else None
+    figures.pr_curves(curves, store.evaluation("pr_curves.png"), title=f"precision-recall on {scope}",
+                      highlight=highlight)
 
     # Fig. 8: shapes embedded by their dissimilarities, standard WKS against the OWKS protocols.
-    panels = {n: classical_mds(D[n]) for n in names}
-    figures.embedding_plot(_labelled(panels, aliases), labels, store.evaluation("mds_shapes.png"),
+    panels = {label[n]: classical_mds(D[n]) for n in names}
+    figures.embedding_plot(panels, labels, store.evaluation("mds_shapes.png"),
                            f"classical MDS of the shape dissimilarities, all {len(ids)} shapes")
-    ranked = _ranked_pictures(store, D, ids, labels, scored, protocols, on_test, figures)
+    ranked = _ranked_pictures(store, D, ids, labels, scored, protocols, on_test.means, figures)
 
     # Table 4: extra- and intra-class scatter of every class.
-    scatter_rows = ["| class | descriptor | extra-class | intra-class | ratio |", "|---|---|---|---|---|"]
+    scatter_rows = []
     for c in sorted(set(labels.tolist())):
         if (labels == c).sum() < 2:
             continue
         for n in (n for n in names if n == "wks" or n.startswith("owks")):
             extra, intra = scatter(D[n], labels, c)
             ratio = extra / intra if intra else float("inf")
-            scatter_rows.append(f"| {md(c)} | {n} | {extra:.4f} | {intra:.4f} | {ratio:.2f} |")
+            scatter_rows.append((Name(c), n, f"{extra:.4f}", f"{intra:.4f}", f"{ratio:.2f}"))
 
     kp_png = _keypoint_figures(store, ids, labels)
-    costs = {n: _costs(n, info, store.root) for n in names}
-    extra = _labelled({n: (protocols[n], *costs[n]) for n in names}, aliases)
-    heads = ("protocol", "s/mesh", "tuning s")
+    extra = {n: (protocols[n], *_costs(n, info, store.root)) for n in names}
     leak = any(p == TUNED_ALL for p in protocols.values())
-    summary = [
-        "# owks evaluation report", "",
-        f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on {scope} unless stated. "
-        + ("Nothing was tuned on the scored shapes except where a row says 'tuned on all shapes'. " if leak else
-           "Nothing was learnt from the scored shapes: every tuned entry learnt on the training split only. "
-           if scored is test else "")
-        + "`owks-paper` describes each shape with the alpha tuned for its own class: it uses the query's label "
-        "(leakage), as the paper does.", "",
-        "## Retrieval (scored shapes)", "",
-        _table(_labelled(on_test, aliases), "descriptor", extra, heads), "",
-        _standing(on_test, protocols, scope), "", *_not_computed(info), _e_ceiling(labels[scored]), ""]
-    ref_md = []
+    marks_test, marks_all = _marks(order, on_test, protocols), _marks(order, on_all, protocols)
+    summary: list[Block] = [
+        Heading("owks evaluation report", 1),
+        Para((f"{len(ids)} shapes, {len(set(labels.tolist()))} classes; metrics on {scope} unless stated. "
+              + ("Nothing was tuned on the scored shapes except where a row says 'tuned on all shapes'. " if leak else
+                 "Nothing was learnt from the scored shapes: every tuned entry learnt on the training split only. "
+                 if scored is test else "")
+              + "`owks-paper` describes each shape with the alpha tuned for its own class: it uses the query's label "
+              "(leakage), as the paper does.",)),
+        Heading("Retrieval (scored shapes)"),
+        _retrieval_table(order, on_test, marks_test, label, extra),
+        Para((_intervals_note(len(scored)),)),
+        *_paras(_standing(on_test.means, protocols, marks_test, scope)), *_not_computed(info),
+        Para((_e_ceiling(labels[scored]),))]
+    ref: list[Block] = []
     if published in PUBLISHED:
         what, table = PUBLISHED[published]
-        ref_md = [f"## Published figures ({what}; their numbers, not ours)", "",
-                  _table({k: dict(zip(METRICS, v)) for k, v in table.items()}, "method (published)"), "",
-                  "Compare them with the all-shapes table above: they score every shape.", ""]
+        ref = [Heading(f"Published figures ({what}; their numbers, not ours)"),
+               _published_table(table, "method (published)"),
+               Para(("Compare them with the all-shapes table above: they score every shape.",))]
     report = [
         *summary,
-        "Costs: s/mesh is the mean time per mesh of the eigenpairs "
-        f"({info.get('seconds_per_mesh', {}).get('eigen', 0):.3g} s, "
-        "shared by every spectral descriptor), the signatures, the histograms and the distances; tuning s is the "
-        "time of the MPSO runs (or of learning a vocabulary) for the whole collection. Histogram bin ranges are "
-        f"pooled from the {info.get('ranges_from', 'training split')} for every descriptor; 'training-free' "
-        "entries learn nothing else.", "",
-        *_fusion_md(info, store, figures),
-        "## Retrieval (all shapes)", "",
-        "Every shape is a query here, the training shapes too: entries tuned on the training split have seen "
-        "their labels, so compare the scored-shapes table for them.", "",
-        _table(_labelled(on_all, aliases), "descriptor", extra, heads), "",
-        _standing(on_all, protocols, f"all {len(ids)} shapes"), "",
-        *ref_md,
-        "## The paper's figures (SHREC'15, 1200 shapes; the paper's numbers, not ours)", "",
-        _table({k: dict(zip(METRICS, v)) for k, v in PAPER.items()}, "method (paper)"), "",
-        "![precision-recall](pr_curves.png)", "",
-        "## Ranked lists (like the paper's Tables 5 and 6)", "",
-        *[f"![{name}]({png.name})" for name, png in ranked], "",
-        "## Embeddings", "", "![MDS of shapes](mds_shapes.png)", "",
-        *([f"![keypoints by multi-scale WKS]({kp_png.name})", "", "![OWKS and keypoints](keypoints.png)", ""]
+        Para(("Costs: s/mesh is the mean time per mesh of the eigenpairs "
+              f"({info.get('seconds_per_mesh', {}).get('eigen', 0):.3g} s, "
+              "shared by every spectral descriptor), the signatures, the histograms and the distances; tuning s is the "
+              "time of the MPSO runs (or of learning a vocabulary) for the whole collection. Histogram bin ranges are "
+              f"pooled from the {info.get('ranges_from', 'training split')} for every descriptor; 'training-free' "
+              "entries learn nothing else.",)),
+        *_fusion_blocks(info, store, figures),
+        Heading("Retrieval (all shapes)"),
+        Para(("Every shape is a query here, the training shapes too: entries tuned on the training split have seen "
+              "their labels, so compare the scored-shapes table for them. Rows in the scored table's order.",)),
+        _retrieval_table(order, on_all, marks_all, label, extra),
+        *_paras(_standing(on_all.means, protocols, marks_all, f"all {len(ids)} shapes")),
+        *ref,
+        Heading("Precision-recall"),
+        Image("precision-recall" + (f"; in colour the {PR_HIGHLIGHT} entries best by test FT, the others grey"
+                                    if highlight else ""), "pr_curves.png"),
+        Heading("Ranked lists (like the paper's Tables 5 and 6)"), *[Image(name, png.name) for name, png in ranked],
+        Heading("Embeddings"), Image("MDS of shapes", "mds_shapes.png"),
+        *([Image("keypoints by multi-scale WKS", kp_png.name), Image("OWKS and keypoints", "keypoints.png")]
           if kp_png else []),
-        "## Intra- and extra-class scatter (like the paper's Table 4)", "", "\n".join(scatter_rows), "",
+        Heading("Intra- and extra-class scatter (like the paper's Table 4)"),
+        Table(("class", "descriptor", "extra-class", "intra-class", "ratio"), tuple(scatter_rows), kind="scatter"),
     ]
-    return _Report(report, "\n".join(summary))
+    return _Report(report, render_md(summary).rstrip("\n"))
 
 
-def _not_computed(info: dict) -> list[str]:
+def _paras(text: str) -> list[Para]:
+    return [Para((text,))] if text else []
+
+
+def _intervals_note(n_scored: int) -> str:
+    return (f"{', '.join(INTERVALS)}: the mean over the scored queries and its {LEVEL:.0%} bootstrap interval "
+            f"({RESAMPLES} resamples of the {n_scored} queries, seed {SEED}, the same resamples for every row). Rows "
+            "by FT; 'tied with the best': the entry's FT interval overlaps that of its protocol's best, so these "
+            "queries do not tell the two apart.")
+
+
+def _not_computed(info: dict) -> list[Block]:
     """The descriptors left out of the tables, each with why (retrieve's ``skipped``)."""
     skipped = info.get("skipped", {})
     if not skipped:
         return []
-    return ["Not computed:", *[f"- `{n}`: {md(why)}" for n, why in sorted(skipped.items())], ""]
+    return [Bullets("Not computed:", tuple((f"`{n}`: ", Name(why)) for n, why in sorted(skipped.items())))]
 
 
 def _e_ceiling(labels: np.ndarray) -> str:
@@ -373,31 +449,39 @@ def _e_ceiling(labels: np.ndarray) -> str:
             f"{ceiling:.3f}: a row at that value retrieves every class mate within the top {E_DEPTH}.")
 
 
-def _fusion_md(info: dict, store: Store, figures) -> list[str]:
+def _objective(objective: str) -> str:
+    """What the fusion's swarm minimised (:class:`owks_cli.core.retrieval.fusion.FusionFitness`): one minus the
+    mean of the objective's scores, e.g. ``1 - (FT + DCG)/2``."""
+    keys = SCORES[objective]
+    return f"1 - {keys[0]}" if len(keys) == 1 else f"1 - ({' + '.join(keys)})/{len(keys)}"
+
+
+def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
     """The fusion's section: weights, training scores, the trace figure; or why it was not computed."""
     fusion = info.get("fusion")
     if not fusion:
         reason = info.get("skipped", {}).get("owks-fused")
-        return ["## owks-fused", "", f"Not computed: {reason}", ""] if reason else []
+        return [Heading("owks-fused"), Para(("Not computed: ", Name(reason)))] if reason else []
     try:
         art = read_artefact(store.fusion(), "fusion")
     except ArtefactError as exc:
-        return ["## owks-fused", "", f"Trace not shown: {exc}", ""]
+        return [Heading("owks-fused"), Para(("Trace not shown: ", Name(str(exc))))]
     png = figures.fusion_picture(art["gbest_fitness"], fusion["weights"], "owks-fused",
                                  store.evaluation("mpso_fusion.png"))
-    rows = ["| component | weight | training score alone |", "|---|---|---|"]
-    rows += [f"| {n} | {w:.3f} | {fusion['train_scores'].get(f'{n} alone', float('nan')):.3f} |"
-             for n, w in fusion["weights"].items()]
-    missing = f" Not computed, so left out: {', '.join(fusion['missing'])}." if fusion["missing"] else ""
+    rows = tuple((n, f"{w:.3f}", f"{fusion['train_scores'].get(f'{n} alone', float('nan')):.3f}")
+                 for n, w in fusion["weights"].items())
+    missing: tuple = ((" Not computed, so left out: ", Name(", ".join(fusion["missing"])), ".")
+                      if fusion["missing"] else ())
     if fusion.get("flat_runs"):
         missing += (f" In {fusion['flat_runs']} of {len(art['seeds'])} runs every weight vector tried scored the "
                     "same on the training queries: there the weights are the swarm's first best, not a preference "
-                    "the training data expressed.")
-    return ["## owks-fused: MPSO-tuned fusion (docs/method.md §13)", "",
-            f"Weights tuned by {len(art['seeds'])} MPSO runs on the {fusion['n_train']} training shapes, for "
-            f"1 - {fusion['objective'].upper()} of their queries; kept: {fusion['chosen']} "
-            f"(training score {fusion['train_scores'][fusion['chosen']]:.3f}).{missing}", "",
-            "\n".join(rows), "", f"![fusion MPSO]({png.name})", ""]
+                    "the training data expressed.",)
+    return [Heading("owks-fused: MPSO-tuned fusion (docs/method.md §13)"),
+            Para((f"Weights tuned by {len(art['seeds'])} MPSO runs on the {fusion['n_train']} training shapes, "
+                  f"minimising {_objective(fusion['objective'])} over their queries; kept: {fusion['chosen']} "
+                  f"(training score {fusion['train_scores'][fusion['chosen']]:.3f}).", *missing)),
+            Table(("component", "weight", "training score alone"), rows, kind="fusion"),
+            Image("fusion MPSO", png.name)]
 
 
 #: Queries shown in the ranked-list pictures, and results per query (the paper's Tables 5 and 6 show 6).

@@ -80,11 +80,14 @@ class Queries:
 
     def mean(self, D: np.ndarray, names=METRIC_NAMES) -> dict[str, float | int]:
         """:func:`retrieval_metrics` of ``D``, for the scores ``names`` only."""
+        return self.average(self.per_query(D, names))
+
+    def average(self, per: dict[str, np.ndarray]) -> dict[str, float | int]:
+        """What :meth:`mean` returns, from :meth:`per_query`'s scores ``per`` (each (N,)) of one matrix."""
         n_valid = int(self.valid.sum())
         if n_valid == 0:
             raise ParameterError("labels: expected at least one class with 2 or more members, got none")
-        per = self.per_query(D, names)
-        out: dict[str, float | int] = {k: float(per[k][self.valid].mean()) for k in names}
+        out: dict[str, float | int] = {k: float(v[self.valid].mean()) for k, v in per.items()}
         out["n_queries"] = n_valid
         out["n_skipped"] = len(self.valid) - n_valid
         return out
