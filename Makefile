@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # The tested dependency versions (pyproject.toml has the compatible ranges); refreshed by `make pins`.
 PINS := constraints.txt
 
-.PHONY: help install install-cholmod pins test test-all demo bench bench-scale bench-query shrec11 shrec15 tosca clean
+.PHONY: help install install-cholmod pins check test test-all demo bench bench-scale bench-query shrec11 shrec15 tosca clean
 
 # The first target: `make` alone prints what each target does (its `##` line).
 help:
@@ -34,11 +34,15 @@ install-cholmod: install ## add CHOLMOD for the fast eigensolver (needs root for
 	apt-get update -qq && apt-get install -y -qq libsuitesparse-dev
 	$(BIN)/pip install --quiet -c $(PINS) -e '.[cholmod]'
 
-test: install ## the default test suite (what CI runs)
-	$(BIN)/python -m pytest -q
+check: install ## ruff: pyflakes, pycodestyle and import order (part of make test)
+	$(BIN)/ruff check .
+
+# Two pytest workers, each taking whole files (a file's fixtures are made once).
+test: check ## the lint and the default test suite (what CI runs)
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-all: install ## the test suite with the slow real-data scenarios
-	$(BIN)/python -m pytest -q -m "slow or not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "slow or not slow"
 
 demo: install ## generate the demo collection and run it (runs/demo)
 	$(BIN)/owks demo-data demo-data --poses 6 --resolution 48

@@ -30,9 +30,9 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 TOSCA = ROOT.parent / "shared" / "data" / "tosca_5k"
 
 from owks_cli.config import Config  # noqa: E402
+from owks_cli.core.histogram import row_histograms  # noqa: E402
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area  # noqa: E402
 from owks_cli.core.mesh.validate import clean_mesh  # noqa: E402
-from owks_cli.core.histogram import row_histograms  # noqa: E402
 from owks_cli.core.optimize.fitness import ClassFitness  # noqa: E402
 from owks_cli.core.optimize.mpso import MPSOParams, mpso, mpso_runs  # noqa: E402
 from owks_cli.core.signatures.owks_basis import OwksBasis  # noqa: E402

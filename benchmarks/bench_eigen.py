@@ -1,4 +1,5 @@
-"""Benchmark: reference ARPACK solver vs owks_cli.core.spectral.eigen_fast.fast_solver on one core, in several vertex orders.
+"""Benchmark: reference ARPACK solver vs owks_cli.core.spectral.eigen_fast.fast_solver on one core, in several vertex
+orders.
 
 Each mesh and vertex order runs in its own subprocess (BLAS limited to one thread by environment and
 threadpoolctl) with the memory settings of owks's own processes (owks_cli.parallel.tune_memory: malloc keeps
@@ -127,9 +128,9 @@ def child(name: str, order: str, k: int, repeat: int, with_ref: bool, backend: s
     """Run in the subprocess: build the mesh, time both solvers, return the row as a dict."""
     from threadpoolctl import threadpool_limits
 
+    import owks_cli.core.spectral.eigen_fast as ef
     from owks_cli.core.spectral.checks import quality
     from owks_cli.core.spectral.eigen import canonicalize, reference_solver
-    import owks_cli.core.spectral.eigen_fast as ef
     from owks_cli.parallel import tune_memory
 
     tune_memory()

@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from sized_meshes import sized_meshes
 
 OWKS = Path(sys.executable).parent / "owks"

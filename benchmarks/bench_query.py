@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from sized_meshes import sized_meshes
 
 OWKS = Path(sys.executable).parent / "owks"
@@ -45,11 +46,11 @@ def collection(args) -> Path:
 
 
 def in_process(workdir: Path, path: Path) -> dict[str, float]:
-    from owks_cli.stages.common import Outcome
-    from owks_cli.io.index import read_index
-    from owks_cli.stages.query import content_key, describe_query, distances
     from owks_cli.io.artefacts import read_artefact
+    from owks_cli.io.index import read_index
     from owks_cli.io.store import Store
+    from owks_cli.stages.common import Outcome
+    from owks_cli.stages.query import content_key, describe_query, distances
 
     shutil.rmtree(Store(workdir).queries(), ignore_errors=True)
     t0 = time.perf_counter()

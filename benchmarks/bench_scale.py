@@ -127,8 +127,9 @@ def main() -> None:
         ("retrieve", ["retrieve", str(data), *no_png, *common]),
         ("evaluate", ["evaluate", "-w", str(work)]),
     ]
-    print(f"{source}; {a.jobs} workers; machine: {subprocess.run(['uname', '-srm'], capture_output=True, text=True).stdout.strip()}")
-    print(f"| stage | wall s | s per mesh | peak RSS MB (largest process) | projected to 1200 meshes, min |")
+    machine = subprocess.run(["uname", "-srm"], capture_output=True, text=True).stdout.strip()
+    print(f"{source}; {a.jobs} workers; machine: {machine}")
+    print("| stage | wall s | s per mesh | peak RSS MB (largest process) | projected to 1200 meshes, min |")
     print("|---|---|---|---|---|")
     total = 0.0
     for name, args in stages:

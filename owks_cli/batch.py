@@ -7,7 +7,6 @@ from typing import Iterable
 
 from owks_cli.stages.common import Outcome
 
-
 STAGE_ORDER = ("laplacian", "eigen", "describe", "optimize", "retrieve", "evaluate")
 
 

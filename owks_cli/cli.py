@@ -208,7 +208,8 @@ def describe(
 
 @app.command()
 def optimize(
-    dataset: Optional[List[Path]] = typer.Argument(None, metavar="DATASET", help="Dataset folder (default: the config's dataset)."),
+    dataset: Optional[List[Path]] = typer.Argument(None, metavar="DATASET",
+                                                   help="Dataset folder (default: the config's dataset)."),
     cls: Optional[List[str]] = typer.Option(None, "--class", help="Class to tune (repeatable)."),
     all_classes: bool = typer.Option(False, "--all-classes", help="Tune every class."),
     global_: bool = typer.Option(False, "--global", help="Tune one alpha for all classes jointly (mean class "
@@ -245,14 +246,16 @@ def optimize(
     results = pipeline.optimize(needed, cfg, summary, targets, subset)
     folder = Store(cfg.workdir).optimize_folder(subset)
     if results:
-        write_text(folder / "summary.md", optimize_summary(Path(cfg.workdir), folder, sorted(results), **cfg.workers))
+        write_text(folder / "summary.md", optimize_summary(Path(cfg.workdir), folder, sorted(results), cfg.published,
+                                                             **cfg.workers))
     typer.echo(f"results in {folder} (summary.md, <target>.json, traces mpso_<target>.png)", err=True)
     _finish(summary)
 
 
 @app.command()
 def retrieve(
-    dataset: Optional[List[Path]] = typer.Argument(None, metavar="DATASET", help="Dataset folder (default: the config's dataset)."),
+    dataset: Optional[List[Path]] = typer.Argument(None, metavar="DATASET",
+                                                   help="Dataset folder (default: the config's dataset)."),
     query: Optional[str] = typer.Option(None, help="Mesh id (or file) whose ranked list to print."),
     top: Optional[int] = typer.Option(None, help="Length of the printed ranked list (default 6)."),
     workdir: Optional[Path] = WorkdirOpt,
@@ -356,7 +359,7 @@ def evaluate(
     if evaluation.fresh:
         typer.echo(f"  note: {FRESH_NOTE}", err=True)
     typer.echo(evaluation.summary)
-    typer.echo(f"report: {evaluation.report}", err=True)
+    typer.echo(f"report: {evaluation.report.with_suffix('.html')} (and .md)", err=True)
 
 
 def _evaluate_queries(cfg: Config, folder: Path, labels: Optional[Path]) -> None:
@@ -420,7 +423,7 @@ def run(
         typer.echo(result.evaluation.summary)
     typer.echo("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.times.items()), err=True)
     if result.evaluation is not None:
-        typer.echo(f"report: {result.evaluation.report}", err=True)
+        typer.echo(f"report: {result.evaluation.report.with_suffix('.html')} (and .md)", err=True)
     _finish(result.summary)
     if result.evaluation is None:  # no mesh failed, yet the run could not end in a report
         raise typer.Exit(1)
@@ -462,8 +465,14 @@ def query(
     from owks_cli.batch import Summary
     from owks_cli.errors import ConfigError
     from owks_cli.io.mesh_io import discover
-    from owks_cli.stages.query import (check_descriptor, default_descriptor, query_picture, ranked, result_object,
-                                       save_result)
+    from owks_cli.stages.query import (
+        check_descriptor,
+        default_descriptor,
+        query_picture,
+        ranked,
+        result_object,
+        save_result,
+    )
 
     if fmt not in FORMATS:
         raise ConfigError(f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}")

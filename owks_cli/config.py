@@ -28,6 +28,7 @@ from owks_cli.core.signatures.shapedna import FORMS
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ConfigError
 
+
 @dataclass(frozen=True)
 class LabelsConfig:
     cla: str | None = None

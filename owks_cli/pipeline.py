@@ -10,11 +10,10 @@ import dataclasses
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from threadpoolctl import threadpool_limits
-
-from typing import TYPE_CHECKING
 
 from owks_cli.batch import Summary
 from owks_cli.config import Config
@@ -348,8 +347,8 @@ def _query_task(workdir: str, path: str, names: list[str] | None) -> tuple[list[
 
 def open_index(workdir: str):
     """The work folder's index, read once a process (and again when the file changed)."""
-    from owks_cli.io.store import Store
     from owks_cli.io.index import read_index
+    from owks_cli.io.store import Store
 
     path = Store(workdir).index()
     stamp = (str(path.resolve()), path.stat().st_mtime_ns) if path.exists() else None

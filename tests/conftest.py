@@ -40,7 +40,8 @@ def flat_torus_grid(nu: int, nv: int, a: float = 1.0, b: float = 1.0) -> tuple[n
     U, W = np.meshgrid(u, v, indexing="ij")
     ra, rb = a / (2 * np.pi), b / (2 * np.pi)
     V = np.stack(
-        [ra * np.cos(2 * np.pi * U), ra * np.sin(2 * np.pi * U), rb * np.cos(2 * np.pi * W), rb * np.sin(2 * np.pi * W)],
+        [ra * np.cos(2 * np.pi * U), ra * np.sin(2 * np.pi * U),
+         rb * np.cos(2 * np.pi * W), rb * np.sin(2 * np.pi * W)],
         axis=-1,
     ).reshape(-1, 4)
     idx = np.arange(nu * nv).reshape(nu, nv)

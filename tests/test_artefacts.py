@@ -186,7 +186,8 @@ def test_an_artefact_of_an_older_schema_is_rebuilt_with_a_note(tmp_path):
     outcomes = []
     built = ensure(path, "describe", "k", lambda: ({"x": np.zeros(2)}, {}), {}, outcomes, "m", "m.off")
     assert outcomes[0].status == "built" and "x" in built
-    assert outcomes[0].notes == [f"rebuilt: written by an older owks (describe schema 1, now {SCHEMA_VERSIONS['describe']})"]
+    now = SCHEMA_VERSIONS["describe"]
+    assert outcomes[0].notes == [f"rebuilt: written by an older owks (describe schema 1, now {now})"]
 
 
 def test_values_edited_under_a_kept_key_fail_their_checksum(tmp_path):

@@ -62,7 +62,8 @@ CORPUS = {
               + "4 0 1 3 2\n4 4 6 7 5\n4 0 4 5 1\n4 2 3 7 6\n4 0 2 6 4\n4 1 5 7 3\n", ".off",
               ("note", "triangulated 6 polygons")),
     "tiny_for_k": (off(*icosphere(0)), ".off", ("note", "k clamped to 11 (mesh has 12 vertices)")),
-    "huge_header": ("OFF\n1000000 1999996 0\n0 0 0\n", ".off", ("error", "1000000 vertices exceed the configured limit")),
+    "huge_header": ("OFF\n1000000 1999996 0\n0 0 0\n", ".off",
+                    ("error", "1000000 vertices exceed the configured limit")),
 }
 
 

@@ -11,10 +11,15 @@ from owks_cli.core.retrieval.bag_of_features import bof_features, learn_vocabula
 from owks_cli.errors import ParameterError
 from owks_cli.io.artefacts import make_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
-from owks_cli.io.store import Store
 from owks_cli.io.readers import read_described
-from owks_cli.stages.vocabulary import (bag_features, learn_vocabularies, stored_vocabularies, training_shapes,
-                                        vocabulary_key)
+from owks_cli.io.store import Store
+from owks_cli.stages.vocabulary import (
+    bag_features,
+    learn_vocabularies,
+    stored_vocabularies,
+    training_shapes,
+    vocabulary_key,
+)
 
 
 def clusters(rng, centres, per=200, spread=0.05):
@@ -117,6 +122,7 @@ def test_a_test_only_outlier_leaves_the_vocabulary_unchanged(tmp_path):
     # The same outlier in a training shape does change the words: the check above can fail.
     fake_describe(store, "s2", np.random.default_rng(2), scale=1e6)
     moved, _ = ensure_vocabularies(ds, store.root, cfg)
-    assert vocabulary_key(ds, store.root, cfg) != key and not np.array_equal(moved["bof-wks"].words, before["bof-wks"].words)
+    assert vocabulary_key(ds, store.root, cfg) != key
+    assert not np.array_equal(moved["bof-wks"].words, before["bof-wks"].words)
     art = read_artefact(store.vocabulary(), "vocabulary")
     assert art.attrs["info"]["train"] == ["s0", "s2", "s4"]

@@ -16,8 +16,11 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("script, expect", [
     ("bench.py", ["## histograms of rows", "## one MPSO class budget", "lockstep"]),
     ("bench_eigen.py", ["t_fast", "quick"]),
-    ("bench_query.py", ["in-process  whole process", "ranking alone", "owks-fused"]),
-    ("bench_process.py", ["owks cold  owks no-op  in-process  igl+eigsh", "owks --version"]),
+    # The two that run whole owks processes take most of the smoke runs' time: make test-all runs them.
+    pytest.param("bench_query.py", ["in-process  whole process", "ranking alone", "owks-fused"],
+                 marks=pytest.mark.slow),
+    pytest.param("bench_process.py", ["owks cold  owks no-op  in-process  igl+eigsh", "owks --version"],
+                 marks=pytest.mark.slow),
 ])
 def test_benchmark_smoke_run(script, expect):
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--quick"], capture_output=True,

@@ -7,9 +7,9 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import icosphere, needs_tosca, run_owks, tosca_files, write_off
 from owks_cli.io.artefacts import read_artefact
 
+from conftest import icosphere, needs_tosca, run_owks, tosca_files, write_off
 
 owks = run_owks  # in-process
 
@@ -85,7 +85,8 @@ def test_two_jobs_match_one(dataset, tmp_path):
     assert owks("eigen", *good, "-w", tmp_path / "a", "--k", 15, "-j", 1).returncode == 0
     assert owks("eigen", *good, "-w", tmp_path / "b", "--k", 15, "-j", 2).returncode == 0
     for mid in ["ball0", "egg1"]:
-        with h5py.File(tmp_path / "a/meshes" / mid / "eigen.h5") as a, h5py.File(tmp_path / "b/meshes" / mid / "eigen.h5") as b:
+        with h5py.File(tmp_path / "a/meshes" / mid / "eigen.h5") as a, \
+                h5py.File(tmp_path / "b/meshes" / mid / "eigen.h5") as b:
             np.testing.assert_allclose(a["evals"][()], b["evals"][()], rtol=1e-12)
 
 

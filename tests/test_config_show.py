@@ -1,16 +1,16 @@
 """Configs people expect: ``owks config show`` (each value with where it came from), the configs shipped with owks
 found by name, and the benchmarks' datasets found through ``$OWKS_DATA``."""
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import yaml
-from conftest import run_owks
 
 from owks_cli.config import DEFAULTS, load_config
+
+from conftest import run_owks
 
 ROOT = Path(__file__).resolve().parents[1]
 OWKS = Path(sys.executable).parent / "owks"

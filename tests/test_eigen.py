@@ -2,11 +2,12 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from conftest import icosphere, random_rotation
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.spectral.checks import quality
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import NumericalError, ParameterError
+
+from conftest import icosphere, random_rotation
 
 
 def operator(V, F):

@@ -1,4 +1,5 @@
-"""owks_cli.core.spectral.eigen_fast: accuracy against independent solvers, sphere structure, vertex orders, certification."""
+"""owks_cli.core.spectral.eigen_fast: accuracy against independent solvers, sphere structure, vertex orders,
+certification."""
 
 from __future__ import annotations
 
@@ -7,7 +8,6 @@ import pytest
 import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-from conftest import TOSCA, icosphere, needs_tosca
 from threadpoolctl import threadpool_limits
 
 import owks_cli.core.spectral.eigen_fast as ef
@@ -15,6 +15,8 @@ from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_are
 from owks_cli.core.spectral.checks import quality
 from owks_cli.core.spectral.eigen import reference_solver
 from owks_cli.errors import NumericalError, ParameterError
+
+from conftest import TOSCA, icosphere, needs_tosca
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -2,8 +2,9 @@
 
 import shutil
 
-from conftest import run_owks as owks
 from owks_cli.demo.generator import generate_dataset
+
+from conftest import run_owks as owks
 
 CFG = "dataset: data\nworkdir: w\njobs: 2\neigen: {k: 30}\nmpso: {swarm_size: 4, iterations: 3, runs: 1}\n"
 

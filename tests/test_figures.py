@@ -7,12 +7,13 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
-from conftest import icosphere
 from matplotlib.colors import to_rgb
 from matplotlib.patches import Rectangle
 from matplotlib.text import Text
 
 from owks_cli.io import figures
+
+from conftest import icosphere
 
 
 def _png_ok(path, min_bytes: int = 5000):

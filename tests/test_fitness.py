@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 
-from conftest import icosphere
 from owks_cli.core.histogram import shared_range, weighted_histogram
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.optimize.fitness import ClassFitness, DiscriminativeFitness
@@ -9,6 +8,8 @@ from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.core.signatures.wks import Spectrum, energy_grid, spectral_basis
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
+
+from conftest import icosphere
 
 
 def basis(V, F, k=40):
@@ -119,7 +120,8 @@ def test_a_thread_pool_gives_the_builtin_maps_results_bit_for_bit(shapes):
     bases = fitted(shapes)
     X = np.linspace(1.0, 30.0, 23)[:, None]
     labels = ["a", "a", "b", "b"]
-    serial = [MeanClassFitness([ClassFitness(bases[:2]), ClassFitness(bases[2:])]), DiscriminativeFitness(bases, labels)]
+    serial = [MeanClassFitness([ClassFitness(bases[:2]), ClassFitness(bases[2:])]),
+              DiscriminativeFitness(bases, labels)]
     with ThreadPoolExecutor(2) as pool:
         threaded = [MeanClassFitness([ClassFitness(bases[:2]), ClassFitness(bases[2:])], pool.map),
                     DiscriminativeFitness(bases, labels, map_=pool.map)]

@@ -7,15 +7,17 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import icosphere
 from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.errors import OwksError
 from owks_cli.io.mesh_io import read_mesh
 
+from conftest import icosphere
+
 V0, F0 = icosphere(1)
 VALID_OFF = ("OFF\n%d %d 0\n" % (len(V0), len(F0)) + "".join("%g %g %g\n" % tuple(v) for v in V0)
              + "".join("3 %d %d %d\n" % tuple(f) for f in F0)).encode()
-VALID_OBJ = ("".join("v %g %g %g\n" % tuple(v) for v in V0) + "".join("f %d %d %d\n" % tuple(f + 1) for f in F0)).encode()
+VALID_OBJ = ("".join("v %g %g %g\n" % tuple(v) for v in V0)
+             + "".join("f %d %d %d\n" % tuple(f + 1) for f in F0)).encode()
 from owks_cli.io.mesh_io import write_ply  # noqa: E402
 
 with tempfile.TemporaryDirectory() as _d:

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import icosphere
 
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.signatures import heat_diagonal as hd
 from owks_cli.core.spectral.eigen import eigenpairs
+
+from conftest import icosphere
 
 SIHKS_TIMES = 2.0 ** np.arange(-24.0, 8.0 + 1 / 32, 1 / 16)
 

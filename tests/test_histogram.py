@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import icosphere, random_rotation
 
 from owks_cli.core.histogram import shared_range, weighted_histogram
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.signatures.wks import Spectrum
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
+
+from conftest import icosphere, random_rotation
 
 
 def owks_and_mass(V, F):
@@ -27,7 +28,8 @@ def test_hand_computed_with_clipping():
     np.testing.assert_allclose(weighted_histogram(values, weights, bins=2, range_=(0.0, 1.0)), [9 / 21, 12 / 21])
     np.testing.assert_allclose(weighted_histogram(values, None, bins=2, range_=(0.0, 1.0)), [0.5, 0.5])
     # The upper end itself belongs to the last bin.
-    np.testing.assert_allclose(weighted_histogram(np.array([0.0, 1.0]), None, bins=4, range_=(0.0, 1.0)), [0.5, 0, 0, 0.5])
+    np.testing.assert_allclose(weighted_histogram(np.array([0.0, 1.0]), None, bins=4, range_=(0.0, 1.0)),
+                               [0.5, 0, 0, 0.5])
 
 
 def test_sums_to_one():
@@ -289,8 +291,8 @@ def test_row_histograms_work_where_numba_cannot_cache(tmp_path):
 
 
 def test_row_histograms_refuse_nan_and_mismatched_shapes():
-    """The compiled loop indexes without bounds checks: shapes are checked before it runs, and a NaN value (which numpy's
-    bincount refused, and which has no bin) is an error naming how many there were."""
+    """The compiled loop indexes without bounds checks: shapes are checked before it runs, and a NaN value (which
+    numpy's bincount refuses, and which has no bin) is an error naming how many there were."""
     from owks_cli.core.histogram import row_histograms
 
     V = np.random.default_rng(1).random((3, 50))

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import icosphere
 
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.signatures.hks import hks, hks_times, sihks
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import NumericalError, ParameterError
+
+from conftest import icosphere
 
 
 def spectrum(V, F, k):

@@ -7,10 +7,11 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from conftest import TOSCA, needs_tosca
 
 from owks_cli.errors import ConfigError, ParameterError
 from owks_cli.io.labels import infer_labels, label_from_name, read_cla, train_test_split, write_cla
+
+from conftest import TOSCA, needs_tosca
 
 # A hand-written file in the PSB layout: blank lines, a parent class with no models, a child class.
 PSB_TEXT = """PSB 1
@@ -207,9 +208,9 @@ def test_split_rejects_bad_fraction(fraction):
 
 
 def test_a_dataset_takes_its_classes_from_a_tsv_of_file_names(tmp_path):
-    from conftest import icosphere, write_off
-
     from owks_cli.io.dataset import load_dataset
+
+    from conftest import icosphere, write_off
 
     V, F = icosphere(1)
     for name in ("a1", "a2", "b1", "b2"):

@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
-from conftest import random_rotation
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, face_areas, normalize_unit_area
 from owks_cli.errors import ParameterError
+
+from conftest import random_rotation
 
 
 def test_unit_area_and_centroid(sphere3):
@@ -54,10 +55,11 @@ def test_face_areas_by_hand_and_as_numpys_cross_product_bit_for_bit():
 
 def test_a_sphere_scaled_to_the_edge_of_the_float_range_has_the_unit_area_spectrum():
     """Scale invariance at 1e-160 and 1e+150, where the raw area under- or overflows (issue 38, section 6)."""
-    from conftest import icosphere
     from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
     from owks_cli.core.mesh.validate import clean_mesh
     from owks_cli.core.spectral.eigen import eigenpairs
+
+    from conftest import icosphere
 
     V, F = icosphere(2)
     ref = eigenpairs(*cotangent_laplacian(normalize_unit_area(V, F)[0], F), k=12).evals

@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
 
-from conftest import icosphere, write_off
 from owks_cli.core.mesh.validate import triangulate
 from owks_cli.errors import MeshError
 from owks_cli.io.mesh_io import discover, read_mesh, write_ply
+
+from conftest import icosphere, write_off
 
 
 def test_off_roundtrip_matches_written_arrays(tmp_path, sphere3):
@@ -124,7 +125,8 @@ def test_obj_with_slashes_negative_indices_and_polygons(tmp_path):
 def test_stl_ascii_and_binary_merge_shared_corners(tmp_path, sphere3):
     V, F = sphere3
     V = V.astype(np.float32).astype(float)  # STL stores float32
-    facets = "".join("facet normal 0 0 0\nouter loop\n" + "".join(f"vertex {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in V[f])
+    facets = "".join("facet normal 0 0 0\nouter loop\n"
+                     + "".join(f"vertex {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in V[f])
                      + "endloop\nendfacet\n" for f in F)
     (tmp_path / "a.stl").write_text("solid s\n" + facets + "endsolid s\n")
     rec = np.zeros(len(F), np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]))
@@ -187,8 +189,9 @@ def _off_variants():
     yield "CRLF", head.replace("\n", "\r\n") + body(end="\r\n")
     yield "no final newline", (head + body()).rstrip("\n")
     yield "colour columns on vertices", head + body("{!r} {!r} {!r} 255 0 0")
-    yield "short and dotted floats", head + "\n".join([".5 5. +1.5", "-0 1e-3 1E+3", "nan inf -inf",
-                                                      "1_0 2 3", "0 0 0", "1 1 1"]) + "\n3 0 1 2\n3 2 1 3\n3 3 4 5\n3 5 0 3\n"
+    yield "short and dotted floats", (head + "\n".join([".5 5. +1.5", "-0 1e-3 1E+3", "nan inf -inf", "1_0 2 3",
+                                                       "0 0 0", "1 1 1"])
+                                      + "\n3 0 1 2\n3 2 1 3\n3 3 4 5\n3 5 0 3\n")
     yield "colour columns on faces", head + body(faces=[f + [9, 9, 9] for f in F])
     yield "a quad", "OFF\n6 3 0\n" + body(faces=[[0, 1, 2, 3], [3, 4, 5], [5, 0, 3]])
     yield "counts without edges", "OFF\n6 4\n" + body()

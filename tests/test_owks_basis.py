@@ -1,12 +1,13 @@
 import numpy as np
 import pytest
 
-from conftest import icosphere
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.signatures.owks_basis import COLUMNS, PROJECTION_BOUND, OwksBasis, _error
 from owks_cli.core.signatures.wks import Spectrum, _weights
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import NumericalError, ParameterError
+
+from conftest import icosphere
 
 
 def _random_spectrum(rng, n=400, K=60, dtype=np.float64):

@@ -11,8 +11,9 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import run_owks
 from owks_cli.demo.generator import generate_dataset
+
+from conftest import run_owks
 
 # owks-global is owks in a run (owks is described at the global alpha): computed once, named in the report
 DESCRIPTORS = {"owks", "owks-paper", "owks-global-discriminative", "owks-multi-alpha", "wks",
@@ -205,7 +206,7 @@ def test_sigkill_at_random_moments_resumes_to_the_same_metrics(tiny, tmp_path):
     root, cfg, _ = tiny
     w = tmp_path / "killed"
     rng = np.random.default_rng(7)
-    for delay in rng.uniform(1.0, 8.0, size=3):
+    for delay in rng.uniform(0.5, 5.0, size=3):  # the tiny run takes ~6 s: kills fall in every stage
         p = subprocess.Popen([sys.executable, "-c", "from owks_cli.cli import main; main()", "run", str(cfg),
                               "--set", f"workdir={w}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              start_new_session=True)
@@ -224,6 +225,7 @@ def test_sigkill_at_random_moments_resumes_to_the_same_metrics(tiny, tmp_path):
         assert artefact_key(f, stage) is not None, f
 
 
+@pytest.mark.slow
 def test_dask_backend_gives_the_same_metrics(tiny, tmp_path):
     distributed = pytest.importorskip("distributed")
     root, cfg, _ = tiny
@@ -328,7 +330,8 @@ def test_hostile_artefacts_are_verified_and_rebuilt(tiny, tmp_path):
     snake = json.loads((w / "optimize" / "train" / "snake.json").read_text())
     (w / "optimize" / "train" / "snake.json").write_text(json.dumps(dict(snake, alpha_opt=None)))
     for name in ("star", "snake"):
-        r = owks("describe", root / "data" / "star1.off", "-w", w, "--alpha-from", w / "optimize" / "train" / f"{name}.json")
+        r = owks("describe", root / "data" / "star1.off", "-w", w, "--alpha-from",
+                 w / "optimize" / "train" / f"{name}.json")
         assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1, r.stderr
         assert f"{name}.json: " in r.stderr
     assert "not a readable optimize result" in owks("describe", root / "data" / "star1.off", "-w", w,
@@ -388,7 +391,8 @@ def test_retrieval_on_two_workers_equals_one_process(tiny, tmp_path):
         (w / "retrieval" / "vocabulary.h5").unlink()
         path = retrieve.build_retrieval(ds, w, c, alphas, alphas["global"], progress=False)
         with h5py.File(path) as h5:
-            out[jobs] = {n: h5[f"X/{n}"][()] for n in h5["X"]} | {f"range/{n}": h5[f"range/{n}"][()] for n in h5["range"]}
+            out[jobs] = ({n: h5[f"X/{n}"][()] for n in h5["X"]}
+                         | {f"range/{n}": h5[f"range/{n}"][()] for n in h5["range"]})
     assert out[1].keys() == out[2].keys() and "X/bof-wks" not in out[1] and "bof-wks" in out[1]
     for name in out[1]:
         np.testing.assert_array_equal(out[1][name], out[2][name], err_msg=name)

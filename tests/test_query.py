@@ -9,8 +9,9 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import run_owks as owks
 from owks_cli.demo.generator import generate_dataset
+
+from conftest import run_owks as owks
 
 CLASSES = ["biped", "star", "snake"]
 

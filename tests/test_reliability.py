@@ -56,7 +56,8 @@ def _limit_file_size(nbytes):
 def test_full_disk_gives_a_clear_error_and_keeps_previous_artefacts(small):
     root, _ = small
     w = root / "disk"
-    first = subprocess.run(CMD + ["eigen", str(root / "data"), "-w", str(w), "--k", "10"], capture_output=True, text=True)
+    first = subprocess.run(CMD + ["eigen", str(root / "data"), "-w", str(w), "--k", "10"], capture_output=True,
+                           text=True)
     assert first.returncode == 0, first.stderr
     before = {f: f.read_bytes() for f in w.rglob("eigen.h5")}
     # k = 60 eigenvectors of ~700 vertices need ~340 kB per file: more than the 150 kB allowed.

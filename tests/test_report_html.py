@@ -12,9 +12,10 @@ from html.parser import HTMLParser
 
 import pytest
 
-from conftest import run_owks as owks
 from owks_cli.demo.generator import generate_dataset
 from owks_cli.io.report import BEST, Heading, Image, Link, Name, Para, Table, Value, render_html, render_md
+
+from conftest import run_owks as owks
 
 PNG = b"\x89PNG\r\n\x1a\n"
 #: The classes of the run, renamed: one of the paper's SHREC'15 classes, one that is an HTML tag, one an entity.

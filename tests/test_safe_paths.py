@@ -10,9 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from conftest import icosphere
 from owks_cli.errors import ArtefactError, ConfigError
 from owks_cli.io.safe_names import RESERVED, check_class_name, check_mesh_id, inside, name_defect
+
+from conftest import icosphere
 
 OWKS = Path(sys.executable).parent / "owks"
 V, F = icosphere(1)

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import icosphere, random_rotation
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.signatures.shapedna import shape_dna
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
+
+from conftest import icosphere, random_rotation
 
 
 def unit_area_spectrum(V, F, k=20):

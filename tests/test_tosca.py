@@ -15,6 +15,7 @@ CMD = [sys.executable, "-c", "from owks_cli.cli import main; main()"]
 
 
 @needs_tosca
+@pytest.mark.slow
 def test_poses_of_a_class_are_closer_than_other_classes(tmp_path):
     data = tmp_path / "data"
     data.mkdir()

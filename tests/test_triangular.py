@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-from conftest import icosphere
 
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
 from owks_cli.core.spectral.triangular import TriangularSolve
 from owks_cli.errors import ParameterError
+
+from conftest import icosphere
 
 
 @pytest.fixture(scope="module")

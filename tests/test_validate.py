@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
-from conftest import icosphere
 from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.errors import MeshError
+
+from conftest import icosphere
 
 
 def tet():

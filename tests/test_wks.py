@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import icosphere
 
 from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+from owks_cli.core.signatures.wks import Spectrum, energy_grid, nonzero_spectrum, spectral_basis, wks
 from owks_cli.core.spectral.eigen import eigenpairs
 from owks_cli.errors import ParameterError
-from owks_cli.core.signatures.wks import Spectrum, energy_grid, nonzero_spectrum, spectral_basis, wks
+
+from conftest import icosphere
 
 
 def owks(evals, evecs, alpha, n_energies=100):
@@ -117,7 +118,8 @@ def test_invariant_to_the_basis_of_a_repeated_eigenspace(spectra):
     log_E, phi2 = spectral_basis(evals, evecs)
     log_E_r, phi2_r = spectral_basis(evals, rotated)
     energies, delta = energy_grid(log_E)
-    np.testing.assert_allclose(wks(phi2_r, log_E_r, energies, 7 * delta), wks(phi2, log_E, energies, 7 * delta), atol=1e-8)
+    np.testing.assert_allclose(wks(phi2_r, log_E_r, energies, 7 * delta), wks(phi2, log_E, energies, 7 * delta),
+                               atol=1e-8)
 
 
 def test_energy_grid_by_hand():

@@ -56,7 +56,8 @@ def load_dataset(paths: list[str | Path], cla: str | Path | None, train_fraction
     if cla is None and len(paths) == 1 and Path(paths[0]).is_dir():
         found = sorted(Path(paths[0]).glob("*.cla"))
         if len(found) > 1:
-            raise ConfigError(f"{paths[0]}: several .cla files ({', '.join(f.name for f in found)}); choose one with labels.cla")
+            raise ConfigError(f"{paths[0]}: several .cla files ({', '.join(f.name for f in found)}); choose one with "
+                              "labels.cla")
         cla = found[0] if found else None
     ids = [mid for mid, _ in meshes]
     labels, rule = infer_labels(ids, _label_file(cla) if cla is not None else None)

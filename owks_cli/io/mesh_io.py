@@ -105,7 +105,8 @@ def _parse_off(path: Path, raw: bytes, max_vertices: int | None) -> tuple[np.nda
     try:
         nv, nf = int(counts[0]), int(counts[1])
     except (ValueError, IndexError):
-        raise MeshError(path, f"line {no}: expected 'n_vertices n_faces n_edges', got {' '.join(counts)[:40]!r}") from None
+        raise MeshError(path, f"line {no}: expected 'n_vertices n_faces n_edges', got "
+                              f"{' '.join(counts)[:40]!r}") from None
     if nv < 0 or nf < 0:
         raise MeshError(path, f"line {no}: negative counts in header ({nv} vertices, {nf} faces)")
     if max_vertices is not None and nv > max_vertices:

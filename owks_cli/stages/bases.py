@@ -32,8 +32,8 @@ from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
 from owks_cli.io.artefacts import artefact_key, canonical_json
 from owks_cli.io.atomic import replacing
 from owks_cli.io.dataset import Dataset
-from owks_cli.io.store import Store
 from owks_cli.io.readers import load_eigen
+from owks_cli.io.store import Store
 
 _ARRAYS = ("Bt", "U", "colmax", "log_E")
 # flock(2)'s errors where the file system has no locks (some network and FUSE file systems).

@@ -9,7 +9,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-
 from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import SCHEMA_VERSIONS, Artefact, artefact_key, older_schema, read_artefact, write_artefact
 

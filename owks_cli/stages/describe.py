@@ -3,7 +3,8 @@
 Holds what the retrieval descriptors are built from: the eigenvalues (ShapeDNA), the surface area before the
 normalisation to unit area (an isometry invariant, the shape's size), and the per-vertex signatures
 OWKS at the alpha used, WKS at alpha = 7 (first energy), SI-HKS, the GPS pair distances, and the OWKS
-keypoints. The multi-scale WKS and HKS are not stored: :func:`owks_cli.io.readers.read_described` computes them from the eigenpairs
+keypoints. The multi-scale WKS and HKS are not stored: :func:`owks_cli.io.readers.read_described` computes them from
+the eigenpairs
 where they are needed.
 Histograms depend on the collection (their bin ranges are shared), so the retrieve stage builds them.
 """
@@ -20,8 +21,8 @@ from owks_cli.core.signatures.hks import sihks
 from owks_cli.core.signatures.keypoints import local_maxima
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
 from owks_cli.io.artefacts import Artefact, make_key
-from owks_cli.io.store import Store
 from owks_cli.io.readers import timer
+from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome, ensure
 
 
@@ -66,7 +67,8 @@ def describe_key(cfg: Config, alpha: float, eigen_key: str) -> str:
 
 def ensure_describe(mesh_id: str, eig: dict, workdir: Path, cfg: Config, alpha: float,
                     outcomes: list[Outcome]) -> Artefact:
-    """Bring describe.h5 of one mesh up to date from its eigenpairs (see :func:`owks_cli.io.readers.joined_eigen`); returns it."""
+    """Bring describe.h5 of one mesh up to date from its eigenpairs (see :func:`owks_cli.io.readers.joined_eigen`);
+    returns it."""
     p = describe_params(cfg, alpha)
     key = describe_key(cfg, alpha, eig["eigen_key"])
     return ensure(Store(workdir).mesh(mesh_id, "describe"), "describe", key, lambda: signatures(eig, p), p,

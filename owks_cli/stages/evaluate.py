@@ -23,11 +23,23 @@ from owks_cli.core.retrieval.metrics import E_DEPTH, Queries, pr_curve
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import read_artefact, read_optimize_result
 from owks_cli.io.atomic import write_text
-from owks_cli.io.report import (BEST, TIED, Block, Bullets, Heading, Image, Name, Para, Table, Value, render_html,
-                                render_md)
+from owks_cli.io.readers import read_described
+from owks_cli.io.report import (
+    BEST,
+    TIED,
+    Block,
+    Bullets,
+    Heading,
+    Image,
+    Name,
+    Para,
+    Table,
+    Value,
+    render_html,
+    render_md,
+)
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
-from owks_cli.io.readers import read_described
 from owks_cli.stages.report import PAPER_BENCHMARK, optimize_section
 
 METRICS = ("NN", "FT", "ST", "E", "DCG")

@@ -24,13 +24,13 @@ from owks_cli.core.signatures.wks import nonzero_spectrum
 from owks_cli.errors import ArtefactError, ConfigError, ParameterError
 from owks_cli.io.artefacts import artefact_info, artefact_key, read_artefact
 from owks_cli.io.atomic import replacing, write_text
+from owks_cli.io.index import NOT_FOR_QUERIES, Index, append_rows, index_key, read_index, write_index
 from owks_cli.io.mesh_io import read_regular
+from owks_cli.io.readers import described
 from owks_cli.io.safe_names import check_mesh_id
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome
-from owks_cli.io.readers import described
 from owks_cli.stages.describe import ensure_describe
-from owks_cli.io.index import NOT_FOR_QUERIES, Index, append_rows, index_key, read_index, write_index
 from owks_cli.stages.retrieve import descriptor_rows, protocol_alphas, shape_inputs
 from owks_cli.stages.spectral import ensure_spectral
 from owks_cli.stages.vocabulary import stored_vocabularies, vocabulary_key

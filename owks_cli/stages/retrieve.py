@@ -32,13 +32,19 @@ from owks_cli.core.signatures.wks import STANDARD_ALPHA, nonzero_spectrum
 from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import artefact_key, make_key, write_artefact
 from owks_cli.io.dataset import Dataset
+from owks_cli.io.readers import Described, read_described
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
-from owks_cli.io.readers import Described, read_described
 from owks_cli.stages.fusion import fuse
-from owks_cli.stages.vocabulary import (BOF_SIGNATURES, bag_features, learn_vocabularies, stored_vocabularies,
-                                        training_shapes, vocabulary_key)
+from owks_cli.stages.vocabulary import (
+    BOF_SIGNATURES,
+    bag_features,
+    learn_vocabularies,
+    stored_vocabularies,
+    training_shapes,
+    vocabulary_key,
+)
 
 #: Values per training shape and column pooled to find the shared bin range (a deterministic stride sample).
 RANGE_SAMPLE = 4096

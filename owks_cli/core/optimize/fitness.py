@@ -16,7 +16,6 @@ from owks_cli.core.histogram import PooledRowQuantile, pooled_quantile_with, row
 from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.errors import ParameterError
 
-
 #: Most particles per block of the discriminative fitness's rows: a (32, 9.6k) float32 block is 1.2 MB, still in cache
 #: when its tails are taken or it is binned (TOSCA's 38 training shapes, 100 particles: 5-11 % quicker a call than all
 #: particles' rows at once, the same results bit for bit; the class fitness, whose members' rows are used once each,
@@ -131,7 +130,7 @@ class DiscriminativeFitness:
             lo = np.zeros_like(hi)
             out[b] = np.stack(list(self.map(lambda j: row_histograms(rows[j], weights[j], self.bins, lo, hi),
                                             range(len(self.shapes)))), axis=1)
-            del rows
+            rows = None  # this block's rows go before the next block's are made
         return out
 
     def __call__(self, X: np.ndarray) -> np.ndarray:

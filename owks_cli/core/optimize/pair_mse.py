@@ -15,7 +15,6 @@ import numpy as np
 
 from owks_cli.core.compiled import compiled
 
-
 #: numpy's pairwise summation sums up to this many values with eight accumulators (PW_BLOCKSIZE), more by halves.
 BLOCK = 128
 

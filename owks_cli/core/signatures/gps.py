@@ -78,5 +78,6 @@ def gps_pair_distances(embedding: np.ndarray, mass: np.ndarray, n_pairs: int = 1
     if i.size == 0:
         raise ParameterError("mass: every sampled pair drew the same vertex twice; increase n_pairs")
     return np.concatenate(
-        [np.linalg.norm(embedding[i[s : s + _CHUNK]] - embedding[j[s : s + _CHUNK]], axis=1) for s in range(0, i.size, _CHUNK)]
+        [np.linalg.norm(embedding[i[s : s + _CHUNK]] - embedding[j[s : s + _CHUNK]], axis=1)
+         for s in range(0, i.size, _CHUNK)]
     )

@@ -154,6 +154,6 @@ def sihks(
             continue
         X[block] = np.log(H) @ C
     if vanishing:
-        raise NumericalError(f"sihks: the heat kernel diagonal is 0 at {vanishing} vertices (every eigenvector vanishes "
-                             "there)")
+        raise NumericalError(f"sihks: the heat kernel diagonal is 0 at {vanishing} vertices (every eigenvector "
+                             "vanishes there)")
     return np.hypot(X[:, :n_freqs], X[:, n_freqs:])

@@ -13,7 +13,6 @@ import numpy as np
 
 from owks_cli.errors import ParameterError, check_array, check_int
 
-
 #: The paper's "standard WKS" variance factor (sigma = 7 delta): the WKS baseline and the default alpha.
 STANDARD_ALPHA = 7.0
 

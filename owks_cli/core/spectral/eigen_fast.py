@@ -61,7 +61,8 @@ from owks_cli.core.spectral.triangular import TriangularSolve
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
 try:  # optional: scikit-sparse (CHOLMOD); its solves are ~1.5x faster than SuperLU's own at n = 1e5
-    from sksparse.cholmod import CholmodError, cholesky as _cholmod_ldl
+    from sksparse.cholmod import CholmodError
+    from sksparse.cholmod import cholesky as _cholmod_ldl
 except ImportError:
     _cholmod_ldl = None
 
