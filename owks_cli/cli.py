@@ -186,7 +186,7 @@ def describe(
     from owks_cli import pipeline
     from owks_cli.batch import Summary
     from owks_cli.errors import ConfigError
-    from owks_cli.io.artefacts import read_optimize_result
+    from owks_cli.io.optimize_result import read_optimize_result
 
     cfg = _config(config, sets, workdir=workdir, jobs=jobs)
     if alpha is not None and alpha_from is not None:

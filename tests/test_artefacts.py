@@ -4,7 +4,8 @@ import pytest
 import scipy.sparse as sp
 
 from owks_cli.errors import ArtefactError
-from owks_cli.io.artefacts import SCHEMA_VERSIONS, artefact_key, canonical_json, make_key, read_artefact, write_artefact
+from owks_cli.io.artefacts import artefact_key, read_artefact, write_artefact
+from owks_cli.io.keys import SCHEMA_VERSIONS, canonical_json, make_key
 
 
 def test_canonical_json_is_order_independent():

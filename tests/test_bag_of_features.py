@@ -9,8 +9,9 @@ import scipy.sparse as sp
 from owks_cli.config import load_config
 from owks_cli.core.retrieval.bag_of_features import bof_features, learn_vocabulary
 from owks_cli.errors import ParameterError
-from owks_cli.io.artefacts import make_key, read_artefact, write_artefact
+from owks_cli.io.artefacts import read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
+from owks_cli.io.keys import make_key
 from owks_cli.io.readers import read_described
 from owks_cli.io.store import Store
 from owks_cli.stages.vocabulary import (

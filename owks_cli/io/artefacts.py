@@ -1,25 +1,21 @@
-"""HDF5 artefacts: content keys, atomic writes with provenance, verified reads.
+"""HDF5 artefacts: atomic writes with provenance, verified reads (keys in :mod:`owks_cli.io.keys`, layouts in
+:mod:`owks_cli.io.layouts`).
 
-An artefact is reused only when its ``key`` attribute equals the key the current inputs give:
-``sha256(canonical JSON of {stage, schema version, parameters, parent keys, input hashes})``. Writes go to a
-temporary file in the target folder and are renamed over the target, so a reader never sees a half-written
-file and an interrupted run leaves at worst a stray ``.tmp`` file that the next write replaces.
+Writes go to a temporary file in the target folder and are renamed over the target, so a reader never sees a
+half-written file and an interrupted run leaves at worst a stray ``.tmp`` file that the next write replaces.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
-import hashlib
 import io
 import json
-import math
 import os
 import platform
 import re
 import time
 import zlib
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -29,164 +25,8 @@ import numpy as np
 from owks_cli import __version__
 from owks_cli.errors import ArtefactError
 from owks_cli.io.atomic import replacing
-
-#: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 5, "describe": 3, "optimize": 4, "retrieve": 2, "vocabulary": 1,
-                   "fusion": 1, "index": 1}
-
-_DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py", "numba")
-
-#: Each stage's layout, verified on every read: dataset -> shape (ints fixed, strings named axes that must
-#: agree; ``G/*`` applies to every member of group G), and integer datasets -> the named axis they index.
-LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
-    "laplacian": ({"V": ("n", 3), "F": ("m", 3), "stiffness": ("n", "n"), "mass": ("n",)}, {"F": "n"}),
-    "eigen": ({"evals": ("k",), "evecs": ("n", "k")}, {}),
-    "describe": ({"evals": ("k",), "area": (), "owks": ("n",), "keypoints": ("p",), "wks7": ("n",),
-                  "sihks": ("n", "F"), "gps_distances": ("g",)},
-                 {"keypoints": "n"}),
-    "optimize": ({"gbest": ("r", "t"), "best_fitness": ("r", "t"), "positions": ("r", "t", "s"),
-                  "fitness": ("r", "t", "s"), "seeds": ("r",)}, {}),
-    "retrieve": ({"ids": ("N",), "labels": ("N",), "train": ("a",), "test": ("b",), "D/*": ("N", "N")},
-                 {"train": "N", "test": "N"}),
-    "fusion": ({"gbest_fitness": ("r", "t"), "gbest": ("r", "t", "m"), "weights": ("m",), "scales": ("m",),
-                "seeds": ("r",)}, {}),
-    "index": ({"ids": ("N",), "labels": ("N",), "sha256": ("N",), "added": ("N",)}, {}),
-    "vocabulary": ({"bof-wks/words": ("W", "f"), "bof-wks/mean": ("f",), "bof-wks/scale": ("f",),
-                    "bof-wks/sigma": (), "bof-hks/words": ("W", "h"), "bof-hks/mean": ("h",),
-                    "bof-hks/scale": ("h",), "bof-hks/sigma": ()}, {}),
-}
-
-
-#: What each dataset holds, written as its ``description`` attribute (docs/method.md has the formulas). A key
-#: ``G/*`` describes every member of group G; "{}" is replaced by the member's name.
-DESCRIPTIONS: dict[str, dict[str, str]] = {
-    "laplacian": {
-        "V": "(n, 3) vertex positions after centring on the area-weighted centroid and scaling to unit area",
-        "F": "(m, 3) triangles, vertex indices 0..n-1, outward orientation",
-        "stiffness": "(n, n) cotangent stiffness L = -cotmatrix, symmetric positive semi-definite, CSC",
-        "stiffness/data": "non-zero values of the CSC stiffness", "stiffness/indices": "CSC row indices",
-        "stiffness/indptr": "CSC column pointers",
-        "mass": "(n,) lumped mass (vertex areas) of the unit-area mesh, > 0, summing to 1",
-    },
-    "eigen": {
-        "evals": "(k,) eigenvalues of L phi = lambda M phi, ascending, lambda_0 ~ 0 (unit-area mesh)",
-        "evecs": "(n, k) eigenvectors, float32 (rounded from float64 pairs whose residuals info records), "
-                 "M-orthonormal, largest-magnitude entry of each column positive",
-    },
-    "describe": {
-        "evals": "(k,) eigenvalues, as in eigen.h5 (ShapeDNA reads them from here)",
-        "area": "surface area of the mesh as read, before the normalisation to unit area (input units squared)",
-        "owks": "(n,) OWKS(s) = WKS at the first energy e_1 with the alpha in params; area-weighted mean 1",
-        "keypoints": "(p,) vertex indices 0..n-1 of the local maxima of owks (keypoints)",
-        "wks7": "(n,) WKS at e_1 with alpha = 7 (standard WKS)",
-        "sihks": "(n, F) scale-invariant HKS: first F |FFT| frequencies of d/dtau log h",
-        "gps_distances": "(g,) Euclidean distances between the GPS embeddings of area-sampled vertex pairs",
-    },
-    "optimize": {
-        "gbest": "(R, T+1) global-best alpha of each run after each MPSO iteration (index 0: initialisation)",
-        "best_fitness": "(R, T+1) fitness of that global best (lower is better)",
-        "positions": "(R, T+1, S) alpha of every particle at every iteration",
-        "fitness": "(R, T+1, S) fitness of every particle at every iteration",
-        "seeds": "(R,) seed of each run",
-    },
-    "retrieve": {
-        "ids": "(N,) mesh ids, the row and column order of every matrix",
-        "labels": "(N,) class of each shape",
-        "train": "(a,) indices of the training shapes (what tuned entries learnt from)",
-        "test": "(b,) indices of the test shapes (what the report scores)",
-        "X/*": "descriptor {} of each shape, one row per id (histograms sum to 1 per signature scale)",
-        "D/*": "(N, N) dissimilarity of descriptor {} (metric in info), symmetric, zero diagonal",
-        "range/*": "(c, 2) shared histogram bin range (lo, hi) of each column of {}, from the training shapes",
-    },
-    "vocabulary": {
-        "*/words": "(W, f) k-means words of {} in standardised feature space",
-        "*/mean": "(f,) mean of the training features (standardisation)",
-        "*/scale": "(f,) standard deviation of the training features (standardisation)",
-        "*/sigma": "soft-assignment width: median distance of a training feature to its nearest word",
-    },
-    "index": {
-        "ids": "(N,) mesh ids of the collection, then those appended by owks add: the row order of every X",
-        "labels": "(N,) class of each shape (empty for a shape added without a label)",
-        "sha256": "(N,) sha256 of each mesh file's bytes: a query is matched by its content, never by its name",
-        "added": "(N,) 1 for a shape appended by owks add (no tuning saw it), 0 for the collection's",
-        "X/*": "descriptor {} of each shape, one row per id (metric and histogram block length in info)",
-        "range/*": "(c, 2) shared histogram bin range (lo, hi) of each column of {}, from the training shapes",
-        "vocabulary/*/words": "(W, f) k-means words of {} in standardised feature space",
-        "vocabulary/*/mean": "(f,) mean of the training features (standardisation)",
-        "vocabulary/*/scale": "(f,) standard deviation of the training features (standardisation)",
-        "vocabulary/*/sigma": "soft-assignment width: median distance of a training feature to its nearest word",
-        "fusion/weights": "(m,) owks-fused weight of each component (info: fusion.components, in order)",
-        "fusion/scales": "(m,) median training distance of each component: its distances are divided by it",
-    },
-    "fusion": {
-        "gbest": "(R, T+1, m) global-best weights of each MPSO run after each iteration",
-        "gbest_fitness": "(R, T+1) their fitness, 1 - training score (lower is better)",
-        "weights": "(m,) weights kept for owks-fused, one per component (info: components, in order)",
-        "scales": "(m,) median training distance of each component: D_j is divided by it",
-        "seeds": "(R,) seed of each run",
-    },
-}
-
-
-def description(stage: str, name: str) -> str | None:
-    """The ``description`` of dataset ``name`` of a ``stage`` artefact (see :data:`DESCRIPTIONS`)."""
-    table = DESCRIPTIONS.get(stage, {})
-    if name in table:
-        return table[name]
-    parts = name.split("/")
-    for pattern, text in table.items():
-        want = pattern.split("/")
-        if "*" in want and len(want) == len(parts) and all(w in ("*", p) for w, p in zip(want, parts)):
-            return text.replace("{}", parts[want.index("*")])
-    return None
-
-
-def canonical_json(obj: Any) -> str:
-    """JSON with sorted keys, no spaces and floats in repr form: equal content gives equal text."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_jsonable)
-
-
-def _jsonable(obj: Any):
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return float(obj)
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return obj.as_posix()
-    if isinstance(obj, (tuple, set, frozenset)):
-        return sorted(obj) if isinstance(obj, (set, frozenset)) else list(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-def make_key(stage: str, params: dict, parents: Iterable[str] = (), inputs: Iterable[str] = ()) -> str:
-    """Content key of a stage's artefact from its parameters, parent keys and input hashes."""
-    payload = {
-        "stage": stage,
-        "schema": SCHEMA_VERSIONS[stage],
-        "params": params,
-        "parents": list(parents),
-        "inputs": list(inputs),
-    }
-    return hashlib.sha256(canonical_json(payload).encode()).hexdigest()
-
-
-def versions() -> dict[str, str]:
-    """owks, Python and dependency versions, for provenance (a fresh dict each call)."""
-    return dict(_versions())
-
-
-@functools.lru_cache(maxsize=None)
-def _versions() -> dict[str, str]:
-    # Once a process: the modules it imported stay those versions, and the metadata lookups took ~7 ms an artefact.
-    out = {"owks": __version__, "python": platform.python_version()}
-    for dist in _DEPENDENCIES:
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = "absent"
-    return out
+from owks_cli.io.keys import SCHEMA_VERSIONS, canonical_json, versions
+from owks_cli.io.layouts import LAYOUTS, description
 
 
 def write_artefact(
@@ -478,33 +318,3 @@ def _get(node):
     if isinstance(value, np.ndarray) and value.dtype.kind == "O":
         return np.array([v.decode() if isinstance(v, bytes) else v for v in value.ravel()]).reshape(value.shape)
     return value
-
-
-def read_optimize_result(json_path: str | os.PathLike, key: str | None = None) -> dict:
-    """A verified optimization result: the JSON, equal to the provenance of its verified ``.h5`` trace.
-
-    Raises
-    ------
-    ArtefactError
-        Unreadable or malformed JSON, a trace that is missing, corrupt, of another schema or another run,
-        a JSON that differs from its trace (edited), ``alpha_opt`` not a finite number > 0, or (with
-        ``key``) a result made for other shapes or parameters.
-    """
-    json_path = Path(json_path)
-    try:
-        summary = json.loads(json_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ArtefactError(f"{json_path}: not a readable optimize result ({exc})") from None
-    if not isinstance(summary, dict):
-        raise ArtefactError(f"{json_path}: expected a JSON object, got {type(summary).__name__}")
-    trace = read_artefact(json_path.with_suffix(".h5"), "optimize", require=("gbest", "best_fitness"))
-    if key is not None and trace.attrs["key"] != key:
-        raise ArtefactError(f"{json_path}: stale (made for other shapes or parameters)")
-    if {k: v for k, v in summary.items() if k != "members"} != trace.attrs["info"] or \
-            summary.get("members") != trace.attrs["params"].get("members"):
-        raise ArtefactError(f"{json_path}: differs from its trace {json_path.with_suffix('.h5').name} "
-                            "(edited, or of another run)")
-    alpha = summary.get("alpha_opt")
-    if not isinstance(alpha, (int, float)) or isinstance(alpha, bool) or not math.isfinite(alpha) or alpha <= 0:
-        raise ArtefactError(f"{json_path}: alpha_opt expected a finite number > 0, got {str(alpha)[:40]}")
-    return summary

@@ -29,9 +29,10 @@ from owks_cli.config import Config
 from owks_cli.core.signatures import owks_basis
 from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
-from owks_cli.io.artefacts import artefact_key, canonical_json
+from owks_cli.io.artefacts import artefact_key
 from owks_cli.io.atomic import replacing
 from owks_cli.io.dataset import Dataset
+from owks_cli.io.keys import canonical_json
 from owks_cli.io.readers import load_eigen
 from owks_cli.io.store import Store
 

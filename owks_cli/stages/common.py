@@ -10,7 +10,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from owks_cli.errors import ArtefactError, OwksError
-from owks_cli.io.artefacts import SCHEMA_VERSIONS, Artefact, artefact_key, older_schema, read_artefact, write_artefact
+from owks_cli.io.artefacts import Artefact, artefact_key, older_schema, read_artefact, write_artefact
+from owks_cli.io.keys import SCHEMA_VERSIONS
 
 
 @dataclass

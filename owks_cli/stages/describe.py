@@ -20,7 +20,8 @@ from owks_cli.core.signatures.gps import gps_embedding, gps_pair_distances
 from owks_cli.core.signatures.hks import sihks
 from owks_cli.core.signatures.keypoints import local_maxima
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
-from owks_cli.io.artefacts import Artefact, make_key
+from owks_cli.io.artefacts import Artefact
+from owks_cli.io.keys import make_key
 from owks_cli.io.readers import timer
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome, ensure

@@ -21,8 +21,9 @@ from owks_cli.core.retrieval.embedding import classical_mds
 from owks_cli.core.retrieval.fusion import SCORES
 from owks_cli.core.retrieval.metrics import E_DEPTH, Queries, pr_curve
 from owks_cli.errors import ArtefactError
-from owks_cli.io.artefacts import read_artefact, read_optimize_result
+from owks_cli.io.artefacts import read_artefact
 from owks_cli.io.atomic import write_text
+from owks_cli.io.optimize_result import read_optimize_result
 from owks_cli.io.readers import read_described
 from owks_cli.io.report import (
     BEST,
@@ -226,7 +227,8 @@ def _inputs_key(store: Store, published: str | None) -> str:
     the alphas and parameters), the optimize results it tabulates, the collection record, ``published``, the
     report's layout and the owks version."""
     from owks_cli import __version__
-    from owks_cli.io.artefacts import artefact_info, artefact_key, canonical_json
+    from owks_cli.io.artefacts import artefact_info, artefact_key
+    from owks_cli.io.keys import canonical_json
     from owks_cli.io.store import SUBSETS
 
     info = artefact_info(store.retrieval(), "retrieve") or {}

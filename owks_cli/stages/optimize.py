@@ -20,9 +20,11 @@ from owks_cli.core.optimize.mpso import mpso_runs, summarize_runs
 from owks_cli.core.signatures.owks_basis import OwksBasis
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ArtefactError, ParameterError
-from owks_cli.io.artefacts import artefact_key, make_key, read_optimize_result, write_artefact
+from owks_cli.io.artefacts import artefact_key, write_artefact
 from owks_cli.io.atomic import write_text
 from owks_cli.io.dataset import Dataset
+from owks_cli.io.keys import make_key
+from owks_cli.io.optimize_result import read_optimize_result
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import SUBSETS, Store
 from owks_cli.stages.bases import bases_for

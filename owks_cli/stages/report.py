@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from owks_cli.errors import ArtefactError
-from owks_cli.io.artefacts import read_artefact, read_optimize_result
+from owks_cli.io.artefacts import read_artefact
+from owks_cli.io.optimize_result import read_optimize_result
 from owks_cli.io.report import Block, Bullets, Gallery, Heading, Image, Link, Name, Table, render_md
 from owks_cli.io.safe_names import inside
 from owks_cli.io.store import SUBSETS, Store

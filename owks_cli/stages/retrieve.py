@@ -30,8 +30,9 @@ from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.core.signatures.shapedna import shape_dna
 from owks_cli.core.signatures.wks import STANDARD_ALPHA, nonzero_spectrum
 from owks_cli.errors import ArtefactError, OwksError
-from owks_cli.io.artefacts import artefact_key, make_key, write_artefact
+from owks_cli.io.artefacts import artefact_key, write_artefact
 from owks_cli.io.dataset import Dataset
+from owks_cli.io.keys import make_key
 from owks_cli.io.readers import Described, read_described
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store

@@ -10,7 +10,8 @@ import numpy as np
 
 from owks_cli.config import Config
 from owks_cli.errors import MeshError
-from owks_cli.io.artefacts import artefact_info, artefact_key, make_key
+from owks_cli.io.artefacts import artefact_info, artefact_key
+from owks_cli.io.keys import make_key
 from owks_cli.io.mesh_io import read_mesh, read_regular
 from owks_cli.io.readers import joined_eigen
 from owks_cli.io.store import Store

@@ -15,8 +15,9 @@ import numpy as np
 from owks_cli.config import Config
 from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features, learn_vocabulary
 from owks_cli.errors import ArtefactError
-from owks_cli.io.artefacts import artefact_key, make_key, read_artefact, write_artefact
+from owks_cli.io.artefacts import artefact_key, read_artefact, write_artefact
 from owks_cli.io.dataset import Dataset
+from owks_cli.io.keys import make_key
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
 
