@@ -17,8 +17,11 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-BENCHMARKS = (("bench.py", "Stages and inner loops"), ("bench_eigen.py", "The eigensolver against its reference"),
-              ("bench_process.py", "Whole processes: what a user's command costs"))
+#: (script, title, its arguments): the eigensolver at 9.6k, 10k and 40k vertices (its larger sizes take minutes more:
+#: `benchmarks/bench_eigen.py` alone runs all).
+BENCHMARKS = (("bench.py", "Stages and inner loops", []),
+              ("bench_eigen.py", "The eigensolver against its reference", ["--sizes", "9k", "ico10k", "40k"]),
+              ("bench_process.py", "Whole processes: what a user's command costs", []))
 
 
 def machine() -> list[str]:
@@ -50,10 +53,11 @@ def main() -> int:
                 "Written by `make bench` (benchmarks/bench_all.py); every ratio compares two ways of doing the same "
                 "work measured in the same run, so the ratios carry to other machines better than the seconds.", "",
                 *machine()]
-    for script, title in BENCHMARKS:
+    quick = "--quick" in sys.argv[1:]
+    for script, title, args in BENCHMARKS:
         print(f"\n== {script}: {title}", flush=True)
-        proc = subprocess.Popen([sys.executable, str(HERE / script), *sys.argv[1:]], stdout=subprocess.PIPE,
-                                text=True, cwd=ROOT)
+        proc = subprocess.Popen([sys.executable, str(HERE / script), *(["--quick"] if quick else args)],
+                                stdout=subprocess.PIPE, text=True, cwd=ROOT)
         lines = []
         for line in proc.stdout:
             print(line, end="", flush=True)
@@ -65,7 +69,7 @@ def main() -> int:
         tables = any(line.startswith("|") for line in lines)
         body = lines if tables else ["```", *lines, "```"]
         sections += ["", f"## {title} (`benchmarks/{script}`)", "", *body]
-    if "--quick" in sys.argv[1:]:
+    if quick:
         return 0
     out = ROOT / "docs" / "benchmarks.md"
     tmp = out.with_suffix(".md.tmp")

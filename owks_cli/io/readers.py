@@ -10,15 +10,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from owks_cli.core.signatures.hks import hks, hks_times
-from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
 from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import Artefact, read_artefact
 from owks_cli.io.store import Store
+
+if TYPE_CHECKING:
+    from owks_cli.core.signatures.wks import Spectrum
 
 
 def load_eigen(workdir: Path, mesh_id: str, mesh: bool = True) -> dict:
@@ -79,6 +80,10 @@ def read_described(workdir: Path, mesh_id: str) -> Described:
 def described(art: Artefact, eig: dict) -> Described:
     """:func:`read_described` of a describe artefact and its eigenpairs held in memory (as :func:`ensure_describe`
     and :func:`~owks_cli.stages.spectral.ensure_spectral` return them, built or read back alike)."""
+    # here: reading eigenpairs (the eigen and query stages) imports no signature code
+    from owks_cli.core.signatures.hks import hks, hks_times
+    from owks_cli.core.signatures.wks import STANDARD_ALPHA, Spectrum
+
     p = art.attrs["params"]
     seconds: dict[str, float] = {}
     timed = timer(seconds)
