@@ -245,7 +245,7 @@ def test_runs_and_summary():
     assert s["on_bound"].tolist() == [False] * 3 and s["all_equal"].tolist() == [False] * 3
 
 
-REFERENCE = Path(__file__).parent / "data" / "mpso_1d_reference.npz"
+REFERENCE = Path(__file__).parents[1] / "data" / "mpso_1d_reference.npz"
 
 
 @pytest.mark.parametrize("seed", [0, 3, 11])
