@@ -18,6 +18,8 @@ $(STAMP): pyproject.toml $(PINS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet -c $(PINS) --upgrade pip
 	$(BIN)/pip install --quiet -c $(PINS) -e '.[test,dask]'
+	# The eigensolver's loops ahead of time (owks_cli/core/aot.py); without a C compiler numba's JIT serves.
+	$(BIN)/python -m owks_cli.core.aot || true
 	touch $(STAMP)
 
 # Resolve the newest versions pyproject.toml allows in a scratch venv and write them to constraints.txt;

@@ -275,7 +275,7 @@ def _residuals(mass, evals, Phi, LPhi) -> tuple[np.ndarray, np.ndarray]:
     return np.sqrt(r2) / (np.maximum(np.abs(evals), 1.0) * np.sqrt(m2)), np.sqrt(q2)
 
 
-@compiled
+@compiled(signatures=((("float64", 2, "C"),) * 2 + (("float64", 1, "C"),) * 3,), returns="UniTuple(f8[::1], 3)")
 def _residual_sums(LPhi, Phi, evals, mass, inv_sqrt_mass):  # pragma: no cover (compiled; tested through _residuals)
     """Per column j, in one pass over the rows: the sums over i of ``r_ij^2``, ``(r_ij inv_sqrt_mass_i)^2`` and
     ``Phi_ij^2 mass_i^2``, ``r_ij = LPhi_ij - (Phi_ij evals_j) mass_i``.

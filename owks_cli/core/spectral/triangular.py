@@ -66,7 +66,8 @@ class TriangularSolve:
         b = np.asarray(b, dtype=float)
         if b.ndim not in (1, 2) or b.shape[0] != self.n:
             raise ParameterError(f"b: expected ({self.n},) or ({self.n}, c) values, got shape {b.shape}")
-        B = b.reshape(self.n, -1)
+        # Row-major, as the ahead-of-time sweep takes it (a block of columns of a larger array is copied: ~0.1 ms).
+        B = np.ascontiguousarray(b.reshape(self.n, -1))
         out = np.empty(B.shape)
         _solve(*self._lower, *self._upper, self._inv_diag, self.perm, self._ones, B, np.empty(B.shape), out)
         return out.reshape(b.shape)
@@ -86,7 +87,13 @@ class TriangularSolve:
         return out
 
 
-@compiled
+_VECTORS = (("int32", 1, "C"), ("uint32", 1, "C"), ("float64", 1, "C")) * 2 + (("float64", 1, "C"), ("int64", 1, "C"),
+                                                                            ("float64", 1, "C"))
+
+
+# Ahead of time for the two calls' layouts: __call__ (B and out row-major) and scaled_rows (their transposes).
+@compiled(signatures=(_VECTORS + (("float64", 2, "C"),) * 3,
+                      _VECTORS + (("float64", 2, "F"), ("float64", 2, "C"), ("float64", 2, "F"))))
 def _solve(lp, li, lx, up, ui, ux, inv_diag, perm, d, B, X, out):  # pragma: no cover (compiled; tested via the class)
     """``out = D P^T U^{-1} L^{-1} P D B`` with L unit lower and U upper triangular as CSC (``lp, li, lx``; ``up, ui,
     ux``; diagonals stored, any order within a column), U's diagonal inverted (``inv_diag``), ``(P B)[perm[i]] =
