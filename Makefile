@@ -40,10 +40,10 @@ check: install ## ruff: pyflakes, pycodestyle and import order (part of make tes
 	$(BIN)/ruff check .
 
 # Two pytest workers, each taking whole files (a file's fixtures are made once).
-test: check ## the lint and the default test suite (what CI runs)
+test: check ## the lint and the quick suite: everything but the slow scenarios (about 2 minutes)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
-test-all: install ## the test suite with the slow real-data scenarios
+test-all: check ## the lint and every test, the slow scenarios and real-data tests included (what CI runs)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "slow or not slow"
 
 demo: install ## generate the demo collection and run it (runs/demo)

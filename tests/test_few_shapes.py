@@ -2,6 +2,8 @@
 
 import shutil
 
+import pytest
+
 from owks_cli.demo.generator import generate_dataset
 
 from conftest import run_owks as owks
@@ -34,6 +36,7 @@ def test_a_dataset_of_one_mesh_stops_after_its_eigenpairs(tmp_path):
     assert "eigen: 1 built" in r.stderr
 
 
+@pytest.mark.slow  # a whole run at the default parameters
 def test_run_takes_a_dataset_folder_with_the_defaults(tmp_path):
     generate_dataset(tmp_path / "my coll", classes=["biped", "star", "snake"], poses=4, resolution=22)
     r = owks("run", tmp_path / "my coll", "--set", "eigen.k=30", "--set", "mpso.runs=1", "--set", "mpso.iterations=3",

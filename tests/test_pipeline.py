@@ -202,6 +202,7 @@ def test_optimize_computes_only_the_eigenpairs_its_objective_reads(tiny, tmp_pat
     assert r.returncode == 2 and "name a --class" in r.stderr
 
 
+@pytest.mark.slow  # three killed runs and a resumed one
 def test_sigkill_at_random_moments_resumes_to_the_same_metrics(tiny, tmp_path):
     root, cfg, _ = tiny
     w = tmp_path / "killed"

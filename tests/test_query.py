@@ -143,6 +143,7 @@ def test_no_command_replaces_the_collections_artefacts(coll, tmp_path):
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.slow  # two whole runs of a collection of its own
 def test_a_work_folder_inside_the_dataset_is_never_read_as_data(tmp_path):
     data = tmp_path / "data"
     generate_dataset(data, classes=["biped", "star"], poses=3, resolution=24)
@@ -250,6 +251,7 @@ def test_nearest_is_the_head_of_the_stable_sort():
         assert nearest(d, top).tolist() == np.argsort(d, kind="stable")[:top].tolist()
 
 
+@pytest.mark.slow  # a whole run of a collection of its own
 def test_a_collection_without_fusion_is_queried_by_owks(tmp_path):
     generate_dataset(tmp_path / "data", classes=["biped", "star"], poses=3, resolution=22)
     cfg = tmp_path / "c.yaml"

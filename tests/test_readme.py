@@ -29,6 +29,7 @@ def test_the_tour_has_commands_and_python_to_run():
     assert sum(lang == "python" for lang, _ in blocks) == 2
 
 
+@pytest.mark.slow  # a whole run with the shipped demo config
 def test_the_readme_tour_runs_as_written(tmp_path):
     made = subprocess.run([str(OWKS), "demo-data", "demo-data", "--poses", "3", "--resolution", "24"], cwd=tmp_path,
                           capture_output=True, text=True)

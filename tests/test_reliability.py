@@ -33,6 +33,7 @@ def all_artefacts_valid(folder):
         assert artefact_key(f, stage) is not None, f
 
 
+@pytest.mark.slow  # three whole runs, two at once
 def test_two_concurrent_runs_on_one_workdir(small):
     root, cfg = small
     ref = subprocess.run(CMD + ["run", str(cfg), "--set", f"workdir={root / 'ref'}"], capture_output=True, text=True)
@@ -53,6 +54,7 @@ def _limit_file_size(nbytes):
     return set_limit
 
 
+@pytest.mark.slow  # whole processes under a file-size limit
 def test_full_disk_gives_a_clear_error_and_keeps_previous_artefacts(small):
     root, _ = small
     w = root / "disk"
@@ -73,6 +75,7 @@ def test_full_disk_gives_a_clear_error_and_keeps_previous_artefacts(small):
         assert art["evals"].shape == (10,) and np.isfinite(art["evecs"]).all()
 
 
+@pytest.mark.slow  # a whole run, signalled
 def test_sigterm_leaves_no_worker_running(tmp_path):
     """SIGTERM is an exit (143) that shuts the loky pool down: no worker is left for the minutes of its idle
     timeout (they are in the command's process group, which must be empty a few seconds later)."""

@@ -272,6 +272,7 @@ def test_shared_row_ranges_are_numpy_quantiles_of_the_pooled_rows(sizes, q, seed
     np.testing.assert_array_equal(lo_c, lo)
 
 
+@pytest.mark.slow  # a fresh process compiling numba's loops
 def test_row_histograms_work_where_numba_cannot_cache(tmp_path):
     """Where numba finds no folder to cache the compiled loop in (a read-only installation and home folder), the
     loop is compiled in the process instead of failing."""
