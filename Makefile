@@ -46,9 +46,12 @@ test: check ## the lint and the quick suite: everything but the slow scenarios (
 test-all: check ## the lint and every test, the slow scenarios and real-data tests included (what CI runs)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "slow or not slow"
 
-demo: install ## generate the demo collection and run it (runs/demo)
-	$(BIN)/owks demo-data demo-data --poses 6 --resolution 48
+demo: install demo-data/demo.cla ## generate the demo collection (once) and run it (runs/demo)
 	$(BIN)/owks run configs/demo.yaml
+
+# Generated once: a second make demo is then a rerun on an unchanged collection (make clean removes it).
+demo-data/demo.cla: | install
+	$(BIN)/owks demo-data demo-data --poses 6 --resolution 48
 
 bench: install ## micro-benchmarks, the eigensolver, whole processes (ratios) -> docs/benchmarks.md
 	$(BIN)/python benchmarks/bench_all.py
