@@ -161,7 +161,8 @@ def optimize(ds: Dataset, cfg: Config, summary: Summary, targets: list[str], sub
 
     # Fresh results are read here: no worker starts to read a JSON file.
     done = [(t, found, 0.0) for t in targets for found in [_fresh_result(ds, cfg, t, subset)] if found is not None]
-    stale = [t for t in targets if t not in {d[0] for d in done}]
+    reused = {t for t, _, _ in done}
+    stale = [t for t in targets if t not in reused]
     firsts = [t for t in stale if t in GLOBAL]
     ordered = firsts + [t for t in stale if t not in GLOBAL]
     threads = max(1, cfg.jobs // max(1, len(ordered)))
@@ -223,8 +224,8 @@ def _fresh_result(ds: Dataset, cfg: Config, target: str, subset: str) -> dict | 
 
 
 def _fresh_meshes(ds: Dataset, cfg: Config) -> float | None:
-    """The describe alpha when every per-mesh artefact of a run (laplacian, eigen, describe, keypoint files) and
-    every optimize result is fresh by its key alone, else None.
+    """The describe alpha when every per-mesh artefact of a run (laplacian, eigen, describe, keypoint files), every
+    optimize result and the retrieval are fresh by their keys alone, else None.
 
     Decided from the mesh files' hashes and the artefacts' attributes, no array read. The spectral and describe
     stages otherwise verify every array on every run, because the optimizer reads the eigenpairs without rebuilding
@@ -235,6 +236,7 @@ def _fresh_meshes(ds: Dataset, cfg: Config) -> float | None:
     from owks_cli.io.exports import keypoints_fresh
     from owks_cli.io.store import Store
     from owks_cli.stages.describe import describe_key
+    from owks_cli.stages.retrieve import retrieval_key
     from owks_cli.stages.spectral import fresh_by_keys
 
     workdir, store = Path(cfg.workdir), Store(cfg.workdir)
@@ -254,6 +256,11 @@ def _fresh_meshes(ds: Dataset, cfg: Config) -> float | None:
         if artefact_key(store.mesh(m, "describe"), "describe") != key or not keypoints_fresh(
                 workdir, m, cfg.keypoints.pictures):
             return None
+    # A retrieval to redo reads every describe artefact: they are verified (and a damaged one rebuilt) first.
+    alphas = {t: r["alpha_opt"] for t, r in results.items()}
+    if retrieval_key(ds, workdir, cfg, alphas, alpha, {t: "train" for t in alphas}) != artefact_key(
+            store.retrieval(), "retrieve"):
+        return None
     return alpha
 
 

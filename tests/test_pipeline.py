@@ -119,6 +119,23 @@ def test_second_run_reuses_everything(tiny):
     assert "the 12 meshes' artefacts and every alpha are fresh" in r.stderr and "nothing redrawn" in r.stderr
 
 
+def test_a_retrieval_to_redo_verifies_the_descriptors_first(tiny, tmp_path):
+    """Fresh per-mesh keys do not spare the verification when the retrieval must be redone: it reads every describe
+    artefact, so a damaged one (values edited under its key) is rebuilt first, not read."""
+    import shutil
+
+    root, cfg, _ = tiny
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    with h5py.File(w / "meshes" / "star0" / "describe.h5", "a") as h5:
+        h5["owks"][0] = h5["owks"][0] + 1.0  # the stored CRC no longer matches
+    for f in (w / "keypoints").glob("star0.*"):  # the keypoint files stay newer than the artefact: fresh by keys
+        os.utime(f)
+    r = owks("run", cfg, "-w", w, "--set", "retrieval.metric=l2", "--retune")
+    assert r.returncode == 0, r.stderr
+    assert "are fresh (decided from their keys)" not in r.stderr and "replaced a corrupt artefact" in r.stderr
+
+
 def test_a_rerun_missing_one_keypoint_picture_verifies_and_redraws_it(tiny, tmp_path):
     import shutil
 
