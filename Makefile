@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # The tested dependency versions (pyproject.toml has the compatible ranges); refreshed by `make pins`.
 PINS := constraints.txt
 
-.PHONY: help install install-cholmod pins check test test-all demo bench bench-scale bench-query shrec11 shrec15 tosca clean
+.PHONY: help install install-cholmod pins check test test-all demo bench bench-scale bench-query bench-robust shrec11 shrec15 tosca clean
 
 # The first target: `make` alone prints what each target does (its `##` line).
 help:
@@ -66,6 +66,11 @@ bench-query: install ## query latency per step and ranking at 1k-100k (WORKDIR=W
 
 # The benchmarks' configs find their data under $OWKS_DATA: unless it is set, the research data's places beside
 # this checkout.
+# Perturbed queries (noise, shot noise, decimation, holes, a missing part, scale; strengths 1-3) against a clean
+# collection: WORKDIR=W for yours, else the demo's, made in runs/robust.
+bench-robust: install ## FT of perturbed queries per family and strength -> runs/robust/robustness.md (WORKDIR=W)
+	$(BIN)/python benchmarks/bench_robust.py $(if $(WORKDIR),--workdir $(WORKDIR))
+
 tosca: export OWKS_DATA ?= $(abspath ../shared/data)
 tosca: install ## owks run configs/tosca.yaml
 	$(BIN)/owks run configs/tosca.yaml

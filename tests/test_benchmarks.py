@@ -21,11 +21,13 @@ ROOT = Path(__file__).resolve().parents[1]
                  marks=pytest.mark.slow),
     pytest.param("bench_process.py", ["owks cold  owks no-op  in-process  igl+eigsh", "owks --version"],
                  marks=pytest.mark.slow),
+    pytest.param("bench_robust.py", ["| noise | 1 |", "| holes | 1 |", "| clean | 0 |"], marks=pytest.mark.slow),
 ])
-def test_benchmark_smoke_run(script, expect):
+def test_benchmark_smoke_run(script, expect, tmp_path):
+    # In a scratch folder: a benchmark's relative outputs (bench_robust's runs/robust) never land in the checkout.
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--quick"], capture_output=True,
-                         text=True, timeout=600, env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-                                                      "PYTHONPATH": str(ROOT)})
+                         text=True, timeout=600, cwd=tmp_path, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     for text in expect:
         assert text in out.stdout, out.stdout[-2000:]

@@ -1,0 +1,129 @@
+"""Retrieval of perturbed shapes against their clean collection (make bench-robust), in the manner of the SHREC'11
+robustness track: every shape of the collection, perturbed by each family at strengths 1 to 3 (seeded,
+owks_cli/core/mesh/perturb.py), is a query of `owks evaluate --queries` against the clean collection; the table gives
+each descriptor's FT (C = the query's whole class in the collection) per family and strength, and a plot FT against
+strength per family.
+
+The collection: ``--workdir W`` (a work folder `owks run` made, e.g. runs/shrec11), else the demo collection, made in
+the output folder. Writes ``OUT/queries/<family>-<strength>/`` (the perturbed meshes, PLY, and classes.tsv),
+``OUT/robustness.md`` and ``OUT/robustness.png``; the queries' own artefacts go to W/queries/ as for any query.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from owks_cli.core.mesh.perturb import FAMILIES, perturb
+from owks_cli.core.mesh.validate import clean_mesh
+from owks_cli.io.mesh_io import read_mesh, write_ply
+
+OWKS = Path(sys.executable).parent / "owks"
+SHOWN = ("owks-fused", "shapedna", "wks-multiscale", "sihks", "gps", "owks")
+
+
+def owks(*args: str) -> subprocess.CompletedProcess:
+    out = subprocess.run([str(OWKS), *map(str, args)], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"bench-robust: owks {' '.join(map(str, args))} failed:\n{out.stderr[-2000:]}")
+    return out
+
+
+def demo_collection(out: Path, quick: bool) -> Path:
+    """The demo collection, run with the demo config (smaller for --quick), in ``out``."""
+    data, work = out / "demo-data", out / "demo-work"
+    if not (work / "index.h5").exists():
+        owks("demo-data", data, "--poses", 3 if quick else 6, "--resolution", 24 if quick else 48)
+        owks("run", "demo", "--set", f"dataset={data}", "--set", f"workdir={work}",
+             *(["--set", "mpso.runs=1", "--set", "mpso.iterations=5"] if quick else []))
+    return work
+
+
+def perturbed_queries(work: Path, out: Path, family: str, strength: int, seed: int, limit: int | None) -> Path:
+    """The collection's shapes perturbed by ``family`` at ``strength`` in ``out/queries/<family>-<strength>/``."""
+    record = json.loads((work / "collection.json").read_text(encoding="utf-8"))
+    folder = out / "queries" / f"{family}-{strength}"
+    folder.mkdir(parents=True, exist_ok=True)
+    lines = []
+    shapes = sorted(record["meshes"].items())[:limit]
+    for i, (mesh_id, entry) in enumerate(shapes):
+        path = Path(entry["path"])
+        V, polygons = read_mesh(path)
+        mesh = clean_mesh(path, V, polygons)
+        # One seed per shape, family and strength: a family's strengths differ by their size, not their draw.
+        V2, F2 = perturb(mesh.V, mesh.F, family, strength, seed=seed * 1_000_003 + i)
+        name = f"{mesh_id.replace('/', '_')}.ply"
+        write_ply(folder / name, V2, F2)
+        lines.append(f"{name}\t{entry['label']}")
+    (folder / "classes.tsv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return folder
+
+
+def scored(work: Path, folder: Path) -> dict[str, dict[str, float]]:
+    """Each descriptor's metrics of the queries in ``folder`` (`owks evaluate --queries`)."""
+    out = owks("evaluate", "-w", work, "--queries", folder, "--labels", folder / "classes.tsv")
+    report = Path(re.search(r"report: (\S+report\.md)", out.stderr).group(1))
+    return json.loads((report.parent / "metrics.json").read_text(encoding="utf-8"))["metrics"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--workdir", type=Path, help="a clean collection's work folder (default: the demo's)")
+    ap.add_argument("--out", type=Path, default=Path("runs/robust"), help="output folder (default runs/robust)")
+    ap.add_argument("--families", nargs="+", choices=FAMILIES, default=list(FAMILIES))
+    ap.add_argument("--strengths", nargs="+", type=int, default=[1, 2, 3])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="a small demo, two families, strength 1, 8 shapes (a test)")
+    a = ap.parse_args()
+    out = a.out.resolve()
+    families, strengths, limit = (["noise", "holes"], [1], 8) if a.quick else (a.families, a.strengths, None)
+    work = a.workdir.resolve() if a.workdir else demo_collection(out, a.quick)
+    results: dict[tuple[str, int], dict] = {}
+    for family in families:
+        for s in strengths:
+            results[family, s] = scored(work, perturbed_queries(work, out, family, s, a.seed, limit))
+            print(f"{family} {s}: " + ", ".join(f"{n} FT {results[family, s][n]['FT']:.3f}" for n in SHOWN
+                                                if n in results[family, s]), flush=True)
+    clean = json.loads((work / "evaluation" / "metrics_all.json").read_text(encoding="utf-8"))
+    names = [n for n in SHOWN if n in clean]
+    table = [f"# Perturbed queries against {work}", "",
+             "FT of each descriptor; the queries are the collection's shapes perturbed, C their whole class (the "
+             "clean row: the collection's own queries, all shapes).", "",
+             "| family | strength | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names),
+             "| clean | 0 | " + " | ".join(f"{clean[n]['FT']:.3f}" for n in names) + " |"]
+    table += [f"| {f} | {s} | " + " | ".join(f"{r[n]['FT']:.3f}" if n in r else "-" for n in names) + " |"
+              for (f, s), r in results.items()]
+    (out / "robustness.md").write_text("\n".join(table) + "\n", encoding="utf-8")
+    print("\n".join(table))
+    _plot(results, clean, names, families, out / "robustness.png")
+    print(f"\nwritten: {out / 'robustness.md'}, {out / 'robustness.png'}")
+
+
+def _plot(results, clean, names, families, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(families), figsize=(3.2 * len(families), 3.0), sharey=True, squeeze=False)
+    for ax, family in zip(axes[0], families):
+        levels = sorted(s for f, s in results if f == family)
+        for n in names:
+            ax.plot([0, *levels], [clean[n]["FT"], *(results[family, s][n]["FT"] for s in levels)], marker="o",
+                    label=n, lw=2.2 if n == "owks-fused" else 1.2)
+        ax.set_title(family)
+        ax.set_xlabel("strength")
+        ax.set_xticks([0, *levels])
+    axes[0][0].set_ylabel("FT")
+    axes[0][-1].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

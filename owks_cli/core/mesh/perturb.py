@@ -1,0 +1,130 @@
+"""Seeded perturbations of a clean mesh, in the manner of the SHREC'11 robustness track: what scanners deliver.
+
+Each family takes the vertices ``V`` (n, 3) float and triangles ``F`` (m, 3) int of a clean mesh, a strength 1 to 5
+and a seeded generator, and returns a new ``(V, F)``; :func:`perturb` dispatches by name. Lengths are in units of the
+mesh's mean edge length (the scale a scanner's noise lives at), areas in fractions of its surface area.
+
+- ``noise``: every vertex moved along its normal by Gaussian noise of sigma ``0.1 * strength`` mean edge lengths;
+- ``shot-noise``: ``0.5 * strength`` % of the vertices moved along their normal by ``+-3`` mean edge lengths;
+- ``decimation``: quadric edge collapse (libigl's qslim) down to ``1 - 0.15 * strength`` of the faces;
+- ``holes``: ``strength`` holes, each the faces within ``3`` mean edge lengths of a seed vertex, the seeds spread
+  by farthest-point sampling so that the holes do not merge;
+- ``partial``: a planar cut through a random direction removing ``5 * strength`` % of the area (a missing part);
+- ``scale``: a uniform scale by ``2 ** (+-0.25 * strength)`` (the descriptors normalise to unit area).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from owks_cli.errors import ParameterError, check_array, check_int
+
+FAMILIES = ("noise", "shot-noise", "decimation", "holes", "partial", "scale")
+STRENGTHS = range(1, 6)
+
+
+def mean_edge_length(V: np.ndarray, F: np.ndarray) -> float:
+    """The mean length of the triangles' edges (each interior edge counted from both of its faces)."""
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    return float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).mean())
+
+
+def _normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals, unit length (zero where a vertex has no area)."""
+    face = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    N = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(N, F[:, k], face)
+    length = np.linalg.norm(N, axis=1, keepdims=True)
+    return np.divide(N, length, out=np.zeros_like(N), where=length > 0)
+
+
+def _compact(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh without the vertices no triangle references, indices renumbered in order."""
+    used = np.zeros(len(V), bool)
+    used[F.ravel()] = True
+    index = np.cumsum(used) - 1
+    return V[used], index[F]
+
+
+def noise(V, F, strength, rng):
+    sigma = 0.1 * strength * mean_edge_length(V, F)
+    return V + _normals(V, F) * rng.normal(0.0, sigma, (len(V), 1)), F.copy()
+
+
+def shot_noise(V, F, strength, rng):
+    count = max(1, round(0.005 * strength * len(V)))
+    picked = rng.choice(len(V), count, replace=False)
+    out = V.copy()
+    out[picked] += _normals(V, F)[picked] * (3.0 * mean_edge_length(V, F) * rng.choice([-1.0, 1.0], (count, 1)))
+    return out, F.copy()
+
+
+def decimation(V, F, strength, rng):
+    import igl  # here: the other families need no libigl
+
+    target = max(4, int((1.0 - 0.15 * strength) * len(F)))
+    Vd, Fd, _, _ = igl.qslim(np.asfortranarray(V, dtype=float), np.asfortranarray(F, dtype=np.int32), target)
+    return np.ascontiguousarray(Vd), np.ascontiguousarray(Fd, dtype=F.dtype)
+
+
+def holes(V, F, strength, rng):
+    radius = 3.0 * mean_edge_length(V, F)
+    seeds = [int(rng.integers(len(V)))]
+    nearest = np.linalg.norm(V - V[seeds[0]], axis=1)
+    for _ in range(strength - 1):  # farthest-point sampling: the holes stay apart
+        seeds.append(int(np.argmax(nearest)))
+        nearest = np.minimum(nearest, np.linalg.norm(V - V[seeds[-1]], axis=1))
+    centroids = V[F].mean(axis=1)
+    inside = np.zeros(len(F), bool)
+    for s in seeds:
+        inside |= np.linalg.norm(centroids - V[s], axis=1) < radius
+    return _compact(V, F[~inside])
+
+
+def partial(V, F, strength, rng):
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    height = V[F].mean(axis=1) @ direction
+    order = np.argsort(height)[::-1]  # the faces farthest along the direction go first
+    cut = np.searchsorted(np.cumsum(area[order]), 0.05 * strength * area.sum())
+    keep = np.ones(len(F), bool)
+    keep[order[:cut]] = False
+    return _compact(V, F[keep])
+
+
+def scale(V, F, strength, rng):
+    return V * 2.0 ** (rng.choice([-1.0, 1.0]) * 0.25 * strength), F.copy()
+
+
+_FAMILY = {"noise": noise, "shot-noise": shot_noise, "decimation": decimation, "holes": holes, "partial": partial,
+           "scale": scale}
+
+
+def perturb(V: np.ndarray, F: np.ndarray, family: str, strength: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(V, F)`` perturbed by ``family`` (one of :data:`FAMILIES`) at ``strength`` 1 to 5, seeded.
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+    F : (m, 3) int array, indices into V
+    family : str
+    strength : int, 1 (slight) to 5 (severe)
+    seed : int, the generator's seed: equal seeds give equal meshes
+
+    Returns
+    -------
+    V2 : (n2, 3) float array
+    F2 : (m2, 3) int array, indices into V2
+    """
+    V = np.asarray(check_array("V", V, shape=(None, 3)), dtype=float)
+    F = check_array("F", F, shape=(None, 3))
+    if F.dtype.kind not in "iu":
+        raise ParameterError(f"F: expected integer vertex indices, got {F.dtype}")
+    if F.size and (F.min() < 0 or F.max() >= len(V)):
+        raise ParameterError(f"F: expected indices in 0..{len(V) - 1}, got {F.min()}..{F.max()}")
+    if family not in _FAMILY:
+        raise ParameterError(f"family: expected one of {', '.join(FAMILIES)}, got {family!r}")
+    strength = check_int("strength", strength, STRENGTHS[0], STRENGTHS[-1])
+    return _FAMILY[family](V, F, strength, np.random.default_rng(seed))
