@@ -1,12 +1,16 @@
-"""Retrieval of perturbed shapes against their clean collection (make bench-robust), in the manner of the SHREC'11
-robustness track: every shape of the collection, perturbed by each family at strengths 1 to 3 (seeded,
-owks_cli/core/mesh/perturb.py), is a query of `owks evaluate --queries` against the clean collection; the table gives
-each descriptor's FT (C = the query's whole class in the collection) per family and strength, and a plot FT against
-strength per family.
+"""Retrieval of perturbed shapes (make bench-robust), in the manner of the SHREC'11 robustness track: every shape of
+a collection, perturbed by each family at strengths 1 to 3 (seeded, owks_cli/core/mesh/perturb.py),
+
+(a) is a query of `owks evaluate --queries` against the clean collection (C = the query's whole class in it), and
+(b) with ``--collections``, the perturbed shapes are a collection of their own, run with the clean one's parameters
+    and split (`owks run`, scored on its test split; a whole run per family and strength);
+
+the tables give each descriptor's FT per family and strength, the plots FT against strength per family.
 
 The collection: ``--workdir W`` (a work folder `owks run` made, e.g. runs/shrec11), else the demo collection, made in
 the output folder. Writes ``OUT/queries/<family>-<strength>/`` (the perturbed meshes, PLY, and classes.tsv),
-``OUT/robustness.md`` and ``OUT/robustness.png``; the queries' own artefacts go to W/queries/ as for any query.
+``OUT/collections/<family>-<strength>/`` (the work folders of (b)), ``OUT/robustness.md`` and ``OUT/robustness*.png``;
+the queries' own artefacts go to W/queries/ as for any query.
 """
 
 from __future__ import annotations
@@ -70,6 +74,30 @@ def scored(work: Path, folder: Path) -> dict[str, dict[str, float]]:
     return json.loads((report.parent / "metrics.json").read_text(encoding="utf-8"))["metrics"]
 
 
+def as_collection(work: Path, folder: Path, out: Path) -> dict[str, dict[str, float]]:
+    """Test-split metrics of the perturbed shapes in ``folder`` run as a collection with the clean one's
+    parameters (`owks run`)."""
+    nested: dict[str, dict] = {}
+    for name, value in json.loads((work / "collection.json").read_text(encoding="utf-8"))["parameters"].items():
+        section, key = name.split(".", 1)
+        nested.setdefault(section, {})[key] = value
+    target = out / "collections" / folder.name
+    cfg = out / "collections" / f"{folder.name}.yaml"
+    cfg.parent.mkdir(parents=True, exist_ok=True)
+    cfg.write_text(json.dumps({**nested, "dataset": str(folder), "workdir": str(target),
+                               "labels": {"cla": str(folder / "classes.tsv")}}), encoding="utf-8")  # JSON is YAML
+    owks("run", cfg)
+    return json.loads((target / "evaluation" / "metrics.json").read_text(encoding="utf-8"))
+
+
+def _table(title: str, note: str, clean: dict, results: dict, names: list[str]) -> list[str]:
+    return [f"## {title}", "", note, "", "| family | strength | " + " | ".join(names) + " |",
+            "|---|---|" + "---|" * len(names),
+            "| clean | 0 | " + " | ".join(f"{clean[n]['FT']:.3f}" for n in names) + " |",
+            *(f"| {f} | {s} | " + " | ".join(f"{r[n]['FT']:.3f}" if n in r else "-" for n in names) + " |"
+              for (f, s), r in results.items()), ""]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workdir", type=Path, help="a clean collection's work folder (default: the demo's)")
@@ -77,31 +105,39 @@ def main() -> None:
     ap.add_argument("--families", nargs="+", choices=FAMILIES, default=list(FAMILIES))
     ap.add_argument("--strengths", nargs="+", type=int, default=[1, 2, 3])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--collections", action="store_true",
+                    help="also (b): each perturbed set run as a collection of its own (a whole run each)")
     ap.add_argument("--quick", action="store_true", help="a small demo, two families, strength 1, 8 shapes (a test)")
     a = ap.parse_args()
     out = a.out.resolve()
     families, strengths, limit = (["noise", "holes"], [1], 8) if a.quick else (a.families, a.strengths, None)
     work = a.workdir.resolve() if a.workdir else demo_collection(out, a.quick)
     results: dict[tuple[str, int], dict] = {}
+    collections: dict[tuple[str, int], dict] = {}
     for family in families:
         for s in strengths:
-            results[family, s] = scored(work, perturbed_queries(work, out, family, s, a.seed, limit))
+            folder = perturbed_queries(work, out, family, s, a.seed, limit)
+            results[family, s] = scored(work, folder)
+            if a.collections or a.quick:
+                collections[family, s] = as_collection(work, folder, out)
             print(f"{family} {s}: " + ", ".join(f"{n} FT {results[family, s][n]['FT']:.3f}" for n in SHOWN
                                                 if n in results[family, s]), flush=True)
-    clean = json.loads((work / "evaluation" / "metrics_all.json").read_text(encoding="utf-8"))
-    names = [n for n in SHOWN if n in clean]
-    table = [f"# Perturbed queries against {work}", "",
-             "FT of each descriptor; the queries are the collection's shapes perturbed, C their whole class (the "
-             "clean row: the collection's own queries, all shapes).", "",
-             "| family | strength | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names),
-             "| clean | 0 | " + " | ".join(f"{clean[n]['FT']:.3f}" for n in names) + " |"]
-    table += [f"| {f} | {s} | " + " | ".join(f"{r[n]['FT']:.3f}" if n in r else "-" for n in names) + " |"
-              for (f, s), r in results.items()]
-    (out / "robustness.md").write_text("\n".join(table) + "\n", encoding="utf-8")
-    print("\n".join(table))
-    _plot(results, clean, names, families, out / "robustness.png")
-    print(f"\nwritten: {out / 'robustness.md'}, {out / 'robustness.png'}")
-
+    clean_all = json.loads((work / "evaluation" / "metrics_all.json").read_text(encoding="utf-8"))
+    names = [n for n in SHOWN if n in clean_all]
+    lines = [f"# Perturbed shapes of {work}", ""]
+    lines += _table("(a) Perturbed queries against the clean collection", "FT of each descriptor; C is the query's "
+                    "whole class (the clean row: the collection's own queries, all shapes).", clean_all, results,
+                    names)
+    _plot(results, clean_all, names, families, out / "robustness.png")
+    if collections:
+        clean_test = json.loads((work / "evaluation" / "metrics.json").read_text(encoding="utf-8"))
+        lines += _table("(b) Perturbed collections", "Test-split FT of each perturbed set run as a collection of its "
+                        "own with the clean one's parameters and split (the clean row: the clean collection's).",
+                        clean_test, collections, names)
+        _plot(collections, clean_test, names, families, out / "robustness_collections.png")
+    (out / "robustness.md").write_text("\n".join(lines), encoding="utf-8")
+    print("\n".join(lines))
+    print(f"written: {out / 'robustness.md'} and its plots")
 
 def _plot(results, clean, names, families, path: Path) -> None:
     import matplotlib

@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
                  marks=pytest.mark.slow),
     pytest.param("bench_process.py", ["owks cold  owks no-op  in-process  igl+eigsh", "owks --version"],
                  marks=pytest.mark.slow),
-    pytest.param("bench_robust.py", ["| noise | 1 |", "| holes | 1 |", "| clean | 0 |"], marks=pytest.mark.slow),
+    pytest.param("bench_robust.py", ["| noise | 1 |", "(b) Perturbed collections", "| clean | 0 |"],
+                 marks=pytest.mark.slow),
 ])
 def test_benchmark_smoke_run(script, expect, tmp_path):
     # In a scratch folder: a benchmark's relative outputs (bench_robust's runs/robust) never land in the checkout.
