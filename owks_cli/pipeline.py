@@ -223,9 +223,9 @@ def _fresh_result(ds: Dataset, cfg: Config, target: str, subset: str) -> dict | 
     return stored_result(Store(cfg.workdir).optimize(target, subset)[1], key)[0]
 
 
-def _fresh_meshes(ds: Dataset, cfg: Config) -> float | None:
-    """The describe alpha when every per-mesh artefact of a run (laplacian, eigen, describe, keypoint files), every
-    optimize result and the retrieval are fresh by their keys alone, else None.
+def _fresh_meshes(ds: Dataset, cfg: Config) -> dict[str, dict] | None:
+    """The optimize results (by target, verified) when every per-mesh artefact of a run (laplacian, eigen, describe,
+    keypoint files), every optimize result and the retrieval are fresh by their keys alone, else None.
 
     Decided from the mesh files' hashes and the artefacts' attributes, no array read. The spectral and describe
     stages otherwise verify every array on every run, because the optimizer reads the eigenpairs without rebuilding
@@ -261,7 +261,7 @@ def _fresh_meshes(ds: Dataset, cfg: Config) -> float | None:
     if retrieval_key(ds, workdir, cfg, alphas, alpha, {t: "train" for t in alphas}) != artefact_key(
             store.retrieval(), "retrieve"):
         return None
-    return alpha
+    return results
 
 
 @dataclasses.dataclass
@@ -310,11 +310,15 @@ def run(ds: Dataset, cfg: Config) -> RunResult:
     if not tunable:
         notes.append("global alphas not tuned: no class has 2 training shapes (every shape is described at "
                      f"wks.alpha = {cfg.wks.alpha:g})")
-    results = optimize(ds, cfg, summary, targets, "train") if targets else {}
+    if fresh is not None:  # read and verified by _fresh_meshes: not read again
+        results = fresh
+        summary.add([_optimize_outcome(target, res, 0.0) for target, res in results.items()])
+    else:
+        results = optimize(ds, cfg, summary, targets, "train") if targets else {}
     times["optimize"] = time.perf_counter() - t
     t = time.perf_counter()
     alpha = results.get("global", {}).get("alpha_opt", cfg.wks.alpha)
-    if fresh == alpha:
+    if fresh is not None:
         record_describe_alpha(cfg.workdir, alpha)
         summary.add([Outcome(m, "describe", "reused") for m in ds.ids])
     else:
