@@ -14,12 +14,17 @@ from owks_cli.io.mesh_io import write_ply
 from owks_cli.io.store import Store
 
 
+def _keypoint_files(store: Store, mesh_id: str, picture: bool) -> list[Path]:
+    """``W/keypoints/<id>.ply`` and, with ``picture``, ``.png``."""
+    return [store.keypoints(mesh_id, ".ply")] + ([store.keypoints(mesh_id, ".png")] if picture else [])
+
+
 def keypoints_fresh(workdir: Path, mesh_id: str, picture: bool = True) -> bool:
     """Whether ``W/keypoints/<id>.ply`` (and, with ``picture``, ``.png``) exist and are newer than its describe.h5."""
     store = Store(workdir)
     source = store.mesh(mesh_id, "describe")
-    wanted = [store.keypoints(mesh_id, ".ply")] + ([store.keypoints(mesh_id, ".png")] if picture else [])
-    return source.exists() and all(f.exists() and f.stat().st_mtime >= source.stat().st_mtime for f in wanted)
+    return source.exists() and all(f.exists() and f.stat().st_mtime >= source.stat().st_mtime
+                                   for f in _keypoint_files(store, mesh_id, picture))
 
 
 def export_keypoints(workdir: Path, mesh_id: str, picture: bool = True, held=None) -> list[Path] | None:
@@ -32,9 +37,9 @@ def export_keypoints(workdir: Path, mesh_id: str, picture: bool = True, held=Non
     from owks_cli.io import figures
 
     store = Store(workdir)
+    wanted = _keypoint_files(store, mesh_id, picture)
     ply, png = store.keypoints(mesh_id, ".ply"), store.keypoints(mesh_id, ".png")
     source = store.mesh(mesh_id, "describe")
-    wanted = [ply, png] if picture else [ply]
     if keypoints_fresh(workdir, mesh_id, picture):
         return None
     if held is None:
