@@ -58,9 +58,9 @@ retrieval:
   metrics: []            # per-descriptor choices, e.g. [wks-multiscale=emd, bof-hks=l1]
   top: 6                 # ranked list length printed for a query
 spectrum:                # shapedna: the first eigenvalues of the unit-area shape (docs/method.md §13)
-  n: 50                  # eigenvalues compared (at most k - 1)
+  n: 50                  # eigenvalues compared (at most k - 1) when selection.spectrum is false
   form: scaled           # raw, log, or scaled (lambda_i / i)
-  metric: l1             # l1 or l2
+  metric: l1             # l1 or l2, when selection.spectrum is false
 bof:                     # bof-wks, bof-hks: bags of features, vocabularies learnt on the training split
   words: 64              # vocabulary size (k-means, k-means++ start)
   columns: 8             # signature scales used as features (evenly spaced of the M energies / T times)
@@ -71,3 +71,8 @@ fusion:                  # owks-fused: MPSO-tuned weights of a sum of normalised
   components: [shapedna, bof-wks, bof-hks, wks-multiscale, hks-multiscale, sihks, gps, owks-global, area]
   objective: ft+dcg      # tuned for 1 - this score of the training queries: ft, dcg or ft+dcg (their mean)
   weight_max: 1.0        # each weight searched in [0, weight_max] (the swarm settings are mpso's)
+selection:               # choices made on held-out folds of the training split only (docs/method.md §14)
+  folds: 5               # stratified folds of the training shapes (a class of at most this many: one shape a fold)
+  seed: 0                # seeds the folds
+  spectrum: true         # shapedna's length (10 ... k - 1) and metric (l1, l2) chosen by the folds
+  learned: true          # lda, a shrunk linear discriminant of the fusion's components, and its share in owks-fused

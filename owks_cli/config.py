@@ -138,6 +138,15 @@ class FusionConfig:
 
 
 @dataclass(frozen=True)
+class SelectionConfig:
+    # Choices made on held-out folds of the training split (docs/method.md §14).
+    folds: int = 5
+    seed: int = 0
+    spectrum: bool = True  # ShapeDNA's length and metric chosen by the folds (false: spectrum.n and spectrum.metric)
+    learned: bool = True  # the learnt metric lda, and its share in owks-fused
+
+
+@dataclass(frozen=True)
 class Config:
     """A validated, frozen configuration: the one place every default is written.
 
@@ -165,6 +174,7 @@ class Config:
     spectrum: SpectrumConfig = field(default_factory=SpectrumConfig)
     bof: BofConfig = field(default_factory=BofConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
 
     def view(self, section: str) -> dict[str, Any]:
         """A section as a plain dict (tuples as lists), e.g. ``cfg.view("eigen")``."""
@@ -254,6 +264,8 @@ RANGES = {
     ("bof", "samples"): _AT_LEAST_1,
     ("bof", "seed"): _AT_LEAST_0,
     ("fusion", "weight_max"): _POSITIVE,
+    ("selection", "folds"): _between(2, 100),
+    ("selection", "seed"): _AT_LEAST_0,
 }
 
 _OPTIONAL = {("dataset",), ("published",), ("scheduler",), ("labels", "cla")}
@@ -596,6 +608,9 @@ def _check_values(cfg: dict) -> None:
         _check_descriptor("fusion.components", name, [d for d in DESCRIPTORS if d != "owks-fused"])
     for item in cfg["retrieval"]["metrics"]:
         _check_descriptor("retrieval.metrics", item.partition("=")[0], DESCRIPTORS)
+    if "lda" in cfg["fusion"]["components"]:
+        raise ConfigError("fusion.components: lda is not weighted as a component: the folds choose its share in the "
+                          "fusion (selection.learned)")
     if "owks-paper" in cfg["fusion"]["components"]:
         raise ConfigError("fusion.components: owks-paper describes each shape with its own class's alpha (it uses "
                           "the query's label), so a fusion of it would not be leakage-free")

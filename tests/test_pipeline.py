@@ -18,7 +18,7 @@ from conftest import run_owks
 # owks-global is owks in a run (owks is described at the global alpha): computed once, named in the report
 DESCRIPTORS = {"owks", "owks-paper", "owks-global-discriminative", "owks-multi-alpha", "wks",
                "wks-multiscale", "hks", "hks-multiscale", "sihks", "gps", "shapedna", "area", "bof-wks", "bof-hks",
-               "owks-fused"}
+               "lda", "owks-fused"}
 
 
 owks = run_owks  # in-process; a real process only where one matters (SIGKILL below)
@@ -77,7 +77,7 @@ def test_run_writes_every_result(tiny):
     assert "labels from cla" in first.stderr  # demo.cla found in the dataset folder
 
 
-def test_fusion_is_tuned_on_training_shapes_and_never_loses_to_a_component_there(tiny):
+def test_fusion_is_chosen_on_training_folds_and_never_loses_to_a_component_there(tiny):
     from owks_cli.core.retrieval.fusion import fused_distance
     from owks_cli.core.retrieval.metrics import retrieval_metrics
     from owks_cli.io.artefacts import read_artefact
@@ -86,7 +86,8 @@ def test_fusion_is_tuned_on_training_shapes_and_never_loses_to_a_component_there
     art = read_artefact(root / "work" / "retrieval" / "distances.h5", "retrieve")
     fusion = art.attrs["info"]["fusion"]
     names = fusion["components"]
-    assert "owks-paper" not in names and {"shapedna", "area", "bof-wks"} <= set(names)
+    assert "owks-paper" not in names and {"shapedna", "area", "bof-wks", "lda"} <= set(names)
+    assert names[-1] == "lda"  # blended in last, its share chosen by the folds
     train = np.asarray(art["train"])
     labels = np.asarray(art["labels"])[train]
 
@@ -94,16 +95,23 @@ def test_fusion_is_tuned_on_training_shapes_and_never_loses_to_a_component_there
         m = retrieval_metrics(D[np.ix_(train, train)], labels)
         return (m["FT"] + m["DCG"]) / 2
 
-    fused = train_score(art["D"]["owks-fused"])
-    assert fused == pytest.approx(fusion["train_scores"][fusion["chosen"]])
-    for n in names:
-        assert fused >= train_score(art["D"][n]) - 1e-12, n
+    # a component alone is scored on the training queries (it fits nothing), as the fusion recorded it
+    alone = fusion["estimates"]["alone"]
+    for n in alone:
+        assert alone[n] == pytest.approx(train_score(art["D"][n]), abs=1e-12), n
+    if fusion["chosen"].endswith(" alone") and fusion["chosen"] != "the learnt metric alone":
+        assert alone[fusion["chosen"].removesuffix(" alone")] == max(alone.values())
+    else:  # the fusion's held-out estimate beats every component alone
+        kept = fusion["estimates"]["blend"][str(float(fusion["blend"]))]
+        assert kept > max(alone.values())
     fz = read_artefact(root / "work" / "retrieval" / "fusion.h5", "fusion")
     Ds = np.stack([art["D"][n] for n in names])
     np.testing.assert_allclose(fused_distance(Ds, fz["scales"], fz["weights"]), art["D"]["owks-fused"], rtol=1e-12)
-    assert fz["gbest_fitness"].shape == (2, 9)  # runs x (iterations + 1) of the tiny config
+    runs = 2 if len(fusion["kept"]) > 1 and fusion["chosen"] == "fusion" and fusion["blend"] < 1 else 0
+    assert fz["gbest_fitness"].shape == (runs, 9)  # runs x (iterations + 1) of the tiny config
     report = (root / "work" / "evaluation" / "report.md").read_text()
-    assert "mpso_fusion.png" in report and (root / "work" / "evaluation" / "mpso_fusion.png").exists()
+    assert "Choices made on the training split" in report
+    assert ("mpso_fusion.png" in report) == bool(runs)
     for row in ("| owks-paper | uses the query's label |", "| owks-fused | tuned on the training split |",
                 "| shapedna | training-free |"):
         assert row in report, row

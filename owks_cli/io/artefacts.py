@@ -192,8 +192,9 @@ def read_artefact(
     """Load and verify an artefact: stage, schema version, key, the stage's layout (:data:`LAYOUTS`: required
     datasets, shapes, index ranges), ``require``'d extra datasets, finite floats.
 
-    ``only``: load just these top-level datasets (every required one must still be present; shapes and index
-    ranges are checked among those loaded): the laplacian's ``mass`` alone reads in ~1.4 ms, the whole file in ~11.
+    ``only``: load just these top-level datasets, those the file has (every required one must still be present;
+    shapes and index ranges are checked among those loaded): the laplacian's ``mass`` alone reads in ~1.4 ms, the
+    whole file in ~11.
 
     Raises
     ------
@@ -218,7 +219,7 @@ def read_artefact(
             missing = [name.removesuffix("/*") for name in (*require, *shapes) if name.removesuffix("/*") not in h5]
             if missing:
                 raise ArtefactError(f"{path}: missing datasets {', '.join(missing)}")
-            names = list(h5) if only is None else list(only)
+            names = list(h5) if only is None else [name for name in only if name in h5]
             out = Artefact({name: _get(h5[name]) for name in names})
             out.attrs = {
                 "key": str(h5.attrs["key"]),

@@ -8,6 +8,8 @@ Written by the retrieve stage beside ``distances.h5`` (same key) and read by ``o
   length and shared bin ranges ``range/<name>`` (c, 2);
 - the bag-of-features vocabularies, the fusion's components, weights and robust scales, the ShapeDNA length,
   the alphas of the OWKS protocols and the descriptors that repeat another (aliases);
+- the learnt metric's standardisation ``learnt/mean``, ``learnt/scale`` (d,) and projection ``learnt/center``
+  (d,), ``learnt/P`` (d, q), with its input descriptors in ``info["learnt"]``;
 - ``ids``, ``labels`` ("" for a shape added without one), ``sha256`` of each mesh file and ``added`` (1 for
   the shapes ``owks add`` appended, which no tuning saw).
 
@@ -91,6 +93,9 @@ def write_index(workdir: Path, key: str, retrieval: dict, info: dict, protocols:
     for bag, voc in vocabularies.items():
         datasets |= {f"vocabulary/{bag}/words": voc.words, f"vocabulary/{bag}/mean": voc.mean,
                      f"vocabulary/{bag}/scale": voc.scale, f"vocabulary/{bag}/sigma": np.float64(voc.sigma)}
+    learnt = retrieval.get("learnt")
+    if learnt is not None:
+        datasets |= {f"learnt/{part}": learnt[part] for part in ("mean", "scale", "center", "P")}
     fusion = info.get("fusion")
     if fusion:
         tuned = read_artefact(store.fusion(), "fusion", key=key)
@@ -102,6 +107,7 @@ def write_index(workdir: Path, key: str, retrieval: dict, info: dict, protocols:
         "describe_alpha": info["describe_alpha"], "shapedna_n": info["shapedna_n"],
         "protocols": {p: a for p, a in protocols.items() if p not in NOT_FOR_QUERIES},
         "fusion": {"components": fusion["components"], "weights": fusion["weights"]} if fusion else None,
+        "learnt": {"inputs": info["selection"]["lda"]["inputs"]} if learnt is not None else None,
         "label_rule": info["label_rule"], "n_collection": n, "added": [],
         "not_for_queries": NOT_FOR_QUERIES, "retrieval_key": key,
     }
@@ -155,6 +161,8 @@ def read_index(workdir: Path) -> Index:
     ranges = {name: (r[:, 0], r[:, 1]) for name, r in art.get("range", {}).items()}
     vocabularies = {bag: Vocabulary(v["words"], v["mean"], v["scale"], float(v["sigma"]))
                     for bag, v in art.get("vocabulary", {}).items()}
+    if info.get("learnt"):
+        info["learnt"] |= {part: np.asarray(art["learnt"][part], float) for part in ("mean", "scale", "center", "P")}
     if info.get("fusion"):
         info["fusion"] |= {"weights_array": np.asarray(art["fusion"]["weights"], float),
                            "scales_array": np.asarray(art["fusion"]["scales"], float)}

@@ -15,7 +15,7 @@ LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
                   "fitness": ("r", "t", "s"), "seeds": ("r",)}, {}),
     "retrieve": ({"ids": ("N",), "labels": ("N",), "train": ("a",), "test": ("b",), "D/*": ("N", "N")},
                  {"train": "N", "test": "N"}),
-    "fusion": ({"gbest_fitness": ("r", "t"), "gbest": ("r", "t", "m"), "weights": ("m",), "scales": ("m",),
+    "fusion": ({"gbest_fitness": ("r", "t"), "gbest": ("r", "t", "k"), "weights": ("m",), "scales": ("m",),
                 "seeds": ("r",)}, {}),
     "index": ({"ids": ("N",), "labels": ("N",), "sha256": ("N",), "added": ("N",)}, {}),
     "vocabulary": ({"bof-wks/words": ("W", "f"), "bof-wks/mean": ("f",), "bof-wks/scale": ("f",),
@@ -23,6 +23,12 @@ LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
                     "bof-hks/scale": ("h",), "bof-hks/sigma": ()}, {}),
 }
 
+
+#: The learnt metric's arrays, in the retrieval artefact and the index (docs/method.md §14).
+_LEARNT = {"mean": "(d,) training mean of each column of the learnt metric's concatenated inputs (info)",
+           "scale": "(d,) its scale: training standard deviation times the square root of the block's width",
+           "center": "(d,) mean of the standardised training rows",
+           "P": "(d, q) discriminant projection: a shape's row is ((x - mean) / scale - center) @ P"}
 
 #: What each dataset holds, written as its ``description`` attribute (docs/method.md has the formulas). A key
 #: ``G/*`` describes every member of group G; "{}" is replaced by the member's name.
@@ -64,6 +70,7 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
         "X/*": "descriptor {} of each shape, one row per id (histograms sum to 1 per signature scale)",
         "D/*": "(N, N) dissimilarity of descriptor {} (metric in info), symmetric, zero diagonal",
         "range/*": "(c, 2) shared histogram bin range (lo, hi) of each column of {}, from the training shapes",
+        **{f"learnt/{k}": v for k, v in _LEARNT.items()},
     },
     "vocabulary": {
         "*/words": "(W, f) k-means words of {} in standardised feature space",
@@ -84,11 +91,14 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
         "vocabulary/*/sigma": "soft-assignment width: median distance of a training feature to its nearest word",
         "fusion/weights": "(m,) owks-fused weight of each component (info: fusion.components, in order)",
         "fusion/scales": "(m,) median training distance of each component: its distances are divided by it",
+        **{f"learnt/{k}": v for k, v in _LEARNT.items()},
     },
     "fusion": {
-        "gbest": "(R, T+1, m) global-best weights of each MPSO run after each iteration",
+        "gbest": "(R, T+1, k) global-best weights of the kept components (info: kept) of each MPSO run after each "
+                 "iteration, on the whole training split (R = 0 when one component alone was kept)",
         "gbest_fitness": "(R, T+1) their fitness, 1 - training score (lower is better)",
-        "weights": "(m,) weights kept for owks-fused, one per component (info: components, in order)",
+        "weights": "(m,) weights kept for owks-fused, one per component (info: components, in order; the learnt "
+                   "metric last when it is one)",
         "scales": "(m,) median training distance of each component: D_j is divided by it",
         "seeds": "(R,) seed of each run",
     },

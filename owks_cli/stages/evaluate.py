@@ -70,7 +70,7 @@ PUBLISHED = {
 #: come from the training shapes for every descriptor (no labels: they fix units, not a decision).
 FREE, TUNED, TUNED_ALL, LABEL = ("training-free", "tuned on the training split",
                                  "tuned on all shapes (saw the test split)", "uses the query's label")
-_TUNED = {"bof-wks", "bof-hks"}
+_TUNED = {"bof-wks", "bof-hks", "lda"}
 
 
 def _leakage_free(protocol: str) -> bool:
@@ -105,12 +105,28 @@ def protocol_of(name: str, info: dict) -> str:
     return TUNED_ALL if any(info.get("tuned_on", {}).get(t) == "all" for t in targets) else TUNED
 
 
-def _tuning(name: str, info: dict, workdir: Path) -> dict[str, float] | None:
-    """What tuning a descriptor cost, by source (an optimize target, ``vocabulary``, ``fusion``): None when a
-    source's time is unknown, {} for none."""
+def _inputs(name: str, info: dict) -> list[str]:
+    """The descriptors an entry is computed from: the fusion's components, the learnt metric's inputs; [] for the
+    others."""
     if name == "owks-fused":
-        out = {"fusion": (info.get("fusion") or {}).get("seconds", 0.0)}
-        for c in (info.get("fusion") or {}).get("components", []):
+        return (info.get("fusion") or {}).get("components", [])
+    if name == "lda":
+        return ((info.get("selection") or {}).get("lda") or {}).get("inputs", [])
+    return []
+
+
+def _base(name: str, info: dict) -> set[str]:
+    """The descriptors computed per mesh that an entry is made of, each once (itself when it is one)."""
+    parts = _inputs(name, info)
+    return set().union(*(_base(p, info) for p in parts)) if parts else {name}
+
+
+def _tuning(name: str, info: dict, workdir: Path) -> dict[str, float] | None:
+    """What tuning a descriptor cost, by source (an optimize target, ``vocabulary``, ``fusion``, ``lda``): None
+    when a source's time is unknown, {} for none."""
+    if _inputs(name, info):
+        out = {"fusion" if name == "owks-fused" else name: info.get("tuning_seconds", {}).get(name, 0.0)}
+        for c in _inputs(name, info):
             part = _tuning(c, info, workdir)
             if part is None:
                 return None
@@ -127,10 +143,7 @@ def _costs(name: str, info: dict, workdir: Path) -> tuple[str, str]:
     """Table cells: seconds per mesh (eigenpairs, signatures, histograms, distances) and tuning seconds per run
     (MPSO runs, vocabulary learning, counted once each) of a descriptor; '-' where it has none."""
     per_mesh = info.get("seconds_per_mesh", {})
-    if name == "owks-fused":
-        mesh = sum(per_mesh.get(c, 0.0) for c in (info.get("fusion") or {}).get("components", []))
-    else:
-        mesh = per_mesh.get(name)
+    mesh = sum(per_mesh.get(c, 0.0) for c in _base(name, info)) if _inputs(name, info) else per_mesh.get(name)
     eigen = 0.0 if name == "area" else per_mesh.get("eigen", 0.0)
     tuning = _tuning(name, info, workdir)
     return (f"{eigen + mesh:.3f}" if mesh is not None else "-",
@@ -219,7 +232,7 @@ FRESH = "inputs.json"
 #: The page beside report.md, the same report with its pictures inside.
 HTML = "report.html"
 #: The report's layout, part of the inputs' key: a folder drawn by a layout without report.html is drawn again.
-LAYOUT = 2
+LAYOUT = 3
 
 
 def _inputs_key(store: Store, published: str | None) -> str:
@@ -325,12 +338,65 @@ def _marks(order: list[str], scores: _Scores, protocols: dict[str, str]) -> dict
 
 def _retrieval_table(order: list[str], scores: _Scores, marks: dict[str, str], label: dict[str, str],
                      extra: dict[str, tuple]) -> Table:
-    """The retrieval table of one scope, rows in ``order``: name, ``extra`` cells (protocol, costs), the scores with
-    their intervals, the standing (``marks``)."""
+    """The retrieval table of one scope, rows in ``order``: name, ``extra`` cells (protocol, costs, the training
+    split's estimate), the scores with their intervals, the standing (``marks``)."""
     rows = tuple((label[n], *extra[n], *(Value(scores.means[n][k], *scores.intervals[n].get(k, (None, None)))
                                          for k in METRICS)) for n in order)
-    return Table(("descriptor", "protocol", "s/mesh", "tuning s", *METRICS), rows, kind="retrieval",
+    return Table(("descriptor", "protocol", "s/mesh", "tuning s", "training FT", *METRICS), rows, kind="retrieval",
                  marks=tuple(marks[n] for n in order), mark_head="standing in its protocol")
+
+
+def _training_ft(D: dict[str, np.ndarray], names: list[str], labels: np.ndarray, train: np.ndarray,
+                 info: dict) -> dict[str, str]:
+    """Each entry's FT as the training split alone estimates it (docs/method.md §14), as table cells: of the
+    held-out folds for what was fitted there (``lda``, ``owks-fused``), of the training queries among the training
+    shapes for the others; '-' everywhere without a training class of 2 shapes."""
+    if train.size < 2 or np.unique(labels[train], return_counts=True)[1].max(initial=0) < 2:
+        return {n: "-" for n in names}
+    queries = Queries(labels[train])
+    out = {n: queries.mean(D[n][np.ix_(train, train)], ("FT",))["FT"] for n in names}
+    fitted = {"owks-fused": info.get("fusion"), "lda": (info.get("selection") or {}).get("lda")}
+    out |= {n: record["cv_ft"] for n, record in fitted.items() if record and n in out}
+    return {n: f"{v:.3f}" for n, v in out.items()}
+
+
+def _choice_table(head: str, record: dict) -> Table:
+    """The candidates of one choice with their held-out estimates (the objective, FT), the chosen one marked, in
+    the order they were tried (the artefact's JSON sorts them as text)."""
+    def order(name: str) -> tuple:
+        return tuple(float(p) if p.replace(".", "", 1).isdigit() else p for p in name.split("/"))
+
+    rows = tuple((k, f"{record['estimates'][k]:.4f}", f"{record['ft'][k]:.3f}",
+                  "chosen" if k == record["chosen"] else "") for k in sorted(record["estimates"], key=order))
+    return Table((head, "estimate", "FT", ""), rows, kind="choice")
+
+
+def _choices_blocks(info: dict, objective: str) -> list[Block]:
+    """What the folds of the training split chose (docs/method.md §14), with the scores that chose it."""
+    sel = info.get("selection") or {}
+    spectrum, lda, fusion = sel.get("spectrum"), sel.get("lda"), info.get("fusion")
+    if not (spectrum or lda or fusion):
+        return []
+    blocks: list[Block] = [
+        Heading("Choices made on the training split (docs/method.md §14)"),
+        Para((f"{sel.get('folds')} stratified folds of the {sel.get('n_train')} training shapes (seed "
+              f"{sel.get('seed')}); nothing here read a test label. Estimate: the mean over the held-out training "
+              f"queries of {_objective(objective)[4:]}, each query ranking every other training shape; what the folds "
+              "fit (the learnt metric, the fusion's weights) is fitted without the query's fold.",))]
+    if spectrum:
+        blocks += [Para((f"ShapeDNA: {spectrum['n']} eigenvalues compared by {spectrum['metric']} (fold scores "
+                         f"{_folds(spectrum['fold_scores'])}). {spectrum.get('note', '')}",)),
+                   _choice_table("length/metric", spectrum)]
+    if lda:
+        blocks += [Para((f"lda: shrunk linear discriminant of {', '.join(lda['inputs'])}; rank {lda['rank']}, "
+                         f"shrinkage {lda['shrinkage']:g}, {lda['dimensions']} dimensions (fold scores "
+                         f"{_folds(lda['fold_scores'])}).",)),
+                   _choice_table("rank/shrinkage", lda)]
+    return blocks
+
+
+def _folds(scores: list[float]) -> str:
+    return ", ".join(f"{v:.3f}" for v in scores)
 
 
 def _published_table(table: dict[str, tuple], title: str) -> Table:
@@ -383,7 +449,8 @@ def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, 
             scatter_rows.append((Name(c), n, f"{extra:.4f}", f"{intra:.4f}", f"{ratio:.2f}"))
 
     kp_png = _keypoint_figures(store, ids, labels)
-    extra = {n: (protocols[n], *_costs(n, info, store.root)) for n in names}
+    training = _training_ft(D, names, labels, np.asarray(art["train"], dtype=int), info)
+    extra = {n: (protocols[n], *_costs(n, info, store.root), training[n]) for n in names}
     leak = any(p == TUNED_ALL for p in protocols.values())
     marks_test, marks_all = _marks(order, on_test, protocols), _marks(order, on_all, protocols)
     summary: list[Block] = [
@@ -413,6 +480,7 @@ def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, 
               "time of the MPSO runs (or of learning a vocabulary) for the whole collection. Histogram bin ranges are "
               f"pooled from the {info.get('ranges_from', 'training split')} for every descriptor; 'training-free' "
               "entries learn nothing else.",)),
+        *_choices_blocks(info, (info.get("fusion") or {}).get("objective", "ft+dcg")),
         *_fusion_blocks(info, store, figures),
         Heading("Retrieval (all shapes)"),
         Para(("Every shape is a query here, the training shapes too: entries tuned on the training split have seen "
@@ -471,7 +539,7 @@ def _objective(objective: str) -> str:
 
 
 def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
-    """The fusion's section: weights, training scores, the trace figure; or why it was not computed."""
+    """The fusion's section: what the folds chose, the weights, the trace figure; or why it was not computed."""
     fusion = info.get("fusion")
     if not fusion:
         reason = info.get("skipped", {}).get("owks-fused")
@@ -480,22 +548,49 @@ def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
         art = read_artefact(store.fusion(), "fusion")
     except ArtefactError as exc:
         return [Heading("owks-fused"), Para(("Trace not shown: ", Name(str(exc))))]
-    png = figures.fusion_picture(art["gbest_fitness"], fusion["weights"], "owks-fused",
-                                 store.evaluation("mpso_fusion.png"))
-    rows = tuple((n, f"{w:.3f}", f"{fusion['train_scores'].get(f'{n} alone', float('nan')):.3f}")
-                 for n, w in fusion["weights"].items())
-    missing: tuple = ((" Not computed, so left out: ", Name(", ".join(fusion["missing"])), ".")
-                      if fusion["missing"] else ())
+    est = fusion["estimates"]
+    alone = est.get("alone", {})
+    rows = tuple((n, f"{w:.3f}", f"{alone[n]:.4f}" if n in alone else "-") for n, w in fusion["weights"].items())
+    notes: tuple = ((" Not computed, so left out: ", Name(", ".join(fusion["missing"])), ".")
+                    if fusion["missing"] else ())
     if fusion.get("flat_runs"):
-        missing += (f" In {fusion['flat_runs']} of {len(art['seeds'])} runs every weight vector tried scored the "
-                    "same on the training queries: there the weights are the swarm's first best, not a preference "
-                    "the training data expressed.",)
-    return [Heading("owks-fused: MPSO-tuned fusion (docs/method.md §13)"),
-            Para((f"Weights tuned by {len(art['seeds'])} MPSO runs on the {fusion['n_train']} training shapes, "
-                  f"minimising {_objective(fusion['objective'])} over their queries; kept: {fusion['chosen']} "
-                  f"(training score {fusion['train_scores'][fusion['chosen']]:.3f}).", *missing)),
-            Table(("component", "weight", "training score alone"), rows, kind="fusion"),
-            Image("fusion MPSO", png.name)]
+        notes += (f" In {fusion['flat_runs']} of {len(art['seeds'])} runs every weight vector tried scored the "
+                  "same on the training queries: there the weights are the swarm's first best, not a preference "
+                  "the training data expressed.",)
+    left = [step[0] for step in fusion.get("elimination", [])]
+    blend = (f" The learnt metric's share (estimates by share: {_estimates(est.get('blend', {}))}): "
+             f"{fusion['blend']:g}." if fusion.get("blend") is not None else "")
+    blocks: list[Block] = [
+        Heading("owks-fused: MPSO-tuned fusion chosen on folds (docs/method.md §13, §14)"),
+        Para((f"Kept: {fusion['chosen']} (held-out estimate {_pooled(fusion):.4f}, training FT "
+              f"{fusion['cv_ft']:.3f}; fold scores {_folds(fusion['fold_scores'])}). Components left out by "
+              f"backward elimination with equal weights: {', '.join(left) or 'none'}. The swarm's weights pulled "
+              f"towards equal weights by {fusion['shrinkage']:g} (estimates by pull: "
+              f"{_estimates(est.get('shrinkage', {}))}).{blend} "
+              + (f"Weights tuned by {len(art['seeds'])} MPSO runs on the {fusion['n_train']} training shapes, "
+                 f"minimising {_objective(fusion['objective'])} over their queries." if len(art["seeds"]) else
+                 "No swarm on the whole training split: one component or the learnt metric alone carries the "
+                 "weights the folds chose."), *notes)),
+        Table(("component", "weight", "estimate alone"), rows, kind="fusion")]
+    if len(art["seeds"]):
+        png = figures.fusion_picture(art["gbest_fitness"], fusion["weights"], "owks-fused",
+                                     store.evaluation("mpso_fusion.png"))
+        blocks.append(Image("fusion MPSO", png.name))
+    return blocks
+
+
+def _pooled(fusion: dict) -> float:
+    """The chosen setting's held-out estimate of the objective."""
+    est = fusion["estimates"]
+    if fusion["chosen"].endswith(" alone") and fusion["chosen"] != "the learnt metric alone":
+        return est["alone"][fusion["chosen"].removesuffix(" alone")]
+    if fusion.get("blend") is not None:
+        return est["blend"][str(float(fusion["blend"]))]
+    return est["shrinkage"][str(float(fusion["shrinkage"]))]
+
+
+def _estimates(by: dict[str, float]) -> str:
+    return ", ".join(f"{float(k):g}: {v:.4f}" for k, v in by.items())
 
 
 #: Queries shown in the ranked-list pictures, and results per query (the paper's Tables 5 and 6 show 6).

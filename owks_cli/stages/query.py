@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from owks_cli.core.retrieval.discriminant import Discriminant, Standardizer
 from owks_cli.core.retrieval.distances import cross_checked
 from owks_cli.core.retrieval.fusion import fused_distance
 from owks_cli.core.signatures.shapedna import shape_dna
@@ -32,6 +33,7 @@ from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome
 from owks_cli.stages.describe import ensure_describe
 from owks_cli.stages.retrieve import descriptor_rows, protocol_alphas, shape_inputs
+from owks_cli.stages.selection import LEARNT, learnt_row
 from owks_cli.stages.spectral import ensure_spectral
 from owks_cli.stages.vocabulary import stored_vocabularies, vocabulary_key
 
@@ -101,6 +103,10 @@ def describe_query(index: Index, key: str, mesh_path: Path, folder: Path, outcom
         raise ParameterError(f"{mesh_path}: {found} non-zero eigenvalues, fewer than the {n_dna} the index's "
                              "ShapeDNA compares (a mesh this small, or this many components, cannot be placed)")
     rows["shapedna"] = shape_dna(evals, n_dna, cfg.spectrum.form)
+    learnt = info.get("learnt")
+    if learnt:
+        rows[LEARNT] = learnt_row(rows, learnt["inputs"], Standardizer(learnt["mean"], learnt["scale"]),
+                                  Discriminant(learnt["center"], learnt["P"]))
     bad = [name for name in info["descriptors"] if not np.all(np.isfinite(rows[name]))]
     if bad:  # ranked, it would sit anywhere in the list
         raise ParameterError(f"{mesh_path}: descriptors {', '.join(bad)} are not finite (a degenerate mesh): not "
@@ -181,7 +187,7 @@ def ensure_index(ds, workdir: Path, cfg) -> tuple[Path, list[str]]:
     except ArtefactError:
         earlier = []
     # not the (N, N) matrices, the largest part of the file
-    retrieval = read_artefact(store.retrieval(), "retrieve", key=key, only=("ids", "labels", "X", "range"))
+    retrieval = read_artefact(store.retrieval(), "retrieve", key=key, only=("ids", "labels", "X", "range", "learnt"))
     protocols, _ = protocol_alphas(ds, retrieval.attrs["info"]["alphas"])
     sha = []
     for mid in ds.ids:

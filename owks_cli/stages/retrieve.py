@@ -28,7 +28,7 @@ from owks_cli.core.histogram import shared_row_ranges, weighted_histograms
 from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features
 from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.core.signatures.shapedna import shape_dna
-from owks_cli.core.signatures.wks import STANDARD_ALPHA, nonzero_spectrum
+from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import ArtefactError, OwksError
 from owks_cli.io.artefacts import artefact_key, write_artefact
 from owks_cli.io.dataset import Dataset
@@ -37,7 +37,8 @@ from owks_cli.io.readers import Described, read_described
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.fusion import fuse
+from owks_cli.stages.fusion import components, fuse
+from owks_cli.stages.selection import LEARNT, NOT_INPUTS, choose_shapedna, learn_metric, training_folds
 from owks_cli.stages.vocabulary import (
     BOF_SIGNATURES,
     bag_features,
@@ -189,14 +190,21 @@ def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cf
                               ranges, cfg)
 
 
+def configured_metric(name: str, cfg: Config) -> str | None:
+    """The metric a ``retrieval.metrics`` entry ``name=metric`` gives descriptor ``name``, else None."""
+    return dict(item.split("=", 1) for item in cfg.retrieval.metrics).get(name)
+
+
 def metric_of(name: str, cfg: Config) -> str:
     """The dissimilarity of descriptor ``name``: a ``retrieval.metrics`` entry ``name=metric``, else the
-    spectrum's or the bags' own, else ``retrieval.metric``; ``area`` (a log) is always compared by l1."""
-    chosen = dict(item.split("=", 1) for item in cfg.retrieval.metrics)
+    spectrum's or the bags' own, else ``retrieval.metric``; ``area`` (a log) is always compared by l1, the learnt
+    metric's projections by l2."""
     if name == "area":
         return "l1"
-    if name in chosen:
-        return chosen[name]
+    if name == LEARNT:
+        return "l2"
+    if configured_metric(name, cfg):
+        return configured_metric(name, cfg)
     if name == "shapedna":
         return cfg.spectrum.metric
     return cfg.bof.metric if name in BOF_SIGNATURES else cfg.retrieval.metric
@@ -209,7 +217,7 @@ def retrieval_key(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, flo
               "labels": ds.labels, "alphas": alphas, "tuned_on": tuned_on, "describe_alpha": describe_alpha,
               "split": cfg.view("split"), "gps_bins": cfg.baselines.gps_bins, "spectrum": cfg.view("spectrum"),
               "fusion": cfg.view("fusion"), "mpso": cfg.view("mpso"), "bof_columns": cfg.bof.columns,
-              "bof_metric": cfg.bof.metric}
+              "bof_metric": cfg.bof.metric, "selection": cfg.view("selection")}
     return make_key("retrieve", params, parents=parents + [vocabulary_key(ds, workdir, cfg)])
 
 
@@ -266,8 +274,11 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
             rows.setdefault(name, []).append(row)
         for name, t in shape_spent.items():
             spent[name] = spent.get(name, 0.0) + t
-    n_dna = min(cfg.spectrum.n, min(int(nonzero_spectrum(e).sum()) for e in rows["shapedna"]))
+    # Only the training shapes' labels are read from here to the fusion: the choices of docs/method.md §14.
+    cv = training_folds(ds, cfg)
+    n_dna, dna_metric, spectrum_choice = choose_shapedna(rows["shapedna"], cv, cfg, configured_metric("shapedna", cfg))
     rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
+    metrics = {name: dna_metric if name == "shapedna" else metric_of(name, cfg) for name in rows}
     datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
     D = {}
     for name, r in rows.items():
@@ -275,23 +286,39 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         X = np.stack(r)
         block = histogram_block(name, cfg) if name in ranges else None
         datasets[f"X/{name}"] = X
-        D[name] = pairwise_distances(X, metric_of(name, cfg), block=block)
+        D[name] = pairwise_distances(X, metrics[name], block=block)
         spent[name] += time.perf_counter() - t0
         if name in ranges:
             datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
+    learnt, tuning = None, {"bof-wks": vocabulary_seconds, "bof-hks": vocabulary_seconds}
+    inputs = [n for n in components(cfg, D, aliases)[0] if n not in NOT_INPUTS]
+    if cfg.selection.learned and (cv is None or not inputs):
+        skipped[LEARNT] = ("the learnt metric is fitted on the training split, which has no class of 2 shapes"
+                           if cv is None else "none of fusion.components was computed to learn from")
+    elif cfg.selection.learned:
+        learnt = learn_metric({n: datasets[f"X/{n}"] for n in inputs}, inputs, cv, cfg)
+        D[LEARNT], metrics[LEARNT] = learnt.D, metric_of(LEARNT, cfg)
+        datasets |= {f"X/{LEARNT}": learnt.X, "learnt/mean": learnt.standardize.mean,
+                     "learnt/scale": learnt.standardize.scale, "learnt/center": learnt.project.center,
+                     "learnt/P": learnt.project.P}
+        spent[LEARNT] = sum(spent.get(n, 0.0) for n in inputs)
+        tuning[LEARNT] = learnt.record["seconds"]
     try:
-        D["owks-fused"], fusion = fuse(D, ds, workdir, cfg, aliases, key)
+        D["owks-fused"], fusion = fuse(D, cv, workdir, cfg, aliases, key, learnt)
+        tuning["owks-fused"] = fusion["seconds"]
     except OwksError as exc:
         skipped["owks-fused"], fusion = str(exc), None
     datasets |= {f"D/{name}": d for name, d in D.items()}
+    selection = {"folds": cfg.selection.folds, "seed": cfg.selection.seed,
+                 "n_train": int(cv.train.size) if cv is not None else 0, "spectrum": spectrum_choice,
+                 LEARNT: learnt.record if learnt is not None else None}
     info = {"descriptors": sorted(D), "alphas": alphas, "tuned_on": tuned_on, "label_rule": ds.rule,
             "protocols": sorted(protocols),
             "aliases": aliases, "describe_alpha": describe_alpha,
-            "metrics": {name: metric_of(name, cfg) for name in rows}, "shapedna_n": n_dna, "skipped": skipped,
-            "fusion": fusion, "ranges_from": "training split" if len(ds.train) else "all shapes",
+            "metrics": metrics, "shapedna_n": n_dna, "skipped": skipped, "fusion": fusion, "selection": selection,
+            "ranges_from": "training split" if len(ds.train) else "all shapes",
             "seconds_per_mesh": {name: t / len(ds.ids) for name, t in spent.items()},
-            "tuning_seconds": {"bof-wks": vocabulary_seconds, "bof-hks": vocabulary_seconds,
-                               **({"owks-fused": fusion["seconds"]} if fusion else {})}}
+            "tuning_seconds": tuning}
     write_artefact(path, "retrieve", key, datasets,
                    params={"histogram": cfg.view("histogram"), "retrieval": cfg.view("retrieval")}, info=info)
     return path

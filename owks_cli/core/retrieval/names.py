@@ -7,4 +7,4 @@ without importing the numerics; a test checks that a run computes exactly these.
 #: Every descriptor a run can compute, ``owks-fused`` (the fusion of others) included.
 DESCRIPTORS = ("owks", "owks-paper", "owks-global", "owks-global-discriminative", "owks-multi-alpha", "wks",
                "wks-multiscale", "hks", "hks-multiscale", "sihks", "gps", "shapedna", "area", "bof-wks", "bof-hks",
-               "owks-fused")
+               "lda", "owks-fused")

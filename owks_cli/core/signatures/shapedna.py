@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from owks_cli.core.retrieval.distances import pairwise_distances
+from owks_cli.core.retrieval.folds import Choice, objective_per_query, settle
+from owks_cli.core.retrieval.metrics import Queries
 from owks_cli.core.signatures.wks import nonzero_spectrum
 from owks_cli.errors import ParameterError, check_int
 
@@ -39,3 +42,33 @@ def shape_dna(evals: np.ndarray, n: int, form: str = "scaled") -> np.ndarray:
     if form == "scaled":
         return E / np.arange(1, n + 1)
     return E
+
+
+#: The lengths the folds choose ShapeDNA's N from, each kept when shorter than every shape's nonzero spectrum (the
+#: longest common length is always a candidate).
+LENGTHS = (10, 20, 30, 50, 75, 100, 150, 200, 300)
+
+
+def choose_spectrum(spectra: list[np.ndarray], labels, folds: np.ndarray, form: str = "scaled",
+                    metrics=("l1", "l2"), objective: str = "ft+dcg", lengths=LENGTHS) -> Choice:
+    """Choose ShapeDNA's length and metric, the :class:`~owks_cli.core.retrieval.folds.Choice` of setting
+    ``(n, metric)``, on the training shapes' queries, each ranking every other training shape (nothing is fitted,
+    so every query is held out); the shortest length, then the first metric, among equal estimates.
+
+    Parameters
+    ----------
+    spectra : t (k_i,) float arrays, the training shapes' eigenvalues as :func:`shape_dna` takes them
+    labels : (t,) their classes
+    folds : (t,) int array, for the fold means reported
+    """
+    longest = min(int(nonzero_spectrum(e).sum()) for e in spectra)
+    if longest < 1:
+        raise ParameterError("spectra: a training shape has no nonzero eigenvalue")
+    queries = Queries(labels)
+    candidates = [(n, metric) for n in sorted({n for n in lengths if n < longest} | {longest}) for metric in metrics]
+    values, fts = {}, {}
+    for n, metric in candidates:
+        D = pairwise_distances(np.stack([shape_dna(e, n, form) for e in spectra]), metric)
+        values[(n, metric)] = objective_per_query(D, queries, objective)
+        fts[(n, metric)] = queries.per_query(D, ("FT",))["FT"]
+    return settle(values, fts, folds)

@@ -1,0 +1,100 @@
+"""Stratified folds of the training shapes and the held-out scores that choose a setting (docs/method.md §14).
+
+A choice made on the training split (a ShapeDNA length, a shrinkage, a blend) is scored on queries that the
+setting's fit did not see: the training shapes are dealt into ``k`` folds, class by class; a setting fitted
+without fold ``f`` ranks, for each query of fold ``f``, every other training shape, and the scores of those
+queries are its held-out scores. Settings fitted on nothing (a distance, a length) score the same with or without
+folds; their fold means are still reported, to show how much a choice moves from fold to fold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from owks_cli.core.retrieval.metrics import Queries
+from owks_cli.errors import ParameterError, check_int
+
+#: The objectives a choice maximises, each a mean over queries: FT, DCG or their mean.
+OBJECTIVES = ("ft", "dcg", "ft+dcg")
+#: The scores (:data:`owks_cli.core.retrieval.metrics.METRIC_NAMES`) each objective averages.
+SCORES = {"ft": ("FT",), "dcg": ("DCG",), "ft+dcg": ("FT", "DCG")}
+
+
+def stratified_folds(labels, k: int, seed: int = 0) -> np.ndarray:
+    """Fold of each shape: (t,) int array with values in ``0 .. k - 1``.
+
+    Each class's shapes are shuffled (seeded) and dealt to the folds in turn from a random first fold, so every
+    fold holds ``floor`` or ``ceil`` of ``size / k`` of each class, and a class of at most ``k`` shapes has each in
+    a fold of its own (leave-one-out within that class).
+
+    Parameters
+    ----------
+    labels : (t,) array, the shapes' classes
+    k : int >= 2, number of folds
+    seed : int, seeds the shuffles
+    """
+    labels = np.asarray(labels)
+    if labels.ndim != 1 or labels.size < 2:
+        raise ParameterError(f"labels: expected an (t,) array of at least 2 labels, got shape {labels.shape}")
+    check_int("k", k, 2)
+    rng = np.random.default_rng(seed)
+    folds = np.empty(labels.size, dtype=int)
+    for c in np.unique(labels):
+        members = rng.permutation(np.flatnonzero(labels == c))
+        folds[members] = (int(rng.integers(k)) + np.arange(members.size)) % k
+    return folds
+
+
+def objective_per_query(D: np.ndarray, queries: Queries, objective: str) -> np.ndarray:
+    """The objective's value for every query of ``D`` (t, t): the mean of its scores, NaN for queries without a
+    class mate."""
+    if objective not in OBJECTIVES:
+        raise ParameterError(f"objective: expected one of {OBJECTIVES}, got {objective!r}")
+    per = queries.per_query(D, SCORES[objective])
+    return np.mean([per[k] for k in SCORES[objective]], axis=0)
+
+
+def fold_means(values: np.ndarray, folds: np.ndarray) -> list[float]:
+    """Mean of the per-query ``values`` (t,) over each fold's scored queries (NaN: not scored), fold by fold; NaN
+    for a fold without a scored query."""
+    out = []
+    for f in range(int(folds.max()) + 1):
+        v = values[(folds == f) & ~np.isnan(values)]
+        out.append(float(v.mean()) if v.size else float("nan"))
+    return out
+
+
+def pooled_mean(values: np.ndarray) -> float:
+    """Mean of the per-query ``values`` over every scored query (the held-out estimate of a setting)."""
+    v = values[~np.isnan(values)]
+    return float(v.mean()) if v.size else float("nan")
+
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A setting chosen on held-out queries: the chosen ``setting`` (a tuple of values), each candidate's estimate
+    of the objective and of FT (``"a/b"`` -> value), the chosen one's fold means and its per-query FT (t,)."""
+
+    setting: tuple
+    estimates: dict[str, float]
+    ft: dict[str, float]
+    fold_scores: list[float]
+    held_out_ft: np.ndarray
+
+
+def setting_name(setting: tuple) -> str:
+    """A setting as the report and the artefacts name it: its values joined by '/' (``"50/l1"``, ``"32/0.1"``)."""
+    return "/".join(f"{v:g}" if isinstance(v, float) else str(v) for v in setting)
+
+
+def settle(values: dict[tuple, np.ndarray], fts: dict[tuple, np.ndarray], folds: np.ndarray) -> Choice:
+    """The candidate of the highest pooled estimate among ``values`` (setting -> its held-out per-query objective
+    (t,)), the first in ``values``' order among equals (list the simplest first); ``fts``: the same per-query FT."""
+    estimates = {c: pooled_mean(v) for c, v in values.items()}
+    chosen = max(values, key=lambda c: np.nan_to_num(estimates[c], nan=-1.0))
+    return Choice(chosen, {setting_name(c): e for c, e in estimates.items()},
+                  {setting_name(c): pooled_mean(fts[c]) for c in values},
+                  fold_means(values[chosen], np.asarray(folds, int)), fts[chosen])

@@ -1,0 +1,154 @@
+"""Choices on held-out folds (docs/method.md §14): folds by hand, planted descriptors, Fisher's direction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from owks_cli.core.retrieval.discriminant import choose_discriminant, fit_discriminant, standardizer
+from owks_cli.core.retrieval.distances import pairwise_distances
+from owks_cli.core.retrieval.folds import fold_means, setting_name, stratified_folds
+from owks_cli.core.retrieval.fusion import cross_validated_fusion, robust_scales
+from owks_cli.core.retrieval.metrics import retrieval_metrics
+from owks_cli.core.signatures.shapedna import choose_spectrum
+from owks_cli.errors import ParameterError
+
+
+def test_folds_spread_every_class_evenly_and_are_seeded():
+    labels = np.repeat(["a", "b", "c"], [10, 7, 3])
+    folds = stratified_folds(labels, 5, seed=1)
+    assert folds.shape == (20,) and set(folds) <= set(range(5))
+    for c, size in (("a", 10), ("b", 7), ("c", 3)):
+        counts = np.bincount(folds[labels == c], minlength=5)
+        assert counts.max() - counts.min() <= 1 and counts.sum() == size
+    # a class of at most k shapes: each in a fold of its own (leave-one-out within the class)
+    assert len(set(folds[labels == "c"])) == 3
+    np.testing.assert_array_equal(folds, stratified_folds(labels, 5, seed=1))
+    assert not np.array_equal(folds, stratified_folds(labels, 5, seed=2))
+
+
+def test_fold_means_by_hand():
+    values = np.array([1.0, 0.0, np.nan, 0.5, 1.0])
+    folds = np.array([0, 0, 1, 1, 2])
+    assert fold_means(values, folds) == [0.5, 0.5, 1.0]
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: stratified_folds(np.array(["a"]), 5), "at least 2 labels"),
+    (lambda: stratified_folds(np.array(["a", "b"]), 1), "k"),
+])
+def test_fold_refusals(call, match):
+    with pytest.raises(ParameterError, match=match):
+        call()
+
+
+def _weyl(n_shapes: int, k: int = 300) -> np.ndarray:
+    """Spectra of unit-area shapes by Weyl's law, lambda_i = 4 pi i, lambda_0 = 0: (n_shapes, k)."""
+    return np.tile(np.r_[0.0, 4 * np.pi * np.arange(1, k)], (n_shapes, 1))
+
+
+def test_the_spectrum_length_is_short_when_the_tail_is_noise_and_long_when_it_carries_the_classes():
+    rng = np.random.default_rng(0)
+    labels = np.repeat(np.arange(6), 8)
+    folds = stratified_folds(labels, 4, seed=0)
+    codes = labels[:, None] / 6.0
+    head = _weyl(48)
+    head[:, 1:11] *= 1 + 0.05 * codes  # the classes in the first 10 eigenvalues
+    head[:, 11:] *= 1 + 0.05 * rng.standard_normal((48, 289))  # the rest noise
+    short = choose_spectrum(list(np.sort(head, axis=1)), labels, folds)
+    assert short.setting[0] <= 20
+    tail = _weyl(48)
+    tail[:, 1:150] *= 1 + 0.05 * rng.standard_normal((48, 149))  # noise first
+    tail[:, 150:] *= 1 + 0.05 * codes  # the classes in the tail only
+    long = choose_spectrum(list(np.sort(tail, axis=1)), labels, folds)
+    assert long.setting[0] >= 200
+    assert long.estimates[setting_name(long.setting)] == max(long.estimates.values())
+
+
+def _planted(n_per_class: int = 6, classes: int = 5, seed: int = 0):
+    """Two informative descriptors of different quality and one of pure noise: (3, N, N) distances, labels."""
+    rng = np.random.default_rng(seed)
+    labels = np.repeat(np.arange(classes), n_per_class)
+    centres = rng.standard_normal((classes, 6))
+    good = centres[labels] + 0.4 * rng.standard_normal((labels.size, 6))
+    fair = centres[labels][:, ::-1] + 0.8 * rng.standard_normal((labels.size, 6))
+    noise = rng.standard_normal((labels.size, 6))
+    return np.stack([pairwise_distances(X, "l1") for X in (good, fair, noise)]), labels
+
+
+def _equal_fit(Ds, labels, scales):
+    return np.ones(len(scales)), None
+
+
+def test_a_noise_descriptor_gets_weight_zero():
+    Ds, labels = _planted()
+    folds = stratified_folds(labels, 3, seed=0)
+    scales = robust_scales(Ds, np.arange(labels.size))
+    choice = cross_validated_fusion(Ds, ["good", "fair", "noise"], labels, scales, folds, _equal_fit)
+    assert choice.weights[2] == 0.0 and "noise" in choice.left_out
+    assert choice.weights.sum() > 0 and set(choice.kept) <= {"good", "fair"}
+
+
+def test_the_fusion_is_refitted_on_every_training_shape_and_a_blend_needs_the_folds():
+    # two complementary descriptors (each tells apart half of the classes), so that both are kept
+    rng = np.random.default_rng(2)
+    labels = np.repeat(np.arange(6), 6)
+    onehot = np.eye(6)[labels]
+    halves = [onehot * np.r_[np.ones(3), np.zeros(3)], onehot * np.r_[np.zeros(3), np.ones(3)]]
+    Ds = np.stack([pairwise_distances(h + 0.15 * rng.standard_normal(h.shape), "l1") for h in halves] +
+                  [pairwise_distances(rng.standard_normal((36, 6)), "l1")])
+    folds = stratified_folds(labels, 3, seed=0)
+    scales = robust_scales(Ds, np.arange(labels.size))
+    seen = []
+
+    def fit(Ds_fit, labels_fit, sc):
+        seen.append(labels_fit.size)
+        return np.ones(len(sc)), "fitted"
+
+    # a "learnt" metric that is the noise descriptor: the folds must give it no share
+    calls = []
+
+    def learnt(mask):
+        calls.append(int(mask.sum()))
+        return Ds[2]
+
+    choice = cross_validated_fusion(Ds[:2], ["left", "right"], labels, scales[:2], folds, fit, learnt=learnt)
+    assert choice.kept == ["left", "right"] and choice.chosen == "fusion"
+    # one fit per fold on the other folds' shapes, then one on every training shape
+    assert seen == [int((folds != f).sum()) for f in range(3)] + [labels.size]
+    assert calls == [int((folds != f).sum()) for f in range(3)] + [labels.size]
+    assert choice.fit == "fitted" and choice.blend == 0.0 and choice.weights[-1] == 0.0
+
+
+def test_fisher_direction_for_two_classes():
+    rng = np.random.default_rng(3)
+    cov = np.array([[2.0, 0.6, 0.0], [0.6, 1.0, 0.3], [0.0, 0.3, 0.5]])
+    A = rng.multivariate_normal([0, 0, 0], cov, 40)
+    B = rng.multivariate_normal([1.0, -0.5, 0.8], cov, 40)
+    Z, labels = np.vstack([A, B]), np.repeat([0, 1], 40)
+    proj = fit_discriminant(Z, labels, rank=3, shrinkage=0.0)
+    within = np.cov(A.T, bias=True) + np.cov(B.T, bias=True)
+    fisher = np.linalg.solve(within, B.mean(0) - A.mean(0))
+    p = proj.P[:, 0]
+    assert proj.P.shape == (3, 1)
+    assert abs(p @ fisher) / (np.linalg.norm(p) * np.linalg.norm(fisher)) == pytest.approx(1.0, abs=1e-10)
+
+
+def test_standardised_blocks_weigh_the_same_whatever_their_width():
+    rng = np.random.default_rng(0)
+    wide, narrow = 100 * rng.standard_normal((30, 50)), rng.standard_normal((30, 2))
+    std = standardizer([wide, narrow], np.arange(30))
+    Z = std(np.hstack([wide, narrow]))
+    assert np.sum(Z[:, :50].var(axis=0)) == pytest.approx(1.0) and np.sum(Z[:, 50:].var(axis=0)) == pytest.approx(1.0)
+
+
+def test_the_discriminant_finds_classes_hidden_under_larger_nuisance_variance():
+    rng = np.random.default_rng(1)
+    labels = np.repeat(np.arange(5), 8)
+    signal = np.eye(5)[labels] + 0.2 * rng.standard_normal((40, 5))
+    nuisance = 5 * rng.standard_normal((40, 20))
+    Z = standardizer([np.hstack([signal, nuisance])], np.arange(40))(np.hstack([signal, nuisance]))
+    folds = stratified_folds(labels, 4, seed=0)
+    choice = choose_discriminant(Z, labels, folds)
+    assert choice.ft[setting_name(choice.setting)] > retrieval_metrics(pairwise_distances(Z, "l2"),
+                                                                       labels)["FT"] + 0.2

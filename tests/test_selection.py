@@ -1,0 +1,47 @@
+"""The training split's choices read no test label (docs/method.md §14)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from owks_cli.core.retrieval.distances import pairwise_distances
+
+
+def test_no_choice_reads_a_test_label(tmp_path: Path):
+    """The stage's chain (folds, ShapeDNA, lda, fusion) on a collection and on the same one with its test labels
+    shuffled: every choice and weight the same."""
+    from owks_cli.config import load_config
+    from owks_cli.io.dataset import Dataset
+    from owks_cli.stages.fusion import fuse
+    from owks_cli.stages.selection import choose_shapedna, learn_metric, training_folds
+
+    rng = np.random.default_rng(5)
+    labels = [f"c{c}" for c in np.repeat(np.arange(4), 6)]
+    train, test = np.arange(0, 24, 2), np.arange(1, 24, 2)
+    X = {n: rng.standard_normal((24, 4)) + np.repeat(np.arange(4), 6)[:, None] * s
+         for n, s in (("shapedna", 1.0), ("sihks", 0.5), ("gps", 0.0))}
+    weyl = np.r_[0.0, 4 * np.pi * np.arange(1, 300)]
+    spectra = list(np.sort(weyl * (1 + 0.01 * rng.standard_normal((24, 300))), axis=1))
+    cfg = load_config(overrides=["fusion.components=[shapedna, sihks, gps]", "mpso.runs=2", "mpso.iterations=4",
+                                 "mpso.swarm_size=4", "selection.folds=3"])
+
+    def choices(lab, folder):
+        ds = Dataset([f"s{i}" for i in range(24)], [Path(f"s{i}.off") for i in range(24)], lab, "test", train, test)
+        cv = training_folds(ds, cfg)
+        n, metric, _ = choose_shapedna(spectra, cv, cfg, None)
+        learnt = learn_metric(X, list(X), cv, cfg)
+        D = {n: pairwise_distances(x, "l1") for n, x in X.items()}
+        folder.mkdir()
+        _, summary = fuse(D, cv, folder, cfg, {}, "k", learnt)
+        return cv, (n, metric, learnt.record["rank"], learnt.record["shrinkage"], summary["weights"],
+                    summary["chosen"])
+
+    shuffled = list(labels)
+    for i, j in zip(test, rng.permutation(test)):
+        shuffled[i] = labels[j]
+    assert shuffled != labels
+    cv, first = choices(labels, tmp_path / "a")
+    assert set(cv.train.tolist()) == set(train.tolist()) and not set(cv.train.tolist()) & set(test.tolist())
+    assert first == choices(shuffled, tmp_path / "b")[1]
