@@ -71,7 +71,7 @@ fusion:                  # owks-fused: MPSO-tuned weights of a sum of normalised
   components: [shapedna, bof-wks, bof-hks, wks-multiscale, hks-multiscale, sihks, gps, owks-global, area]
   objective: ft+dcg      # tuned for 1 - this score of the training queries: ft, dcg or ft+dcg (their mean)
   weight_max: 1.0        # each weight searched in [0, weight_max] (the swarm settings are mpso's)
-selection:               # choices made on held-out folds of the training split only (docs/method.md §14)
+selection:               # choices made on held-out folds of the training split only (docs/method.md §16)
   folds: 5               # stratified folds of the training shapes (a class of at most this many: one shape a fold)
   seed: 0                # seeds the folds
   spectrum: true         # shapedna's length (10 ... k - 1) and metric (l1, l2) chosen by the folds

@@ -139,7 +139,7 @@ class FusionConfig:
 
 @dataclass(frozen=True)
 class SelectionConfig:
-    # Choices made on held-out folds of the training split (docs/method.md §14).
+    # Choices made on held-out folds of the training split (docs/method.md §16).
     folds: int = 5
     seed: int = 0
     spectrum: bool = True  # ShapeDNA's length and metric chosen by the folds (false: spectrum.n and spectrum.metric)

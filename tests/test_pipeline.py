@@ -101,9 +101,9 @@ def test_fusion_is_chosen_on_training_folds_and_never_loses_to_a_component_there
         assert alone[n] == pytest.approx(train_score(art["D"][n]), abs=1e-12), n
     if fusion["chosen"].endswith(" alone") and fusion["chosen"] != "the learnt metric alone":
         assert alone[fusion["chosen"].removesuffix(" alone")] == max(alone.values())
-    else:  # the fusion's held-out estimate beats every component alone
+    else:  # the fusion's held-out estimate is at least every component alone's
         kept = fusion["estimates"]["blend"][str(float(fusion["blend"]))]
-        assert kept > max(alone.values())
+        assert kept >= max(alone.values())
     fz = read_artefact(root / "work" / "retrieval" / "fusion.h5", "fusion")
     Ds = np.stack([art["D"][n] for n in names])
     np.testing.assert_allclose(fused_distance(Ds, fz["scales"], fz["weights"]), art["D"]["owks-fused"], rtol=1e-12)
@@ -113,7 +113,7 @@ def test_fusion_is_chosen_on_training_folds_and_never_loses_to_a_component_there
     assert "Choices made on the training split" in report
     assert ("mpso_fusion.png" in report) == bool(runs)
     for row in ("| owks-paper | uses the query's label |", "| owks-fused | tuned on the training split |",
-                "| shapedna | training-free |"):
+                "| shapedna | tuned on the training split |", "| lda | tuned on the training split |"):
         assert row in report, row
 
 

@@ -1,4 +1,4 @@
-"""The training split's choices read no test label (docs/method.md §14)."""
+"""The training split's choices read no test label (docs/method.md §16)."""
 
 from __future__ import annotations
 

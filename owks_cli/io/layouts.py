@@ -24,7 +24,7 @@ LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
 }
 
 
-#: The learnt metric's arrays, in the retrieval artefact and the index (docs/method.md §14).
+#: The learnt metric's arrays, in the retrieval artefact and the index (docs/method.md §16).
 _LEARNT = {"mean": "(d,) training mean of each column of the learnt metric's concatenated inputs (info)",
            "scale": "(d,) its scale: training standard deviation times the square root of the block's width",
            "center": "(d,) mean of the standardised training rows",

@@ -70,7 +70,7 @@ PUBLISHED = {
 #: come from the training shapes for every descriptor (no labels: they fix units, not a decision).
 FREE, TUNED, TUNED_ALL, LABEL = ("training-free", "tuned on the training split",
                                  "tuned on all shapes (saw the test split)", "uses the query's label")
-_TUNED = {"bof-wks", "bof-hks", "lda"}
+_TUNED = {"bof-wks", "bof-hks"}
 
 
 def _leakage_free(protocol: str) -> bool:
@@ -94,9 +94,11 @@ def protocol_of(name: str, info: dict) -> str:
     """The protocol of descriptor ``name`` from the retrieval info (its alphas, the subsets they were tuned on)."""
     if name == "owks-paper":
         return LABEL
-    if name == "owks-fused":  # as leaky as its leakiest component
-        parts = [protocol_of(c, info) for c in (info.get("fusion") or {}).get("components", [])]
+    if _inputs(name, info):  # owks-fused, lda: as leaky as their leakiest input
+        parts = [protocol_of(c, info) for c in _inputs(name, info)]
         return TUNED_ALL if TUNED_ALL in parts else TUNED
+    if name == "shapedna" and (info.get("selection") or {}).get("spectrum"):
+        return TUNED  # its length and metric chosen on the training split's labels (docs/method.md §16)
     targets = _tuning_targets(name, info)
     if targets is None:
         return TUNED if name in _TUNED else FREE
@@ -133,7 +135,8 @@ def _tuning(name: str, info: dict, workdir: Path) -> dict[str, float] | None:
             out |= part
         return out
     if name in info.get("tuning_seconds", {}):
-        return {"vocabulary": info["tuning_seconds"][name]}  # one k-means run learns both bags' words
+        # one k-means run learns both bags' words: counted once in an entry made of both
+        return {"vocabulary" if name in _TUNED else name: info["tuning_seconds"][name]}
     found = {t: _optimize_seconds(workdir, t, info.get("tuned_on", {}).get(t, "train"))
              for t in _tuning_targets(name, info) or []}
     return None if None in found.values() else found
@@ -348,7 +351,7 @@ def _retrieval_table(order: list[str], scores: _Scores, marks: dict[str, str], l
 
 def _training_ft(D: dict[str, np.ndarray], names: list[str], labels: np.ndarray, train: np.ndarray,
                  info: dict) -> dict[str, str]:
-    """Each entry's FT as the training split alone estimates it (docs/method.md §14), as table cells: of the
+    """Each entry's FT as the training split alone estimates it (docs/method.md §16), as table cells: of the
     held-out folds for what was fitted there (``lda``, ``owks-fused``), of the training queries among the training
     shapes for the others; '-' everywhere without a training class of 2 shapes."""
     if train.size < 2 or np.unique(labels[train], return_counts=True)[1].max(initial=0) < 2:
@@ -372,13 +375,13 @@ def _choice_table(head: str, record: dict) -> Table:
 
 
 def _choices_blocks(info: dict, objective: str) -> list[Block]:
-    """What the folds of the training split chose (docs/method.md §14), with the scores that chose it."""
+    """What the folds of the training split chose (docs/method.md §16), with the scores that chose it."""
     sel = info.get("selection") or {}
     spectrum, lda, fusion = sel.get("spectrum"), sel.get("lda"), info.get("fusion")
     if not (spectrum or lda or fusion):
         return []
     blocks: list[Block] = [
-        Heading("Choices made on the training split (docs/method.md §14)"),
+        Heading("Choices made on the training split (docs/method.md §16)"),
         Para((f"{sel.get('folds')} stratified folds of the {sel.get('n_train')} training shapes (seed "
               f"{sel.get('seed')}); nothing here read a test label. Estimate: the mean over the held-out training "
               f"queries of {_objective(objective)[4:]}, each query ranking every other training shape; what the folds "
@@ -561,7 +564,7 @@ def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
     blend = (f" The learnt metric's share (estimates by share: {_estimates(est.get('blend', {}))}): "
              f"{fusion['blend']:g}." if fusion.get("blend") is not None else "")
     blocks: list[Block] = [
-        Heading("owks-fused: MPSO-tuned fusion chosen on folds (docs/method.md §13, §14)"),
+        Heading("owks-fused: MPSO-tuned fusion chosen on folds (docs/method.md §13, §16)"),
         Para((f"Kept: {fusion['chosen']} (held-out estimate {_pooled(fusion):.4f}, training FT "
               f"{fusion['cv_ft']:.3f}; fold scores {_folds(fusion['fold_scores'])}). Components left out by "
               f"backward elimination with equal weights: {', '.join(left) or 'none'}. The swarm's weights pulled "

@@ -1,4 +1,4 @@
-"""The fused descriptor ``owks-fused`` (docs/method.md §13, §14): MPSO tunes the weights of a sum of distance
+"""The fused descriptor ``owks-fused`` (docs/method.md §13, §16): MPSO tunes the weights of a sum of distance
 matrices, and held-out folds of the training split decide the rest.
 
 The paper's optimizer grown up: the same swarm (Table 1 settings, the paper's 1-D case generalised to one

@@ -274,7 +274,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
             rows.setdefault(name, []).append(row)
         for name, t in shape_spent.items():
             spent[name] = spent.get(name, 0.0) + t
-    # Only the training shapes' labels are read from here to the fusion: the choices of docs/method.md §14.
+    # Only the training shapes' labels are read from here to the fusion: the choices of docs/method.md §16.
     cv = training_folds(ds, cfg)
     n_dna, dna_metric, spectrum_choice = choose_shapedna(rows["shapedna"], cv, cfg, configured_metric("shapedna", cfg))
     rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
@@ -291,6 +291,8 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         if name in ranges:
             datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
     learnt, tuning = None, {"bof-wks": vocabulary_seconds, "bof-hks": vocabulary_seconds}
+    if spectrum_choice:
+        tuning["shapedna"] = spectrum_choice["seconds"]
     inputs = [n for n in components(cfg, D, aliases)[0] if n not in NOT_INPUTS]
     if cfg.selection.learned and (cv is None or not inputs):
         skipped[LEARNT] = ("the learnt metric is fitted on the training split, which has no class of 2 shapes"

@@ -1,4 +1,4 @@
-"""Choices made on held-out folds of the training split (docs/method.md §14): ShapeDNA's length and metric and the
+"""Choices made on held-out folds of the training split (docs/method.md §16): ShapeDNA's length and metric and the
 learnt metric ``lda``; the fusion's choices are :mod:`owks_cli.stages.fusion`'s. Only the training shapes' labels
 are read here: a test label changes no choice.
 """

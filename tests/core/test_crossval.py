@@ -1,4 +1,4 @@
-"""Choices on held-out folds (docs/method.md §14): folds by hand, planted descriptors, Fisher's direction."""
+"""Choices on held-out folds (docs/method.md §16): folds by hand, planted descriptors, Fisher's direction."""
 
 from __future__ import annotations
 
@@ -152,3 +152,15 @@ def test_the_discriminant_finds_classes_hidden_under_larger_nuisance_variance():
     choice = choose_discriminant(Z, labels, folds)
     assert choice.ft[setting_name(choice.setting)] > retrieval_metrics(pairwise_distances(Z, "l2"),
                                                                        labels)["FT"] + 0.2
+
+
+def test_a_component_whose_absence_only_ties_stays():
+    # every subset retrieves the training shapes perfectly: nothing is left out on such a split
+    rng = np.random.default_rng(4)
+    labels = np.repeat(np.arange(4), 5)
+    Ds = np.stack([pairwise_distances(np.eye(4)[labels] + 0.01 * rng.standard_normal((20, 4)), "l1")
+                   for _ in range(3)])
+    folds = stratified_folds(labels, 3, seed=0)
+    choice = cross_validated_fusion(Ds, ["a", "b", "c"], labels, robust_scales(Ds, np.arange(20)), folds,
+                                    _equal_fit)
+    assert choice.kept == ["a", "b", "c"] and choice.elimination == []

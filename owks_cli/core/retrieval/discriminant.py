@@ -1,4 +1,4 @@
-"""A learnt metric on the concatenated descriptors: shrunk linear discriminant analysis (docs/method.md §14).
+"""A learnt metric on the concatenated descriptors: shrunk linear discriminant analysis (docs/method.md §16).
 
 The ``lda`` entry. Every input descriptor (a histogram, a spectrum, a bag of words) is one block of columns; each
 column is centred and scaled by the training shapes' mean and standard deviation, and each block divided by the

@@ -1,4 +1,4 @@
-"""Stratified folds of the training shapes and the held-out scores that choose a setting (docs/method.md §14).
+"""Stratified folds of the training shapes and the held-out scores that choose a setting (docs/method.md §16).
 
 A choice made on the training split (a ShapeDNA length, a shrinkage, a blend) is scored on queries that the
 setting's fit did not see: the training shapes are dealt into ``k`` folds, class by class; a setting fitted
