@@ -37,13 +37,15 @@ def owks(*args: str) -> subprocess.CompletedProcess:
     return out
 
 
-def demo_collection(out: Path, quick: bool) -> Path:
-    """The demo collection, run with the demo config (smaller for --quick), in ``out``."""
+def demo_collection(out: Path, quick: bool, settings: list[str]) -> Path:
+    """The demo collection, run with the demo config (smaller for --quick) and ``settings`` (``KEY=VALUE``), in
+    ``out``."""
     data, work = out / "demo-data", out / "demo-work"
     if not (work / "index.h5").exists():
         owks("demo-data", data, "--poses", 3 if quick else 6, "--resolution", 24 if quick else 48)
         owks("run", "demo", "--set", f"dataset={data}", "--set", f"workdir={work}",
-             *(["--set", "mpso.runs=1", "--set", "mpso.iterations=5"] if quick else []))
+             *(["--set", "mpso.runs=1", "--set", "mpso.iterations=5"] if quick else []),
+             *(arg for item in settings for arg in ("--set", item)))
     return work
 
 
@@ -108,10 +110,15 @@ def main() -> None:
     ap.add_argument("--collections", action="store_true",
                     help="also (b): each perturbed set run as a collection of its own (a whole run each)")
     ap.add_argument("--quick", action="store_true", help="a small demo, two families, strength 1, 8 shapes (a test)")
+    ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config value for the demo collection, e.g. laplacian.operator=robust (repeatable; a "
+                         "--workdir keeps its own)")
     a = ap.parse_args()
     out = a.out.resolve()
     families, strengths, limit = (["noise", "holes"], [1], 8) if a.quick else (a.families, a.strengths, None)
-    work = a.workdir.resolve() if a.workdir else demo_collection(out, a.quick)
+    if a.workdir and a.settings:
+        ap.error("--set applies to the demo collection; a --workdir keeps the parameters it was run with")
+    work = a.workdir.resolve() if a.workdir else demo_collection(out, a.quick, a.settings)
     results: dict[tuple[str, int], dict] = {}
     collections: dict[tuple[str, int], dict] = {}
     for family in families:

@@ -37,10 +37,12 @@ class LabelsConfig:
 @dataclass(frozen=True)
 class MeshConfig:
     max_vertices: int = 500_000
+    min_component_area: float = 0.0
 
 
 @dataclass(frozen=True)
 class LaplacianConfig:
+    operator: str = "cotangent"
     mass: str = "voronoi"
 
 
@@ -205,6 +207,7 @@ DEFAULTS: dict[str, Any] = _plain(Config())
 CHOICES = {
     ("backend",): ("loky", "dask", "sequential"),
     ("published",): (None, "shrec11", "shrec15"),
+    ("laplacian", "operator"): ("cotangent", "robust"),
     ("laplacian", "mass"): ("voronoi", "barycentric"),
     ("eigen", "solver"): ("auto", "reference", "fast"),
     ("retrieval", "metric"): METRICS,
@@ -231,6 +234,7 @@ ALPHA_RANGE = (1e-3, 1e3)
 RANGES = {
     ("jobs",): _between(1, 1024),
     ("mesh", "max_vertices"): ((lambda v: v >= 4), ">= 4"),
+    ("mesh", "min_component_area"): ((lambda v: 0 <= v < 0.5), ">= 0 and < 0.5 (a fraction of the surface area)"),
     ("eigen", "k"): _between(4, 100_000, " (WKS needs at least 2 non-zero eigenvalues)"),
     ("eigen", "tol"): _FRACTION,
     ("eigen", "seed"): _AT_LEAST_0,

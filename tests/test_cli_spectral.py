@@ -152,3 +152,25 @@ def test_a_lowered_vertex_limit_holds_for_cached_meshes_too(dataset, tmp_path):
     for command in ("eigen", "describe"):
         r = owks(command, dataset / "ball0.off", "-w", w, "--set", "eigen.k=10", "--set", "mesh.max_vertices=10")
         assert r.returncode == 1 and "vertices, more than mesh.max_vertices = 10" in r.stderr, (command, r.stderr)
+
+
+def test_the_robust_operator_is_a_laplacian_of_its_own_and_cotangent_keys_stay(dataset, tmp_path):
+    from owks_cli.config import load_config
+    from owks_cli.io.keys import make_key
+    from owks_cli.stages.spectral import laplacian_key
+
+    # a cotangent laplacian keeps the key it had before the operator could be chosen
+    assert laplacian_key("d" * 64, load_config()) == make_key("laplacian", {"mass": "voronoi"}, inputs=["d" * 64])
+    cot, rob = tmp_path / "cot", tmp_path / "rob"
+    assert owks("eigen", dataset / "ball0.off", "-w", cot, "--k", 12).returncode == 0
+    r = owks("eigen", dataset / "ball0.off", "-w", rob, "--k", 12, "--set", "laplacian.operator=robust")
+    assert r.returncode == 0, r.stderr
+    a = read_artefact(cot / "meshes" / "ball0" / "eigen.h5", "eigen")
+    b = read_artefact(rob / "meshes" / "ball0" / "eigen.h5", "eigen")
+    assert read_artefact(rob / "meshes" / "ball0" / "laplacian.h5", "laplacian").attrs["params"] == {
+        "operator": "robust"}
+    assert a.attrs["key"] != b.attrs["key"]
+    # the icosphere is Delaunay: the robust spectrum is the cotangent one with barycentric mass, close to Voronoi's
+    np.testing.assert_allclose(b["evals"][1:], a["evals"][1:], rtol=2e-2)
+    r = owks("eigen", dataset / "ball0.off", "-w", rob, "--k", 12, "--set", "laplacian.operator=intrinsic")
+    assert r.returncode == 2 and "laplacian.operator: expected one of cotangent, robust" in r.stderr

@@ -11,9 +11,11 @@ import h5py
 import numpy as np
 import pytest
 
+from owks_cli.core.mesh.perturb import perturb
 from owks_cli.demo.generator import generate_dataset
+from owks_cli.io.mesh_io import read_mesh
 
-from conftest import run_owks
+from conftest import run_owks, write_off
 
 # owks-global is owks in a run (owks is described at the global alpha): computed once, named in the report
 DESCRIPTORS = {"owks", "owks-paper", "owks-global-discriminative", "owks-multi-alpha", "wks",
@@ -28,6 +30,9 @@ owks = run_owks  # in-process; a real process only where one matters (SIGKILL be
 def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("tiny")
     generate_dataset(root / "data", classes=["biped", "star", "snake"], poses=4, resolution=30)
+    # one shape with a speck beside it, as a scanner delivers: flagged in the report, ranked like the others
+    V, polygons = read_mesh(root / "data" / "star1.off")
+    write_off(root / "data" / "star1.off", *perturb(V, polygons[0], "extra-components", 1, seed=0))
     cfg = root / "tiny.yaml"
     cfg.write_text("dataset: data\nworkdir: work\njobs: 2\neigen: {k: 40}\n"
                    "mpso: {swarm_size: 6, iterations: 8, runs: 2}\nbaselines: {gps_pairs: 2000}\n")
@@ -75,6 +80,9 @@ def test_run_writes_every_result(tiny):
     for mid in ids:  # owks run writes the keypoint files describe --help promises
         assert (w / "keypoints" / f"{mid}.ply").exists() and (w / "keypoints" / f"{mid}.png").exists()
     assert "labels from cla" in first.stderr  # demo.cla found in the dataset folder
+    flagged = report[report.index("## Shapes flagged"):].split("\n## ")[0]
+    assert "| star1 | star | 2 connected components (2 zero eigenvalues) |" in flagged
+    assert flagged.count("\n| ") == 2  # the header and star1's row: the other shapes are clean
 
 
 def test_fusion_is_chosen_on_training_folds_and_never_loses_to_a_component_there(tiny):

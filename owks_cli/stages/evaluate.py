@@ -235,7 +235,7 @@ FRESH = "inputs.json"
 #: The page beside report.md, the same report with its pictures inside.
 HTML = "report.html"
 #: The report's layout, part of the inputs' key: a folder drawn by a layout without report.html is drawn again.
-LAYOUT = 3
+LAYOUT = 4
 
 
 def _inputs_key(store: Store, published: str | None) -> str:
@@ -452,6 +452,8 @@ def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, 
             scatter_rows.append((Name(c), n, f"{extra:.4f}", f"{intra:.4f}", f"{ratio:.2f}"))
 
     kp_png = _keypoint_figures(store, ids, labels)
+    fair = [n for n in order if _leakage_free(protocols[n])]
+    flagged = _flagged_blocks(store, ids, labels, D[fair[0]] if fair else None, fair[0] if fair else "")
     training = _training_ft(D, names, labels, np.asarray(art["train"], dtype=int), info)
     extra = {n: (protocols[n], *_costs(n, info, store.root), training[n]) for n in names}
     leak = any(p == TUNED_ALL for p in protocols.values())
@@ -483,6 +485,7 @@ def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, 
               "time of the MPSO runs (or of learning a vocabulary) for the whole collection. Histogram bin ranges are "
               f"pooled from the {info.get('ranges_from', 'training split')} for every descriptor; 'training-free' "
               "entries learn nothing else.",)),
+        *flagged,
         *_choices_blocks(info, (info.get("fusion") or {}).get("objective", "ft+dcg")),
         *_fusion_blocks(info, store, figures),
         Heading("Retrieval (all shapes)"),
@@ -502,6 +505,54 @@ def _report(store: Store, art, names: list[str], info: dict, aliases: dict[str, 
         Table(("class", "descriptor", "extra-class", "intra-class", "ratio"), tuple(scatter_rows), kind="scatter"),
     ]
     return _Report(report, render_md(summary).rstrip("\n"))
+
+
+#: Flagged shapes listed in the report; the rest are counted.
+FLAGGED_ROWS = 30
+
+
+def shape_flags(info: dict) -> list[str]:
+    """Why a shape's spectrum may mislead, from its laplacian artefact's ``info``: several components (each adds a
+    zero eigenvalue, and a small one a spectrum of its own), non-manifold edges, boundaries, repairs that dropped
+    part of the input."""
+    stats, flags = info.get("stats", {}), []
+    if stats.get("components", 1) > 1:
+        flags.append(f"{stats['components']} connected components ({stats['components']} zero eigenvalues)")
+    if stats.get("nonmanifold_edges"):
+        flags.append(f"{stats['nonmanifold_edges']} non-manifold edges")
+    if stats.get("boundary_edges"):
+        flags.append(f"open surface ({stats['boundary_edges']} boundary edges)")
+    flags += [r for r in info.get("repairs", []) if r.startswith("dropped") and "component" in r]
+    return flags
+
+
+def _flagged_blocks(store: Store, ids: list[str], labels: np.ndarray, D: np.ndarray | None,
+                    best: str) -> list[Block]:
+    """The shapes whose geometry is degenerate for spectral descriptors (:func:`shape_flags`), with where the best
+    leakage-free entry ranks them: each stays in every ranking, flagged rather than silently misplaced."""
+    from owks_cli.io.artefacts import artefact_info
+
+    rows = []
+    for i, mid in enumerate(ids):
+        flags = shape_flags(artefact_info(store.mesh(mid, "laplacian"), "laplacian") or {})
+        if not flags:
+            continue
+        cells: tuple = (Name(mid), Name(str(labels[i])), "; ".join(flags))
+        if D is not None:
+            d = D[i].copy()
+            d[i] = np.inf
+            j = int(np.argmin(d))
+            cells += (Name(ids[j]), Name(str(labels[j])), "yes" if labels[j] == labels[i] else "no")
+        rows.append(cells)
+    if not rows:
+        return []
+    head = ("shape", "class", "why", *((f"nearest by {best}", "its class", "same class") if D is not None else ()))
+    more = len(rows) - FLAGGED_ROWS
+    return [Heading("Shapes flagged"),
+            Para((f"{len(rows)} of {len(ids)} shapes have geometry that spectral descriptors read with care; they "
+                  "are ranked like every other shape." + (f" The first {FLAGGED_ROWS} are listed." if more > 0
+                                                          else ""),)),
+            Table(head, tuple(rows[:FLAGGED_ROWS]), kind="flagged")]
 
 
 def _paras(text: str) -> list[Para]:

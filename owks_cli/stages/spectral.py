@@ -19,8 +19,12 @@ from owks_cli.stages.common import Outcome, ensure, guarded
 
 
 def laplacian_params(cfg: Config) -> dict:
-    """What the laplacian artefact depends on (the vertex limit is a guard, not part of the result)."""
-    return {"mass": cfg.laplacian.mass}
+    """What the laplacian artefact depends on (the vertex limit is a guard, not part of the result). The operator
+    and the component rule enter only when they are not the defaults, so that the keys of every default artefact
+    stay what they were before there was a choice (a collection's eigenpairs are its most expensive artefacts)."""
+    op, small = cfg.laplacian.operator, cfg.mesh.min_component_area
+    return ({"mass": cfg.laplacian.mass} if op == "cotangent" else {"operator": op}) | (
+        {"min_component_area": small} if small > 0 else {})
 
 
 def eigen_params(cfg: Config) -> dict:
@@ -39,16 +43,15 @@ def eigen_key(lap_key: str, cfg: Config) -> str:
 def build_laplacian(mesh_path: Path, raw: bytes, digest: str, cfg: Config) -> tuple[dict, dict]:
     """Parse (``raw``: the file's bytes), validate, normalise to unit area and assemble one mesh's operator."""
     # here, as the solvers in build(): a command whose artefacts are fresh starts without igl and scipy
-    from owks_cli.core.mesh.laplacian import cotangent_laplacian, normalize_unit_area
+    from owks_cli.core.mesh.laplacian import laplacian, normalize_unit_area
     from owks_cli.core.mesh.validate import clean_mesh
 
-    params = laplacian_params(cfg)
     t0 = time.perf_counter()
     V, polygons = read_mesh(mesh_path, max_vertices=cfg.mesh.max_vertices, raw=raw)
-    mesh = clean_mesh(mesh_path, V, polygons)
+    mesh = clean_mesh(mesh_path, V, polygons, min_component_area=cfg.mesh.min_component_area)
     t1 = time.perf_counter()
     Vn, centroid, scale = normalize_unit_area(mesh.V, mesh.F)
-    L, mass = cotangent_laplacian(Vn, mesh.F, mass=params["mass"])
+    L, mass = laplacian(Vn, mesh.F, cfg.laplacian.operator, cfg.laplacian.mass)
     info = {
         "source": str(mesh_path),
         "source_sha256": digest,

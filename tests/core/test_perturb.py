@@ -44,7 +44,7 @@ def test_every_family_is_deterministic_for_a_seed(family):
     assert a[1].min() >= 0 and a[1].max() < len(a[0])
     if family not in ("decimation", "scale"):  # no random choice; one of two signs (tested below)
         other = perturb(V0, F0, family, 2, seed=8)
-        assert other[0].shape != a[0].shape or not np.array_equal(other[0], a[0])
+        assert not all(x.shape == y.shape and np.array_equal(x, y) for x, y in zip(other, a))
 
 
 @pytest.mark.parametrize("strength", [1, 3, 5])
@@ -116,3 +116,42 @@ def test_bad_meshes_are_refused():
         perturb(V0, F0 + len(V0), "noise", 1)
     with pytest.raises(ParameterError, match="F: expected integer"):
         perturb(V0, F0.astype(float), "noise", 1)
+
+
+def _components(V, F) -> int:
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(len(V), len(V)))
+    return connected_components(A, directed=False)[0]
+
+
+@pytest.mark.parametrize("strength", [1, 3, 5])
+def test_micro_holes_remove_their_share_of_single_faces(strength):
+    V, F = perturb(V0, F0, "micro-holes", strength, seed=1)
+    assert len(F) == len(F0) - round(0.004 * strength * len(F0))
+    assert len(V) == len(V0)  # a single face's vertices keep their other faces
+    rows = {tuple(sorted(f)) for f in F0.tolist()}
+    assert {tuple(sorted(f)) for f in F.tolist()} <= rows  # nothing added or moved
+    assert _boundary_loops(F) <= len(F0) - len(F)  # each removed face a small hole (neighbours may merge)
+
+
+@pytest.mark.parametrize("strength", [1, 3])
+def test_shortcuts_glue_vertices_far_apart_along_the_surface(strength):
+    V, F = perturb(V0, F0, "shortcuts", strength, seed=2)
+    assert len(V) == len(V0) - strength  # each shortcut glues one vertex onto another
+    # gluing two vertices of a sphere makes a pinch: the Euler characteristic V - E + F drops by one each
+    E = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    assert len(V) - len(E) + len(F) == 2 - strength
+    assert _components(V, F) == 1
+
+
+@pytest.mark.parametrize("strength", [1, 4])
+def test_extra_components_are_small_pieces_off_the_surface(strength):
+    V, F = perturb(V0, F0, "extra-components", strength, seed=3)
+    assert _components(V, F) == 1 + strength and len(F) == len(F0) + 8 * strength
+    extra = V[len(V0):]
+    h = mean_edge_length(V0, F0)
+    assert np.all(np.abs(np.linalg.norm(extra, axis=1) - 1.0) > 1.5 * h)  # off the unit sphere
+    np.testing.assert_array_equal(V[:len(V0)], V0)

@@ -85,3 +85,24 @@ def test_unique_rows_are_numpy_unique_rows(n):
             got, want = _unique_rows(rows, n, **kwargs), np.unique(rows, axis=0, **kwargs)
             np.testing.assert_array_equal(got[1], want[1])
             assert len(got[0]) == len(want[0])
+
+
+def test_small_components_are_dropped_by_their_share_of_the_area_and_said():
+    from owks_cli.core.mesh.validate import clean_mesh
+
+    from conftest import icosphere
+
+    V, F = icosphere(2)
+    speck = V * 0.05 + [3.0, 0.0, 0.0]  # area 0.25 % of the sphere's
+    twin = V + [0.0, 3.0, 0.0]  # a second sphere as large: kept
+    V3 = np.vstack([V, speck, twin])
+    F3 = np.vstack([F, F + len(V), F + 2 * len(V)])
+    whole = clean_mesh("m.off", V3, [F3])
+    assert whole.stats["components"] == 3 and not whole.repairs
+    kept = clean_mesh("m.off", V3, [F3], min_component_area=0.01)
+    assert kept.stats["components"] == 2 and len(kept.F) == 2 * len(F) and len(kept.V) == 2 * len(V)
+    assert any("dropped 1 of 3 connected components" in r and "0.12% of the area" in r for r in kept.repairs)
+    # the largest component stays whatever the threshold: here the first sphere, 55 % of the area
+    V4 = np.vstack([V, 0.9 * V + [0.0, 3.0, 0.0]])
+    only = clean_mesh("m.off", V4, [np.vstack([F, F + len(V)])], min_component_area=0.49)
+    assert only.stats["components"] == 1 and np.array_equal(only.V, V)

@@ -1,4 +1,5 @@
-"""Unit-area normalisation, cotangent stiffness (positive semi-definite) and lumped mass."""
+"""Unit-area normalisation and the Laplacian: stiffness (positive semi-definite) and lumped mass, cotangent or
+intrinsic Delaunay (docs/method.md §2)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,12 @@ import scipy.sparse as sp
 from owks_cli.errors import NumericalError, ParameterError, check_array
 
 MASS_TYPES = {"voronoi": igl.MASSMATRIX_TYPE_VORONOI, "barycentric": igl.MASSMATRIX_TYPE_BARYCENTRIC}
+#: ``cotangent``: libigl's cotangent stiffness on the mesh as given; ``robust``: the intrinsic Delaunay Laplacian of
+#: the mesh's tufted cover (Sharp and Crane 2020), whose weights stay non-negative on poor and non-manifold meshes.
+OPERATORS = ("cotangent", "robust")
+#: The robust Laplacian's mollification (its package's default): every edge lengthened by this fraction of the mean
+#: edge length so that no intrinsic triangle is degenerate.
+MOLLIFY = 1e-5
 
 
 def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -110,6 +117,45 @@ def cotangent_laplacian(
     m = np.asarray(M.diagonal(), dtype=float)
     check_operator(L, m)
     return L, m
+
+
+def robust_laplacian(V: np.ndarray, F: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+    """The intrinsic Delaunay Laplacian of the tufted cover of ``(V, F)`` (the ``robust-laplacian`` package): PSD
+    stiffness with rows summing to 0 and its lumped mass, a third of each intrinsic triangle's area at its corners.
+
+    On a mesh whose every edge is already locally Delaunay it is the cotangent Laplacian with barycentric mass (up
+    to the mollification, :data:`MOLLIFY`); elsewhere it stays positive semi-definite where cotangent weights turn
+    negative (obtuse, sliver and non-manifold triangles).
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+    F : (m, 3) int array
+
+    Returns
+    -------
+    L : (n, n) sparse symmetric positive semi-definite csc matrix
+    mass : (n,) float array, > 0
+    """
+    import robust_laplacian as package  # only this operator needs it
+
+    V = np.ascontiguousarray(check_array("V", V, shape=(None, 3)), dtype=float)
+    F = np.ascontiguousarray(check_array("F", F, shape=(None, 3)), dtype=np.int64)
+    L, M = package.mesh_laplacian(V, F, mollify_factor=MOLLIFY)
+    L = sp.csc_matrix(L)
+    L.sum_duplicates()
+    m = np.asarray(M.diagonal(), dtype=float)
+    check_operator(L, m)
+    return L, m
+
+
+def laplacian(V: np.ndarray, F: np.ndarray, operator: str = "cotangent",
+              mass: str = "voronoi") -> tuple[sp.csc_matrix, np.ndarray]:
+    """The stiffness and lumped mass of ``operator`` (:data:`OPERATORS`); ``mass`` is the cotangent operator's
+    (the robust one has its own)."""
+    if operator not in OPERATORS:
+        raise ParameterError(f"operator: expected one of {OPERATORS}, got {operator!r}")
+    return robust_laplacian(V, F) if operator == "robust" else cotangent_laplacian(V, F, mass=mass)
 
 
 def check_operator(L: sp.spmatrix, m: np.ndarray, rtol: float = 1e-8) -> None:

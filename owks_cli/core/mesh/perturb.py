@@ -10,7 +10,12 @@ mesh's mean edge length (the scale a scanner's noise lives at), areas in fractio
 - ``holes``: ``strength`` holes, each the faces within ``3`` mean edge lengths of a seed vertex, the seeds spread
   by farthest-point sampling so that the holes do not merge;
 - ``partial``: a planar cut through a random direction removing ``5 * strength`` % of the area (a missing part);
-- ``scale``: a uniform scale by ``2 ** (+-0.25 * strength)`` (the descriptors normalise to unit area).
+- ``scale``: a uniform scale by ``2 ** (+-0.25 * strength)`` (the descriptors normalise to unit area);
+- ``micro-holes``: ``0.4 * strength`` % of the faces removed one by one at random (a scan's dropouts);
+- ``shortcuts``: ``strength`` topological shortcuts, each a vertex glued to the nearest vertex at least 10 edges away
+  along the surface (of 64 seeded candidates, the closest pair): parts that touch fused, as in a scan of a pose;
+- ``extra-components``: ``strength`` small octahedra (8 faces, 2 mean edge lengths across) floating 3 mean edge
+  lengths off the surface (a scan's specks).
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ import numpy as np
 
 from owks_cli.errors import ParameterError, check_array, check_int
 
-FAMILIES = ("noise", "shot-noise", "decimation", "holes", "partial", "scale")
+FAMILIES = ("noise", "shot-noise", "decimation", "holes", "partial", "scale", "micro-holes", "shortcuts",
+            "extra-components")
 STRENGTHS = range(1, 6)
 
 
@@ -68,6 +74,60 @@ def decimation(V, F, strength, rng):
     return np.ascontiguousarray(Vd), np.ascontiguousarray(Fd, dtype=F.dtype)
 
 
+def micro_holes(V, F, strength, rng):
+    drop = rng.choice(len(F), max(1, round(0.004 * strength * len(F))), replace=False)
+    keep = np.ones(len(F), bool)
+    keep[drop] = False
+    return _compact(V, F[keep])
+
+
+#: A shortcut joins vertices at least this many edges apart along the surface.
+SHORTCUT_HOPS = 10
+
+
+def shortcuts(V, F, strength, rng):
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
+    F = F.copy()
+    for _ in range(strength):
+        E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+        graph = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(len(V), len(V))).tocsr()
+        used = np.unique(F)
+        best = None
+        for a in rng.choice(used, min(64, len(used)), replace=False):
+            hops = dijkstra(graph, directed=False, indices=int(a), unweighted=True, limit=SHORTCUT_HOPS)
+            far = used[~(hops[used] < SHORTCUT_HOPS)]
+            if far.size:
+                d = np.linalg.norm(V[far] - V[a], axis=1)
+                if best is None or d.min() < best[0]:
+                    best = (float(d.min()), int(a), int(far[np.argmin(d)]))
+        if best is None:
+            break
+        _, a, b = best
+        F[F == b] = a  # b glued onto a: one vertex where two parts touch
+        F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])]
+    return _compact(V, F)
+
+
+#: A regular octahedron with unit circumradius: its vertices and outward-facing triangles.
+_OCTAHEDRON = (np.array([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)], float),
+               np.array([(0, 2, 4), (2, 1, 4), (1, 3, 4), (3, 0, 4), (2, 0, 5), (1, 2, 5), (3, 1, 5), (0, 3, 5)]))
+
+
+def extra_components(V, F, strength, rng):
+    h = mean_edge_length(V, F)
+    normals = _normals(V, F)
+    used = np.unique(F)
+    pieces_V, pieces_F = [V], [F]
+    offset = len(V)
+    for a in rng.choice(used, strength, replace=False):
+        pieces_V.append(V[a] + 3.0 * h * normals[a] + h * _OCTAHEDRON[0])
+        pieces_F.append(_OCTAHEDRON[1].astype(F.dtype) + offset)
+        offset += len(_OCTAHEDRON[0])
+    return np.concatenate(pieces_V), np.concatenate(pieces_F)
+
+
 def holes(V, F, strength, rng):
     radius = 3.0 * mean_edge_length(V, F)
     seeds = [int(rng.integers(len(V)))]
@@ -99,7 +159,7 @@ def scale(V, F, strength, rng):
 
 
 _FAMILY = {"noise": noise, "shot-noise": shot_noise, "decimation": decimation, "holes": holes, "partial": partial,
-           "scale": scale}
+           "scale": scale, "micro-holes": micro_holes, "shortcuts": shortcuts, "extra-components": extra_components}
 
 
 def perturb(V: np.ndarray, F: np.ndarray, family: str, strength: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -56,7 +56,7 @@ def triangulate(polygons: list[np.ndarray]) -> tuple[np.ndarray, int]:
     return (np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)), split
 
 
-def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray]) -> CleanMesh:
+def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], min_component_area: float = 0.0) -> CleanMesh:
     """Validate and repair a mesh read from ``path`` (used only in messages).
 
     Parameters
@@ -64,6 +64,9 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray]) -> CleanMesh:
     path : str or Path, the source file, named in every error
     V : (n, 3) float array
     polygons : list of (m_j, d_j) int arrays, faces grouped by size
+    min_component_area : float in [0, 1), connected components with less than this fraction of the surface area are
+        dropped (a scanner's specks: each would add a zero eigenvalue and a spectrum of its own), the largest
+        component always kept; 0 keeps every component
 
     Raises
     ------
@@ -108,6 +111,8 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray]) -> CleanMesh:
     if len(first) < len(F):
         mesh.repairs.append(f"dropped {len(F) - len(first)} duplicate faces")
         F = F[np.sort(first)]
+    if min_component_area > 0:
+        F = _large_components(mesh, V, F, min_component_area)
     used = np.zeros(len(V), bool)
     used[F.ravel()] = True
     if not used.all():
@@ -121,6 +126,26 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray]) -> CleanMesh:
     mesh.V, mesh.F = np.ascontiguousarray(V), np.ascontiguousarray(F, dtype=np.int64)
     _topology(mesh)
     return mesh
+
+
+def _large_components(mesh: CleanMesh, V: np.ndarray, F: np.ndarray, fraction: float) -> np.ndarray:
+    """The faces of the components holding at least ``fraction`` of the area (the largest one whatever its share);
+    the repair is recorded on ``mesh``."""
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(len(V), len(V)))
+    ncomp, label = csgraph.connected_components(A, directed=False)
+    if ncomp == 1:
+        return F
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        share = np.bincount(label[F[:, 0]], weights=face_areas(V, F), minlength=ncomp)
+    share = share / share.sum()
+    keep = (share >= fraction) | (np.arange(ncomp) == np.argmax(share))
+    kept = keep[label[F[:, 0]]]
+    if not kept.all():
+        mesh.repairs.append(f"dropped {int((~keep).sum())} of {ncomp} connected components, {(~kept).sum()} faces "
+                            f"holding {share[~keep].sum():.2%} of the area (each below mesh.min_component_area "
+                            f"{fraction:g})")
+    return F[kept]
 
 
 def _unique_rows(rows: np.ndarray, n: int, **kwargs):
