@@ -49,13 +49,22 @@ def demo_collection(out: Path, quick: bool, settings: list[str]) -> Path:
     return work
 
 
-def perturbed_queries(work: Path, out: Path, family: str, strength: int, seed: int, limit: int | None) -> Path:
-    """The collection's shapes perturbed by ``family`` at ``strength`` in ``out/queries/<family>-<strength>/``."""
+def perturbed_queries(work: Path, out: Path, family: str, strength: int, seed: int, limit: int | None,
+                      per_class: int | None = None) -> Path:
+    """The collection's shapes (the first ``limit``, or the first ``per_class`` of each class, in id order) perturbed
+    by ``family`` at ``strength`` in ``out/queries/<family>-<strength>/``."""
     record = json.loads((work / "collection.json").read_text(encoding="utf-8"))
     folder = out / "queries" / f"{family}-{strength}"
     folder.mkdir(parents=True, exist_ok=True)
     lines = []
     shapes = sorted(record["meshes"].items())[:limit]
+    if per_class:
+        chosen, taken = [], {}
+        for mesh_id, entry in shapes:
+            if taken.get(entry["label"], 0) < per_class:
+                chosen.append((mesh_id, entry))
+                taken[entry["label"]] = taken.get(entry["label"], 0) + 1
+        shapes = chosen
     for i, (mesh_id, entry) in enumerate(shapes):
         path = Path(entry["path"])
         V, polygons = read_mesh(path)
@@ -110,6 +119,8 @@ def main() -> None:
     ap.add_argument("--collections", action="store_true",
                     help="also (b): each perturbed set run as a collection of its own (a whole run each)")
     ap.add_argument("--quick", action="store_true", help="a small demo, two families, strength 1, 8 shapes (a test)")
+    ap.add_argument("--per-class", type=int, metavar="K",
+                    help="perturb only the first K shapes of each class (a large collection's queries in less time)")
     ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                     help="a config value for the demo collection, e.g. laplacian.operator=robust (repeatable; a "
                          "--workdir keeps its own)")
@@ -123,7 +134,7 @@ def main() -> None:
     collections: dict[tuple[str, int], dict] = {}
     for family in families:
         for s in strengths:
-            folder = perturbed_queries(work, out, family, s, a.seed, limit)
+            folder = perturbed_queries(work, out, family, s, a.seed, limit, a.per_class)
             results[family, s] = scored(work, folder)
             if a.collections or a.quick:
                 collections[family, s] = as_collection(work, folder, out)

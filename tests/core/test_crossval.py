@@ -154,13 +154,19 @@ def test_the_discriminant_finds_classes_hidden_under_larger_nuisance_variance():
                                                                        labels)["FT"] + 0.2
 
 
-def test_a_component_whose_absence_only_ties_stays():
-    # every subset retrieves the training shapes perfectly: nothing is left out on such a split
+def test_a_component_whose_absence_only_ties_stays_and_a_tie_with_one_alone_keeps_that_one():
+    from owks_cli.core.retrieval.fusion import _eliminate
+    from owks_cli.core.retrieval.metrics import Queries
+
+    # every subset retrieves the training shapes perfectly: the elimination leaves nothing out on such a split...
     rng = np.random.default_rng(4)
     labels = np.repeat(np.arange(4), 5)
     Ds = np.stack([pairwise_distances(np.eye(4)[labels] + 0.01 * rng.standard_normal((20, 4)), "l1")
                    for _ in range(3)])
-    folds = stratified_folds(labels, 3, seed=0)
-    choice = cross_validated_fusion(Ds, ["a", "b", "c"], labels, robust_scales(Ds, np.arange(20)), folds,
+    scales = robust_scales(Ds, np.arange(20))
+    kept, steps = _eliminate(Ds / scales[:, None, None], ["a", "b", "c"], Queries(labels), "ft+dcg")
+    assert kept == [0, 1, 2] and steps == []
+    # ...and the fusion, which scores no better than its first component alone, gives way to it
+    choice = cross_validated_fusion(Ds, ["a", "b", "c"], labels, scales, stratified_folds(labels, 3, seed=0),
                                     _equal_fit)
-    assert choice.kept == ["a", "b", "c"] and choice.elimination == []
+    assert choice.chosen == "a alone" and choice.weights.tolist() == [1.0, 0.0, 0.0]
