@@ -262,3 +262,22 @@ def test_a_collection_without_fusion_is_queried_by_owks(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "has no owks-fused" in r.stderr and json.loads(r.stdout)["descriptor"] == "owks"
     assert json.loads(r.stdout)["results"][0]["id"] == "star1"
+
+
+def test_a_record_of_an_older_owks_is_read_with_what_its_missing_parameters_meant(coll, tmp_path):
+    root, cfg = coll
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    record = json.loads((w / "collection.json").read_text())
+    for key in ("laplacian.operator", "mesh.min_component_area", "selection.spectrum", "selection.learned",
+                "selection.folds", "selection.seed"):
+        del record["parameters"][key]  # as 0.3.0 wrote it
+    (w / "collection.json").write_text(json.dumps(record))
+    r = owks("run", cfg, "--set", f"workdir={w}")
+    # the folds' choices did not exist (off): a change to re-tune for; the cotangent operator and keeping every
+    # component are what 0.3.0 did: no change
+    assert r.returncode == 2 and "which has changed" in r.stderr
+    assert "selection.learned False -> True" in r.stderr and "selection.spectrum False -> True" in r.stderr
+    assert "laplacian.operator" not in r.stderr and "min_component_area" not in r.stderr
+    assert owks("run", cfg, "--set", f"workdir={w}", "--set", "selection.learned=false",
+                "--set", "selection.spectrum=false").returncode == 0

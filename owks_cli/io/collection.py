@@ -59,8 +59,17 @@ def identity(ds, cfg: Config, roots: list[str]) -> dict:
             "parameters": parameters(cfg)}
 
 
+#: Parameters owks gained after a record could have been written, with what a record without them meant: the
+#: value that reproduces what that owks did. A record is read with them, so that a parameter that changes nothing
+#: for a collection (the cotangent operator) does not count as a change, and one that does (the folds' choices,
+#: off before they existed) asks for --retune.
+IMPLIED = {"laplacian.operator": "cotangent", "mesh.min_component_area": 0.0, "selection.spectrum": False,
+           "selection.learned": False, "selection.folds": 5, "selection.seed": 0}
+
+
 def read_collection(workdir: str | os.PathLike) -> dict | None:
-    """The collection W is bound to, or None for a folder no collection-level command has worked in."""
+    """The collection W is bound to, or None for a folder no collection-level command has worked in; its
+    ``parameters`` completed by :data:`IMPLIED`."""
     path = Store(workdir).collection()
     if not path.exists():
         return None
@@ -72,6 +81,7 @@ def read_collection(workdir: str | os.PathLike) -> dict | None:
     if not isinstance(record, dict) or record.get("schema") != SCHEMA or not isinstance(record.get("meshes"), dict):
         raise ConfigError(f"{path}: not a collection record of this owks (schema {SCHEMA}); work in another folder "
                           "(-w)")
+    record["parameters"] = IMPLIED | record.get("parameters", {})
     return record
 
 
