@@ -146,6 +146,7 @@ class SelectionConfig:
     seed: int = 0
     spectrum: bool = True  # ShapeDNA's length and metric chosen by the folds (false: spectrum.n and spectrum.metric)
     learned: bool = True  # the learnt metric lda, and its share in owks-fused
+    metrics: bool = True  # the metrics of the descriptors beyond the paper (multi-scale histograms, bags of features)
 
 
 @dataclass(frozen=True)

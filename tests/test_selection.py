@@ -15,13 +15,13 @@ def test_no_choice_reads_a_test_label(tmp_path: Path):
     from owks_cli.config import load_config
     from owks_cli.io.dataset import Dataset
     from owks_cli.stages.fusion import fuse
-    from owks_cli.stages.selection import choose_shapedna, learn_metric, training_folds
+    from owks_cli.stages.selection import choose_metrics, choose_shapedna, learn_metric, training_folds
 
     rng = np.random.default_rng(5)
     labels = [f"c{c}" for c in np.repeat(np.arange(4), 6)]
     train, test = np.arange(0, 24, 2), np.arange(1, 24, 2)
     X = {n: rng.standard_normal((24, 4)) + np.repeat(np.arange(4), 6)[:, None] * s
-         for n, s in (("shapedna", 1.0), ("sihks", 0.5), ("gps", 0.0))}
+         for n, s in (("shapedna", 1.0), ("sihks", 0.5), ("gps", 0.0), ("bof-hks", 0.3))}
     weyl = np.r_[0.0, 4 * np.pi * np.arange(1, 300)]
     spectra = list(np.sort(weyl * (1 + 0.01 * rng.standard_normal((24, 300))), axis=1))
     cfg = load_config(overrides=["fusion.components=[shapedna, sihks, gps]", "mpso.runs=2", "mpso.iterations=4",
@@ -31,11 +31,12 @@ def test_no_choice_reads_a_test_label(tmp_path: Path):
         ds = Dataset([f"s{i}" for i in range(24)], [Path(f"s{i}.off") for i in range(24)], lab, "test", train, test)
         cv = training_folds(ds, cfg)
         n, metric, _ = choose_shapedna(spectra, cv, cfg, None)
+        metrics, _ = choose_metrics({k: np.abs(x) for k, x in X.items()}, cv, cfg, {})
         learnt = learn_metric(X, list(X), cv, cfg)
         D = {n: pairwise_distances(x, "l1") for n, x in X.items()}
         folder.mkdir()
         _, summary = fuse(D, cv, folder, cfg, {}, "k", learnt)
-        return cv, (n, metric, learnt.record["rank"], learnt.record["shrinkage"], summary["weights"],
+        return cv, (n, metric, metrics, learnt.record["rank"], learnt.record["shrinkage"], summary["weights"],
                     summary["chosen"])
 
     shuffled = list(labels)
@@ -44,4 +45,5 @@ def test_no_choice_reads_a_test_label(tmp_path: Path):
     assert shuffled != labels
     cv, first = choices(labels, tmp_path / "a")
     assert set(cv.train.tolist()) == set(train.tolist()) and not set(cv.train.tolist()) & set(test.tolist())
+    assert first[2].keys() == {"bof-hks"}  # a descriptor whose metric the folds chose
     assert first == choices(shuffled, tmp_path / "b")[1]

@@ -64,7 +64,8 @@ def identity(ds, cfg: Config, roots: list[str]) -> dict:
 #: for a collection (the cotangent operator) does not count as a change, and one that does (the folds' choices,
 #: off before they existed) asks for --retune.
 IMPLIED = {"laplacian.operator": "cotangent", "mesh.min_component_area": 0.0, "selection.spectrum": False,
-           "selection.learned": False, "selection.folds": 5, "selection.seed": 0}
+           "selection.learned": False, "selection.metrics": False, "selection.folds": 5,
+           "selection.seed": 0}
 
 
 def read_collection(workdir: str | os.PathLike) -> dict | None:

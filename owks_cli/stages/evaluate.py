@@ -97,8 +97,9 @@ def protocol_of(name: str, info: dict) -> str:
     if _inputs(name, info):  # owks-fused, lda: as leaky as their leakiest input
         parts = [protocol_of(c, info) for c in _inputs(name, info)]
         return TUNED_ALL if TUNED_ALL in parts else TUNED
-    if name == "shapedna" and (info.get("selection") or {}).get("spectrum"):
-        return TUNED  # its length and metric chosen on the training split's labels (docs/method.md §16)
+    selection = info.get("selection") or {}
+    if (name == "shapedna" and selection.get("spectrum")) or name in (selection.get("metrics") or {}):
+        return TUNED  # its length or metric chosen on the training split's labels (docs/method.md §16)
     targets = _tuning_targets(name, info)
     if targets is None:
         return TUNED if name in _TUNED else FREE
@@ -378,7 +379,7 @@ def _choices_blocks(info: dict, objective: str) -> list[Block]:
     """What the folds of the training split chose (docs/method.md §16), with the scores that chose it."""
     sel = info.get("selection") or {}
     spectrum, lda, fusion = sel.get("spectrum"), sel.get("lda"), info.get("fusion")
-    if not (spectrum or lda or fusion):
+    if not (spectrum or lda or fusion or sel.get("metrics")):
         return []
     blocks: list[Block] = [
         Heading("Choices made on the training split (docs/method.md §16)"),
@@ -390,6 +391,14 @@ def _choices_blocks(info: dict, objective: str) -> list[Block]:
         blocks += [Para((f"ShapeDNA: {spectrum['n']} eigenvalues compared by {spectrum['metric']} (fold scores "
                          f"{_folds(spectrum['fold_scores'])}). {spectrum.get('note', '')}",)),
                    _choice_table("length/metric", spectrum)]
+    chosen = sel.get("metrics") or {}
+    if chosen:
+        candidates = sorted({k for record in chosen.values() for k in record["estimates"]})
+        rows = tuple((n, *(f"{r['estimates'][k]:.4f}" if k in r["estimates"] else "-" for k in candidates),
+                      r["metric"]) for n, r in chosen.items())
+        blocks += [Para(("Metrics of the descriptors beyond the paper (the paper's baselines keep l1): the estimate "
+                         "of each candidate.",)),
+                   Table(("descriptor", *candidates, "chosen"), rows, kind="choice")]
     if lda:
         blocks += [Para((f"lda: shrunk linear discriminant of {', '.join(lda['inputs'])}; rank {lda['rank']}, "
                          f"shrinkage {lda['shrinkage']:g}, {lda['dimensions']} dimensions (fold scores "

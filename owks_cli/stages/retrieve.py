@@ -38,7 +38,14 @@ from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
 from owks_cli.stages.fusion import components, fuse
-from owks_cli.stages.selection import LEARNT, NOT_INPUTS, choose_shapedna, learn_metric, training_folds
+from owks_cli.stages.selection import (
+    LEARNT,
+    NOT_INPUTS,
+    choose_metrics,
+    choose_shapedna,
+    learn_metric,
+    training_folds,
+)
 from owks_cli.stages.vocabulary import (
     BOF_SIGNATURES,
     bag_features,
@@ -278,21 +285,23 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     cv = training_folds(ds, cfg)
     n_dna, dna_metric, spectrum_choice = choose_shapedna(rows["shapedna"], cv, cfg, configured_metric("shapedna", cfg))
     rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
-    metrics = {name: dna_metric if name == "shapedna" else metric_of(name, cfg) for name in rows}
     datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
+    datasets |= {f"X/{name}": np.stack(r) for name, r in rows.items()}
+    chosen, metric_choices = choose_metrics({n: datasets[f"X/{n}"] for n in rows}, cv, cfg,
+                                            {n: configured_metric(n, cfg) for n in rows})
+    metrics = {name: dna_metric if name == "shapedna" else chosen.get(name) or metric_of(name, cfg) for name in rows}
     D = {}
-    for name, r in rows.items():
+    for name in rows:
         t0 = time.perf_counter()
-        X = np.stack(r)
         block = histogram_block(name, cfg) if name in ranges else None
-        datasets[f"X/{name}"] = X
-        D[name] = pairwise_distances(X, metrics[name], block=block)
+        D[name] = pairwise_distances(datasets[f"X/{name}"], metrics[name], block=block)
         spent[name] += time.perf_counter() - t0
         if name in ranges:
             datasets[f"range/{name}"] = np.stack(ranges[name], axis=1)
     learnt, tuning = None, {"bof-wks": vocabulary_seconds, "bof-hks": vocabulary_seconds}
     if spectrum_choice:
         tuning["shapedna"] = spectrum_choice["seconds"]
+    tuning |= {n: r["seconds"] for n, r in metric_choices.items() if n not in tuning}  # the bags': their vocabulary
     inputs = [n for n in components(cfg, D, aliases)[0] if n not in NOT_INPUTS]
     if cfg.selection.learned and (cv is None or not inputs):
         skipped[LEARNT] = ("the learnt metric is fitted on the training split, which has no class of 2 shapes"
@@ -313,6 +322,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     datasets |= {f"D/{name}": d for name, d in D.items()}
     selection = {"folds": cfg.selection.folds, "seed": cfg.selection.seed,
                  "n_train": int(cv.train.size) if cv is not None else 0, "spectrum": spectrum_choice,
+                 "metrics": metric_choices,
                  LEARNT: learnt.record if learnt is not None else None}
     info = {"descriptors": sorted(D), "alphas": alphas, "tuned_on": tuned_on, "label_rule": ds.rule,
             "protocols": sorted(protocols),

@@ -1,6 +1,6 @@
-"""Choices made on held-out folds of the training split (docs/method.md §16): ShapeDNA's length and metric and the
-learnt metric ``lda``; the fusion's choices are :mod:`owks_cli.stages.fusion`'s. Only the training shapes' labels
-are read here: a test label changes no choice.
+"""Choices made on held-out folds of the training split (docs/method.md §16): ShapeDNA's length and metric, the
+metrics of the descriptors beyond the paper and the learnt metric ``lda``; the fusion's choices are
+:mod:`owks_cli.stages.fusion`'s. Only the training shapes' labels are read here: a test label changes no choice.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from owks_cli.config import Config
+from owks_cli.config import Config, histogram_block
 from owks_cli.core.retrieval.discriminant import (
     Discriminant,
     Standardizer,
@@ -20,7 +20,7 @@ from owks_cli.core.retrieval.discriminant import (
     fit_discriminant,
     standardizer,
 )
-from owks_cli.core.retrieval.folds import pooled_mean, setting_name, stratified_folds
+from owks_cli.core.retrieval.folds import choose_metric, pooled_mean, setting_name, stratified_folds
 from owks_cli.core.signatures.shapedna import choose_spectrum
 from owks_cli.core.signatures.wks import nonzero_spectrum
 from owks_cli.io.dataset import Dataset
@@ -70,6 +70,33 @@ def choose_shapedna(spectra: list[np.ndarray], cv: TrainingFolds | None, cfg: Co
         record["note"] = (f"the folds chose {chosen_n} eigenvalues; a shape outside the training split has only "
                           f"{longest} nonzero ones")
     return n, chosen_metric, record
+
+
+#: The descriptors beyond the paper whose metric the folds choose (``selection.metrics``), each with its candidates:
+#: the paper's baselines keep the paper's l1, so that they stay the baselines it compares.
+METRIC_CANDIDATES = {"wks-multiscale": ("l1", "l2", "chi2", "emd"), "hks-multiscale": ("l1", "l2", "chi2", "emd"),
+                     "bof-wks": ("l1", "l2", "chi2"), "bof-hks": ("l1", "l2", "chi2")}
+
+
+def choose_metrics(X: dict[str, np.ndarray], cv: TrainingFolds | None, cfg: Config,
+                   configured: dict[str, str | None]) -> tuple[dict[str, str], dict[str, dict]]:
+    """The metric the folds choose for each descriptor of :data:`METRIC_CANDIDATES` in ``X`` (name -> (N, b)) whose
+    metric the config does not name (``configured``: name -> the ``retrieval.metrics`` entry or None), and the
+    record of each choice; nothing without ``selection.metrics`` or a usable training split."""
+    if not cfg.selection.metrics or cv is None:
+        return {}, {}
+    chosen, records = {}, {}
+    for name, candidates in METRIC_CANDIDATES.items():
+        if name not in X or configured.get(name):
+            continue
+        t0 = time.perf_counter()
+        choice = choose_metric(np.asarray(X[name], float)[cv.train], cv.labels, cv.folds, candidates,
+                               cfg.fusion.objective, block=histogram_block(name, cfg))
+        chosen[name] = choice.setting[0]
+        records[name] = {"metric": chosen[name], "chosen": setting_name(choice.setting),
+                         "estimates": choice.estimates, "ft": choice.ft, "fold_scores": choice.fold_scores,
+                         "seconds": round(time.perf_counter() - t0, 3)}
+    return chosen, records
 
 
 @dataclass

@@ -170,3 +170,17 @@ def test_a_component_whose_absence_only_ties_stays_and_a_tie_with_one_alone_keep
     choice = cross_validated_fusion(Ds, ["a", "b", "c"], labels, scales, stratified_folds(labels, 3, seed=0),
                                     _equal_fit)
     assert choice.chosen == "a alone" and choice.weights.tolist() == [1.0, 0.0, 0.0]
+
+
+def test_the_metric_is_chosen_by_the_training_queries():
+    from owks_cli.core.retrieval.folds import choose_metric
+
+    rng = np.random.default_rng(6)
+    labels = np.repeat(np.arange(5), 6)
+    # one strong coordinate carries the classes, fifty weak ones are noise: l2 weighs the strong one, l1 the many
+    X = np.c_[3.0 * labels, 0.3 * rng.standard_normal((30, 50))]
+    folds = stratified_folds(labels, 3, seed=0)
+    choice = choose_metric(X, labels, folds, ("l1", "l2"))
+    assert choice.setting == ("l2",) and choice.estimates["l2"] > choice.estimates["l1"]
+    # equal estimates: the first candidate
+    assert choose_metric(np.eye(5)[labels], labels, folds, ("l2", "l1")).setting == ("l2",)

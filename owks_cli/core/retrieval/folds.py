@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.core.retrieval.metrics import Queries
 from owks_cli.errors import ParameterError, check_int
 
@@ -98,3 +99,17 @@ def settle(values: dict[tuple, np.ndarray], fts: dict[tuple, np.ndarray], folds:
     return Choice(chosen, {setting_name(c): e for c, e in estimates.items()},
                   {setting_name(c): pooled_mean(fts[c]) for c in values},
                   fold_means(values[chosen], np.asarray(folds, int)), fts[chosen])
+
+
+def choose_metric(X: np.ndarray, labels, folds: np.ndarray, metrics, objective: str = "ft+dcg",
+                  block: int | None = None) -> Choice:
+    """Choose the dissimilarity of one descriptor, the :class:`Choice` of setting ``(metric,)``, on the training
+    rows ``X`` (t, b): each training query ranks every other training shape (nothing is fitted); the first of
+    ``metrics`` among equal estimates. ``block``: the values per histogram, for ``emd``."""
+    queries = Queries(labels)
+    values, fts = {}, {}
+    for metric in metrics:
+        D = pairwise_distances(X, metric, block=block if metric == "emd" else None)
+        values[(metric,)] = objective_per_query(D, queries, objective)
+        fts[(metric,)] = queries.per_query(D, ("FT",))["FT"]
+    return settle(values, fts, folds)
