@@ -8,7 +8,8 @@ Written by the retrieve stage beside ``distances.h5`` (same key) and read by ``o
   length and shared bin ranges ``range/<name>`` (c, 2);
 - the bag-of-features vocabularies, the fusion's components, weights and robust scales, the ShapeDNA length,
   the alphas of the OWKS protocols and the descriptors that repeat another (aliases);
-- the learnt metric's standardisation ``learnt/mean``, ``learnt/scale`` (d,) and projection ``learnt/center``
+- the learnt metric's standardisation ``learnt/mean``, ``learnt/scale``, ``learnt/bound`` (d,) and projection
+  ``learnt/center``
   (d,), ``learnt/P`` (d, q), with its input descriptors in ``info["learnt"]``;
 - ``ids``, ``labels`` ("" for a shape added without one), ``sha256`` of each mesh file and ``added`` (1 for
   the shapes ``owks add`` appended, which no tuning saw).
@@ -32,6 +33,8 @@ from owks_cli.errors import ArtefactError
 from owks_cli.io.artefacts import artefact_key, leaves, read_artefact, write_artefact
 from owks_cli.io.store import Store
 
+#: The learnt metric's arrays (:mod:`owks_cli.core.retrieval.discriminant`).
+LEARNT_PARTS = ("mean", "scale", "bound", "center", "P")
 #: What a query cannot be given, and why.
 NOT_FOR_QUERIES = {"owks-paper": "it describes each shape with its own class's alpha, which a query does not have"}
 
@@ -95,7 +98,7 @@ def write_index(workdir: Path, key: str, retrieval: dict, info: dict, protocols:
                      f"vocabulary/{bag}/scale": voc.scale, f"vocabulary/{bag}/sigma": np.float64(voc.sigma)}
     learnt = retrieval.get("learnt")
     if learnt is not None:
-        datasets |= {f"learnt/{part}": learnt[part] for part in ("mean", "scale", "center", "P")}
+        datasets |= {f"learnt/{part}": learnt[part] for part in LEARNT_PARTS}
     fusion = info.get("fusion")
     if fusion:
         tuned = read_artefact(store.fusion(), "fusion", key=key)
@@ -162,7 +165,7 @@ def read_index(workdir: Path) -> Index:
     vocabularies = {bag: Vocabulary(v["words"], v["mean"], v["scale"], float(v["sigma"]))
                     for bag, v in art.get("vocabulary", {}).items()}
     if info.get("learnt"):
-        info["learnt"] |= {part: np.asarray(art["learnt"][part], float) for part in ("mean", "scale", "center", "P")}
+        info["learnt"] |= {part: np.asarray(art["learnt"][part], float) for part in LEARNT_PARTS}
     if info.get("fusion"):
         info["fusion"] |= {"weights_array": np.asarray(art["fusion"]["weights"], float),
                            "scales_array": np.asarray(art["fusion"]["scales"], float)}

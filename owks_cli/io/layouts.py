@@ -27,8 +27,9 @@ LAYOUTS: dict[str, tuple[dict[str, tuple], dict[str, str]]] = {
 #: The learnt metric's arrays, in the retrieval artefact and the index (docs/method.md §16).
 _LEARNT = {"mean": "(d,) training mean of each column of the learnt metric's concatenated inputs (info)",
            "scale": "(d,) its scale: training standard deviation times the square root of the block's width",
+           "bound": "(d,) standardised values are clipped to +-bound (6 training standard deviations)",
            "center": "(d,) mean of the standardised training rows",
-           "P": "(d, q) discriminant projection: a shape's row is ((x - mean) / scale - center) @ P"}
+           "P": "(d, q) discriminant projection: a shape's row is (clip((x - mean) / scale, +-bound) - center) @ P"}
 
 #: What each dataset holds, written as its ``description`` attribute (docs/method.md has the formulas). A key
 #: ``G/*`` describes every member of group G; "{}" is replaced by the member's name.

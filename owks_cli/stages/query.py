@@ -105,7 +105,8 @@ def describe_query(index: Index, key: str, mesh_path: Path, folder: Path, outcom
     rows["shapedna"] = shape_dna(evals, n_dna, cfg.spectrum.form)
     learnt = info.get("learnt")
     if learnt:
-        rows[LEARNT] = learnt_row(rows, learnt["inputs"], Standardizer(learnt["mean"], learnt["scale"]),
+        rows[LEARNT] = learnt_row(rows, learnt["inputs"], Standardizer(learnt["mean"], learnt["scale"],
+                                                                       learnt["bound"]),
                                   Discriminant(learnt["center"], learnt["P"]))
     bad = [name for name in info["descriptors"] if not np.all(np.isfinite(rows[name]))]
     if bad:  # ranked, it would sit anywhere in the list

@@ -310,7 +310,8 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         learnt = learn_metric({n: datasets[f"X/{n}"] for n in inputs}, inputs, cv, cfg)
         D[LEARNT], metrics[LEARNT] = learnt.D, metric_of(LEARNT, cfg)
         datasets |= {f"X/{LEARNT}": learnt.X, "learnt/mean": learnt.standardize.mean,
-                     "learnt/scale": learnt.standardize.scale, "learnt/center": learnt.project.center,
+                     "learnt/scale": learnt.standardize.scale, "learnt/bound": learnt.standardize.bound,
+                     "learnt/center": learnt.project.center,
                      "learnt/P": learnt.project.P}
         spent[LEARNT] = sum(spent.get(n, 0.0) for n in inputs)
         tuning[LEARNT] = learnt.record["seconds"]

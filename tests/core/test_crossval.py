@@ -184,3 +184,15 @@ def test_the_metric_is_chosen_by_the_training_queries():
     assert choice.setting == ("l2",) and choice.estimates["l2"] > choice.estimates["l1"]
     # equal estimates: the first candidate
     assert choose_metric(np.eye(5)[labels], labels, folds, ("l2", "l1")).setting == ("l2",)
+
+
+def test_a_value_far_outside_the_training_range_is_clipped_at_six_deviations():
+    from owks_cli.core.retrieval.discriminant import CLIP
+
+    rng = np.random.default_rng(7)
+    train = rng.standard_normal((40, 4))
+    std = standardizer([train], np.arange(40))
+    outlier = train.mean(axis=0) + 200 * train.std(axis=0) * np.array([1.0, -1.0, 0.0, 0.0])
+    z = std(outlier[None])[0] * np.sqrt(4)  # back in training deviations
+    np.testing.assert_allclose(z[:2], [CLIP, -CLIP])
+    np.testing.assert_allclose(std(train) * 2, (train - train.mean(0)) / train.std(0))  # inside: unchanged

@@ -1,8 +1,9 @@
 """A learnt metric on the concatenated descriptors: shrunk linear discriminant analysis (docs/method.md §16).
 
 The ``lda`` entry. Every input descriptor (a histogram, a spectrum, a bag of words) is one block of columns; each
-column is centred and scaled by the training shapes' mean and standard deviation, and each block divided by the
-square root of its width, so every descriptor enters with the same total variance whatever its length. On the
+column is centred and scaled by the training shapes' mean and standard deviation (clipped at :data:`CLIP` of them),
+and each block divided by the square root of its width, so every descriptor enters with the same total variance
+whatever its length. On the
 training shapes, a principal subspace of ``rank`` dimensions (at most the training shapes less one), then the
 discriminant directions of that subspace: the generalized eigenvectors of the between-class scatter against the
 within-class scatter shrunk towards its mean variance, ``(1 - s) S_w + s tr(S_w) / r I``, at most C - 1 of them.
@@ -27,23 +28,30 @@ from owks_cli.errors import ParameterError, check_array
 RANKS, SHRINKAGES = (16, 32, 64, 128, 256), (0.01, 0.1, 0.3, 0.6)
 
 
+#: Standardised values are clipped to this many training standard deviations. A scan's outliers put a value where
+#: no training shape has one: on SHREC'11 with shot noise one bag-of-words column of a query stood 216 deviations
+#: out (a clean shape's largest, 5.1), and unclipped the learnt metric ranked such queries at random.
+CLIP = 6.0
+
+
 @dataclass(frozen=True)
 class Standardizer:
-    """Per column ``(x - mean) / scale``: each block's columns standardised on the training shapes, then divided by
-    the square root of the block's width.
+    """Per column ``clip((x - mean) / scale, -bound, bound)``: each block's columns standardised on the training
+    shapes, divided by the square root of the block's width, and clipped at :data:`CLIP` standard deviations.
 
-    mean, scale : (d,) float arrays, scale > 0
+    mean, scale, bound : (d,) float arrays, scale > 0, bound > 0
     """
 
     mean: np.ndarray
     scale: np.ndarray
+    bound: np.ndarray
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         """(N, d) rows in, (N, d) standardised rows out."""
         X = check_array("X", X, ndim=2)
         if X.shape[1] != self.mean.size:
             raise ParameterError(f"X: expected {self.mean.size} columns, got {X.shape[1]}")
-        return (np.asarray(X, float) - self.mean) / self.scale
+        return np.clip((np.asarray(X, float) - self.mean) / self.scale, -self.bound, self.bound)
 
 
 def standardizer(blocks: list[np.ndarray], train: np.ndarray) -> Standardizer:
@@ -54,14 +62,15 @@ def standardizer(blocks: list[np.ndarray], train: np.ndarray) -> Standardizer:
     if not blocks:
         raise ParameterError("blocks: expected at least one descriptor block, got none")
     train = np.asarray(train, dtype=int)
-    means, scales = [], []
+    means, scales, bounds = [], [], []
     for j, B in enumerate(blocks):
         B = check_array(f"blocks[{j}]", B, ndim=2)
         sd = B[train].std(axis=0)
         sd = np.where(sd > 0, sd, 1.0)
         means.append(B[train].mean(axis=0))
         scales.append(sd * np.sqrt(B.shape[1]))
-    return Standardizer(np.concatenate(means), np.concatenate(scales))
+        bounds.append(np.full(B.shape[1], CLIP / np.sqrt(B.shape[1])))
+    return Standardizer(np.concatenate(means), np.concatenate(scales), np.concatenate(bounds))
 
 
 @dataclass(frozen=True)
