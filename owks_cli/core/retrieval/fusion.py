@@ -112,7 +112,7 @@ class FusionChoice:
 
     weights : (m,) or (m + 1,) float array, per component relative to ``scales`` (the learnt metric last)
     scales : the same length, > 0
-    chosen : ``"fusion"`` or ``"<name> alone"``
+    chosen : ``"fusion"``, ``"<name> alone"`` or ``"the learnt metric alone"`` (a blend share of 1)
     kept, left_out : component names (the learnt metric not among them)
     shrinkage, blend : the chosen pull towards equal weights and share of the learnt metric
     estimates : held-out estimate of the objective: ``shrinkage`` -> {value: estimate}, ``blend`` -> {...},
