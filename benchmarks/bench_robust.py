@@ -27,7 +27,7 @@ from owks_cli.core.mesh.validate import clean_mesh
 from owks_cli.io.mesh_io import read_mesh, write_ply
 
 OWKS = Path(sys.executable).parent / "owks"
-SHOWN = ("owks-fused", "shapedna", "wks-multiscale", "sihks", "gps", "owks")
+SHOWN = ("owks-fused", "lda", "shapedna", "wks-multiscale", "sihks", "gps", "owks")
 
 
 def owks(*args: str) -> subprocess.CompletedProcess:

@@ -79,3 +79,5 @@ selection:               # choices made on held-out folds of the training split 
   spectrum: true         # shapedna's length (10 ... k - 1) and metric (l1, l2) chosen by the folds
   learned: true          # lda, a shrunk linear discriminant of the fusion's components, and its share in owks-fused
   metrics: true          # the metric (l1, l2, chi2, emd) of wks-multiscale, hks-multiscale, bof-wks and bof-hks
+robustness:
+  augment: []            # FAMILY:STRENGTH copies of the training shapes lda also learns from, e.g. [partial:2]

@@ -20,6 +20,7 @@ from typing import Any
 
 import yaml
 
+from owks_cli.core.mesh.perturb import FAMILIES as PERTURBATIONS
 from owks_cli.core.optimize.mpso import MPSOParams
 from owks_cli.core.retrieval.distances import METRICS
 from owks_cli.core.retrieval.fusion import OBJECTIVES
@@ -150,6 +151,12 @@ class SelectionConfig:
 
 
 @dataclass(frozen=True)
+class RobustnessConfig:
+    # Perturbed copies of the training shapes the learnt metric is also fitted on, each FAMILY:STRENGTH.
+    augment: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class Config:
     """A validated, frozen configuration: the one place every default is written.
 
@@ -178,6 +185,7 @@ class Config:
     bof: BofConfig = field(default_factory=BofConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
+    robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
 
     def view(self, section: str) -> dict[str, Any]:
         """A section as a plain dict (tuples as lists), e.g. ``cfg.view("eigen")``."""
@@ -613,6 +621,11 @@ def _check_values(cfg: dict) -> None:
         _check_descriptor("fusion.components", name, [d for d in DESCRIPTORS if d != "owks-fused"])
     for item in cfg["retrieval"]["metrics"]:
         _check_descriptor("retrieval.metrics", item.partition("=")[0], DESCRIPTORS)
+    for item in cfg["robustness"]["augment"]:
+        family, _, strength = item.partition(":")
+        if family not in PERTURBATIONS or strength not in {"1", "2", "3", "4", "5"}:
+            raise ConfigError(f"robustness.augment: expected entries FAMILY:STRENGTH with a family of "
+                              f"{', '.join(PERTURBATIONS)} and a strength 1 to 5, got {_short(item)}")
     if "lda" in cfg["fusion"]["components"]:
         raise ConfigError("fusion.components: lda is not weighted as a component: the folds choose its share in the "
                           "fusion (selection.learned)")

@@ -47,3 +47,32 @@ def test_no_choice_reads_a_test_label(tmp_path: Path):
     assert set(cv.train.tolist()) == set(train.tolist()) and not set(cv.train.tolist()) & set(test.tolist())
     assert first[2].keys() == {"bof-hks"}  # a descriptor whose metric the folds chose
     assert first == choices(shuffled, tmp_path / "b")[1]
+
+
+def test_augmented_copies_are_of_training_shapes_only_seeded_and_reused(tmp_path):
+    from owks_cli.demo.generator import generate_dataset
+    from owks_cli.io.artefacts import read_artefact
+
+    from conftest import run_owks
+
+    generate_dataset(tmp_path / "data", classes=["biped", "star"], poses=4, resolution=24)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("dataset: data\nworkdir: work\njobs: 2\neigen: {k: 30}\nkeypoints: {pictures: false}\n"
+                   "mpso: {swarm_size: 4, iterations: 4, runs: 1}\nbaselines: {gps_pairs: 1000}\n"
+                   "robustness: {augment: ['noise:1', 'holes:1']}\n")
+    r = run_owks("run", cfg)
+    assert r.returncode == 0, r.stderr
+    w = tmp_path / "work"
+    art = read_artefact(w / "retrieval" / "distances.h5", "retrieve", only=("ids", "train"))
+    train = {int(i) for i in art["train"]}
+    made = sorted((w / "augment" / "shapes").glob("*.ply"))
+    assert len(made) == 2 * len(train)
+    assert {int(p.stem.rsplit("-", 1)[1]) for p in made} == train  # no test shape is copied
+    record = art.attrs["info"]["selection"]["lda"]["augment"]
+    assert record["copies"] == 2 * len(train) and record["entries"] == ["noise:1", "holes:1"]
+    before = {p.name: p.read_bytes() for p in made}
+    key = art.attrs["key"]
+    (w / "retrieval" / "distances.h5").unlink()  # rebuilt: the copies come out the same, bit for bit
+    assert run_owks("run", cfg).returncode == 0
+    assert {p.name: p.read_bytes() for p in sorted((w / "augment" / "shapes").glob("*.ply"))} == before
+    assert read_artefact(w / "retrieval" / "distances.h5", "retrieve", only=()).attrs["key"] == key

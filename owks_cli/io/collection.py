@@ -65,7 +65,7 @@ def identity(ds, cfg: Config, roots: list[str]) -> dict:
 #: off before they existed) asks for --retune.
 IMPLIED = {"laplacian.operator": "cotangent", "mesh.min_component_area": 0.0, "selection.spectrum": False,
            "selection.learned": False, "selection.metrics": False, "selection.folds": 5,
-           "selection.seed": 0}
+           "selection.seed": 0, "robustness.augment": []}
 
 
 def read_collection(workdir: str | os.PathLike) -> dict | None:

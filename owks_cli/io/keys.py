@@ -71,3 +71,13 @@ def _versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[dist] = "absent"
     return out
+
+
+#: Hex digits of a mesh file's sha256 that name the artefacts of a shape known by its content (a query, a copy).
+KEY_DIGITS = 16
+
+
+def content_key(raw: bytes) -> tuple[str, str]:
+    """(sha256 hex digest of ``raw``, the key naming the artefacts of a shape known by its bytes)."""
+    digest = hashlib.sha256(raw).hexdigest()
+    return digest, digest[:KEY_DIGITS]

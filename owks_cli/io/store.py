@@ -98,6 +98,11 @@ class Store:
         """``W/queries``: a work folder of its own for the queries' per-mesh artefacts (``meshes/<key>/``)."""
         return inside(self.root, "queries")
 
+    def augment(self) -> Path:
+        """``W/augment``: the perturbed copies of the training shapes (``robustness.augment``) and, as a work folder
+        of its own, their per-mesh artefacts (``meshes/<key>/``)."""
+        return inside(self.root, "augment")
+
     def query_result(self, key: str, suffix: str) -> Path:
         return inside(self.root, "queries", f"{key}{suffix}")
 

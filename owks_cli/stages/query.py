@@ -3,8 +3,8 @@
 A query is a mesh file (any format, any vertex count) or arrays ``(V, F)``. Its laplacian, eigenpairs and
 describe artefacts are computed with the parameters the index froze and cached under ``W/queries/meshes/<key>/``,
 ``<key>`` the first 16 hex digits of the sha256 of its bytes: a query is known by its content, never by its file
-name. Its rows are computed by the same functions as the collection's (:func:`~owks_cli.stages.retrieve.shape_inputs`,
-:func:`~owks_cli.stages.retrieve.descriptor_rows`), so a byte copy of a collection mesh gets that mesh's row of every
+name. Its rows are computed by the same functions as the collection's (:func:`~owks_cli.stages.rows.shape_inputs`,
+:func:`~owks_cli.stages.rows.descriptor_rows`), so a byte copy of a collection mesh gets that mesh's row of every
 distance matrix. Nothing outside ``W/queries/`` is written.
 """
 
@@ -26,19 +26,18 @@ from owks_cli.errors import ArtefactError, ConfigError, ParameterError
 from owks_cli.io.artefacts import artefact_info, artefact_key, read_artefact
 from owks_cli.io.atomic import replacing, write_text
 from owks_cli.io.index import NOT_FOR_QUERIES, Index, append_rows, index_key, read_index, write_index
+from owks_cli.io.keys import KEY_DIGITS, content_key
 from owks_cli.io.mesh_io import read_regular
 from owks_cli.io.readers import described
 from owks_cli.io.safe_names import check_mesh_id
 from owks_cli.io.store import Store
 from owks_cli.stages.common import Outcome
 from owks_cli.stages.describe import ensure_describe
-from owks_cli.stages.retrieve import descriptor_rows, protocol_alphas, shape_inputs
+from owks_cli.stages.retrieve import protocol_alphas
+from owks_cli.stages.rows import descriptor_rows, shape_inputs
 from owks_cli.stages.selection import LEARNT, learnt_row
 from owks_cli.stages.spectral import ensure_spectral
 from owks_cli.stages.vocabulary import stored_vocabularies, vocabulary_key
-
-#: Hex digits of a mesh file's sha256 that name its query artefacts.
-KEY_DIGITS = 16
 
 
 @dataclasses.dataclass
@@ -49,12 +48,6 @@ class Placed:
     sha256: str  #: of the file's bytes
     rows: dict[str, np.ndarray]  #: descriptor name -> its row (as the index's ``X/<name>``)
     distances: dict[str, np.ndarray]  #: the names asked (by default every one of :attr:`Index.descriptors`) -> (N,)
-
-
-def content_key(raw: bytes) -> tuple[str, str]:
-    """(sha256 hex digest of ``raw``, the key naming its query artefacts)."""
-    digest = hashlib.sha256(raw).hexdigest()
-    return digest, digest[:KEY_DIGITS]
 
 
 def default_descriptor(index: Index) -> str:

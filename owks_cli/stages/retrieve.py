@@ -24,20 +24,22 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from owks_cli.config import Config, histogram_block
-from owks_cli.core.histogram import shared_row_ranges, weighted_histograms
-from owks_cli.core.retrieval.bag_of_features import Vocabulary, bof_features
+from owks_cli.core.histogram import shared_row_ranges
+from owks_cli.core.retrieval.bag_of_features import Vocabulary
 from owks_cli.core.retrieval.distances import pairwise_distances
 from owks_cli.core.signatures.shapedna import shape_dna
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
-from owks_cli.errors import ArtefactError, OwksError
+from owks_cli.errors import OwksError
 from owks_cli.io.artefacts import artefact_key, write_artefact
 from owks_cli.io.dataset import Dataset
 from owks_cli.io.keys import make_key
-from owks_cli.io.readers import Described, read_described
+from owks_cli.io.readers import read_described
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
+from owks_cli.stages.augment import augmented_rows
 from owks_cli.stages.fusion import components, fuse
+from owks_cli.stages.rows import Shape, descriptor_rows, shape_inputs
 from owks_cli.stages.selection import (
     LEARNT,
     NOT_INPUTS,
@@ -96,59 +98,8 @@ def _aliases(describe_alpha: float, protocols: dict[str, object]) -> dict[str, s
     return out
 
 
-#: The signatures (describe.h5's ``signature_seconds``, or recomputed) each descriptor is computed from, for its cost.
-SIGNATURES_OF = {"owks": ("wks", "owks"), "wks": ("wks", "owks"), "wks-multiscale": ("wks", "wks_multiscale"),
-                 "hks": ("hks",), "hks-multiscale": ("hks",), "sihks": ("sihks",), "gps": ("gps",),
-                 "bof-wks": ("wks", "wks_multiscale"), "bof-hks": ("hks",), "shapedna": (), "area": ()}
-
-
-class _Shape:
-    """One shape's inputs to the descriptors: vertex areas (n,), per-vertex or sampled ``columns``
-    (name -> (values (n, c) or (p, 1), per-vertex?)) to histogram, finished descriptor ``vectors``, the
-    seconds its signatures took (describe's ``signature_seconds`` and the eigenpairs' ``eigen``) and the
-    recomputed ``signatures`` (:func:`read_described`)."""
-
-    def __init__(self, mass: np.ndarray, columns: dict, vectors: dict, seconds: dict, signatures: dict):
-        self.mass, self.columns, self.vectors, self.seconds = mass, columns, vectors, seconds
-        self.signatures = signatures
-
-
-def shape_inputs(described: Described, name: str, protocols: dict[str, object], aliases: dict[str, str],
-                 describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config,
-                 paper_alpha: float | None = None) -> _Shape:
-    """One shape's :class:`_Shape` from its :func:`read_described` (OWKS at another alpha from its eigenpairs, where
-    a protocol needs it); nothing for the ``aliases``. ``paper_alpha``: its class's alpha, for ``owks-paper`` (a
-    query has none: the protocol must then be left out of ``protocols``). The batch and the query path both call
-    it, so a byte copy of a collection mesh asked as a query gets that mesh's rows."""
-    art, eig, derived = described.art, described.eig, described.signatures
-    if art.attrs["params"]["alpha"] != describe_alpha:
-        raise ArtefactError(f"{name}: described at alpha {art.attrs['params']['alpha']}, the others at "
-                            f"{describe_alpha}")
-    cols = {"owks": (art["owks"][:, None], True),
-            "wks": (art["wks7"][:, None], True),
-            "wks-multiscale": (derived["wks_multiscale"], True),
-            "hks": (derived["hks"][:, :1], True),
-            "hks-multiscale": (derived["hks"], True),
-            "sihks": (art["sihks"], True),
-            "gps": (art["gps_distances"][:, None], False)}
-    cols = {n: c for n, c in cols.items() if n not in aliases}
-    for protocol, a in protocols.items():
-        if protocol not in aliases:
-            alpha = paper_alpha if protocol == "owks-paper" else a
-            cols[protocol] = (described.basis.owks(np.atleast_1d(np.asarray(alpha, float))), True)
-    # The whole spectrum: the length N common to every shape is known once all are read.
-    vectors = {"shapedna": np.asarray(art["evals"], float), "area": np.log([float(art["area"])])}
-    info = art.attrs["info"]
-    seconds = dict(info.get("signature_seconds", {}), eigen=info.get("eigen_seconds") or 0.0) | described.seconds
-    for bag, voc in vocabularies.items():
-        t0 = time.perf_counter()
-        vectors[bag] = voc.histogram(bof_features(derived[BOF_SIGNATURES[bag]], cfg.bof.columns), eig["mass"])
-        seconds[bag] = time.perf_counter() - t0
-    return _Shape(eig["mass"], cols, vectors, seconds, derived)
-
-
 def _read_shape(ds: Dataset, workdir: Path, i: int, protocols: dict[str, object], aliases: dict[str, str],
-                describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config) -> _Shape:
+                describe_alpha: float, vocabularies: dict[str, Vocabulary], cfg: Config) -> Shape:
     """Collection shape i's :func:`shape_inputs`, from its describe.h5."""
     paper = protocols.get("owks-paper")
     return shape_inputs(read_described(workdir, ds.ids[i]), ds.ids[i], protocols, aliases, describe_alpha,
@@ -167,27 +118,6 @@ def _samples_task(ds, workdir, protocols, aliases, describe_alpha, cfg, bof: boo
         return i, samples, (None, 0.0)
     t0 = time.perf_counter()
     return i, samples, (bag_features(shape.signatures, cfg.bof.samples, cfg.bof.columns), time.perf_counter() - t0)
-
-
-def descriptor_rows(shape: _Shape, ranges: dict[str, tuple], cfg: Config) -> tuple[dict, dict]:
-    """A shape's descriptor rows (histograms over the shared ``ranges``, and its vectors; ShapeDNA still the whole
-    spectrum), and the seconds spent per descriptor (its signatures' and its histograms')."""
-    h = cfg.histogram
-    rows: dict[str, np.ndarray] = {}
-    spent: dict[str, float] = {}
-    for name, (vals, per_vertex) in shape.columns.items():
-        t0 = time.perf_counter()
-        bins = h.bins if per_vertex else cfg.baselines.gps_bins
-        w = shape.mass if (per_vertex and h.weighted) else None
-        # In the values' own precision: the histogram computes its bin indices in float64 whatever it is given.
-        rows[name] = weighted_histograms(vals, w, bins, *ranges[name]).ravel()
-        spent[name] = time.perf_counter() - t0
-    rows |= shape.vectors
-    for name in rows:
-        parts = SIGNATURES_OF.get(name, ("wks", "owks")) + (name,)  # OWKS protocols: the WKS basis
-        spent[name] = spent.get(name, 0.0) + sum(shape.seconds.get(part, 0.0) for part in parts)
-    spent["eigen"] = shape.seconds["eigen"]
-    return rows, spent
 
 
 def _rows_task(ds, workdir, protocols, aliases, describe_alpha, vocabularies, cfg, ranges,
@@ -224,7 +154,9 @@ def retrieval_key(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, flo
               "labels": ds.labels, "alphas": alphas, "tuned_on": tuned_on, "describe_alpha": describe_alpha,
               "split": cfg.view("split"), "gps_bins": cfg.baselines.gps_bins, "spectrum": cfg.view("spectrum"),
               "fusion": cfg.view("fusion"), "mpso": cfg.view("mpso"), "bof_columns": cfg.bof.columns,
-              "bof_metric": cfg.bof.metric, "selection": cfg.view("selection")}
+              "bof_metric": cfg.bof.metric, "selection": cfg.view("selection"),
+              # only when set: the keys of the artefacts written before the option existed stay valid
+              **({"robustness": cfg.view("robustness")} if cfg.robustness.augment else {})}
     return make_key("retrieve", params, parents=parents + [vocabulary_key(ds, workdir, cfg)])
 
 
@@ -307,7 +239,14 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         skipped[LEARNT] = ("the learnt metric is fitted on the training split, which has no class of 2 shapes"
                            if cv is None else "none of fusion.components was computed to learn from")
     elif cfg.selection.learned:
-        learnt = learn_metric({n: datasets[f"X/{n}"] for n in inputs}, inputs, cv, cfg)
+        augmented = None
+        if cfg.robustness.augment:
+            augmented = augmented_rows(ds, workdir, cfg, cv, protocols, aliases, describe_alpha, vocabularies,
+                                       ranges, n_dna, inputs, progress)
+        learnt = learn_metric({n: datasets[f"X/{n}"] for n in inputs}, inputs, cv, cfg,
+                              (augmented.rows, augmented.source) if augmented is not None else None)
+        if augmented is not None:
+            learnt.record["augment"] = augmented.record
         D[LEARNT], metrics[LEARNT] = learnt.D, metric_of(LEARNT, cfg)
         datasets |= {f"X/{LEARNT}": learnt.X, "learnt/mean": learnt.standardize.mean,
                      "learnt/scale": learnt.standardize.scale, "learnt/bound": learnt.standardize.bound,

@@ -115,21 +115,35 @@ class Learnt:
     record: dict
 
 
-def learn_metric(X: dict[str, np.ndarray], inputs: list[str], cv: TrainingFolds, cfg: Config) -> Learnt:
+def learn_metric(X: dict[str, np.ndarray], inputs: list[str], cv: TrainingFolds, cfg: Config,
+                 extra: tuple[dict[str, np.ndarray], np.ndarray] | None = None) -> Learnt:
     """Fit the learnt metric on the training shapes' rows of the descriptors ``inputs`` of ``X`` (name -> (N, d)),
-    its rank and shrinkage chosen on the folds."""
+    its rank and shrinkage chosen on the folds. ``extra``: perturbed copies of training shapes to fit on as well,
+    their rows (name -> (a, d)) and the position of each copy's source in the training split (a,)."""
     t0 = time.perf_counter()
     blocks = [np.asarray(X[n], float) for n in inputs]
-    standardize = standardizer(blocks, cv.train)
+    standardize = standardizer(blocks, cv.train)  # the clean training shapes' scale: the copies only add examples
     Z = standardize(np.hstack(blocks))
     Zt = Z[cv.train]
-    choice = choose_discriminant(Zt, cv.labels, cv.folds, cfg.fusion.objective)
+    source = extra[1] if extra is not None else np.zeros(0, int)
+    Ze = (standardize(np.hstack([np.asarray(extra[0][n], float) for n in inputs])) if extra is not None else
+          np.zeros((0, Z.shape[1])))
+    choice = choose_discriminant(Zt, cv.labels, cv.folds, cfg.fusion.objective,
+                                 extra=(Ze, cv.labels[source], cv.folds[source]))
     rank, shrinkage = choice.setting
-    project = fit_discriminant(Zt, cv.labels, rank, shrinkage)
+
+    def fitted(mask: np.ndarray) -> Discriminant:
+        """Fitted on the masked training shapes and the copies of those."""
+        keep = mask[source]
+        return fit_discriminant(np.vstack([Zt[mask], Ze[keep]]), np.concatenate([cv.labels[mask],
+                                                                                  cv.labels[source][keep]]),
+                                rank, shrinkage)
+
+    project = fitted(np.ones(len(cv.train), bool))
     P = project(Z)
 
     def refit(mask: np.ndarray) -> np.ndarray:
-        return discriminant_distances(fit_discriminant(Zt[mask], cv.labels[mask], rank, shrinkage)(Zt))
+        return discriminant_distances(fitted(mask)(Zt))
 
     record = {"inputs": inputs, "rank": rank, "shrinkage": shrinkage, "chosen": setting_name(choice.setting),
               "dimensions": int(P.shape[1]),

@@ -196,3 +196,27 @@ def test_a_value_far_outside_the_training_range_is_clipped_at_six_deviations():
     z = std(outlier[None])[0] * np.sqrt(4)  # back in training deviations
     np.testing.assert_allclose(z[:2], [CLIP, -CLIP])
     np.testing.assert_allclose(std(train) * 2, (train - train.mean(0)) / train.std(0))  # inside: unchanged
+
+
+def test_copies_with_a_nuisance_teach_the_discriminant_to_ignore_it():
+    from owks_cli.core.retrieval.metrics import external_query_metrics
+
+    rng = np.random.default_rng(8)
+    labels = np.repeat(np.arange(4), 6)
+    Z = np.c_[np.eye(4)[labels] + 0.1 * rng.standard_normal((24, 4)), 0.05 * rng.standard_normal((24, 2))]
+    Z[:, 4] += 0.3 * labels  # the nuisance direction happens to follow the classes on the clean shapes
+    shift = np.zeros(6)
+    shift[4] = 3.0  # a scanner moves queries along it
+    queries = Z + shift + 0.05 * rng.standard_normal(Z.shape)
+    copies = Z + shift * rng.choice([-1.0, 1.0], (24, 1))  # each training shape once, perturbed
+    folds = stratified_folds(labels, 3, seed=0)
+    plain = choose_discriminant(Z, labels, folds)
+    taught = choose_discriminant(Z, labels, folds, extra=(copies, labels, folds))
+
+    def ft(choice, extra):
+        rows, lab = (np.vstack([Z, extra]), np.r_[labels, labels]) if extra is not None else (Z, labels)
+        proj = fit_discriminant(rows, lab, *choice.setting)
+        D = np.linalg.norm(proj(queries)[:, None] - proj(Z)[None], axis=2)
+        return np.nanmean(external_query_metrics(D, labels, labels)[0]["FT"])
+
+    assert ft(taught, copies) > ft(plain, None) + 0.2

@@ -144,16 +144,19 @@ def discriminant_distances(P: np.ndarray) -> np.ndarray:
 
 
 def choose_discriminant(Z: np.ndarray, labels, folds: np.ndarray, objective: str = "ft+dcg",
-                        ranks=RANKS, shrinkages=SHRINKAGES) -> Choice:
+                        ranks=RANKS, shrinkages=SHRINKAGES, extra: tuple | None = None) -> Choice:
     """Choose ``rank`` and ``shrinkage``, the :class:`~owks_cli.core.retrieval.folds.Choice` of setting
     ``(rank, shrinkage)``, on held-out folds of the training rows ``Z`` (t, d).
 
     For each fold, the projection is fitted on the other folds at every setting and every training row projected;
     each query of the fold ranks every other training shape. A setting's estimate is the objective's mean over all
-    held-out queries; the highest wins, the smallest rank and shrinkage first among equals.
+    held-out queries; the highest wins, the smallest rank and shrinkage first among equals. ``extra``: more rows
+    to fit on, ``(Z_extra (a, d), labels (a,), folds (a,))`` (perturbed copies of training shapes, each in its
+    source's fold, so that no copy of a held-out query is fitted on); they are never queries.
     """
     Z = np.asarray(check_array("Z", Z, ndim=2), float)
     labels, folds = np.asarray(labels), np.asarray(folds, dtype=int)
+    Ze, le, fe = extra if extra is not None else (np.zeros((0, Z.shape[1])), labels[:0], folds[:0])
     queries = Queries(labels)
     t = len(labels)
     settings = [(r, float(s)) for r in sorted(set(min(int(r), t - 1) for r in ranks)) for s in sorted(shrinkages)]
@@ -163,9 +166,10 @@ def choose_discriminant(Z: np.ndarray, labels, folds: np.ndarray, objective: str
         out, fit = folds == f, folds != f
         if np.unique(labels[fit]).size < 2 or not out.any():
             continue
-        space = _Subspace(Z[fit])
+        space = _Subspace(np.vstack([Z[fit], Ze[fe != f]]))
+        fit_labels = np.concatenate([labels[fit], le[fe != f]])
         for st in settings:
-            D = discriminant_distances(space.fit(labels[fit], *st)(Z))
+            D = discriminant_distances(space.fit(fit_labels, *st)(Z))
             values[st][out] = objective_per_query(D, queries, objective)[out]
             fts[st][out] = queries.per_query(D, ("FT",))["FT"][out]
     return settle(values, fts, folds)
