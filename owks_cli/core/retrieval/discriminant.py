@@ -20,7 +20,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.spatial.distance import cdist
 
-from owks_cli.core.retrieval.folds import Choice, objective_per_query, settle
+from owks_cli.core.retrieval.folds import Choice, query_scores, settle
 from owks_cli.core.retrieval.metrics import Queries
 from owks_cli.errors import ParameterError, check_array
 
@@ -170,6 +170,6 @@ def choose_discriminant(Z: np.ndarray, labels, folds: np.ndarray, objective: str
         fit_labels = np.concatenate([labels[fit], le[fe != f]])
         for st in settings:
             D = discriminant_distances(space.fit(fit_labels, *st)(Z))
-            values[st][out] = objective_per_query(D, queries, objective)[out]
-            fts[st][out] = queries.per_query(D, ("FT",))["FT"][out]
+            value, ft = query_scores(D, queries, objective)
+            values[st][out], fts[st][out] = value[out], ft[out]
     return settle(values, fts, folds)

@@ -48,13 +48,18 @@ def stratified_folds(labels, k: int, seed: int = 0) -> np.ndarray:
     return folds
 
 
-def objective_per_query(D: np.ndarray, queries: Queries, objective: str) -> np.ndarray:
-    """The objective's value for every query of ``D`` (t, t): the mean of its scores, NaN for queries without a
-    class mate."""
+def query_scores(D: np.ndarray, queries: Queries, objective: str) -> tuple[np.ndarray, np.ndarray]:
+    """The objective's value and FT of every query of ``D`` (t, t), each (t,), from one ranking (the objective: the
+    mean of its scores); NaN for queries without a class mate."""
     if objective not in OBJECTIVES:
         raise ParameterError(f"objective: expected one of {OBJECTIVES}, got {objective!r}")
-    per = queries.per_query(D, SCORES[objective])
-    return np.mean([per[k] for k in SCORES[objective]], axis=0)
+    per = queries.per_query(D, tuple(dict.fromkeys(("FT", *SCORES[objective]))))
+    return np.mean([per[k] for k in SCORES[objective]], axis=0), per["FT"]
+
+
+def objective_per_query(D: np.ndarray, queries: Queries, objective: str) -> np.ndarray:
+    """The objective's value for every query of ``D`` (:func:`query_scores` without FT)."""
+    return query_scores(D, queries, objective)[0]
 
 
 def fold_means(values: np.ndarray, folds: np.ndarray) -> list[float]:
@@ -110,6 +115,5 @@ def choose_metric(X: np.ndarray, labels, folds: np.ndarray, metrics, objective: 
     values, fts = {}, {}
     for metric in metrics:
         D = pairwise_distances(X, metric, block=block if metric == "emd" else None)
-        values[(metric,)] = objective_per_query(D, queries, objective)
-        fts[(metric,)] = queries.per_query(D, ("FT",))["FT"]
+        values[(metric,)], fts[(metric,)] = query_scores(D, queries, objective)
     return settle(values, fts, folds)

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from owks_cli.core.retrieval.folds import OBJECTIVES, SCORES, fold_means, objective_per_query, pooled_mean
+from owks_cli.core.retrieval.folds import OBJECTIVES, SCORES, fold_means, objective_per_query, pooled_mean, query_scores
 from owks_cli.core.retrieval.metrics import Queries
 from owks_cli.errors import ParameterError, check_array
 
@@ -216,8 +216,8 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
         values, ft = np.full(t, np.nan), np.full(t, np.nan)
         for f in fold_ids:
             D, out = mix(f), folds == f
-            values[out] = objective_per_query(D, queries, objective)[out]
-            ft[out] = queries.per_query(D, ("FT",))["FT"][out]
+            value, score = query_scores(D, queries, objective)
+            values[out], ft[out] = value[out], score[out]
         return values, ft
 
     def fused(f: int, lam: float) -> np.ndarray:
@@ -239,7 +239,8 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
         beta = max(BLENDS, key=lambda b: beta_est[b])
         chosen_values, chosen_ft = by_beta[beta]
     estimate = pooled_mean(chosen_values)
-    alone = {names[j]: pooled_mean(objective_per_query(scaled[j], queries, objective)) for j in range(m)}
+    per_alone = [query_scores(scaled[j], queries, objective) for j in range(m)]
+    alone = {names[j]: pooled_mean(per_alone[j][0]) for j in range(m)}
     best_alone = max(names, key=lambda n: alone[n])
     estimates = {"shrinkage": lam_est, "blend": beta_est, "alone": alone}
     left_out = [names[j] for j in range(m) if j not in kept]
@@ -251,8 +252,7 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
         weights[j] = 1.0
         return FusionChoice(weights, out_scales, f"{best_alone} alone", [best_alone],
                             [n for n in names if n != best_alone], lam, beta, estimates,
-                            fold_means(objective_per_query(scaled[j], queries, objective), folds),
-                            queries.per_query(scaled[j], ("FT",))["FT"], steps)
+                            fold_means(per_alone[j][0], folds), per_alone[j][1], steps)
     w_full, fit = fit_weights(Ds[kept], labels, scales[kept]) if len(kept) > 1 and beta < 1 else (u, None)
     weights = np.zeros(n_out)
     weights[kept] = (1 - beta) * ((1 - lam) * _normalised(w_full) + lam * u)

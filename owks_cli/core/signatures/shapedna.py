@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from owks_cli.core.retrieval.distances import pairwise_distances
-from owks_cli.core.retrieval.folds import Choice, objective_per_query, settle
+from owks_cli.core.retrieval.folds import Choice, query_scores, settle
 from owks_cli.core.retrieval.metrics import Queries
 from owks_cli.core.signatures.wks import nonzero_spectrum
 from owks_cli.errors import ParameterError, check_int
@@ -69,6 +69,5 @@ def choose_spectrum(spectra: list[np.ndarray], labels, folds: np.ndarray, form: 
     values, fts = {}, {}
     for n, metric in candidates:
         D = pairwise_distances(np.stack([shape_dna(e, n, form) for e in spectra]), metric)
-        values[(n, metric)] = objective_per_query(D, queries, objective)
-        fts[(n, metric)] = queries.per_query(D, ("FT",))["FT"]
+        values[(n, metric)], fts[(n, metric)] = query_scores(D, queries, objective)
     return settle(values, fts, folds)
