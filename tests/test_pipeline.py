@@ -108,10 +108,10 @@ def test_fusion_is_chosen_on_training_folds_and_never_loses_to_a_component_there
     for n in alone:
         assert alone[n] == pytest.approx(train_score(art["D"][n]), abs=1e-12), n
     if fusion["chosen"].endswith(" alone") and fusion["chosen"] != "the learnt metric alone":
-        assert alone[fusion["chosen"].removesuffix(" alone")] == max(alone.values())
+        assert alone[fusion["chosen"].removesuffix(" alone")] == max(alone.values()) == fusion["estimate"]
     else:  # the fusion's held-out estimate is at least every component alone's
         kept = fusion["estimates"]["blend"][str(float(fusion["blend"]))]
-        assert kept >= max(alone.values())
+        assert kept == fusion["estimate"] and kept >= max(alone.values())
     fz = read_artefact(root / "work" / "retrieval" / "fusion.h5", "fusion")
     Ds = np.stack([art["D"][n] for n in names])
     np.testing.assert_allclose(fused_distance(Ds, fz["scales"], fz["weights"]), art["D"]["owks-fused"], rtol=1e-12)

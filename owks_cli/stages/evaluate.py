@@ -625,7 +625,7 @@ def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
              f"{fusion['blend']:g}." if fusion.get("blend") is not None else "")
     blocks: list[Block] = [
         Heading("owks-fused: MPSO-tuned fusion chosen on folds (docs/method.md §13, §16)"),
-        Para((f"Kept: {fusion['chosen']} (held-out estimate {_pooled(fusion):.4f}, training FT "
+        Para((f"Kept: {fusion['chosen']} (held-out estimate {fusion['estimate']:.4f}, training FT "
               f"{fusion['cv_ft']:.3f}; fold scores {_folds(fusion['fold_scores'])}). Components left out by "
               f"backward elimination with equal weights: {', '.join(left) or 'none'}. The swarm's weights pulled "
               f"towards equal weights by {fusion['shrinkage']:g} (estimates by pull: "
@@ -640,16 +640,6 @@ def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
                                      store.evaluation("mpso_fusion.png"))
         blocks.append(Image("fusion MPSO", png.name))
     return blocks
-
-
-def _pooled(fusion: dict) -> float:
-    """The chosen setting's held-out estimate of the objective."""
-    est = fusion["estimates"]
-    if fusion["chosen"].endswith(" alone") and fusion["chosen"] != "the learnt metric alone":
-        return est["alone"][fusion["chosen"].removesuffix(" alone")]
-    if fusion.get("blend") is not None:
-        return est["blend"][str(float(fusion["blend"]))]
-    return est["shrinkage"][str(float(fusion["shrinkage"]))]
 
 
 def _estimates(by: dict[str, float]) -> str:

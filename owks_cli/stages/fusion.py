@@ -85,7 +85,8 @@ def fuse(D: dict[str, np.ndarray], cv: TrainingFolds | None, workdir: Path, cfg:
                "weights": dict(zip(every, choice.weights.tolist())), "kept": choice.kept, "left_out": choice.left_out,
                "shrinkage": choice.shrinkage, "blend": choice.blend if learnt is not None else None,
                "estimates": {k: {str(a): b for a, b in v.items()} for k, v in choice.estimates.items()},
-               "fold_scores": choice.fold_scores, "cv_ft": pooled_mean(choice.held_out_ft),
+               "estimate": choice.estimate, "fold_scores": choice.fold_scores,
+               "cv_ft": pooled_mean(choice.held_out_ft),
                "elimination": [list(step) for step in choice.elimination], "folds": cfg.selection.folds,
                "n_train": int(cv.train.size), "flat_runs": sum(r.all_equal for r in runs),
                "seconds": round(time.perf_counter() - t0, 3)}

@@ -117,6 +117,7 @@ class FusionChoice:
     shrinkage, blend : the chosen pull towards equal weights and share of the learnt metric
     estimates : held-out estimate of the objective: ``shrinkage`` -> {value: estimate}, ``blend`` -> {...},
         ``alone`` -> {name: training score} (a component alone fits nothing)
+    estimate : the chosen setting's held-out estimate of the objective (a component alone: its training score)
     fold_scores : the chosen setting's objective, fold by fold
     held_out_ft : (t,) the chosen setting's held-out FT per training query (NaN: no class mate)
     elimination : the backward elimination's steps, (component left out, score without it)
@@ -131,6 +132,7 @@ class FusionChoice:
     shrinkage: float
     blend: float
     estimates: dict = field(default_factory=dict)
+    estimate: float = float("nan")
     fold_scores: list[float] = field(default_factory=list)
     held_out_ft: np.ndarray | None = None
     elimination: list[tuple[str, float]] = field(default_factory=list)
@@ -251,7 +253,7 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
         weights = np.zeros(n_out)
         weights[j] = 1.0
         return FusionChoice(weights, out_scales, f"{best_alone} alone", [best_alone],
-                            [n for n in names if n != best_alone], lam, beta, estimates,
+                            [n for n in names if n != best_alone], lam, beta, estimates, alone[best_alone],
                             fold_means(per_alone[j][0], folds), per_alone[j][1], steps)
     w_full, fit = fit_weights(Ds[kept], labels, scales[kept]) if len(kept) > 1 and beta < 1 else (u, None)
     weights = np.zeros(n_out)
@@ -262,4 +264,4 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
         weights[-1] = beta
     chosen = "the learnt metric alone" if beta == 1 else "fusion"
     return FusionChoice(weights, out_scales, chosen, [names[j] for j in kept], left_out, lam, beta, estimates,
-                        fold_means(chosen_values, folds), chosen_ft, steps, fit)
+                        estimate, fold_means(chosen_values, folds), chosen_ft, steps, fit)
