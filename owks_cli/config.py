@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from owks_cli.core.mesh.perturb import FAMILIES as PERTURBATIONS
+from owks_cli.core.mesh.perturb import STRENGTHS
 from owks_cli.core.optimize.mpso import MPSOParams
 from owks_cli.core.retrieval.distances import METRICS
 from owks_cli.core.retrieval.fusion import OBJECTIVES
@@ -623,7 +624,7 @@ def _check_values(cfg: dict) -> None:
         _check_descriptor("retrieval.metrics", item.partition("=")[0], DESCRIPTORS)
     for item in cfg["robustness"]["augment"]:
         family, _, strength = item.partition(":")
-        if family not in PERTURBATIONS or strength not in {"1", "2", "3", "4", "5"}:
+        if family not in PERTURBATIONS or strength not in {str(s) for s in STRENGTHS}:
             raise ConfigError(f"robustness.augment: expected entries FAMILY:STRENGTH with a family of "
                               f"{', '.join(PERTURBATIONS)} and a strength 1 to 5, got {_short(item)}")
     if "lda" in cfg["fusion"]["components"]:

@@ -143,7 +143,7 @@ def learn_metric(X: dict[str, np.ndarray], inputs: list[str], cv: TrainingFolds,
     P = project(Z)
 
     def refit(mask: np.ndarray) -> np.ndarray:
-        return discriminant_distances(fitted(mask)(Zt))
+        return discriminant_distances((project if mask.all() else fitted(mask))(Zt))  # all: fitted already
 
     record = {"inputs": inputs, "rank": rank, "shrinkage": shrinkage, "chosen": setting_name(choice.setting),
               "dimensions": int(P.shape[1]),
