@@ -140,8 +140,9 @@ def metric_of(name: str, cfg: Config) -> str:
         return "l1"
     if name == LEARNT:
         return "l2"
-    if configured_metric(name, cfg):
-        return configured_metric(name, cfg)
+    configured = configured_metric(name, cfg)
+    if configured:
+        return configured
     if name == "shapedna":
         return cfg.spectrum.metric
     return cfg.bof.metric if name in BOF_SIGNATURES else cfg.retrieval.metric
