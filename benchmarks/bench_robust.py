@@ -1,14 +1,17 @@
-"""Retrieval of perturbed shapes (make bench-robust), in the manner of the SHREC'11 robustness track: every shape of
-a collection, perturbed by each family at strengths 1 to 3 (seeded, owks_cli/core/mesh/perturb.py),
+"""Retrieval of perturbed shapes (make bench-robust), in the manner of the SHREC'11 robustness track: the shapes of a
+collection, perturbed by each family at strengths 1 to 3 (seeded, owks_cli/core/mesh/perturb.py),
 
-(a) is a query of `owks evaluate --queries` against the clean collection (C = the query's whole class in it), and
-(b) with ``--collections``, the perturbed shapes are a collection of their own, run with the clean one's parameters
+(a) are queries of `owks evaluate --queries` against the clean collection (C = the query's whole class in it): the
+    test split's shapes (``--sources all``: every shape; the fitted entries, lda and owks-fused, and the copies of
+    ``robustness.augment`` have seen the training shapes), and
+(b) with ``--collections``, every shape perturbed is a collection of its own, run with the clean one's parameters
     and split (`owks run`, scored on its test split; a whole run per family and strength);
 
 the tables give each descriptor's FT per family and strength, the plots FT against strength per family.
 
 The collection: ``--workdir W`` (a work folder `owks run` made, e.g. runs/shrec11), else the demo collection, made in
-the output folder. Writes ``OUT/queries/<family>-<strength>/`` (the perturbed meshes, PLY, and classes.tsv),
+the output folder. Writes ``OUT/queries/<family>-<strength>/`` (the perturbed meshes, PLY, and classes.tsv; those of
+(b), where they are other shapes, under ``OUT/every-shape/``),
 ``OUT/collections/<family>-<strength>/`` (the work folders of (b)), ``OUT/robustness.md`` and ``OUT/robustness*.png``;
 the queries' own artefacts go to W/queries/ as for any query.
 """
@@ -50,14 +53,17 @@ def demo_collection(out: Path, quick: bool, settings: list[str]) -> Path:
 
 
 def perturbed_queries(work: Path, out: Path, family: str, strength: int, seed: int, limit: int | None,
-                      per_class: int | None = None) -> Path:
-    """The collection's shapes (the first ``limit``, or the first ``per_class`` of each class, in id order) perturbed
-    by ``family`` at ``strength`` in ``out/queries/<family>-<strength>/``."""
+                      per_class: int | None = None, sources: str = "test") -> Path:
+    """The collection's shapes (``sources``: of its test split, where it has one, or all; the first ``limit``, or
+    the first ``per_class`` of each class, in id order) perturbed by ``family`` at ``strength`` in
+    ``out/queries/<family>-<strength>/``."""
     record = json.loads((work / "collection.json").read_text(encoding="utf-8"))
     folder = out / "queries" / f"{family}-{strength}"
     folder.mkdir(parents=True, exist_ok=True)
     lines = []
-    shapes = sorted(record["meshes"].items())[:limit]
+    test = set(record.get("test") or [])
+    shapes = [(mesh_id, entry) for mesh_id, entry in sorted(record["meshes"].items())
+              if sources == "all" or not test or mesh_id in test][:limit]
     if per_class:
         chosen, taken = [], {}
         for mesh_id, entry in shapes:
@@ -121,6 +127,10 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="a small demo, two families, strength 1, 8 shapes (a test)")
     ap.add_argument("--per-class", type=int, metavar="K",
                     help="perturb only the first K shapes of each class (a large collection's queries in less time)")
+    ap.add_argument("--sources", choices=("test", "all"), default="test",
+                    help="perturb the test split's shapes (default; all shapes where there is no split: the fitted "
+                         "entries, lda and owks-fused, and the augmentation's copies have seen the training shapes) "
+                         "or every shape")
     ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                     help="a config value for the demo collection, e.g. laplacian.operator=robust (repeatable; a "
                          "--workdir keeps its own)")
@@ -134,18 +144,21 @@ def main() -> None:
     collections: dict[tuple[str, int], dict] = {}
     for family in families:
         for s in strengths:
-            folder = perturbed_queries(work, out, family, s, a.seed, limit, a.per_class)
+            folder = perturbed_queries(work, out, family, s, a.seed, limit, a.per_class, a.sources)
             results[family, s] = scored(work, folder)
             if a.collections or a.quick:
-                collections[family, s] = as_collection(work, folder, out)
+                every = folder if a.sources == "all" else perturbed_queries(work, out / "every-shape", family, s,
+                                                                            a.seed, limit, a.per_class, "all")
+                collections[family, s] = as_collection(work, every, out)
             print(f"{family} {s}: " + ", ".join(f"{n} FT {results[family, s][n]['FT']:.3f}" for n in SHOWN
                                                 if n in results[family, s]), flush=True)
     clean_all = json.loads((work / "evaluation" / "metrics_all.json").read_text(encoding="utf-8"))
     names = [n for n in SHOWN if n in clean_all]
     lines = [f"# Perturbed shapes of {work}", ""]
     lines += _table("(a) Perturbed queries against the clean collection", "FT of each descriptor; C is the query's "
-                    "whole class (the clean row: the collection's own queries, all shapes).", clean_all, results,
-                    names)
+                    f"whole class; the perturbed shapes: {'every shape' if a.sources == 'all' else 'the test split'}"
+                    f"{f', the first {a.per_class} of each class' if a.per_class else ''} (the clean row: the "
+                    "collection's own queries, all shapes).", clean_all, results, names)
     _plot(results, clean_all, names, families, out / "robustness.png")
     if collections:
         clean_test = json.loads((work / "evaluation" / "metrics.json").read_text(encoding="utf-8"))

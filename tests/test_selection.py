@@ -70,6 +70,9 @@ def test_augmented_copies_are_of_training_shapes_only_seeded_and_reused(tmp_path
     assert {int(p.stem.rsplit("-", 1)[1]) for p in made} == train  # no test shape is copied
     record = art.attrs["info"]["selection"]["lda"]["augment"]
     assert record["copies"] == 2 * len(train) and record["entries"] == ["noise:1", "holes:1"]
+    # the same copies are the fusion's extra queries, scored held out
+    fused = art.attrs["info"]["fusion"]["copies"]
+    assert fused["copies"] == 2 * len(train) and 0.0 <= fused["cv_ft"] <= 1.0
     before = {p.name: p.read_bytes() for p in made}
     key = art.attrs["key"]
     (w / "retrieval" / "distances.h5").unlink()  # rebuilt: the copies come out the same, bit for bit

@@ -623,6 +623,11 @@ def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
     left = [step[0] for step in fusion.get("elimination", [])]
     blend = (f" The learnt metric's share (estimates by share: {_estimates(est.get('blend', {}))}): "
              f"{fusion['blend']:g}." if fusion.get("blend") is not None else "")
+    copies = fusion.get("copies")
+    if copies:
+        blend += (f" Every estimate, and each fit of the weights, also scored {copies['copies']} perturbed copies "
+                  f"of the training shapes ({', '.join(copies['entries'])}) as queries, weighing as much as the "
+                  f"clean ones; the copies' held-out FT: {copies['cv_ft']:.3f}.")
     blocks: list[Block] = [
         Heading("owks-fused: MPSO-tuned fusion chosen on folds (docs/method.md §13, §16)"),
         Para((f"Kept: {fusion['chosen']} (held-out estimate {fusion['estimate']:.4f}, training FT "

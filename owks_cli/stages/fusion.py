@@ -25,7 +25,13 @@ from threadpoolctl import threadpool_limits
 from owks_cli.config import Config
 from owks_cli.core.optimize.mpso import mpso_runs
 from owks_cli.core.retrieval.folds import pooled_mean
-from owks_cli.core.retrieval.fusion import FusionFitness, cross_validated_fusion, fused_distance, robust_scales
+from owks_cli.core.retrieval.fusion import (
+    Copies,
+    FusionFitness,
+    cross_validated_fusion,
+    fused_distance,
+    robust_scales,
+)
 from owks_cli.errors import ParameterError
 from owks_cli.io.artefacts import write_artefact
 from owks_cli.io.store import Store
@@ -46,9 +52,13 @@ def components(cfg: Config, D: dict[str, np.ndarray], aliases: dict[str, str]) -
 
 
 def fuse(D: dict[str, np.ndarray], cv: TrainingFolds | None, workdir: Path, cfg: Config, aliases: dict[str, str],
-         key: str, learnt: Learnt | None = None) -> tuple[np.ndarray, dict]:
+         key: str, learnt: Learnt | None = None,
+         copies: tuple[dict[str, np.ndarray], np.ndarray, dict] | None = None) -> tuple[np.ndarray, dict]:
     """Choose and tune the fusion on the training split's folds ``cv``; return the fused (N, N) distances and a
-    summary. ``learnt``: the learnt metric, whose share the folds choose (None: no learnt metric).
+    summary. ``learnt``: the learnt metric, whose share the folds choose (None: no learnt metric). ``copies``:
+    perturbed copies of training shapes (``robustness.augment``) as extra queries of every estimate and weight fit,
+    ``(component -> distances from each copy to each training shape (a, t), the position of each copy's source in
+    the training split (a,), the record of their making)``.
 
     Raises
     ------
@@ -68,16 +78,17 @@ def fuse(D: dict[str, np.ndarray], cv: TrainingFolds | None, workdir: Path, cfg:
     # The particles on cfg.jobs threads: a SHREC'11 call of 100 particles takes ~0.13 s on one thread, the swarm ~4 s
     # on two.
     with threadpool_limits(limits=1), ThreadPoolExecutor(max(1, cfg.jobs)) as pool:
-        def fit_weights(Ds: np.ndarray, labels: np.ndarray, sc: np.ndarray):
+        def fit_weights(Ds: np.ndarray, labels: np.ndarray, sc: np.ndarray, extra: Copies | None):
             m = len(sc)
-            fitness = FusionFitness(Ds, labels, sc, f.objective, pool.map)
+            fitness = FusionFitness(Ds, labels, sc, f.objective, pool.map, extra)
             runs = mpso_runs(fitness, cfg.mpso.params(bounds=((0.0,) * m, (f.weight_max,) * m)), seeds, dim=m,
                              vectorized=True)
             return np.mean([r.best_position for r in runs], axis=0), runs  # the paper's estimate: the runs' mean
 
         train_block = stack[:, cv.train][:, :, cv.train]
+        extra = Copies(np.stack([copies[0][n] for n in names]), copies[1]) if copies is not None else None
         choice = cross_validated_fusion(train_block, names, cv.labels, scales, cv.folds, fit_weights, f.objective,
-                                        learnt.refit if learnt is not None else None)
+                                        learnt.refit if learnt is not None else None, extra)
     every = names + ([LEARNT] if learnt is not None else [])
     full = np.stack([D[n] if n != LEARNT else learnt.D for n in every])
     runs = choice.fit or []
@@ -87,6 +98,7 @@ def fuse(D: dict[str, np.ndarray], cv: TrainingFolds | None, workdir: Path, cfg:
                "estimates": {k: {str(a): b for a, b in v.items()} for k, v in choice.estimates.items()},
                "estimate": choice.estimate, "fold_scores": choice.fold_scores,
                "cv_ft": pooled_mean(choice.held_out_ft),
+               "copies": (dict(copies[2], cv_ft=choice.copies_ft) if copies is not None else None),
                "elimination": [list(step) for step in choice.elimination], "folds": cfg.selection.folds,
                "n_train": int(cv.train.size), "flat_runs": sum(r.all_equal for r in runs),
                "seconds": round(time.perf_counter() - t0, 3)}

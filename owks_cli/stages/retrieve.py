@@ -26,7 +26,7 @@ from threadpoolctl import threadpool_limits
 from owks_cli.config import Config, histogram_block
 from owks_cli.core.histogram import shared_row_ranges
 from owks_cli.core.retrieval.bag_of_features import Vocabulary
-from owks_cli.core.retrieval.distances import pairwise_distances
+from owks_cli.core.retrieval.distances import cross_distances, pairwise_distances
 from owks_cli.core.signatures.shapedna import shape_dna
 from owks_cli.core.signatures.wks import STANDARD_ALPHA
 from owks_cli.errors import OwksError
@@ -156,8 +156,10 @@ def retrieval_key(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, flo
               "split": cfg.view("split"), "gps_bins": cfg.baselines.gps_bins, "spectrum": cfg.view("spectrum"),
               "fusion": cfg.view("fusion"), "mpso": cfg.view("mpso"), "bof_columns": cfg.bof.columns,
               "bof_metric": cfg.bof.metric, "selection": cfg.view("selection"),
-              # only when set: the keys of the artefacts written before the option existed stay valid
-              **({"robustness": cfg.view("robustness")} if cfg.robustness.augment else {})}
+              # only when set: the keys of the artefacts written before the option existed stay valid; "copies"
+              # names what the copies serve (0.4.0's served the learnt metric alone, under the same parameters)
+              **({"robustness": cfg.view("robustness"), "copies": ["lda", "fusion"]} if cfg.robustness.augment
+                 else {})}
     return make_key("retrieve", params, parents=parents + [vocabulary_key(ds, workdir, cfg)])
 
 
@@ -236,14 +238,18 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         tuning["shapedna"] = spectrum_choice["seconds"]
     tuning |= {n: r["seconds"] for n, r in metric_choices.items() if n not in tuning}  # the bags': their vocabulary
     inputs = [n for n in components(cfg, D, aliases)[0] if n not in NOT_INPUTS]
+    augmented = copies = None
+    if cfg.robustness.augment and cv is not None and inputs:
+        augmented = augmented_rows(ds, workdir, cfg, cv, protocols, aliases, describe_alpha, vocabularies,
+                                   ranges, n_dna, inputs, progress)
+        # each component's distances from the copies to the training shapes: the fusion's extra queries
+        copies = None if augmented.source.size == 0 else {
+            n: cross_distances(augmented.rows[n], datasets[f"X/{n}"][cv.train], metrics[n],
+                               block=histogram_block(n, cfg) if n in ranges else None) for n in inputs}
     if cfg.selection.learned and (cv is None or not inputs):
         skipped[LEARNT] = ("the learnt metric is fitted on the training split, which has no class of 2 shapes"
                            if cv is None else "none of fusion.components was computed to learn from")
     elif cfg.selection.learned:
-        augmented = None
-        if cfg.robustness.augment:
-            augmented = augmented_rows(ds, workdir, cfg, cv, protocols, aliases, describe_alpha, vocabularies,
-                                       ranges, n_dna, inputs, progress)
         learnt = learn_metric({n: datasets[f"X/{n}"] for n in inputs}, inputs, cv, cfg,
                               (augmented.rows, augmented.source) if augmented is not None else None)
         if augmented is not None:
@@ -256,7 +262,8 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
         spent[LEARNT] = sum(spent.get(n, 0.0) for n in inputs)
         tuning[LEARNT] = learnt.record["seconds"]
     try:
-        D["owks-fused"], fusion = fuse(D, cv, workdir, cfg, aliases, key, learnt)
+        D["owks-fused"], fusion = fuse(D, cv, workdir, cfg, aliases, key, learnt,
+                                       (copies, augmented.source, augmented.record) if copies is not None else None)
         tuning["owks-fused"] = fusion["seconds"]
     except OwksError as exc:
         skipped["owks-fused"], fusion = str(exc), None

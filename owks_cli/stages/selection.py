@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from owks_cli.config import Config, histogram_block
 from owks_cli.core.retrieval.discriminant import (
@@ -103,8 +104,9 @@ def choose_metrics(X: dict[str, np.ndarray], cv: TrainingFolds | None, cfg: Conf
 class Learnt:
     """The learnt metric of the collection: its ``inputs`` (descriptor names, concatenated in this order),
     the fitted :class:`Standardizer` and :class:`Discriminant`, every shape's projection ``X`` (N, q) and
-    distances ``D`` (N, N), ``refit`` (a training mask (t,) -> the training shapes' distances (t, t) of the metric
-    fitted on the masked shapes, for the fusion's folds) and the record of the choice."""
+    distances ``D`` (N, N), ``refit`` (a training mask (t,) -> the metric fitted on the masked shapes and their
+    copies: the distances from the training shapes (t, t), then from the copies (a, t), to the training shapes, for
+    the fusion's folds) and the record of the choice."""
 
     inputs: list[str]
     standardize: Standardizer
@@ -143,7 +145,9 @@ def learn_metric(X: dict[str, np.ndarray], inputs: list[str], cv: TrainingFolds,
     P = project(Z)
 
     def refit(mask: np.ndarray) -> np.ndarray:
-        return discriminant_distances((project if mask.all() else fitted(mask))(Zt))  # all: fitted already
+        fit = project if mask.all() else fitted(mask)  # all: fitted already
+        Pt = fit(Zt)
+        return np.vstack([discriminant_distances(Pt), cdist(fit(Ze), Pt)])
 
     record = {"inputs": inputs, "rank": rank, "shrinkage": shrinkage, "chosen": setting_name(choice.setting),
               "dimensions": int(P.shape[1]),

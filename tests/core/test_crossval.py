@@ -76,7 +76,7 @@ def _planted(n_per_class: int = 6, classes: int = 5, seed: int = 0):
     return np.stack([pairwise_distances(X, "l1") for X in (good, fair, noise)]), labels
 
 
-def _equal_fit(Ds, labels, scales):
+def _equal_fit(Ds, labels, scales, copies=None):
     return np.ones(len(scales)), None
 
 
@@ -101,7 +101,8 @@ def test_the_fusion_is_refitted_on_every_training_shape_and_a_blend_needs_the_fo
     scales = robust_scales(Ds, np.arange(labels.size))
     seen = []
 
-    def fit(Ds_fit, labels_fit, sc):
+    def fit(Ds_fit, labels_fit, sc, copies):
+        assert copies is None
         seen.append(labels_fit.size)
         return np.ones(len(sc)), "fitted"
 
@@ -155,6 +156,7 @@ def test_the_discriminant_finds_classes_hidden_under_larger_nuisance_variance():
 
 
 def test_a_component_whose_absence_only_ties_stays_and_a_tie_with_one_alone_keeps_that_one():
+    from owks_cli.core.retrieval.folds import pooled_mean, query_scores
     from owks_cli.core.retrieval.fusion import _eliminate
     from owks_cli.core.retrieval.metrics import Queries
 
@@ -164,7 +166,9 @@ def test_a_component_whose_absence_only_ties_stays_and_a_tie_with_one_alone_keep
     Ds = np.stack([pairwise_distances(np.eye(4)[labels] + 0.01 * rng.standard_normal((20, 4)), "l1")
                    for _ in range(3)])
     scales = robust_scales(Ds, np.arange(20))
-    kept, steps = _eliminate(Ds / scales[:, None, None], ["a", "b", "c"], Queries(labels), "ft+dcg")
+    scaled, queries = Ds / scales[:, None, None], Queries(labels)
+    kept, steps = _eliminate(lambda subset: pooled_mean(query_scores(scaled[subset].mean(axis=0), queries,
+                                                                     "ft+dcg")[0]), ["a", "b", "c"])
     assert kept == [0, 1, 2] and steps == []
     # ...and the fusion, which scores no better than its first component alone, gives way to it
     choice = cross_validated_fusion(Ds, ["a", "b", "c"], labels, scales, stratified_folds(labels, 3, seed=0),
@@ -220,3 +224,69 @@ def test_copies_with_a_nuisance_teach_the_discriminant_to_ignore_it():
         return np.nanmean(external_query_metrics(D, labels, labels)[0]["FT"])
 
     assert ft(taught, copies) > ft(plain, None) + 0.2
+
+
+def _fragile_and_robust(seed: int = 7):
+    """A sharp component that a perturbation scrambles and a blunter one that survives it: distances among 30
+    training shapes (2, 30, 30), one perturbed copy of each shape (2, 30, 30: copy to shape), labels."""
+    from owks_cli.core.retrieval.distances import cross_distances
+
+    rng = np.random.default_rng(seed)
+    labels = np.repeat(np.arange(5), 6)
+    sharp = rng.standard_normal((5, 8))[labels] + 0.3 * rng.standard_normal((30, 8))
+    blunt = rng.standard_normal((5, 8))[labels] + 0.7 * rng.standard_normal((30, 8))
+    copies = [sharp + 3.0 * rng.standard_normal(sharp.shape), blunt + 0.2 * rng.standard_normal(blunt.shape)]
+    Ds = np.stack([pairwise_distances(X, "l1") for X in (sharp, blunt)])
+    Dc = np.stack([cross_distances(C, X, "l1") for C, X in zip(copies, (sharp, blunt))])
+    return Ds, Dc, labels
+
+
+def test_copies_turn_the_fusion_towards_what_survives_them():
+    from owks_cli.core.retrieval.fusion import Copies, fused_distance
+    from owks_cli.core.retrieval.metrics import external_query_metrics
+
+    Ds, Dc, labels = _fragile_and_robust()
+    folds = stratified_folds(labels, 3, seed=0)
+    scales = robust_scales(Ds, np.arange(30))
+    source = np.arange(30)
+
+    def copies_ft(choice):
+        D = fused_distance(Dc, scales, choice.weights)
+        return float(np.nanmean(external_query_metrics(D, labels[source], labels)[0]["FT"]))
+
+    clean = cross_validated_fusion(Ds, ["sharp", "blunt"], labels, scales, folds, _equal_fit)
+    robust = cross_validated_fusion(Ds, ["sharp", "blunt"], labels, scales, folds, _equal_fit,
+                                    copies=Copies(Dc, source))
+    # on clean queries the sharp component wins alone; with the copies counted, the blunt one, which survives them,
+    # enters with at least the sharp one's weight
+    assert clean.chosen == "sharp alone" and robust.weights[1] >= robust.weights[0] > 0
+    assert copies_ft(robust) > copies_ft(clean) + 0.2
+    # equal weights in every fold: the held-out copies' FT is that of the refitted weights
+    assert np.isnan(clean.copies_ft) and robust.copies_ft == pytest.approx(copies_ft(robust))
+
+
+def test_a_held_out_folds_copies_are_never_fitted_on():
+    from owks_cli.core.retrieval.fusion import Copies
+
+    Ds, Dc, labels = _fragile_and_robust(seed=8)
+    folds = stratified_folds(labels, 3, seed=1)
+    scales = robust_scales(Ds, np.arange(30))
+    seen, learnt_masks = [], []
+
+    def fit(Ds_fit, labels_fit, sc, copies):
+        seen.append((Ds_fit.shape, copies.D.shape, copies.source.copy(), labels_fit.copy()))
+        return np.ones(len(sc)), None
+
+    def learnt(mask):
+        learnt_masks.append(mask.copy())
+        return np.vstack([Ds[1], Dc[1]])  # (t + a, t): the training shapes, then the copies
+
+    cross_validated_fusion(Ds, ["sharp", "blunt"], labels, scales, folds, fit, learnt=learnt,
+                           copies=Copies(Dc, np.arange(30)))
+    assert len(seen) == 4  # one fit per fold, then one on every training shape
+    for (shape, copy_shape, source, labels_fit), f in zip(seen, [0, 1, 2, None]):
+        t_fit = int((folds != f).sum()) if f is not None else 30
+        # the copies of the fitted shapes only (one each here), their sources renumbered among those shapes
+        assert shape == (2, t_fit, t_fit) and copy_shape == (2, t_fit, t_fit)
+        assert sorted(source.tolist()) == list(range(t_fit)) and labels_fit.size == t_fit
+    assert [int(m.sum()) for m in learnt_masks][:3] == [int((folds != f).sum()) for f in range(3)]

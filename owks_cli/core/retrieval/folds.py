@@ -48,18 +48,15 @@ def stratified_folds(labels, k: int, seed: int = 0) -> np.ndarray:
     return folds
 
 
-def query_scores(D: np.ndarray, queries: Queries, objective: str) -> tuple[np.ndarray, np.ndarray]:
-    """The objective's value and FT of every query of ``D`` (t, t), each (t,), from one ranking (the objective: the
-    mean of its scores); NaN for queries without a class mate."""
+def query_scores(D: np.ndarray, queries, objective: str) -> tuple[np.ndarray, np.ndarray]:
+    """The objective's value and FT of every query of ``D`` (q, N), each (q,), from one ranking (the objective: the
+    mean of its scores); NaN for queries without a class mate. ``queries``: a
+    :class:`~owks_cli.core.retrieval.metrics.Queries` (``D`` (t, t), each training query among the others) or an
+    :class:`~owks_cli.core.retrieval.metrics.ExternalQueries` (perturbed copies among the training shapes)."""
     if objective not in OBJECTIVES:
         raise ParameterError(f"objective: expected one of {OBJECTIVES}, got {objective!r}")
     per = queries.per_query(D, tuple(dict.fromkeys(("FT", *SCORES[objective]))))
     return np.mean([per[k] for k in SCORES[objective]], axis=0), per["FT"]
-
-
-def objective_per_query(D: np.ndarray, queries: Queries, objective: str) -> np.ndarray:
-    """The objective's value for every query of ``D`` (:func:`query_scores` without FT)."""
-    return query_scores(D, queries, objective)[0]
 
 
 def fold_means(values: np.ndarray, folds: np.ndarray) -> list[float]:
@@ -76,6 +73,26 @@ def pooled_mean(values: np.ndarray) -> float:
     """Mean of the per-query ``values`` over every scored query (the held-out estimate of a setting)."""
     v = values[~np.isnan(values)]
     return float(v.mean()) if v.size else float("nan")
+
+
+def with_copies(values: np.ndarray, copies: np.ndarray | None = None) -> float:
+    """The estimate of a setting from the training queries' ``values`` and, where there are any, the perturbed
+    copies' (``robustness.augment``): the mean of the two pooled means, so that what survives a scanner counts as
+    much as the clean queries however many copies each shape has. Without scored copies, :func:`pooled_mean`."""
+    clean = pooled_mean(values)
+    if copies is None or np.isnan(copies).all():
+        return clean
+    return 0.5 * (clean + pooled_mean(copies))
+
+
+def fold_means_with_copies(values: np.ndarray, folds: np.ndarray, copies: np.ndarray | None = None,
+                           copy_folds: np.ndarray | None = None) -> list[float]:
+    """:func:`with_copies` over each fold's queries and copies, fold by fold (NaN: a fold without a scored
+    query)."""
+    if copies is None:
+        return fold_means(values, folds)
+    return [with_copies(values[folds == f], copies[copy_folds == f]) if (folds == f).any() else float("nan")
+            for f in range(int(folds.max()) + 1)]
 
 
 

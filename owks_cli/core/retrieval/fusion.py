@@ -14,12 +14,19 @@ from typing import Callable
 
 import numpy as np
 
-from owks_cli.core.retrieval.folds import OBJECTIVES, SCORES, fold_means, objective_per_query, pooled_mean, query_scores
-from owks_cli.core.retrieval.metrics import Queries
+from owks_cli.core.retrieval.folds import (
+    OBJECTIVES,
+    SCORES,
+    fold_means_with_copies,
+    pooled_mean,
+    query_scores,
+    with_copies,
+)
+from owks_cli.core.retrieval.metrics import ExternalQueries, Queries
 from owks_cli.errors import ParameterError, check_array
 
-__all__ = ["OBJECTIVES", "SCORES", "FusionFitness", "FusionChoice", "cross_validated_fusion", "fused_distance",
-           "robust_scales"]
+__all__ = ["OBJECTIVES", "SCORES", "Copies", "FusionFitness", "FusionChoice", "cross_validated_fusion",
+           "fused_distance", "robust_scales"]
 
 #: How far the swarm's weights are pulled towards equal weights over the kept components (0: the swarm's, 1: equal).
 SHRINKAGES = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -61,6 +68,17 @@ def fused_distance(Ds: np.ndarray, scales: np.ndarray, weights: np.ndarray) -> n
     return np.tensordot(w / np.asarray(scales, float), Ds, axes=1)
 
 
+@dataclass
+class Copies:
+    """Perturbed copies of training shapes as extra queries (``robustness.augment``): ``D`` (m, a, t), each
+    component's distances from each copy to each training shape, and ``source`` (a,), the position of each copy's
+    source in the training split (its class and its fold). A copy ranks every training shape, its source among them
+    (relevant, as the clean self of a scan in a collection is)."""
+
+    D: np.ndarray
+    source: np.ndarray
+
+
 class FusionFitness:
     """One minus a retrieval score of the fused distance, over training queries among training shapes.
 
@@ -75,9 +93,12 @@ class FusionFitness:
     objective : one of :data:`OBJECTIVES`: FT, DCG or their mean
     map_ : evaluates the particles (a thread pool's ``map`` spreads them over its threads: the sorts and products
         release the GIL; the results do not depend on it)
+    copies : :class:`Copies` of these training shapes, or None; with copies the score is
+        :func:`~owks_cli.core.retrieval.folds.with_copies` of the training queries' and the copies' objective
     """
 
-    def __init__(self, Ds: np.ndarray, labels, scales: np.ndarray, objective: str = "ft+dcg", map_=map):
+    def __init__(self, Ds: np.ndarray, labels, scales: np.ndarray, objective: str = "ft+dcg", map_=map,
+                 copies: Copies | None = None):
         if objective not in OBJECTIVES:
             raise ParameterError(f"objective: expected one of {OBJECTIVES}, got {objective!r}")
         # C-contiguous, so that each particle's tensordot reads the matrices in place: the training block of the
@@ -87,22 +108,42 @@ class FusionFitness:
             raise ParameterError(f"labels: expected {Ds.shape[1]} entries, got {len(labels)}")
         self.Ds, self.labels, self.scales, self.objective = Ds, np.asarray(labels), np.asarray(scales, float), objective
         self.queries = Queries(self.labels)  # the labels' part of the metrics, once for every particle
+        self.copies, self.outside = _checked_copies(copies, Ds.shape[0], self.labels)
         self.map = map_
 
     def score(self, weights: np.ndarray) -> float:
         """The objective's retrieval score (higher is better) at one weight vector (m,)."""
         keys = SCORES[self.objective]
         m = self.queries.mean(fused_distance(self.Ds, self.scales, weights), keys)
-        return float(np.mean([m[k] for k in keys]))
+        clean = float(np.mean([m[k] for k in keys]))
+        if self.copies is None:
+            return clean
+        per = self.outside.per_query(fused_distance(self.copies.D, self.scales, weights), keys)
+        return 0.5 * (clean + float(np.mean([np.nanmean(per[k]) for k in keys])))
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         return np.array(list(self.map(lambda w: 1.0 - self.score(w) if np.any(w > 0) else 1.0, np.asarray(X, float))))
 
 
-#: Fits fusion weights on some training shapes: (Ds (m, t', t'), labels (t',), scales (m,)) -> (weights (m,) >= 0,
-#: anything the caller keeps of the fit, e.g. the swarm's traces).
-WeightFit = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, object]]
-#: The learnt metric's distances among the t training shapes, fitted on the rows of a (t,) bool mask.
+def _checked_copies(copies: Copies | None, m: int, labels: np.ndarray) -> tuple[Copies | None,
+                                                                                 ExternalQueries | None]:
+    """``copies`` checked against m components and the t training ``labels``, and their queries (None, None without
+    copies or with none)."""
+    if copies is None or len(copies.source) == 0:
+        return None, None
+    D, source = check_array("copies.D", copies.D, ndim=3), np.asarray(copies.source, dtype=int)
+    if D.shape != (m, source.size, labels.size) or source.min() < 0 or source.max() >= labels.size:
+        raise ParameterError(f"copies: expected distances ({m}, {source.size}, {labels.size}) and sources in 0.."
+                             f"{labels.size - 1}, got {D.shape} and {source.min()}..{source.max()}")
+    return Copies(np.ascontiguousarray(D), source), ExternalQueries(labels[source], labels)
+
+
+#: Fits fusion weights on some training shapes: (Ds (m, t', t'), labels (t',), scales (m,), copies of those shapes
+#: (:class:`Copies`, sources among the t') or None) -> (weights (m,) >= 0, anything the caller keeps of the fit, e.g.
+#: the swarm's traces).
+WeightFit = Callable[[np.ndarray, np.ndarray, np.ndarray, "Copies | None"], tuple[np.ndarray, object]]
+#: The learnt metric fitted on the rows of a (t,) bool mask (and the copies of those): its distances from the t
+#: training shapes, then from the a copies, to the training shapes, (t + a, t).
 LearntDistances = Callable[[np.ndarray], np.ndarray]
 
 
@@ -120,6 +161,7 @@ class FusionChoice:
     estimate : the chosen setting's held-out estimate of the objective (a component alone: its training score)
     fold_scores : the chosen setting's objective, fold by fold
     held_out_ft : (t,) the chosen setting's held-out FT per training query (NaN: no class mate)
+    copies_ft : the chosen setting's held-out FT over the perturbed copies (NaN: no copies)
     elimination : the backward elimination's steps, (component left out, score without it)
     fit : what the weight fit on every training shape returned beside the weights
     """
@@ -135,6 +177,7 @@ class FusionChoice:
     estimate: float = float("nan")
     fold_scores: list[float] = field(default_factory=list)
     held_out_ft: np.ndarray | None = None
+    copies_ft: float = float("nan")
     elimination: list[tuple[str, float]] = field(default_factory=list)
     fit: object = None
 
@@ -144,15 +187,13 @@ def _normalised(w: np.ndarray) -> np.ndarray:
     return w / w.sum() if w.sum() > 0 else np.full(w.size, 1.0 / w.size)
 
 
-def _eliminate(Ds: np.ndarray, names: list[str], queries: Queries, objective: str) -> tuple[list[int], list]:
-    """Backward elimination with equal weights on the training queries: drop the component whose absence scores
-    best while that beats the score with it. No component is fitted, so the training queries' scores are fair
-    estimates of these choices. A component whose absence only ties stays: on a training split that every subset
-    scores perfectly, removing down to the smallest perfect subset would follow the split's accidents (measured on
-    TOSCA: the two components left reached test FT 0.986, every component 1.000)."""
-    def score(subset: list[int]) -> float:
-        return pooled_mean(objective_per_query(Ds[subset].mean(axis=0), queries, objective))
-
+def _eliminate(score: Callable[[list[int]], float], names: list[str]) -> tuple[list[int], list]:
+    """Backward elimination with equal weights on the training queries (``score``: a subset of the components ->
+    its estimate): drop the component whose absence scores best while that beats the score with it. No component
+    is fitted, so the training queries' scores are fair estimates of these choices. A component whose absence only
+    ties stays: on a training split that every subset scores perfectly, removing down to the smallest perfect subset
+    would follow the split's accidents (measured on TOSCA: the two components left reached test FT 0.986, every
+    component 1.000)."""
     kept, steps = list(range(len(names))), []
     current = score(kept)
     while len(kept) > 1:
@@ -168,7 +209,7 @@ def _eliminate(Ds: np.ndarray, names: list[str], queries: Queries, objective: st
 
 def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.ndarray, folds: np.ndarray,
                            fit_weights: WeightFit, objective: str = "ft+dcg",
-                           learnt: LearntDistances | None = None) -> FusionChoice:
+                           learnt: LearntDistances | None = None, copies: Copies | None = None) -> FusionChoice:
     """Choose the fusion on held-out folds of the training shapes.
 
     1. Components: backward elimination with equal weights (:func:`_eliminate`) on the scaled ``Ds``.
@@ -185,6 +226,10 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
        shapedna alone 1.000).
     5. The chosen setting is refitted on every training shape.
 
+    With ``copies``, every estimate above is :func:`~owks_cli.core.retrieval.folds.with_copies` of the training
+    queries' and the copies' scores: a copy is held out with its source's fold (fitted on neither, weights nor
+    learnt metric) and ranks every training shape; the weight fits get the copies of the shapes they fit on.
+
     Parameters
     ----------
     Ds : (m, t, t) float array, the components' distances among the training shapes
@@ -195,6 +240,7 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
     fit_weights : :data:`WeightFit`, e.g. the MPSO of :class:`FusionFitness`
     objective : one of :data:`OBJECTIVES`
     learnt : :data:`LearntDistances`, or None for no learnt metric
+    copies : :class:`Copies` of training shapes (``robustness.augment``), or None
     """
     Ds = check_array("Ds", Ds, ndim=3)
     labels, folds = np.asarray(labels), np.asarray(folds, dtype=int)
@@ -203,65 +249,102 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
     if len(names) != m or scales.shape != (m,) or labels.shape != (t,) or folds.shape != (t,):
         raise ParameterError(f"Ds, names, scales, labels, folds: expected {m} components and {t} shapes, got "
                              f"{len(names)} names, scales {scales.shape}, labels {labels.shape}, folds {folds.shape}")
+    copies, outside = _checked_copies(copies, m, labels)
+    source = copies.source if copies is not None else np.zeros(0, int)
+    copy_folds = folds[source]
     queries = Queries(labels)
     scaled = Ds / scales[:, None, None]
-    kept, steps = _eliminate(scaled, names, queries, objective)
+    scaled_copies = copies.D / scales[:, None, None] if copies is not None else None
+
+    def scores(D: np.ndarray, Dc: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per-query objective and FT of the training queries (t,) and of the copies (a,) (empty without)."""
+        value, ft = query_scores(D, queries, objective)
+        cvalue, cft = query_scores(Dc, outside, objective) if copies is not None else (np.zeros(0), np.zeros(0))
+        return value, ft, cvalue, cft
+
+    def estimate_of(per: tuple) -> float:
+        return with_copies(per[0], per[2] if copies is not None else None)
+
+    kept, steps = _eliminate(lambda subset: estimate_of(scores(
+        scaled[subset].mean(axis=0), scaled_copies[subset].mean(axis=0) if copies is not None else None)), names)
     u = np.full(len(kept), 1.0 / len(kept))
     fold_ids = [f for f in range(int(folds.max()) + 1) if (folds == f).any()]
+
+    def copies_of(mask: np.ndarray, components: list[int]) -> Copies | None:
+        """The copies of the masked training shapes, their distances to those shapes, sources renumbered."""
+        if copies is None:
+            return None
+        keep = mask[source]
+        return Copies(copies.D[components][:, keep][:, :, mask], (np.cumsum(mask) - 1)[source[keep]])
+
     fold_w = {}
     for f in fold_ids:
         fit = folds != f
-        fold_w[f] = _normalised(fit_weights(Ds[kept][:, fit][:, :, fit], labels[fit], scales[kept])[0]
-                                if len(kept) > 1 else u)
+        fold_w[f] = _normalised(fit_weights(Ds[kept][:, fit][:, :, fit], labels[fit], scales[kept],
+                                            copies_of(fit, kept))[0] if len(kept) > 1 else u)
 
-    def held_out(mix: Callable[[int], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        values, ft = np.full(t, np.nan), np.full(t, np.nan)
+    def held_out(mix: Callable[[int], tuple[np.ndarray, np.ndarray | None]]) -> tuple[np.ndarray, ...]:
+        """Each fold's queries and copies scored on ``mix(fold)``: (distances (t, t), copies' (a, t) or None)."""
+        out = [np.full(t, np.nan), np.full(t, np.nan), np.full(source.size, np.nan), np.full(source.size, np.nan)]
         for f in fold_ids:
-            D, out = mix(f), folds == f
-            value, score = query_scores(D, queries, objective)
-            values[out], ft[out] = value[out], score[out]
-        return values, ft
+            per = scores(*mix(f))
+            for k, rows in enumerate((folds == f,) * 2 + (copy_folds == f,) * 2):
+                out[k][rows] = per[k][rows]
+        return tuple(out)
 
-    def fused(f: int, lam: float) -> np.ndarray:
-        return np.tensordot((1 - lam) * fold_w[f] + lam * u, scaled[kept], axes=1)
+    def fused(f: int, lam: float) -> tuple[np.ndarray, np.ndarray | None]:
+        w = (1 - lam) * fold_w[f] + lam * u
+        return (np.tensordot(w, scaled[kept], axes=1),
+                np.tensordot(w, scaled_copies[kept], axes=1) if copies is not None else None)
 
     by_lam = {lam: held_out(lambda f, lam=lam: fused(f, lam)) for lam in SHRINKAGES}
-    lam_est = {lam: pooled_mean(v) for lam, (v, _) in by_lam.items()}
+    lam_est = {lam: estimate_of(per) for lam, per in by_lam.items()}
     lam = max(SHRINKAGES[::-1], key=lambda x: lam_est[x])
-    chosen_values, chosen_ft = by_lam[lam]
+    chosen = by_lam[lam]
     beta, beta_est = 0.0, {}
     if learnt is not None:
         iu = np.triu_indices(t, 1)
         learnt_folds = {}
         for f in fold_ids:
             L = learnt(folds != f)
-            learnt_folds[f] = L / np.median(L[iu])
-        by_beta = {b: held_out(lambda f, b=b: (1 - b) * fused(f, lam) + b * learnt_folds[f]) for b in BLENDS}
-        beta_est = {b: pooled_mean(v) for b, (v, _) in by_beta.items()}
+            learnt_folds[f] = L / np.median(L[:t][iu])
+
+        def blended(f: int, b: float) -> tuple[np.ndarray, np.ndarray | None]:
+            D, Dc = fused(f, lam)
+            L = learnt_folds[f]
+            return (1 - b) * D + b * L[:t], (1 - b) * Dc + b * L[t:] if copies is not None else None
+
+        by_beta = {b: held_out(lambda f, b=b: blended(f, b)) for b in BLENDS}
+        beta_est = {b: estimate_of(per) for b, per in by_beta.items()}
         beta = max(BLENDS, key=lambda b: beta_est[b])
-        chosen_values, chosen_ft = by_beta[beta]
-    estimate = pooled_mean(chosen_values)
-    per_alone = [query_scores(scaled[j], queries, objective) for j in range(m)]
-    alone = {names[j]: pooled_mean(per_alone[j][0]) for j in range(m)}
+        chosen = by_beta[beta]
+    estimate = estimate_of(chosen)
+    per_alone = [scores(scaled[j], scaled_copies[j] if copies is not None else None) for j in range(m)]
+    alone = {names[j]: estimate_of(per_alone[j]) for j in range(m)}
     best_alone = max(names, key=lambda n: alone[n])
     estimates = {"shrinkage": lam_est, "blend": beta_est, "alone": alone}
     left_out = [names[j] for j in range(m) if j not in kept]
     n_out = m + (learnt is not None)
     out_scales = np.r_[scales, 1.0] if learnt is not None else scales.copy()
+
+    def folded(per: tuple) -> list[float]:
+        return fold_means_with_copies(per[0], folds, per[2] if copies is not None else None, copy_folds)
+
     if alone[best_alone] >= estimate:
         j = names.index(best_alone)
         weights = np.zeros(n_out)
         weights[j] = 1.0
         return FusionChoice(weights, out_scales, f"{best_alone} alone", [best_alone],
                             [n for n in names if n != best_alone], lam, beta, estimates, alone[best_alone],
-                            fold_means(per_alone[j][0], folds), per_alone[j][1], steps)
-    w_full, fit = fit_weights(Ds[kept], labels, scales[kept]) if len(kept) > 1 and beta < 1 else (u, None)
+                            folded(per_alone[j]), per_alone[j][1], pooled_mean(per_alone[j][3]), steps)
+    w_full, fit = (fit_weights(Ds[kept], labels, scales[kept], copies_of(np.ones(t, bool), kept))
+                   if len(kept) > 1 and beta < 1 else (u, None))
     weights = np.zeros(n_out)
     weights[kept] = (1 - beta) * ((1 - lam) * _normalised(w_full) + lam * u)
     if learnt is not None:
-        L = learnt(np.ones(t, bool))
+        L = learnt(np.ones(t, bool))[:t]
         out_scales[-1] = float(np.median(L[np.triu_indices(t, 1)]))
         weights[-1] = beta
-    chosen = "the learnt metric alone" if beta == 1 else "fusion"
-    return FusionChoice(weights, out_scales, chosen, [names[j] for j in kept], left_out, lam, beta, estimates,
-                        estimate, fold_means(chosen_values, folds), chosen_ft, steps, fit)
+    label = "the learnt metric alone" if beta == 1 else "fusion"
+    return FusionChoice(weights, out_scales, label, [names[j] for j in kept], left_out, lam, beta, estimates,
+                        estimate, folded(chosen), chosen[1], pooled_mean(chosen[3]), steps, fit)

@@ -121,13 +121,54 @@ def _scores(G: np.ndarray, Cv: np.ndarray, valid: np.ndarray, names, gain: np.nd
     return out
 
 
-def external_query_metrics(D, query_labels, labels) -> tuple[dict[str, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """NN, FT, ST, E and DCG of queries from outside a collection, and their mean PR curve.
+class ExternalQueries:
+    """Queries from outside a collection, scored on any number of their (q, N) dissimilarity matrices.
 
     Each query ranks all N collection shapes (none is excluded: the query is not one of them) by ascending
     ``D[q]``, ties by lower index; its relevant shapes are the collection's members of its class, C of them (the
     whole class, not the class minus one). The definitions are otherwise those of the module docstring; queries
-    whose class the collection lacks (C = 0) get NaN and are left out of the PR curve.
+    whose class the collection lacks (C = 0) get NaN. What depends on the labels only is computed once, as for
+    :class:`Queries` (the fusion's swarm scores perturbed copies of training shapes this way, one matrix a particle).
+
+    Parameters
+    ----------
+    query_labels : (q,) array of the queries' classes
+    labels : (N,) array of the collection's classes, N >= 1
+    """
+
+    def __init__(self, query_labels, labels):
+        labels, query_labels = np.asarray(labels), np.asarray(query_labels)
+        if labels.ndim != 1 or labels.size < 1 or query_labels.ndim != 1:
+            raise ParameterError(f"labels, query_labels: expected (N,) and (q,) arrays of class labels, got shapes "
+                                 f"{labels.shape} and {query_labels.shape}")
+        _, codes = np.unique(np.concatenate([labels, query_labels]), return_inverse=True)
+        codes = codes.reshape(-1)
+        self.codes, self.query_codes = codes[:labels.size], codes[labels.size:]
+        self.C = np.bincount(self.codes, minlength=codes.max() + 1)[self.query_codes]
+        self.valid = self.C > 0
+        self._Cv = np.maximum(self.C, 1)
+        self._gain = np.ones(labels.size)
+        self._gain[1:] = 1.0 / np.log2(np.arange(2, labels.size + 1))
+        self._ideal = np.cumsum(self._gain)
+
+    def relevance(self, D: np.ndarray) -> np.ndarray:
+        """(q, N) bool ``G``: rank r-1 of query q's list is in its class; ``D`` (q, N) float64, finite."""
+        if np.shape(D) != (self.query_codes.size, self.codes.size):
+            raise ParameterError(f"D: expected shape ({self.query_codes.size}, {self.codes.size}) to match the "
+                                 f"labels, got {np.shape(D)}")
+        return self.codes[np.argsort(D, axis=1, kind="stable")] == self.query_codes[:, None]
+
+    def per_query(self, D: np.ndarray, names=METRIC_NAMES) -> dict[str, np.ndarray]:
+        """The scores ``names`` (of :data:`METRIC_NAMES`) of every query of ``D``, (q,) arrays, NaN where C = 0."""
+        unknown = [name for name in names if name not in METRIC_NAMES]
+        if unknown:
+            raise ParameterError(f"names: expected scores of {METRIC_NAMES}, got {unknown[0]!r}")
+        return _scores(self.relevance(D), self._Cv, self.valid, names, self._gain, self._ideal)
+
+
+def external_query_metrics(D, query_labels, labels) -> tuple[dict[str, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """NN, FT, ST, E and DCG of queries from outside a collection (:class:`ExternalQueries`), and their mean PR
+    curve.
 
     Parameters
     ----------
@@ -145,11 +186,10 @@ def external_query_metrics(D, query_labels, labels) -> tuple[dict[str, np.ndarra
     if labels.shape != (D.shape[1],) or query_labels.shape != (D.shape[0],):
         raise ParameterError(f"labels: expected ({D.shape[1]},) collection and ({D.shape[0]},) query labels to match "
                              f"D {D.shape}, got {labels.shape} and {query_labels.shape}")
-    order = np.argsort(D, axis=1, kind="stable")
-    G = labels[order] == query_labels[:, None]
-    C = G.sum(axis=1)
-    valid = C > 0
-    return _scores(G, np.maximum(C, 1), valid, METRIC_NAMES), _mean_pr(G, C, 20)
+    queries = ExternalQueries(query_labels, labels)
+    G = queries.relevance(D)
+    return (_scores(G, queries._Cv, queries.valid, METRIC_NAMES, queries._gain, queries._ideal),
+            _mean_pr(G, queries.C, 20))
 
 
 def _mean_pr(G: np.ndarray, C: np.ndarray, n_levels: int) -> tuple[np.ndarray, np.ndarray]:
