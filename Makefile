@@ -20,6 +20,8 @@ $(STAMP): pyproject.toml $(PINS)
 	$(BIN)/pip install --quiet -c $(PINS) -e '.[test,dask]'
 	# The eigensolver's loops ahead of time (owks_cli/core/aot.py); without a C compiler numba's JIT serves.
 	$(BIN)/python -m owks_cli.core.aot || true
+	# Bytecode now: where PYTHONDONTWRITEBYTECODE is set, each start would compile again every stale or missing .pyc.
+	$(BIN)/python -m compileall -q owks_cli
 	touch $(STAMP)
 
 # Resolve the newest versions pyproject.toml allows in a scratch venv and write them to constraints.txt;

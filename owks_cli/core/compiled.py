@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib
-import inspect
+import types
 
 import numpy as np
 
@@ -74,8 +74,20 @@ class Kernel:
         """The name of signature ``i``'s export in the extension. It holds a digest of the loop's source, the
         signature and numpy's major version, so that an extension built from other sources has no such export."""
         h = hashlib.sha256(f"{np.__version__.split('.')[0]}|{self.numba_signature(i)}|".encode())
-        h.update(inspect.getsource(self.py_func).encode())
+        h.update(self._source)
         return f"{self.py_func.__name__.strip('_')}_{i}_{h.hexdigest()[:16]}"
+
+    @functools.cached_property
+    def _source(self) -> bytes:
+        """The bytes of the loop's source file on the lines its code spans: its decorators to its last statement."""
+        # Not inspect.getsource, whose text this is: finding the end of the block tokenizes it, ~20 ms of a process's
+        # first call. Nor the whole file's bytes: an edit elsewhere in the module would leave the exports unused
+        # until the next build. Any edit of the loop's text changes these bytes, and one that adds code past its last
+        # line moves that line; the lines are counted as the compiler counts them (bytes.splitlines).
+        code = self.py_func.__code__
+        with open(code.co_filename, "rb") as f:
+            lines = f.read().splitlines(keepends=True)
+        return b"".join(lines[code.co_firstlineno - 1:_last_line(code)])
 
     def numba_signature(self, i: int) -> str:
         """Signature ``i`` in numba's spelling (``void(f8[:, ::1], ...)``)."""
@@ -103,6 +115,18 @@ class Kernel:
         if self._jitted is None:
             self._jitted = _jit(self.py_func)
         return self._jitted(*args)
+
+
+def _last_line(code: types.CodeType) -> int:
+    """The last line holding bytecode of ``code`` or of the functions, classes and comprehensions nested in it."""
+    last = code.co_firstlineno
+    for _, _, line in code.co_lines():
+        if line is not None and line > last:
+            last = line
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            last = max(last, _last_line(const))
+    return last
 
 
 def _argument_type(value) -> tuple | None:

@@ -3,6 +3,11 @@ exported signature reach them (the extension does not check its arguments' types
 
 from __future__ import annotations
 
+import importlib.util
+import inspect
+import itertools
+import textwrap
+
 import numpy as np
 import pytest
 
@@ -37,6 +42,58 @@ def test_a_kernel_without_its_export_runs_on_the_jit():
 def test_numba_spells_each_memory_order():
     k = Kernel(_double, ((("float64", 2, "C"), ("float64", 2, "F"), ("int32", 1, "C")),), "i8")
     assert k.numba_signature(0) == "i8(f8[:, ::1], f8[::1, :], i4[::1])"
+
+
+_MODULES = itertools.count()
+
+
+def _kernel_of(folder, source):
+    """The Kernel ``_loop`` of a module written from ``source`` into ``folder``, imported afresh."""
+    path = folder / f"m{next(_MODULES)}.py"  # a new name each time: no cached bytecode of an earlier text
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location("_owks_test_kernel", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module._loop
+
+
+_LOOP = textwrap.dedent("""
+    from owks_cli.core.compiled import compiled
+
+    # a comment above the loop
+    X = 1
+
+
+    @compiled(signatures=((("float64", 1, "C"), ("float64", 1, "C")),))
+    def _loop(x, out):
+        for i in range(x.shape[0]):
+            out[i] = (2.0
+                      * x[i])
+""")
+
+
+def test_the_digest_reads_the_text_inspect_gives_of_the_loop(tmp_path):
+    for k in [_kernel_of(tmp_path, _LOOP), *aot.kernels()]:
+        assert k._source == inspect.getsource(k.py_func).encode(), k.py_func.__name__
+
+
+def test_an_edited_loop_does_not_match_the_exports_of_the_old_one(tmp_path):
+    name = _kernel_of(tmp_path, _LOOP).export_name(0)
+    for old, new in [("2.0", "3.0"),  # a constant
+                     ("* x[i])", "* x[i] + 1)"),  # the last line
+                     ("out[i] = (2.0", "out[i] = (2.0 + x[0]"),  # a line inside
+                     ("def _loop(x, out):", "def _loop(x, out, y=1):"),  # the signature line
+                     ('"C")),))', '"C")),), fastmath=True)'),  # the decorator
+                     ("* x[i])\n", "* x[i])\n        out[0] = 0\n")]:  # a statement added at the end
+        assert old in _LOOP
+        assert _kernel_of(tmp_path, _LOOP.replace(old, new)).export_name(0) != name, new
+
+
+def test_an_edit_outside_the_loop_keeps_its_exports(tmp_path):
+    name = _kernel_of(tmp_path, _LOOP).export_name(0)
+    moved = _LOOP.replace("X = 1\n", "X = 2\nY = 3\n\n\n").replace("# a comment", "# another comment")
+    assert _kernel_of(tmp_path, moved).export_name(0) == name
+    assert _kernel_of(tmp_path, moved + "\n\ndef after():\n    return 1\n").export_name(0) == name
 
 
 needs_aot = pytest.mark.skipif(ahead_of_time() is None, reason="the ahead-of-time loops are not built (make install)")
