@@ -218,6 +218,27 @@ def test_counted_ranks_are_the_sorted_ranks(levels, monkeypatch):
     assert metrics.retrieval_metrics(D, labels) == scores
 
 
+@pytest.mark.parametrize("levels", [None, 4])
+def test_counted_external_ranks_are_the_sorted_ranks(levels, monkeypatch):
+    """The same for queries from outside the collection (every shape ranked, none excluded), with a class the
+    collection lacks among the queries'."""
+    from owks_cli.core.retrieval import metrics
+
+    rng = np.random.default_rng(4)
+    D = rng.random((23, 41)) if levels is None else rng.integers(0, levels, (23, 41)).astype(float)
+    labels, query_labels = rng.integers(0, 6, 41), rng.integers(0, 7, 23)
+    counted = metrics.ExternalQueries(query_labels, labels)
+    scores = metrics.external_query_metrics(D, query_labels, labels)
+    monkeypatch.setattr(metrics, "COUNTED_CLASS", 0)
+    sorted_ = metrics.ExternalQueries(query_labels, labels)
+    assert counted.counted and not sorted_.counted
+    np.testing.assert_array_equal(counted.relevance(D), sorted_.relevance(D))
+    again = metrics.external_query_metrics(D, query_labels, labels)
+    for name in metrics.METRIC_NAMES:
+        np.testing.assert_array_equal(again[0][name], scores[0][name])
+    np.testing.assert_array_equal(again[1][1], scores[1][1])
+
+
 def test_queries_score_only_what_is_asked_the_same_bits():
     """A collection's Queries, reused over matrices and asked for some scores, give retrieval_metrics' values of
     those scores exactly; an unknown score or a matrix of another size is refused."""

@@ -67,7 +67,7 @@ class Queries:
             from owks_cli.core.retrieval.ranks import mark_class_mates  # here: the command line starts without numba
 
             G = np.zeros((N, N - 1), dtype=bool)
-            mark_class_mates(np.ascontiguousarray(D, dtype=float), self.codes, G)
+            mark_class_mates(np.ascontiguousarray(D, dtype=float), self.codes, self.codes, np.arange(N), G)
             return G
         return self.codes[rank_order(D)] == self.codes[:, None]
 
@@ -127,8 +127,9 @@ class ExternalQueries:
     Each query ranks all N collection shapes (none is excluded: the query is not one of them) by ascending
     ``D[q]``, ties by lower index; its relevant shapes are the collection's members of its class, C of them (the
     whole class, not the class minus one). The definitions are otherwise those of the module docstring; queries
-    whose class the collection lacks (C = 0) get NaN. What depends on the labels only is computed once, as for
-    :class:`Queries` (the fusion's swarm scores perturbed copies of training shapes this way, one matrix a particle).
+    whose class the collection lacks (C = 0) get NaN. What depends on the labels only is computed once, and small
+    classes' members are counted into place, as for :class:`Queries` (the fusion's swarm scores perturbed copies of
+    training shapes this way, one matrix a particle).
 
     Parameters
     ----------
@@ -144,7 +145,9 @@ class ExternalQueries:
         _, codes = np.unique(np.concatenate([labels, query_labels]), return_inverse=True)
         codes = codes.reshape(-1)
         self.codes, self.query_codes = codes[:labels.size], codes[labels.size:]
-        self.C = np.bincount(self.codes, minlength=codes.max() + 1)[self.query_codes]
+        sizes = np.bincount(self.codes, minlength=codes.max() + 1)
+        self.C = sizes[self.query_codes]
+        self.counted = bool(sizes.max() <= COUNTED_CLASS)
         self.valid = self.C > 0
         self._Cv = np.maximum(self.C, 1)
         self._gain = np.ones(labels.size)
@@ -156,6 +159,13 @@ class ExternalQueries:
         if np.shape(D) != (self.query_codes.size, self.codes.size):
             raise ParameterError(f"D: expected shape ({self.query_codes.size}, {self.codes.size}) to match the "
                                  f"labels, got {np.shape(D)}")
+        if self.counted:
+            from owks_cli.core.retrieval.ranks import mark_class_mates  # here: the command line starts without numba
+
+            G = np.zeros(np.shape(D), dtype=bool)
+            mark_class_mates(np.ascontiguousarray(D, dtype=float), self.codes, self.query_codes,
+                             np.full(self.query_codes.size, -1), G)
+            return G
         return self.codes[np.argsort(D, axis=1, kind="stable")] == self.query_codes[:, None]
 
     def per_query(self, D: np.ndarray, names=METRIC_NAMES) -> dict[str, np.ndarray]:
