@@ -605,6 +605,14 @@ def _sourced_lines(cfg: dict, sources: dict, indent: str = "") -> list[tuple[str
     return lines
 
 
+def _freeze_at_exit() -> None:
+    """Every object left at exit is freed with the process: frozen, the interpreter's last collections skip them
+    (collecting numpy's, scipy's and h5py's modules took ~50 ms of each exit)."""
+    import gc
+
+    gc.freeze()
+
+
 def main() -> None:
     """Console entry point.
 
@@ -612,8 +620,12 @@ def main() -> None:
     become one line and exit 2; an unexpected error is a bug: one line and exit 1, its traceback with
     ``--debug``.
     """
+    import atexit
     import signal
 
+    # Once however often a test calls main(), and before the commands' imports, so that their exit handlers run first
+    atexit.unregister(_freeze_at_exit)
+    atexit.register(_freeze_at_exit)
     # SIGTERM as an exit (status 143) rather than death: the workers' pool is then shut down on the way out, and no
     # loky process is left running for the minutes of its idle timeout
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))

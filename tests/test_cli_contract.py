@@ -137,3 +137,20 @@ def test_the_command_line_starts_without_the_numerics():
             "'joblib', 'igl') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_what_is_left_at_exit_is_frozen_before_the_last_collections():
+    """The console script freezes the objects left at exit (the interpreter's last collections then skip them),
+    after the exit handlers of what it ran, and once however many times main() is called."""
+    code = ("import atexit, gc\n"
+            "import owks_cli.cli as cli\n"
+            "calls, freeze = [], cli._freeze_at_exit\n"
+            "cli._freeze_at_exit = lambda: calls.append(1) or freeze()\n"
+            "atexit.register(lambda: print(len(calls), 'frozen' if gc.get_freeze_count() else 'not frozen'))\n"
+            "for _ in range(3):\n"
+            "    try:\n"
+            "        cli.main()\n"
+            "    except SystemExit:\n"
+            "        pass\n")
+    out = subprocess.run([sys.executable, "-c", code, "--version"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.splitlines()[-1] == "1 frozen", out.stdout + out.stderr
