@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
     # The two that run whole owks processes take most of the smoke runs' time: make test-all runs them.
     pytest.param("bench_query.py", ["in-process  whole process", "ranking alone", "owks-fused"],
                  marks=pytest.mark.slow),
-    pytest.param("bench_process.py", ["owks cold  owks no-op  in-process  igl+eigsh", "owks --version"],
+    pytest.param("bench_process.py", ["owks cold  owks no-op  in-process  first solve  igl+eigsh",
+                                          "first / in-process", "owks --version"],
                  marks=pytest.mark.slow),
     pytest.param("bench_robust.py", ["| noise | 1 |", "(b) Perturbed collections", "| clean | 0 |"],
                  marks=pytest.mark.slow),
