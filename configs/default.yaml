@@ -80,4 +80,4 @@ selection:               # choices made on held-out folds of the training split 
   learned: true          # lda, a shrunk linear discriminant of the fusion's components, and its share in owks-fused
   metrics: true          # the metric (l1, l2, chi2, emd) of wks-multiscale, hks-multiscale, bof-wks and bof-hks
 robustness:
-  augment: []            # FAMILY:STRENGTH copies of the training shapes lda also learns from, e.g. [partial:2]
+  augment: []            # FAMILY:STRENGTH copies of the training shapes lda and owks-fused learn from, e.g. [partial:2]

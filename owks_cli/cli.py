@@ -607,7 +607,7 @@ def _sourced_lines(cfg: dict, sources: dict, indent: str = "") -> list[tuple[str
 
 def _freeze_at_exit() -> None:
     """Every object left at exit is freed with the process: frozen, the interpreter's last collections skip them
-    (collecting numpy's, scipy's and h5py's modules took ~50 ms of each exit)."""
+    (collecting the modules of numpy, scipy and h5py is most of a process's teardown; docs/results.md)."""
     import gc
 
     gc.freeze()

@@ -153,7 +153,8 @@ class SelectionConfig:
 
 @dataclass(frozen=True)
 class RobustnessConfig:
-    # Perturbed copies of the training shapes the learnt metric is also fitted on, each FAMILY:STRENGTH.
+    # Perturbed copies of the training shapes, each FAMILY:STRENGTH: lda is also fitted on them, and they are extra
+    # queries of the fusion's choices and weights.
     augment: tuple[str, ...] = ()
 
 

@@ -80,7 +80,7 @@ class Kernel:
     @functools.cached_property
     def _source(self) -> bytes:
         """The bytes of the loop's source file on the lines its code spans: its decorators to its last statement."""
-        # Not inspect.getsource, whose text this is: finding the end of the block tokenizes it, ~20 ms of a process's
+        # Not inspect.getsource, whose text this is: finding the end of the block tokenizes it, on every process's
         # first call. Nor the whole file's bytes: an edit elsewhere in the module would leave the exports unused
         # until the next build. Any edit of the loop's text changes these bytes, and one that adds code past its last
         # line moves that line; the lines are counted as the compiler counts them (bytes.splitlines).

@@ -1,5 +1,6 @@
 """Perturbed copies of the training shapes (``robustness.augment``, docs/method.md §16): more examples of each training
-class for the learnt metric, so that it learns what a scanner's noise, holes or missing parts leave unchanged.
+class for the learnt metric and extra queries of the fusion, so that both learn what a scanner's noise, holes or
+missing parts leave unchanged.
 
 Each copy is one training mesh perturbed by one ``FAMILY:STRENGTH`` of :mod:`owks_cli.core.mesh.perturb`, seeded by
 the mesh's place in the collection and the entry, written as ``W/augment/shapes/<family>-<strength>-<i>.ply`` and
