@@ -68,9 +68,9 @@ bench-query: install ## query latency per step and ranking at 1k-100k (WORKDIR=W
 
 # The benchmarks' configs find their data under $OWKS_DATA: unless it is set, the research data's places beside
 # this checkout.
-# Perturbed shapes (noise, shot noise, decimation, holes, a missing part, scale; strengths 1-3) as queries against
-# a clean collection, and for the demo also as collections of their own: WORKDIR=W for yours (queries only: a
-# collection run per family and strength takes hours at SHREC'11's size), else the demo's, made in runs/robust.
+# Perturbed shapes (ten families, from noise and holes to missing parts and anisotropic remeshing; strengths 1-3) as
+# queries against a clean collection, and for the demo also as collections of their own: WORKDIR=W for yours (queries
+# only: a collection run per family and strength takes hours at SHREC'11's size), else the demo's, made in runs/robust.
 bench-robust: install ## FT of perturbed shapes per family and strength -> runs/robust/robustness.md (WORKDIR=W)
 	$(BIN)/python benchmarks/bench_robust.py $(if $(WORKDIR),--workdir $(WORKDIR),--collections)
 

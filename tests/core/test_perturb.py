@@ -155,3 +155,32 @@ def test_extra_components_are_small_pieces_off_the_surface(strength):
     h = mean_edge_length(V0, F0)
     assert np.all(np.abs(np.linalg.norm(extra, axis=1) - 1.0) > 1.5 * h)  # off the unit sphere
     np.testing.assert_array_equal(V[:len(V0)], V0)
+
+
+def _elongation(V, F):
+    """Per triangle, how much farther its edges spread one way than the other in its plane: the square root of the
+    ratio of the two nonzero eigenvalues of the sum of its edges' outer products (1 for an equilateral triangle)."""
+    E = np.stack([V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 1]], V[F[:, 0]] - V[F[:, 2]]], axis=1)
+    w = np.linalg.eigvalsh(np.einsum("tki,tkj->tij", E, E))
+    return np.sqrt(w[:, 2] / w[:, 1])
+
+
+@pytest.mark.parametrize("strength", [1, 3])
+def test_anisotropic_remeshing_elongates_new_triangles_on_the_surface(strength):
+    V, F = perturb(V0, F0, "anisotropic", strength, seed=4)
+    assert len(F) == len(F0) and _boundary_loops(F) == 0
+    assert np.abs(np.linalg.norm(V, axis=1) - 1).max() < 0.005  # on the unit sphere
+    assert _area(V, F) == pytest.approx(_area(V0, F0), rel=0.01)
+    nearest = np.min(np.linalg.norm(V[:, None] - V0[None], axis=2), axis=1)
+    assert nearest.min() > 1e-6  # every vertex a new one
+    assert np.median(_elongation(V0, F0)) < 1.05
+    assert 0.75 * (1 + strength) < np.median(_elongation(V, F)) < 1.1 * (1 + strength)
+
+
+@pytest.mark.parametrize("family", ["decimation", "anisotropic"])
+def test_edge_collapses_refuse_a_non_manifold_mesh(family):
+    a, b = F0[0, :2]
+    V = np.vstack([V0, [[0.0, 0.0, 0.0]]])
+    F = np.vstack([F0, [[a, b, len(V0)]]])  # a third triangle on the edge (a, b)
+    with pytest.raises(ParameterError, match=f"{family} expected an edge-manifold mesh, got 1 edges"):
+        perturb(V, F, family, 1)

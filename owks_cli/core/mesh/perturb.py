@@ -15,7 +15,14 @@ mesh's mean edge length (the scale a scanner's noise lives at), areas in fractio
 - ``shortcuts``: ``strength`` topological shortcuts, each a vertex glued to the nearest vertex at least 10 edges away
   along the surface (of 64 seeded candidates, the closest pair): parts that touch fused, as in a scan of a pose;
 - ``extra-components``: ``strength`` small octahedra (8 faces, 2 mean edge lengths across) floating 3 mean edge
-  lengths off the surface (a scan's specks).
+  lengths off the surface (a scan's specks);
+- ``anisotropic``: an anisotropic remeshing at the same face count: the surface subdivided twice on itself (libigl's
+  upsample, 16 times the faces) and decimated back by shortest-edge collapse (libigl's decimate) in a space stretched
+  by ``1 + strength`` along a seeded direction: the triangles come out about ``1 + strength`` times longer across
+  that direction than along it, and every vertex is a new one (a scanner's anisotropic sampling).
+
+The two families that collapse edges, ``decimation`` and ``anisotropic``, need an edge-manifold mesh (no edge in
+more than two triangles), as libigl's decimators do; they refuse another with a :class:`ParameterError`.
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ import numpy as np
 from owks_cli.errors import ParameterError, check_array, check_int
 
 FAMILIES = ("noise", "shot-noise", "decimation", "holes", "partial", "scale", "micro-holes", "shortcuts",
-            "extra-components")
+            "extra-components", "anisotropic")
 STRENGTHS = range(1, 6)
 
 
@@ -66,9 +73,18 @@ def shot_noise(V, F, strength, rng):
     return out, F.copy()
 
 
+def _edge_manifold(F: np.ndarray, family: str) -> None:
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(E, axis=0, return_counts=True)
+    if (counts > 2).any():
+        raise ParameterError(f"F: {family} expected an edge-manifold mesh, got {int((counts > 2).sum())} edges in "
+                             "more than two triangles")
+
+
 def decimation(V, F, strength, rng):
     import igl  # here: the other families need no libigl
 
+    _edge_manifold(F, "decimation")
     target = max(4, int((1.0 - 0.15 * strength) * len(F)))
     Vd, Fd, _, _ = igl.qslim(np.asfortranarray(V, dtype=float), np.asfortranarray(F, dtype=np.int32), target)
     return np.ascontiguousarray(Vd), np.ascontiguousarray(Fd, dtype=F.dtype)
@@ -158,8 +174,22 @@ def scale(V, F, strength, rng):
     return V * 2.0 ** (rng.choice([-1.0, 1.0]) * 0.25 * strength), F.copy()
 
 
+def anisotropic(V, F, strength, rng):
+    import igl
+
+    _edge_manifold(F, "anisotropic")
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    stretch = np.eye(3) + strength * np.outer(direction, direction)
+    # Subdividing first leaves the collapses, not the input's edges, to decide every triangle's shape.
+    Vu, Fu = igl.upsample(np.asfortranarray(V), np.asfortranarray(F, dtype=np.int32), 2)
+    Vd, Fd, _, _ = igl.decimate(np.asfortranarray(Vu @ stretch), np.asfortranarray(Fu, dtype=np.int32), len(F))
+    return np.ascontiguousarray(Vd @ np.linalg.inv(stretch)), np.ascontiguousarray(Fd, dtype=F.dtype)
+
+
 _FAMILY = {"noise": noise, "shot-noise": shot_noise, "decimation": decimation, "holes": holes, "partial": partial,
-           "scale": scale, "micro-holes": micro_holes, "shortcuts": shortcuts, "extra-components": extra_components}
+           "scale": scale, "micro-holes": micro_holes, "shortcuts": shortcuts, "extra-components": extra_components,
+           "anisotropic": anisotropic}
 
 
 def perturb(V: np.ndarray, F: np.ndarray, family: str, strength: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
