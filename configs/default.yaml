@@ -61,7 +61,8 @@ retrieval:
   top: 6                 # ranked list length printed for a query
 spectrum:                # shapedna: the first eigenvalues of the unit-area shape (docs/method.md §13)
   n: 50                  # eigenvalues compared (at most k - 1) when selection.spectrum is false
-  form: scaled           # raw, log, or scaled (lambda_i / i)
+  form: scaled           # raw, log, scaled (lambda_i / i) or weyl (log lambda_i / i, scaled by the spectrum: for
+                         # collections of partial scans, docs/method.md §13)
   metric: l1             # l1 or l2, when selection.spectrum is false
 bof:                     # bof-wks, bof-hks: bags of features, vocabularies learnt on the training split
   words: 64              # vocabulary size (k-means, k-means++ start)

@@ -32,6 +32,21 @@ def test_forms_by_hand():
     np.testing.assert_allclose(shape_dna(evals, 3, "raw"), [2, 6, 12])
     np.testing.assert_allclose(shape_dna(evals, 3, "scaled"), [2, 3, 4])
     np.testing.assert_allclose(shape_dna(evals, 2, "log"), np.log([2, 6]))
+    # lambda_i / i = 2, 3, 4 with median 3, whatever n keeps
+    np.testing.assert_allclose(shape_dna(evals, 3, "weyl"), np.log([2 / 3, 1, 4 / 3]))
+    np.testing.assert_allclose(shape_dna(evals, 1, "weyl"), np.log([2 / 3]))
+
+
+def test_the_weyl_form_needs_no_unit_area():
+    V, F = icosphere(3)
+    L, M = cotangent_laplacian(V * np.array([1.0, 0.8, 0.6]), F)  # an ellipsoid of area ~ 9.3, not normalised
+    raw = eigenpairs(L, M, k=30).evals
+    np.testing.assert_allclose(shape_dna(raw * 7.3, 20, "weyl"), shape_dna(raw, 20, "weyl"), atol=1e-12)
+    # the unit-area sphere's analytic spectrum, 4 pi l (l + 1) with multiplicity 2l + 1, at any radius
+    exact = np.repeat([2.0, 6.0, 12.0, 20.0], [3, 5, 7, 9]) * 4 * np.pi
+    offset = np.log(exact / np.arange(1, 25))
+    sphere = unit_area_spectrum(*icosphere(4), k=25) * 3.0
+    np.testing.assert_allclose(shape_dna(sphere, 24, "weyl"), offset - np.median(offset), atol=0.03)
 
 
 def test_invariant_under_rigid_motion_and_vertex_order():
