@@ -169,7 +169,7 @@ def _elongation(V, F):
 def test_anisotropic_remeshing_elongates_new_triangles_on_the_surface(strength):
     V, F = perturb(V0, F0, "anisotropic", strength, seed=4)
     assert len(F) == len(F0) and _boundary_loops(F) == 0
-    assert np.abs(np.linalg.norm(V, axis=1) - 1).max() < 0.005  # on the unit sphere
+    assert np.abs(np.linalg.norm(V, axis=1) - 1).max() < 0.005  # on the (inscribed) unit sphere
     assert _area(V, F) == pytest.approx(_area(V0, F0), rel=0.01)
     nearest = np.min(np.linalg.norm(V[:, None] - V0[None], axis=2), axis=1)
     assert nearest.min() > 1e-6  # every vertex a new one

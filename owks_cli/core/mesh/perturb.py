@@ -18,8 +18,9 @@ mesh's mean edge length (the scale a scanner's noise lives at), areas in fractio
   lengths off the surface (a scan's specks);
 - ``anisotropic``: an anisotropic remeshing at the same face count: the surface subdivided twice on itself (libigl's
   upsample, 16 times the faces) and decimated back by shortest-edge collapse (libigl's decimate) in a space stretched
-  by ``1 + strength`` along a seeded direction: the triangles come out about ``1 + strength`` times longer across
-  that direction than along it, and every vertex is a new one (a scanner's anisotropic sampling).
+  by ``1 + strength`` along a seeded direction, each vertex then moved to its closest point on the input: the
+  triangles come out about ``1 + strength`` times longer across that direction than along it, every vertex a new
+  one on the input surface (a scanner's anisotropic sampling).
 
 The two families that collapse edges, ``decimation`` and ``anisotropic``, need an edge-manifold mesh (no edge in
 more than two triangles), as libigl's decimators do; they refuse another with a :class:`ParameterError`.
@@ -184,7 +185,11 @@ def anisotropic(V, F, strength, rng):
     # Subdividing first leaves the collapses, not the input's edges, to decide every triangle's shape.
     Vu, Fu = igl.upsample(np.asfortranarray(V), np.asfortranarray(F, dtype=np.int32), 2)
     Vd, Fd, _, _ = igl.decimate(np.asfortranarray(Vu @ stretch), np.asfortranarray(Fu, dtype=np.int32), len(F))
-    return np.ascontiguousarray(Vd @ np.linalg.inv(stretch)), np.ascontiguousarray(Fd, dtype=F.dtype)
+    # A collapse puts its vertex at the edge's midpoint, inside the surface where it bends: each vertex goes back to
+    # its closest point on the input, so that the triangulation changes and the shape does not.
+    _, _, Vs = igl.point_mesh_squared_distance(np.asfortranarray(Vd @ np.linalg.inv(stretch)), np.asfortranarray(V),
+                                               np.asfortranarray(F, dtype=np.int32))
+    return np.ascontiguousarray(Vs), np.ascontiguousarray(Fd, dtype=F.dtype)
 
 
 _FAMILY = {"noise": noise, "shot-noise": shot_noise, "decimation": decimation, "holes": holes, "partial": partial,
