@@ -15,6 +15,7 @@ mesh:
   max_vertices: 500000   # larger meshes are refused before parsing (k = 300 eigenvectors alone need
                          # 2.4 GB per million vertices); raise it deliberately for bigger meshes
   min_component_area: 0.0  # drop connected components below this fraction of the area (0: keep all; docs/method.md §1)
+  split_pinches: false   # one vertex per fan where faces meet in a single point (scans: parts that touch; §1)
 laplacian:
   operator: cotangent    # cotangent (libigl) or robust: intrinsic Delaunay, PSD on poor meshes (docs/method.md §2)
   mass: voronoi          # the cotangent operator's lumped mass: voronoi (docs/method.md §2) or barycentric

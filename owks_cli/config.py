@@ -40,6 +40,7 @@ class LabelsConfig:
 class MeshConfig:
     max_vertices: int = 500_000
     min_component_area: float = 0.0
+    split_pinches: bool = False
 
 
 @dataclass(frozen=True)

@@ -161,6 +161,8 @@ def test_the_robust_operator_is_a_laplacian_of_its_own_and_cotangent_keys_stay(d
 
     # a cotangent laplacian keeps the key it had before the operator could be chosen
     assert laplacian_key("d" * 64, load_config()) == make_key("laplacian", {"mass": "voronoi"}, inputs=["d" * 64])
+    assert laplacian_key("d" * 64, load_config(overrides=["mesh.split_pinches=true"])) == make_key(
+        "laplacian", {"mass": "voronoi", "split_pinches": True}, inputs=["d" * 64])
     cot, rob = tmp_path / "cot", tmp_path / "rob"
     assert owks("eigen", dataset / "ball0.off", "-w", cot, "--k", 12).returncode == 0
     r = owks("eigen", dataset / "ball0.off", "-w", rob, "--k", 12, "--set", "laplacian.operator=robust")

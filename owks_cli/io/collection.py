@@ -63,8 +63,8 @@ def identity(ds, cfg: Config, roots: list[str]) -> dict:
 #: value that reproduces what that owks did. A record is read with them, so that a parameter that changes nothing
 #: for a collection (the cotangent operator) does not count as a change, and one that does (the folds' choices,
 #: off before they existed) asks for --retune.
-IMPLIED = {"laplacian.operator": "cotangent", "mesh.min_component_area": 0.0, "selection.spectrum": False,
-           "selection.learned": False, "selection.metrics": False, "selection.folds": 5,
+IMPLIED = {"laplacian.operator": "cotangent", "mesh.min_component_area": 0.0, "mesh.split_pinches": False,
+           "selection.spectrum": False, "selection.learned": False, "selection.metrics": False, "selection.folds": 5,
            "selection.seed": 0, "robustness.augment": []}
 
 

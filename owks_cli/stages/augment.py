@@ -56,7 +56,8 @@ def _copy_task(path: str, i: int, entry: int, item: str, folder: Path, cfg: Conf
     protocols, aliases, describe_alpha, vocabularies = shape_args
     try:
         V, polygons = read_mesh(Path(path), max_vertices=cfg.mesh.max_vertices)
-        mesh = clean_mesh(path, V, polygons, min_component_area=cfg.mesh.min_component_area)
+        mesh = clean_mesh(path, V, polygons, min_component_area=cfg.mesh.min_component_area,
+                          split_pinches=cfg.mesh.split_pinches)
         V2, F2 = perturb(mesh.V, mesh.F, family, int(strength), seed=_copy_seed(i, entry, cfg.split.seed))
         ply = Store(folder).root / "shapes" / f"{family}-{strength}-{i}.ply"
         with replacing(ply) as tmp:

@@ -20,11 +20,12 @@ from owks_cli.stages.common import Outcome, ensure, guarded
 
 def laplacian_params(cfg: Config) -> dict:
     """What the laplacian artefact depends on (the vertex limit is a guard, not part of the result). The operator
-    and the component rule enter only when they are not the defaults, so that the keys of every default artefact
+    and the mesh repairs enter only when they are not the defaults, so that the keys of every default artefact
     stay what they were before there was a choice (a collection's eigenpairs are its most expensive artefacts)."""
     op, small = cfg.laplacian.operator, cfg.mesh.min_component_area
     return ({"mass": cfg.laplacian.mass} if op == "cotangent" else {"operator": op}) | (
-        {"min_component_area": small} if small > 0 else {})
+        {"min_component_area": small} if small > 0 else {}) | ({"split_pinches": True} if cfg.mesh.split_pinches
+                                                                else {})
 
 
 def eigen_params(cfg: Config) -> dict:
@@ -48,7 +49,8 @@ def build_laplacian(mesh_path: Path, raw: bytes, digest: str, cfg: Config) -> tu
 
     t0 = time.perf_counter()
     V, polygons = read_mesh(mesh_path, max_vertices=cfg.mesh.max_vertices, raw=raw)
-    mesh = clean_mesh(mesh_path, V, polygons, min_component_area=cfg.mesh.min_component_area)
+    mesh = clean_mesh(mesh_path, V, polygons, min_component_area=cfg.mesh.min_component_area,
+                      split_pinches=cfg.mesh.split_pinches)
     t1 = time.perf_counter()
     Vn, centroid, scale = normalize_unit_area(mesh.V, mesh.F)
     L, mass = laplacian(Vn, mesh.F, cfg.laplacian.operator, cfg.laplacian.mass)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from owks_cli.core.mesh.validate import clean_mesh
+from owks_cli.core.mesh.validate import clean_mesh, corner_fans
 from owks_cli.errors import MeshError
 
 from conftest import icosphere
@@ -19,7 +19,7 @@ def test_clean_mesh_is_untouched():
     assert m.repairs == [] and m.warnings == []
     np.testing.assert_array_equal(m.F, F)
     assert m.stats == {"n_vertices": len(V), "n_faces": len(F), "boundary_edges": 0, "nonmanifold_edges": 0,
-                       "components": 1}
+                       "pinch_vertices": 0, "components": 1}
 
 
 @pytest.mark.parametrize(
@@ -106,3 +106,61 @@ def test_small_components_are_dropped_by_their_share_of_the_area_and_said():
     V4 = np.vstack([V, 0.9 * V + [0.0, 3.0, 0.0]])
     only = clean_mesh("m.off", V4, [np.vstack([F, F + len(V)])], min_component_area=0.49)
     assert only.stats["components"] == 1 and np.array_equal(only.V, V)
+
+
+def _glued_spheres():
+    """Two unit icospheres 2 apart, the +x pole of the first glued onto the -x pole of the second."""
+    V, F = icosphere(3)
+    a, b = int(np.argmax(V[:, 0])), len(V) + int(np.argmin(V[:, 0]))
+    F2 = np.vstack([F, F + len(V)])
+    F2[F2 == b] = a
+    return np.vstack([V, V + [2.0, 0, 0]]), F2, a
+
+
+def test_corner_fans_find_the_vertex_where_two_parts_touch():
+    V, F, a = _glued_spheres()
+    fans = corner_fans(F, len(V))
+    per_vertex = {v: len(set(fans[F == v])) for v in np.unique(F)}
+    assert per_vertex[a] == 2 and all(k == 1 for v, k in per_vertex.items() if v != a)
+    bowtie = np.array([[0, 1, 2], [0, 3, 4]])  # two triangles sharing vertex 0 only
+    f = corner_fans(bowtie, 5)
+    assert f[0, 0] != f[1, 0] and len(np.unique(f)) == 6
+
+
+def test_a_pinch_is_warned_about_and_split_on_request():
+    V, F, a = _glued_spheres()
+    kept = clean_mesh("g.off", V, [F])
+    assert kept.stats["pinch_vertices"] == 1 and kept.stats["components"] == 1
+    assert any(w.startswith("1 pinch vertices") and "mesh.split_pinches" in w for w in kept.warnings)
+    split = clean_mesh("g.off", V, [F], split_pinches=True)
+    assert "split 1 pinch vertices (faces meeting in a single point) into 2" in split.repairs
+    assert split.stats["pinch_vertices"] == 0 and split.stats["components"] == 2
+    assert len(split.F) == len(F) and len(split.V) == len(kept.V) + 1
+    # the copy sits where the pinch was, and each sphere is whole again (Euler characteristic 2 each)
+    np.testing.assert_array_equal(split.V[-1], V[a])
+    E = np.unique(np.sort(np.concatenate([split.F[:, [0, 1]], split.F[:, [1, 2]], split.F[:, [2, 0]]]), axis=1),
+                  axis=0)
+    assert len(split.V) - len(E) + len(split.F) == 4
+
+
+def test_splitting_a_mesh_without_pinches_changes_nothing():
+    V, F = icosphere(3)
+    plain, split = clean_mesh("s.off", V, [F]), clean_mesh("s.off", V, [F], split_pinches=True)
+    np.testing.assert_array_equal(plain.V, split.V)
+    np.testing.assert_array_equal(plain.F, split.F)
+    assert split.repairs == []
+
+
+def test_a_pinch_gives_an_eigenvalue_near_zero_that_the_split_removes():
+    from owks_cli.core.mesh.laplacian import cotangent_laplacian
+    from owks_cli.core.spectral.eigen import eigenpairs
+
+    V, F, _ = _glued_spheres()
+    one = eigenpairs(*cotangent_laplacian(*icosphere(3)), k=10).evals  # a single unit sphere: 0, then l (l + 1)
+    glued = eigenpairs(*cotangent_laplacian(*(lambda m: (m.V, m.F))(clean_mesh("g", V, [F]))), k=10).evals
+    split = clean_mesh("g", V, [F], split_pinches=True)
+    apart = eigenpairs(*cotangent_laplacian(split.V, split.F), k=9).evals
+    assert 1e-6 < glued[1] < 0.1 * one[1]  # the pinch's own: neither zero nor the sphere's 2
+    # split, two whole spheres: their spectra's union, each eigenvalue twice
+    np.testing.assert_allclose(apart[:2], 0, atol=1e-8)
+    np.testing.assert_allclose(apart[2:8], one[1:4].repeat(2), rtol=1e-5)  # a 6-fold eigenvalue, to the solver tol

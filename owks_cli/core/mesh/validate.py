@@ -2,8 +2,13 @@
 
 Rejected (``MeshError``): no vertices or faces, NaN/inf coordinates, face indices out of range, zero total
 area. Repaired and recorded: polygons fan-triangulated, degenerate (repeated-index or zero-area) faces and
-duplicate faces dropped, unreferenced vertices dropped. Warned about, kept: boundary edges, non-manifold
-edges, several connected components.
+duplicate faces dropped, unreferenced vertices dropped, and on request pinch vertices split and small components
+dropped. Warned about, kept: boundary edges, non-manifold edges, pinch vertices, several connected components.
+
+A pinch vertex is one whose faces form several fans that share no edge there: two parts that touch in a single
+point, as a scan fuses a hand and a hip or a repair tool leaves a bow tie. A point carries no heat on a surface, yet
+the discrete operator passes it through the shared vertex: the pinch gives an eigenvalue near zero that is not the
+shape's, and shifts every signature whose scales start at the first eigenvalue.
 """
 
 from __future__ import annotations
@@ -30,8 +35,8 @@ class CleanMesh:
     V : (n, 3) float array
     F : (m, 3) int64 array, 0-based, every vertex referenced
     repairs : human-readable repairs applied (empty when none)
-    warnings : defects kept (open boundary, non-manifold edges, components)
-    stats : counts (boundary_edges, nonmanifold_edges, components, ...)
+    warnings : defects kept (open boundary, non-manifold edges, pinch vertices, components)
+    stats : counts (boundary_edges, nonmanifold_edges, pinch_vertices, components, ...)
     """
 
     V: np.ndarray
@@ -56,7 +61,58 @@ def triangulate(polygons: list[np.ndarray]) -> tuple[np.ndarray, int]:
     return (np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)), split
 
 
-def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], min_component_area: float = 0.0) -> CleanMesh:
+def corner_fans(F: np.ndarray, n: int) -> np.ndarray:
+    """The fan of every corner: corners of one vertex whose faces are joined through edges at that vertex share it.
+
+    Parameters
+    ----------
+    F : (m, 3) int array, indices into n vertices
+    n : int, the number of vertices
+
+    Returns
+    -------
+    (m, 3) int array, fan labels from 0; a vertex with corners in k > 1 fans is a pinch vertex
+    """
+    m = len(F)
+    corner = np.arange(3 * m, dtype=np.int64).reshape(m, 3)
+    # each corner's two edges, keyed (its vertex, the other end): corners with equal keys are neighbours in a fan
+    keys = [F[:, j].astype(np.int64) * n + F[:, (j + step) % 3] for j in range(3) for step in (1, 2)]
+    owners = [corner[:, j] for j in range(3) for _ in (1, 2)]
+    keys, owners = np.concatenate(keys), np.concatenate(owners)
+    order = np.argsort(keys, kind="stable")
+    keys, owners = keys[order], owners[order]
+    same = np.flatnonzero(keys[1:] == keys[:-1])
+    links = sp.coo_matrix((np.ones(len(same)), (owners[same], owners[same + 1])), shape=(3 * m, 3 * m))
+    return csgraph.connected_components(links, directed=False)[1].reshape(m, 3)
+
+
+def _fan_vertices(F: np.ndarray, fans: np.ndarray) -> np.ndarray:
+    """(k,) int: the vertex of each of the k fans of :func:`corner_fans`."""
+    vertex = np.empty(fans.max() + 1, dtype=np.int64)
+    vertex[fans.ravel()] = F.ravel()
+    return vertex
+
+
+def _split_pinches(mesh: CleanMesh, V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every pinch vertex made one vertex per fan: its first fan keeps it, the others get copies appended in fan
+    order, so a mesh without pinches comes back as it was; the repair is recorded on ``mesh``."""
+    fans = corner_fans(F, len(V))
+    vertex = _fan_vertices(F, fans)
+    order = np.lexsort((np.arange(len(vertex)), vertex))  # by vertex, then fan
+    first = np.ones(len(vertex), bool)
+    first[order[1:]] = vertex[order[1:]] != vertex[order[:-1]]
+    extra = np.flatnonzero(~first)
+    if not extra.size:
+        return V, F
+    index = vertex.copy()
+    index[extra] = len(V) + np.arange(extra.size)
+    pinched = np.unique(vertex[extra]).size
+    mesh.repairs.append(f"split {pinched} pinch vertices (faces meeting in a single point) into {pinched + extra.size}")
+    return np.concatenate([V, V[vertex[extra]]]), index[fans]
+
+
+def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], min_component_area: float = 0.0,
+               split_pinches: bool = False) -> CleanMesh:
     """Validate and repair a mesh read from ``path`` (used only in messages).
 
     Parameters
@@ -111,6 +167,8 @@ def clean_mesh(path, V: np.ndarray, polygons: list[np.ndarray], min_component_ar
     if len(first) < len(F):
         mesh.repairs.append(f"dropped {len(F) - len(first)} duplicate faces")
         F = F[np.sort(first)]
+    if split_pinches:
+        V, F = _split_pinches(mesh, V, F)
     if min_component_area > 0:
         F = _large_components(mesh, V, F, min_component_area)
     used = np.zeros(len(V), bool)
@@ -166,6 +224,7 @@ def _topology(mesh: CleanMesh) -> None:
     E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     _, counts = _unique_rows(E, n, return_counts=True)
     boundary, nonmanifold = int((counts == 1).sum()), int((counts > 2).sum())
+    pinches = int((np.bincount(_fan_vertices(F, corner_fans(F, n)), minlength=n) > 1).sum())
     A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
     ncomp = int(csgraph.connected_components(A, directed=False)[0])
     mesh.stats = {
@@ -173,11 +232,15 @@ def _topology(mesh: CleanMesh) -> None:
         "n_faces": len(F),
         "boundary_edges": boundary,
         "nonmanifold_edges": nonmanifold,
+        "pinch_vertices": pinches,
         "components": ncomp,
     }
     if boundary:
         mesh.warnings.append(f"open surface: {boundary} boundary edges")
     if nonmanifold:
         mesh.warnings.append(f"{nonmanifold} non-manifold edges")
+    if pinches:
+        mesh.warnings.append(f"{pinches} pinch vertices (faces meeting in a single point: each gives an eigenvalue "
+                             "near zero; mesh.split_pinches separates them)")
     if ncomp > 1:
         mesh.warnings.append(f"{ncomp} connected components (expect {ncomp} near-zero eigenvalues)")
