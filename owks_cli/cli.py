@@ -548,6 +548,40 @@ def add(
     _finish(summary)
 
 
+@app.command()
+def prune(
+    workdir: Path = typer.Option(..., "--workdir", "-w", help="A work folder whose queries' artefacts to remove."),
+    keep_mb: float = typer.Option(0.0, "--keep-mb", help="Megabytes of them to keep, the most recently used "
+                                  "(default 0: none)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Say what would be removed; remove nothing."),
+) -> None:
+    """Free disk space: remove the cached artefacts of past queries, least recently used first.
+
+    owks query keeps each query's laplacian, eigenpairs and signatures in W/queries/meshes/ (about 12 MB for a
+    10k-vertex mesh), so that asking it again is instant. Their ranked lists, pictures and query evaluations stay,
+    and so do the artefacts of shapes owks add appended; nothing of the collection is touched. A pruned query asked
+    again is described again, with the same result. A query used in the last minute is kept: it may be running.
+    """
+    import math
+
+    from owks_cli.errors import ConfigError
+    from owks_cli.io.store import Store
+    from owks_cli.stages.prune import prune_queries
+
+    if not (math.isfinite(keep_mb) and keep_mb >= 0):
+        raise ConfigError(f"--keep-mb: expected a number >= 0, got {keep_mb:g}")
+    if not Store(workdir).marker().is_file():
+        raise ConfigError(f"{workdir}: not an owks work folder (no {Store(workdir).marker().name} in it)")
+    done = prune_queries(workdir, int(keep_mb * 1e6), dry_run=dry_run)
+    verb = "would remove" if dry_run else "removed"
+    for q in done.removed:
+        typer.echo(f"{verb} {q.path} ({q.size / 1e6:.1f} MB)")
+    left = done.kept + done.in_use
+    typer.echo(f"{verb} the artefacts of {len(done.removed)} queries ({done.freed / 1e6:.1f} MB); kept "
+               f"{len(left)} ({sum(q.size for q in left) / 1e6:.1f} MB"
+               f"{f', {len(done.in_use)} of them in use' if done.in_use else ''})", err=True)
+
+
 @app.command("demo-data")
 def demo_data(
     out: Path = typer.Argument(..., metavar="OUT", help="Folder to write the meshes and demo.cla into."),

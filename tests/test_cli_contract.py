@@ -54,6 +54,8 @@ def assert_usage_error(r, error: str):
     (("query", "x.off"), "Missing option '--workdir'"),
     (("query", "x.off", "-w", "W", "--top", "x"), "Invalid value for '--top'"),
     (("add", "x.off"), "Missing option '--workdir'"),
+    (("prune",), "Missing option '--workdir'"),
+    (("prune", "-w", "W", "--keep-mb", "lots"), "Invalid value for '--keep-mb'"),
 ])
 def test_usage_errors_exit_2_with_one_line(args, error, tmp_path):
     assert_usage_error(owks(*args, cwd=tmp_path), error)
@@ -67,7 +69,7 @@ def test_version_and_help():
     assert r.returncode == 0 and all(c in r.stdout for c in ("laplacian", "eigen", "optimize", "describe",
                                                              "retrieve", "evaluate", "run", "demo-data"))
     for command in ("laplacian", "eigen", "optimize", "describe", "retrieve", "evaluate", "run", "demo-data", "query",
-                    "add"):
+                    "add", "prune"):
         r = owks(command, "--help")
         assert r.returncode == 0 and r.stdout.startswith(f"Usage: owks {command}") and not r.stderr, command
 
@@ -84,6 +86,9 @@ def test_version_and_help():
     (("describe", "x.off", "--alpha", "1e-300"), "(sigma = alpha * delta; beyond, the WKS weights underflow or "
                                                  "flatten), got 1e-300"),
     (("demo-data", "out", "--resolution", "3000"), "resolution: expected an integer in [16, 400], got 3000"),
+    (("prune", "-w", "empty"), "empty: not an owks work folder (no OWKS-WORKDIR in it)"),
+    (("prune", "-w", "empty", "--keep-mb", "-1"), "--keep-mb: expected a number >= 0, got -1"),
+    (("prune", "-w", "empty", "--keep-mb", "nan"), "--keep-mb: expected a number >= 0, got nan"),
 ])
 def test_owks_errors_exit_2_with_one_line(args, error, tmp_path):
     (tmp_path / "x.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")

@@ -3,7 +3,9 @@ folder that nothing overwrites: every hostile sequence of the query issue is run
 
 import hashlib
 import json
+import os
 import shutil
+import time
 
 import h5py
 import numpy as np
@@ -281,3 +283,67 @@ def test_a_record_of_an_older_owks_is_read_with_what_its_missing_parameters_mean
     assert "laplacian.operator" not in r.stderr and "min_component_area" not in r.stderr
     assert owks("run", cfg, "--set", f"workdir={w}", "--set", "selection.learned=false",
                 "--set", "selection.spectrum=false").returncode == 0
+
+
+def _age(folder, seconds_ago):
+    t = time.time() - seconds_ago
+    os.utime(folder, (t, t))
+
+
+def test_prune_removes_the_least_recently_used_queries_and_nothing_else(coll, tmp_path):
+    from owks_cli.io.keys import content_key
+
+    root, _ = coll
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    new = tmp_path / "new"
+    generate_dataset(new, classes=["star"], poses=1, resolution=28, seed=9)
+    assert owks("add", new / "star0.off", "-w", w).returncode == 2  # the collection has a star0: taken
+    shutil.copy(new / "star0.off", tmp_path / "appended.off")
+    assert owks("add", tmp_path / "appended.off", "-w", w).returncode == 0
+    scans = []
+    for i, mid in enumerate(["star1", "snake3"]):
+        scans.append(tmp_path / f"scan{i}.off")
+        shutil.copy(root / "data" / f"{mid}.off", scans[-1])
+    first = owks("query", *scans, "-w", w, "--format", "json", "--no-picture")
+    assert first.returncode == 0, first.stderr
+    meshes = w / "queries" / "meshes"
+    key = {p.name: content_key(p.read_bytes())[1] for p in [*scans, tmp_path / "appended.off"]}
+    assert all((meshes / k / "eigen.h5").exists() for k in key.values())
+    _age(meshes / key["scan0.off"], 3600)
+    _age(meshes / key["scan1.off"], 7200)  # the least recently used
+    _age(meshes / key["appended.off"], 9000)
+    before, results = digest(w), sorted((w / "queries").glob("*.json"))
+    keep_mb = sum(f.stat().st_size for f in (meshes / key["scan0.off"]).iterdir()) / 1e6 + 0.01
+    r = owks("prune", "-w", w, "--keep-mb", keep_mb)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"removed {meshes / key['scan1.off']} (")
+    assert "removed the artefacts of 1 queries" in r.stderr and "kept 1 (" in r.stderr
+    assert not (meshes / key["scan1.off"]).exists() and (meshes / key["scan0.off"]).exists()
+    dry = owks("prune", "-w", w, "--dry-run")
+    assert dry.returncode == 0 and dry.stdout.startswith(f"would remove {meshes / key['scan0.off']} (")
+    assert (meshes / key["scan0.off"]).exists()
+    assert owks("prune", "-w", w).returncode == 0
+    # the shape owks add appended keeps its artefacts; ranked lists stay; the collection is untouched
+    assert sorted(p.name for p in meshes.iterdir()) == [key["appended.off"]]
+    assert sorted((w / "queries").glob("*.json")) == results and results
+    assert digest(w) == before
+    again = owks("query", *scans, "-w", w, "--format", "json", "--no-picture")
+    assert again.returncode == 0 and again.stdout == first.stdout  # described again: the same answers
+
+
+def test_prune_keeps_a_query_in_use_and_finishes_an_interrupted_one(coll, tmp_path):
+    root, _ = coll
+    w = tmp_path / "w"
+    shutil.copytree(root / "work", w)
+    shutil.copy(root / "data" / "biped2.off", tmp_path / "scan.off")
+    assert owks("query", tmp_path / "scan.off", "-w", w, "--format", "tsv", "--no-picture").returncode == 0
+    left = w / "queries" / "meshes" / ".removing-0123456789ab-77"
+    left.mkdir()
+    (left / "eigen.h5").write_bytes(b"x" * 1000)
+    _age(left, 10)
+    r = owks("prune", "-w", w)
+    assert r.returncode == 0, r.stderr
+    assert not left.exists() and "kept 1 (" in r.stderr and "1 of them in use" in r.stderr
+    assert len(list((w / "queries" / "meshes").iterdir())) == 1

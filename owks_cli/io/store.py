@@ -10,6 +10,7 @@
     W/collection.json                                          the collection W belongs to (ids, contents, labels)
     W/index.h5                                                 the frozen index that places new shapes
     W/queries/meshes/<key>/*.h5, W/queries/<key>.*            a query's own artefacts, results and picture
+                                                               (owks prune removes the artefacts, LRU first)
     W/queries/added/<key><suffix>                              a copy of each mesh ``owks add`` appended
     W/OWKS-WORKDIR                                             marks W as a work folder (never read as data)
     W/evaluation/<name>                                        metrics, figures, report.md

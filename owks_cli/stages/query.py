@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -77,7 +78,9 @@ def place(index: Index, mesh_path: Path, workdir: Path, outcomes: list[Outcome],
         An unreadable or degenerate mesh, or one whose spectrum is shorter than the index's ShapeDNA.
     """
     digest, key = content_key(read_regular(mesh_path))
-    rows = describe_query(index, key, mesh_path, Store(workdir).queries(), outcomes)
+    folder = Store(workdir).queries()
+    rows = describe_query(index, key, mesh_path, folder, outcomes)
+    os.utime(Store(folder).mesh_folder(key))  # last used now: ``owks prune`` removes the least recently used first
     return Placed(str(mesh_path), digest, rows, distances(index, rows, names))
 
 
