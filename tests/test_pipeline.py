@@ -624,3 +624,19 @@ def test_evaluate_redraws_nothing_on_unchanged_inputs_and_everything_otherwise(t
     assert "nothing redrawn" not in redo.stderr and (w / "evaluation" / "pr_curves.png").exists()
     other = owks("evaluate", "-w", w, "--set", "published=shrec11")  # another input: drawn again
     assert "nothing redrawn" not in other.stderr and "SHREC'11" in (w / "evaluation" / "report.md").read_text()
+
+
+def test_pinched_and_split_shapes_are_flagged_from_their_laplacian_artefacts():
+    from owks_cli.core.mesh.validate import clean_mesh
+    from owks_cli.stages.evaluate import shape_flags
+
+    from conftest import icosphere
+
+    V, F = icosphere(2)
+    Vp, Fp = perturb(V, F, "shortcuts", 2, seed=0)
+    kept, split = clean_mesh("p", Vp, [Fp]), clean_mesh("p", Vp, [Fp], split_pinches=True)
+    assert shape_flags({"stats": kept.stats, "repairs": kept.repairs}) == [
+        "2 pinch vertices (parts touching in a point: eigenvalues near zero)"]
+    assert shape_flags({"stats": split.stats, "repairs": split.repairs}) == [
+        "split 2 pinch vertices (faces meeting in a single point) into 4"]
+    assert shape_flags({"stats": clean_mesh("s", V, [F]).stats, "repairs": []}) == []

@@ -522,16 +522,19 @@ FLAGGED_ROWS = 30
 
 def shape_flags(info: dict) -> list[str]:
     """Why a shape's spectrum may mislead, from its laplacian artefact's ``info``: several components (each adds a
-    zero eigenvalue, and a small one a spectrum of its own), non-manifold edges, boundaries, repairs that dropped
-    part of the input."""
+    zero eigenvalue, and a small one a spectrum of its own), non-manifold edges, pinch vertices (each an eigenvalue
+    near zero), boundaries, repairs that dropped or split part of the input."""
     stats, flags = info.get("stats", {}), []
     if stats.get("components", 1) > 1:
         flags.append(f"{stats['components']} connected components ({stats['components']} zero eigenvalues)")
     if stats.get("nonmanifold_edges"):
         flags.append(f"{stats['nonmanifold_edges']} non-manifold edges")
+    if stats.get("pinch_vertices"):
+        flags.append(f"{stats['pinch_vertices']} pinch vertices (parts touching in a point: eigenvalues near zero)")
     if stats.get("boundary_edges"):
         flags.append(f"open surface ({stats['boundary_edges']} boundary edges)")
-    flags += [r for r in info.get("repairs", []) if r.startswith("dropped") and "component" in r]
+    flags += [r for r in info.get("repairs", []) if (r.startswith("dropped") and "component" in r)
+              or r.startswith("split")]
     return flags
 
 
