@@ -32,9 +32,10 @@ def test_forms_by_hand():
     np.testing.assert_allclose(shape_dna(evals, 3, "raw"), [2, 6, 12])
     np.testing.assert_allclose(shape_dna(evals, 3, "scaled"), [2, 3, 4])
     np.testing.assert_allclose(shape_dna(evals, 2, "log"), np.log([2, 6]))
-    # lambda_i / i = 2, 3, 4 with median 3, whatever n keeps
+    # lambda_i / i = 2, 3, 4: less their median over the n kept
     np.testing.assert_allclose(shape_dna(evals, 3, "weyl"), np.log([2 / 3, 1, 4 / 3]))
-    np.testing.assert_allclose(shape_dna(evals, 1, "weyl"), np.log([2 / 3]))
+    np.testing.assert_allclose(shape_dna(evals, 2, "weyl"), [-0.5 * np.log(1.5), 0.5 * np.log(1.5)])
+    np.testing.assert_allclose(shape_dna(evals, 1, "weyl"), [0.0])
 
 
 def test_the_weyl_form_needs_no_unit_area():

@@ -16,8 +16,8 @@ from owks_cli.errors import ParameterError, check_int
 
 #: ``raw``: lambda_1..lambda_N; ``log``: their logarithms; ``scaled``: lambda_i / i, which Weyl's law
 #: (lambda_i ~ 4 pi i / area) makes of one order of magnitude, so no few large eigenvalues dominate a distance;
-#: ``weyl``: log(lambda_i / i) less its median over the whole spectrum given, a scale set by Weyl's law instead of
-#: the area, which a missing part shifts (docs/method.md §13).
+#: ``weyl``: log(lambda_i / i) less its median over the n compared, a scale set by Weyl's law instead of the area,
+#: which a missing part shifts (docs/method.md §13).
 FORMS = ("raw", "log", "scaled", "weyl")
 
 
@@ -29,8 +29,7 @@ def shape_dna(evals: np.ndarray, n: int, form: str = "scaled") -> np.ndarray:
     ----------
     evals : (k,) float array, ascending, lambda_0 ~ 0 included (as ``eigen.h5`` stores them)
     n : int >= 1, eigenvalues kept; at most the number of nonzero ones
-    form : {"raw", "log", "scaled", "weyl"}, see :data:`FORMS`; ``weyl`` reads every nonzero eigenvalue given
-        (a collection's ``eigen.k``), the others the first ``n``
+    form : {"raw", "log", "scaled", "weyl"}, see :data:`FORMS`
 
     Returns
     -------
@@ -40,13 +39,14 @@ def shape_dna(evals: np.ndarray, n: int, form: str = "scaled") -> np.ndarray:
         raise ParameterError(f"form: expected one of {FORMS}, got {form!r}")
     E = np.asarray(evals, dtype=float)[nonzero_spectrum(evals)]
     check_int("n", n, 1, E.size)
-    if form == "weyl":
-        # A scale read from the spectrum itself, the median offset from Weyl's line lambda_i ~ 4 pi i / area: where
-        # a cut removes part of the area, the first eigenvalues move less than the area does (docs/method.md §13),
-        # and the median ignores the few that move most.
-        offset = np.log(E / np.arange(1, E.size + 1))
-        return offset[:n] - np.median(offset)
     E = E[:n]
+    if form == "weyl":
+        # A scale read from the compared eigenvalues themselves, their median offset from Weyl's line lambda_i ~
+        # 4 pi i / area: where a cut removes part of the area, the first eigenvalues move less than the area does
+        # (docs/method.md §13), and the median ignores the few that move most. Beyond the n compared, a scan's
+        # spikes add eigenvalues of their own and would move it.
+        offset = np.log(E / np.arange(1, n + 1))
+        return offset - np.median(offset)
     if form == "log":
         return np.log(E)
     if form == "scaled":
