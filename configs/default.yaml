@@ -62,8 +62,8 @@ retrieval:
   top: 6                 # ranked list length printed for a query
 spectrum:                # shapedna: the first eigenvalues of the unit-area shape (docs/method.md §13)
   n: 50                  # eigenvalues compared (at most k - 1) when selection.spectrum is false
-  form: scaled           # raw, log, scaled (lambda_i / i) or weyl (log lambda_i / i, scaled by the spectrum: for
-                         # collections of partial scans, docs/method.md §13)
+  form: scaled           # raw, log, scaled (lambda_i / i) or weyl (log lambda_i / i less its median: better on cut
+                         # shapes, not on every collection; docs/method.md §13)
   metric: l1             # l1 or l2, when selection.spectrum is false
 bof:                     # bof-wks, bof-hks: bags of features, vocabularies learnt on the training split
   words: 64              # vocabulary size (k-means, k-means++ start)
