@@ -295,7 +295,7 @@ def test_prune_removes_the_least_recently_used_queries_and_nothing_else(coll, tm
 
     root, _ = coll
     w = tmp_path / "w"
-    shutil.copytree(root / "work", w)
+    shutil.copytree(root / "work", w, ignore=shutil.ignore_patterns("queries"))  # other tests' queries left out
     new = tmp_path / "new"
     generate_dataset(new, classes=["star"], poses=1, resolution=28, seed=9)
     assert owks("add", new / "star0.off", "-w", w).returncode == 2  # the collection has a star0: taken
@@ -336,7 +336,7 @@ def test_prune_removes_the_least_recently_used_queries_and_nothing_else(coll, tm
 def test_prune_keeps_a_query_in_use_and_finishes_an_interrupted_one(coll, tmp_path):
     root, _ = coll
     w = tmp_path / "w"
-    shutil.copytree(root / "work", w)
+    shutil.copytree(root / "work", w, ignore=shutil.ignore_patterns("queries"))
     shutil.copy(root / "data" / "biped2.off", tmp_path / "scan.off")
     assert owks("query", tmp_path / "scan.off", "-w", w, "--format", "tsv", "--no-picture").returncode == 0
     left = w / "queries" / "meshes" / ".removing-0123456789ab-77"
