@@ -5,7 +5,7 @@ collection, perturbed by each family at strengths 1 to 3 (seeded, owks_cli/core/
     test split's shapes (``--sources all``: every shape; the fitted entries, lda and owks-fused, and the copies of
     ``robustness.augment`` have seen the training shapes), and
 (b) with ``--collections``, every shape perturbed is a collection of its own, run with the clean one's parameters
-    and split (`owks run`, scored on its test split; a whole run per family and strength);
+    and split and any ``--set`` (`owks run`, scored on its test split; a whole run per family and strength);
 
 the tables give each descriptor's FT per family and strength, the plots FT against strength per family.
 
@@ -91,9 +91,9 @@ def scored(work: Path, folder: Path) -> dict[str, dict[str, float]]:
     return json.loads((report.parent / "metrics.json").read_text(encoding="utf-8"))["metrics"]
 
 
-def as_collection(work: Path, folder: Path, out: Path) -> dict[str, dict[str, float]]:
+def as_collection(work: Path, folder: Path, out: Path, settings: list[str] = ()) -> dict[str, dict[str, float]]:
     """Test-split metrics of the perturbed shapes in ``folder`` run as a collection with the clean one's
-    parameters (`owks run`)."""
+    parameters and ``settings`` (``KEY=VALUE``, `owks run --set`)."""
     nested: dict[str, dict] = {}
     for name, value in json.loads((work / "collection.json").read_text(encoding="utf-8"))["parameters"].items():
         section, key = name.split(".", 1)
@@ -103,7 +103,7 @@ def as_collection(work: Path, folder: Path, out: Path) -> dict[str, dict[str, fl
     cfg.parent.mkdir(parents=True, exist_ok=True)
     cfg.write_text(json.dumps({**nested, "dataset": str(folder), "workdir": str(target),
                                "labels": {"cla": str(folder / "classes.tsv")}}), encoding="utf-8")  # JSON is YAML
-    owks("run", cfg)
+    owks("run", cfg, *(arg for item in settings for arg in ("--set", item)))
     return json.loads((target / "evaluation" / "metrics.json").read_text(encoding="utf-8"))
 
 
@@ -132,13 +132,15 @@ def main() -> None:
                          "entries, lda and owks-fused, and the augmentation's copies have seen the training shapes) "
                          "or every shape")
     ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
-                    help="a config value for the demo collection, e.g. laplacian.operator=robust (repeatable; a "
-                         "--workdir keeps its own)")
+                    help="a config value for the demo collection, e.g. laplacian.operator=robust, or with --workdir "
+                         "and --collections for the perturbed collections of (b), on top of the clean one's "
+                         "parameters, e.g. mesh.split_pinches=true (repeatable)")
     a = ap.parse_args()
     out = a.out.resolve()
     families, strengths, limit = (["noise", "holes"], [1], 8) if a.quick else (a.families, a.strengths, None)
-    if a.workdir and a.settings:
-        ap.error("--set applies to the demo collection; a --workdir keeps the parameters it was run with")
+    if a.workdir and a.settings and not a.collections:
+        ap.error("--set with --workdir applies to the perturbed collections of --collections; the queries of (a) are "
+                 "described with the parameters the work folder was run with")
     work = a.workdir.resolve() if a.workdir else demo_collection(out, a.quick, a.settings)
     results: dict[tuple[str, int], dict] = {}
     collections: dict[tuple[str, int], dict] = {}
@@ -149,7 +151,7 @@ def main() -> None:
             if a.collections or a.quick:
                 every = folder if a.sources == "all" else perturbed_queries(work, out / "every-shape", family, s,
                                                                             a.seed, limit, a.per_class, "all")
-                collections[family, s] = as_collection(work, every, out)
+                collections[family, s] = as_collection(work, every, out, a.settings if a.workdir else [])
             print(f"{family} {s}: " + ", ".join(f"{n} FT {results[family, s][n]['FT']:.3f}" for n in SHOWN
                                                 if n in results[family, s]), flush=True)
     clean_all = json.loads((work / "evaluation" / "metrics_all.json").read_text(encoding="utf-8"))
