@@ -560,7 +560,7 @@ def prune(
     owks query keeps each query's laplacian, eigenpairs and signatures in W/queries/meshes/ (about 12 MB for a
     10k-vertex mesh), so that asking it again is instant. Their ranked lists, pictures and query evaluations stay,
     and so do the artefacts of shapes owks add appended; nothing of the collection is touched. A pruned query asked
-    again is described again, with the same result. A query used in the last minute is kept: it may be running.
+    again is described again, with the same result. A query used in the last hour is kept: it may be running.
     """
     import math
 

@@ -310,9 +310,9 @@ def test_prune_removes_the_least_recently_used_queries_and_nothing_else(coll, tm
     meshes = w / "queries" / "meshes"
     key = {p.name: content_key(p.read_bytes())[1] for p in [*scans, tmp_path / "appended.off"]}
     assert all((meshes / k / "eigen.h5").exists() for k in key.values())
-    _age(meshes / key["scan0.off"], 3600)
-    _age(meshes / key["scan1.off"], 7200)  # the least recently used
-    _age(meshes / key["appended.off"], 9000)
+    _age(meshes / key["scan0.off"], 2 * 3600)
+    _age(meshes / key["scan1.off"], 3 * 3600)  # the least recently used
+    _age(meshes / key["appended.off"], 4 * 3600)
     before, results = digest(w), sorted((w / "queries").glob("*.json"))
     keep_mb = sum(f.stat().st_size for f in (meshes / key["scan0.off"]).iterdir()) / 1e6 + 0.01
     r = owks("prune", "-w", w, "--keep-mb", keep_mb)

@@ -17,8 +17,9 @@ from pathlib import Path
 
 from owks_cli.io.store import Store
 
-#: A folder used this recently may belong to a query in flight in another process: it is never removed.
-IN_USE_SECONDS = 60.0
+#: A folder used this recently may belong to a query in flight in another process, whose folder's time is that of
+#: its last artefact (a large mesh's eigensolve takes minutes): it is never removed.
+IN_USE_SECONDS = 3600.0
 #: A folder is renamed to this prefix before it is deleted, so that a reader sees it whole or not at all; one an
 #: interrupted prune left is removed by the next.
 REMOVING = ".removing-"
