@@ -74,9 +74,10 @@ def shot_noise(V, F, strength, rng):
     return out, F.copy()
 
 
-def _edge_manifold(F: np.ndarray, family: str) -> None:
-    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    _, counts = np.unique(E, axis=0, return_counts=True)
+def _edge_manifold(V: np.ndarray, F: np.ndarray, family: str) -> None:
+    from owks_cli.core.mesh.validate import edge_use  # here: config imports FAMILIES, before any scipy
+
+    _, counts = edge_use(F, len(V))
     if (counts > 2).any():
         raise ParameterError(f"F: {family} expected an edge-manifold mesh, got {int((counts > 2).sum())} edges in "
                              "more than two triangles")
@@ -85,7 +86,7 @@ def _edge_manifold(F: np.ndarray, family: str) -> None:
 def decimation(V, F, strength, rng):
     import igl  # here: the other families need no libigl
 
-    _edge_manifold(F, "decimation")
+    _edge_manifold(V, F, "decimation")
     target = max(4, int((1.0 - 0.15 * strength) * len(F)))
     Vd, Fd, _, _ = igl.qslim(np.asfortranarray(V, dtype=float), np.asfortranarray(F, dtype=np.int32), target)
     return np.ascontiguousarray(Vd), np.ascontiguousarray(Fd, dtype=F.dtype)
@@ -178,7 +179,7 @@ def scale(V, F, strength, rng):
 def anisotropic(V, F, strength, rng):
     import igl
 
-    _edge_manifold(F, "anisotropic")
+    _edge_manifold(V, F, "anisotropic")
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
     stretch = np.eye(3) + strength * np.outer(direction, direction)

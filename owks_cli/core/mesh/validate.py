@@ -219,10 +219,26 @@ def _unique_rows(rows: np.ndarray, n: int, **kwargs):
     return np.unique(keys, **kwargs)
 
 
+def edge_use(F: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The triangles' sides and how many triangles use each edge.
+
+    Parameters
+    ----------
+    F : (m, 3) int array, indices into n vertices
+    n : int, the number of vertices
+
+    Returns
+    -------
+    E : (3m, 2) int array, every triangle's sides as vertex pairs, lower index first
+    counts : (e,) int array, for each distinct edge the triangles that use it (1: boundary, > 2: non-manifold)
+    """
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    return E, _unique_rows(E, n, return_counts=True)[1]
+
+
 def _topology(mesh: CleanMesh) -> None:
     F, n = mesh.F, len(mesh.V)
-    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    _, counts = _unique_rows(E, n, return_counts=True)
+    E, counts = edge_use(F, n)
     boundary, nonmanifold = int((counts == 1).sum()), int((counts > 2).sum())
     pinches = int((np.bincount(_fan_vertices(F, corner_fans(F, n)), minlength=n) > 1).sum())
     A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
