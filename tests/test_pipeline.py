@@ -112,6 +112,11 @@ def test_fusion_is_chosen_on_training_folds_and_never_loses_to_a_component_there
     else:  # the fusion's held-out estimate is at least every component alone's
         kept = fusion["estimates"]["blend"][str(float(fusion["blend"]))]
         assert kept == fusion["estimate"] and kept >= max(alone.values())
+    # among the shares of the best estimate, the one of the widest held-out margin
+    blends, margins = fusion["estimates"]["blend"], fusion["estimates"]["blend margin"]
+    best = [b for b, v in blends.items() if v == max(blends.values())]
+    assert str(float(fusion["blend"])) in best
+    assert margins[str(float(fusion["blend"]))] == max(margins[b] for b in best)
     fz = read_artefact(root / "work" / "retrieval" / "fusion.h5", "fusion")
     Ds = np.stack([art["D"][n] for n in names])
     np.testing.assert_allclose(fused_distance(Ds, fz["scales"], fz["weights"]), art["D"]["owks-fused"], rtol=1e-12)
@@ -119,6 +124,9 @@ def test_fusion_is_chosen_on_training_folds_and_never_loses_to_a_component_there
     assert fz["gbest_fitness"].shape == (runs, 9)  # runs x (iterations + 1) of the tiny config
     report = (root / "work" / "evaluation" / "report.md").read_text()
     assert "Choices made on the training split" in report
+    tied = any(sum(v == max(by.values()) for v in by.values()) > 1
+               for by in (fusion["estimates"]["blend"], fusion["estimates"]["shrinkage"]))
+    assert ("told apart by the held-out margin" in report) == tied
     assert ("mpso_fusion.png" in report) == bool(runs)
     for row in ("| owks-paper | uses the query's label |", "| owks-fused | tuned on the training split |",
                 "| shapedna | tuned on the training split |", "| lda | tuned on the training split |"):

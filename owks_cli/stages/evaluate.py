@@ -624,7 +624,7 @@ def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
                   "same on the training queries: there the weights are the swarm's first best, not a preference "
                   "the training data expressed.",)
     left = [step[0] for step in fusion.get("elimination", [])]
-    blend = (f" The learnt metric's share (estimates by share: {_estimates(est.get('blend', {}))}): "
+    blend = (f" The learnt metric's share (estimates by share: {_estimates(est, 'blend')}): "
              f"{fusion['blend']:g}." if fusion.get("blend") is not None else "")
     copies = fusion.get("copies")
     if copies:
@@ -637,7 +637,7 @@ def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
               f"{fusion['cv_ft']:.3f}; fold scores {_folds(fusion['fold_scores'])}). Components left out by "
               f"backward elimination with equal weights: {', '.join(left) or 'none'}. The swarm's weights pulled "
               f"towards equal weights by {fusion['shrinkage']:g} (estimates by pull: "
-              f"{_estimates(est.get('shrinkage', {}))}).{blend} "
+              f"{_estimates(est, 'shrinkage')}).{blend} "
               + (f"Weights tuned by {len(art['seeds'])} MPSO runs on the {fusion['n_train']} training shapes, "
                  f"minimising {_objective(fusion['objective'])} over their queries." if len(art["seeds"]) else
                  "No swarm on the whole training split: one component or the learnt metric alone carries the "
@@ -650,8 +650,16 @@ def _fusion_blocks(info: dict, store: Store, figures) -> list[Block]:
     return blocks
 
 
-def _estimates(by: dict[str, float]) -> str:
-    return ", ".join(f"{float(k):g}: {v:.4f}" for k, v in by.items())
+def _estimates(est: dict, choice: str) -> str:
+    """The held-out estimates of one of the fusion's choices (``shrinkage``, ``blend``) and, where several share the
+    best, their margins, which chose among them."""
+    by, margins = est.get(choice, {}), est.get(f"{choice} margin", {})
+    text = ", ".join(f"{float(k):g}: {v:.4f}" for k, v in by.items())
+    tied = [k for k, v in by.items() if v == max(by.values())]
+    if len(tied) > 1 and margins:
+        text += ("; equal best, told apart by the held-out margin: "
+                 + ", ".join(f"{float(k):g}: {margins[k]:.3f}" for k in tied))
+    return text
 
 
 #: Queries shown in the ranked-list pictures, and results per query (the paper's Tables 5 and 6 show 6).

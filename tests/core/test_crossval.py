@@ -290,3 +290,23 @@ def test_a_held_out_folds_copies_are_never_fitted_on():
         assert shape == (2, t_fit, t_fit) and copy_shape == (2, t_fit, t_fit)
         assert sorted(source.tolist()) == list(range(t_fit)) and labels_fit.size == t_fit
     assert [int(m.sum()) for m in learnt_masks][:3] == [int((folds != f).sum()) for f in range(3)]
+
+
+def test_equal_estimates_go_to_the_setting_of_the_wider_margin():
+    # two complementary components, each telling apart half of the classes: neither alone retrieves every class
+    # mate first, their fusion does, and so does every blend with a learnt metric that separates the classes more
+    # widely; the estimates all saturate at 1 and only the margin still tells the blends apart
+    rng = np.random.default_rng(5)
+    labels = np.repeat(np.arange(6), 6)
+    onehot = np.eye(6)[labels]
+    halves = [onehot * np.r_[np.ones(3), np.zeros(3)], onehot * np.r_[np.zeros(3), np.ones(3)]]
+    Ds = np.stack([pairwise_distances(h + 0.02 * rng.standard_normal(h.shape), "l1") for h in halves])
+    wide = pairwise_distances(3 * onehot + 0.02 * rng.standard_normal(onehot.shape), "l1")
+    folds = stratified_folds(labels, 3, seed=0)
+    scales = robust_scales(Ds, np.arange(labels.size))
+    choice = cross_validated_fusion(Ds, ["left", "right"], labels, scales, folds, _equal_fit, learnt=lambda m: wide)
+    blends = choice.estimates["blend"]
+    assert set(blends.values()) == {1.0} and max(choice.estimates["alone"].values()) < 1.0
+    margins = choice.estimates["blend margin"]
+    assert margins[1.0] > margins[0.0] > 0
+    assert choice.blend == max(margins, key=margins.get) and choice.blend > 0

@@ -274,3 +274,22 @@ def test_external_queries_hand_computed():
     assert all(np.isnan(per[k][1]) for k in per)  # C = 0: skipped
     # PR of query 0: points (1/3, 1), (2/3, 2/3), (1, 3/4); recall 0.5 interpolates between the first two
     assert precision[np.argmin(abs(recall - 0.5))] == pytest.approx(1 + (0.5 - 1 / 3) / (1 / 3) * (2 / 3 - 1))
+
+
+def test_ft_margins_by_hand():
+    from owks_cli.core.retrieval.metrics import ExternalQueries, Queries
+
+    D = np.array([[0, 1, 3, 5], [1, 0, 2, 0.5], [3, 2, 0, 4], [5, 0.5, 4, 0]], float)
+    # (nearest stranger - farthest class mate) / median of the other three, row by row
+    expected = [(3 - 1) / 3, (0.5 - 1) / 1, (2 - 4) / 3, (0.5 - 4) / 4]
+    assert np.allclose(Queries([0, 0, 1, 1]).margins(D), expected)
+    # positive exactly where the first tier holds every class mate
+    ft = per_query_metrics(D, [0, 0, 1, 1])["FT"]
+    assert ((Queries([0, 0, 1, 1]).margins(D) > 0) == (ft == 1)).all()
+    # a shape alone in its class has no margin
+    assert np.isnan(Queries([0, 0, 1]).margins(D[:3, :3])[2])
+    # an outside query ranks every shape, none excluded; one whose class is absent has none
+    external = ExternalQueries([0, 2], [0, 0, 1]).margins(np.array([[1, 2, 1.5], [1, 1, 1]], float))
+    assert np.isclose(external[0], (1.5 - 2) / 1.5) and np.isnan(external[1])
+    with pytest.raises(ParameterError, match="D: expected shape"):
+        Queries([0, 0, 1]).margins(D)

@@ -157,7 +157,8 @@ class FusionChoice:
     kept, left_out : component names (the learnt metric not among them)
     shrinkage, blend : the chosen pull towards equal weights and share of the learnt metric
     estimates : held-out estimate of the objective: ``shrinkage`` -> {value: estimate}, ``blend`` -> {...},
-        ``alone`` -> {name: training score} (a component alone fits nothing)
+        ``alone`` -> {name: training score} (a component alone fits nothing); ``shrinkage margin`` and ``blend
+        margin`` -> {value: pooled held-out margin}, the tie-break
     estimate : the chosen setting's held-out estimate of the objective (a component alone: its training score)
     fold_scores : the chosen setting's objective, fold by fold
     held_out_ft : (t,) the chosen setting's held-out FT per training query (NaN: no class mate)
@@ -215,11 +216,14 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
     1. Components: backward elimination with equal weights (:func:`_eliminate`) on the scaled ``Ds``.
     2. Shrinkage: in each fold, ``fit_weights`` on the other folds' shapes gives weights ``w`` (normalised to sum
        1); ``(1 - lam) w + lam u`` (``u`` equal over the kept components) ranks the fold's queries among every
-       training shape, for each ``lam`` of :data:`SHRINKAGES`; the best pooled estimate wins, the larger ``lam``
-       among equals.
+       training shape, for each ``lam`` of :data:`SHRINKAGES`; the best pooled estimate wins; among equals the
+       larger pooled margin (:func:`~owks_cli.core.retrieval.metrics.ft_margins`), then the larger ``lam``.
     3. Blend: with ``learnt``, the fused distance at the chosen ``lam`` and the learnt metric fitted without the
        fold (each divided by its median over training pairs) are mixed at each share of :data:`BLENDS`; the best
-       wins, the smaller share among equals.
+       wins; among equals the larger pooled margin, then the smaller share. Where every setting ranks every class
+       mate first (a small or easy training split), the estimates all saturate at 1 and only the margin still says
+       which setting separates the classes more widely (measured on SHREC'11: the shares 0.25, 0.5 and 0.75 all
+       scored 1; the smallest reached test FT 0.988, the widest margin's, 0.75, 0.994).
     4. A component alone whose training score is at least the chosen setting's held-out estimate replaces the
        fusion: the fusion must earn its place (measured on the demo collection, 3 training shapes a class: the
        fusion of the five components step 1 kept tied with shapedna alone on the folds and reached test FT 0.917,
@@ -256,14 +260,23 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
     scaled = Ds / scales[:, None, None]
     scaled_copies = copies.D / scales[:, None, None] if copies is not None else None
 
-    def scores(D: np.ndarray, Dc: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Per-query objective and FT of the training queries (t,) and of the copies (a,) (empty without)."""
+    def scores(D: np.ndarray, Dc: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """Per-query objective, FT and margin (:func:`~owks_cli.core.retrieval.metrics.ft_margins`) of the training
+        queries (t,) and of the copies (a,) (empty without), in that order."""
         value, ft = query_scores(D, queries, objective)
-        cvalue, cft = query_scores(Dc, outside, objective) if copies is not None else (np.zeros(0), np.zeros(0))
-        return value, ft, cvalue, cft
+        if copies is None:
+            return value, ft, np.zeros(0), np.zeros(0), queries.margins(D), np.zeros(0)
+        return (value, ft, *query_scores(Dc, outside, objective), queries.margins(D), outside.margins(Dc))
 
     def estimate_of(per: tuple) -> float:
         return with_copies(per[0], per[2] if copies is not None else None)
+
+    def margin_of(per: tuple) -> float:
+        """The pooled held-out margin (NaN where no query has one), which tells equal estimates apart."""
+        return with_copies(per[4], per[5] if copies is not None else None)
+
+    def ranked(estimates: dict, margins: dict) -> Callable[[float], tuple[float, float]]:
+        return lambda x: (estimates[x], np.nan_to_num(margins[x], nan=-np.inf))
 
     kept, steps = _eliminate(lambda subset: estimate_of(scores(
         scaled[subset].mean(axis=0), scaled_copies[subset].mean(axis=0) if copies is not None else None)), names)
@@ -285,10 +298,10 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
 
     def held_out(mix: Callable[[int], tuple[np.ndarray, np.ndarray | None]]) -> tuple[np.ndarray, ...]:
         """Each fold's queries and copies scored on ``mix(fold)``: (distances (t, t), copies' (a, t) or None)."""
-        out = [np.full(t, np.nan), np.full(t, np.nan), np.full(source.size, np.nan), np.full(source.size, np.nan)]
+        out = [np.full(n, np.nan) for n in (t, t, source.size, source.size, t, source.size)]
         for f in fold_ids:
             per = scores(*mix(f))
-            for k, rows in enumerate((folds == f,) * 2 + (copy_folds == f,) * 2):
+            for k, rows in enumerate((folds == f,) * 2 + (copy_folds == f,) * 2 + (folds == f, copy_folds == f)):
                 out[k][rows] = per[k][rows]
         return tuple(out)
 
@@ -299,9 +312,10 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
 
     by_lam = {lam: held_out(lambda f, lam=lam: fused(f, lam)) for lam in SHRINKAGES}
     lam_est = {lam: estimate_of(per) for lam, per in by_lam.items()}
-    lam = max(SHRINKAGES[::-1], key=lambda x: lam_est[x])
+    lam_margin = {lam: margin_of(per) for lam, per in by_lam.items()}
+    lam = max(SHRINKAGES[::-1], key=ranked(lam_est, lam_margin))
     chosen = by_lam[lam]
-    beta, beta_est = 0.0, {}
+    beta, beta_est, beta_margin = 0.0, {}, {}
     if learnt is not None:
         iu = np.triu_indices(t, 1)
         learnt_folds = {}
@@ -316,13 +330,15 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
 
         by_beta = {b: held_out(lambda f, b=b: blended(f, b)) for b in BLENDS}
         beta_est = {b: estimate_of(per) for b, per in by_beta.items()}
-        beta = max(BLENDS, key=lambda b: beta_est[b])
+        beta_margin = {b: margin_of(per) for b, per in by_beta.items()}
+        beta = max(BLENDS, key=ranked(beta_est, beta_margin))
         chosen = by_beta[beta]
     estimate = estimate_of(chosen)
     per_alone = [scores(scaled[j], scaled_copies[j] if copies is not None else None) for j in range(m)]
     alone = {names[j]: estimate_of(per_alone[j]) for j in range(m)}
     best_alone = max(names, key=lambda n: alone[n])
-    estimates = {"shrinkage": lam_est, "blend": beta_est, "alone": alone}
+    estimates = {"shrinkage": lam_est, "blend": beta_est, "alone": alone, "shrinkage margin": lam_margin,
+                 "blend margin": beta_margin}
     left_out = [names[j] for j in range(m) if j not in kept]
     n_out = m + (learnt is not None)
     out_scales = np.r_[scales, 1.0] if learnt is not None else scales.copy()

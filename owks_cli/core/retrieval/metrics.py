@@ -78,6 +78,13 @@ class Queries:
             raise ParameterError(f"names: expected scores of {METRIC_NAMES}, got {unknown[0]!r}")
         return _scores(self.relevance(D), self._Cv, self.valid, names, self._gain, self._ideal)
 
+    def margins(self, D: np.ndarray) -> np.ndarray:
+        """:func:`ft_margins` of every query of ``D`` (N, N), itself excluded."""
+        if np.shape(D) != (len(self.codes),) * 2:
+            raise ParameterError(f"D: expected shape ({len(self.codes)}, {len(self.codes)}) to match the labels, got "
+                                 f"{np.shape(D)}")
+        return ft_margins(D, self.codes, self.codes, exclude_self=True)
+
     def mean(self, D: np.ndarray, names=METRIC_NAMES) -> dict[str, float | int]:
         """:func:`retrieval_metrics` of ``D``, for the scores ``names`` only."""
         return self.average(self.per_query(D, names))
@@ -174,6 +181,45 @@ class ExternalQueries:
         if unknown:
             raise ParameterError(f"names: expected scores of {METRIC_NAMES}, got {unknown[0]!r}")
         return _scores(self.relevance(D), self._Cv, self.valid, names, self._gain, self._ideal)
+
+    def margins(self, D: np.ndarray) -> np.ndarray:
+        """:func:`ft_margins` of every query of ``D`` (q, N)."""
+        if np.shape(D) != (self.query_codes.size, self.codes.size):
+            raise ParameterError(f"D: expected shape ({self.query_codes.size}, {self.codes.size}) to match the "
+                                 f"labels, got {np.shape(D)}")
+        return ft_margins(D, self.query_codes, self.codes, exclude_self=False)
+
+
+def ft_margins(D: np.ndarray, query_codes: np.ndarray, codes: np.ndarray, exclude_self: bool) -> np.ndarray:
+    """How far each query is from losing a class mate from its first tier: ``(nearest stranger - farthest class
+    mate) / median distance`` over the shapes it ranks, (q,) float array; positive exactly where its FT is 1 (ties
+    aside), NaN without a class mate or a stranger.
+
+    Divided by the query's own median distance, it compares settings whose distances have different units (a
+    shrinkage, a blend), and it keeps telling them apart where every setting retrieves every class mate first: the
+    fusion's folds then prefer the setting that separates the classes by the wider margin (docs/method.md §16).
+
+    Parameters
+    ----------
+    D : (q, N) float array, finite
+    query_codes : (q,) int array, the queries' classes
+    codes : (N,) int array, the ranked shapes' classes
+    exclude_self : bool, query q is shape q (a collection's own queries, q = N)
+    """
+    D = np.asarray(D, dtype=float)
+    same = query_codes[:, None] == codes[None, :]
+    ranked = np.ones(D.shape, dtype=bool)
+    if exclude_self:
+        np.fill_diagonal(ranked, False)
+    mate = same & ranked
+    stranger = ~same & ranked
+    farthest = np.where(mate, D, -np.inf).max(axis=1)
+    nearest = np.where(stranger, D, np.inf).min(axis=1)
+    scale = np.nanmedian(np.where(ranked, D, np.nan), axis=1)
+    out = np.full(len(D), np.nan)
+    ok = mate.any(axis=1) & stranger.any(axis=1) & (scale > 0)
+    out[ok] = (nearest[ok] - farthest[ok]) / scale[ok]
+    return out
 
 
 def external_query_metrics(D, query_labels, labels) -> tuple[dict[str, np.ndarray], tuple[np.ndarray, np.ndarray]]:
