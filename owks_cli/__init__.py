@@ -8,7 +8,7 @@ The Python API (imported on first use, so that ``import owks_cli`` and the comma
   ``retrieval_metrics``, ``per_query_metrics``, ``pr_curve``, ``read_mesh``.
 """
 
-__version__ = "0.6.0"
+__version__ = "0.7.0"
 
 _EXPORTS = {
     "open_collection": "owks_cli.api", "Collection": "owks_cli.api", "QueryResult": "owks_cli.api",

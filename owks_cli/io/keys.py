@@ -19,8 +19,8 @@ import numpy as np
 from owks_cli import __version__
 
 #: Bump a stage's number when the meaning or layout of its artefact changes.
-SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 5, "describe": 3, "optimize": 4, "retrieve": 3, "vocabulary": 1,
-                   "fusion": 2, "index": 2}
+SCHEMA_VERSIONS = {"laplacian": 2, "eigen": 5, "describe": 3, "optimize": 4, "retrieve": 4, "vocabulary": 1,
+                   "fusion": 3, "index": 2}
 
 _DEPENDENCIES = ("numpy", "scipy", "libigl", "h5py", "numba")
 

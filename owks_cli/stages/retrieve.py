@@ -222,8 +222,14 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
     datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
     datasets |= {f"X/{name}": np.stack(r) for name, r in rows.items()}
+    inputs = [n for n in components(cfg, rows, aliases)[0] if n not in NOT_INPUTS]
+    augmented = copies = None
+    if cfg.robustness.augment and cv is not None and inputs:
+        augmented = augmented_rows(ds, workdir, cfg, cv, protocols, aliases, describe_alpha, vocabularies,
+                                   ranges, n_dna, inputs, progress)
     chosen, metric_choices = choose_metrics({n: datasets[f"X/{n}"] for n in rows}, cv, cfg,
-                                            {n: configured_metric(n, cfg) for n in rows})
+                                            {n: configured_metric(n, cfg) for n in rows},
+                                            (augmented.rows, augmented.source) if augmented is not None else None)
     metrics = {name: dna_metric if name == "shapedna" else chosen.get(name) or metric_of(name, cfg) for name in rows}
     D = {}
     for name in rows:
@@ -237,11 +243,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
     if spectrum_choice:
         tuning["shapedna"] = spectrum_choice["seconds"]
     tuning |= {n: r["seconds"] for n, r in metric_choices.items() if n not in tuning}  # the bags': their vocabulary
-    inputs = [n for n in components(cfg, D, aliases)[0] if n not in NOT_INPUTS]
-    augmented = copies = None
-    if cfg.robustness.augment and cv is not None and inputs:
-        augmented = augmented_rows(ds, workdir, cfg, cv, protocols, aliases, describe_alpha, vocabularies,
-                                   ranges, n_dna, inputs, progress)
+    if augmented is not None:
         # each component's distances from the copies to the training shapes: the fusion's extra queries
         copies = None if augmented.source.size == 0 else {
             n: cross_distances(augmented.rows[n], datasets[f"X/{n}"][cv.train], metrics[n],

@@ -80,10 +80,14 @@ METRIC_CANDIDATES = {"wks-multiscale": ("l1", "l2", "chi2", "emd"), "hks-multisc
 
 
 def choose_metrics(X: dict[str, np.ndarray], cv: TrainingFolds | None, cfg: Config,
-                   configured: dict[str, str | None]) -> tuple[dict[str, str], dict[str, dict]]:
+                   configured: dict[str, str | None],
+                   copies: tuple[dict[str, np.ndarray], np.ndarray] | None = None) -> tuple[dict[str, str],
+                                                                                         dict[str, dict]]:
     """The metric the folds choose for each descriptor of :data:`METRIC_CANDIDATES` in ``X`` (name -> (N, b)) whose
     metric the config does not name (``configured``: name -> the ``retrieval.metrics`` entry or None), and the
-    record of each choice; nothing without ``selection.metrics`` or a usable training split."""
+    record of each choice; nothing without ``selection.metrics`` or a usable training split. ``copies``: the rows of
+    the ``robustness.augment`` copies (name -> (a, b)) and the position of each one's source in the training split
+    (a,), scored as queries too."""
     if not cfg.selection.metrics or cv is None:
         return {}, {}
     chosen, records = {}, {}
@@ -91,11 +95,13 @@ def choose_metrics(X: dict[str, np.ndarray], cv: TrainingFolds | None, cfg: Conf
         if name not in X or configured.get(name):
             continue
         t0 = time.perf_counter()
+        extra = (copies[0][name], copies[1]) if copies is not None and name in copies[0] else None
         choice = choose_metric(np.asarray(X[name], float)[cv.train], cv.labels, cv.folds, candidates,
-                               cfg.fusion.objective, block=histogram_block(name, cfg))
+                               cfg.fusion.objective, block=histogram_block(name, cfg), copies=extra)
         chosen[name] = choice.setting[0]
         records[name] = {"metric": chosen[name], "chosen": setting_name(choice.setting),
                          "estimates": choice.estimates, "ft": choice.ft, "fold_scores": choice.fold_scores,
+                         "copies": 0 if extra is None else len(extra[1]),
                          "seconds": round(time.perf_counter() - t0, 3)}
     return chosen, records
 

@@ -190,6 +190,26 @@ def test_the_metric_is_chosen_by_the_training_queries():
     assert choose_metric(np.eye(5)[labels], labels, folds, ("l2", "l1")).setting == ("l2",)
 
 
+def test_copies_turn_the_metric_towards_the_one_that_survives_them():
+    from owks_cli.core.retrieval.folds import choose_metric
+
+    rng = np.random.default_rng(8)
+    labels = np.repeat(np.arange(5), 6)
+    X = 3.0 * np.eye(5)[labels] + 0.05 * rng.standard_normal((30, 5))
+    folds = stratified_folds(labels, 3, seed=0)
+    clean = choose_metric(X, labels, folds, ("l2", "l1"))
+    assert clean.estimates["l2"] == clean.estimates["l1"] == 1.0 and clean.setting == ("l2",)
+    # each copy has the next class's value spiked by 4.5: in l2 the copy is then nearer that class than its own
+    # (3.35 against 4.5), in l1 as near to both (4.5), so l1 keeps about half of the copies' class mates first
+    source = np.arange(30)
+    spiked = X.copy()
+    spiked[source, (labels + 1) % 5] += 4.5
+    robust = choose_metric(X, labels, folds, ("l2", "l1"), copies=(spiked, source))
+    assert robust.setting == ("l1",) and robust.estimates["l1"] > robust.estimates["l2"]
+    # the FT reported is the training queries' alone; the fold scores weigh the copies in
+    assert robust.ft == clean.ft and len(robust.fold_scores) == 3
+
+
 def test_a_value_far_outside_the_training_range_is_clipped_at_six_deviations():
     from owks_cli.core.retrieval.discriminant import CLIP
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from owks_cli.core.retrieval.distances import pairwise_distances
-from owks_cli.core.retrieval.metrics import Queries
+from owks_cli.core.retrieval.distances import cross_distances, pairwise_distances
+from owks_cli.core.retrieval.metrics import ExternalQueries, Queries
 from owks_cli.errors import ParameterError, check_int
 
 #: The objectives a choice maximises, each a mean over queries: FT, DCG or their mean.
@@ -113,24 +113,37 @@ def setting_name(setting: tuple) -> str:
     return "/".join(f"{v:g}" if isinstance(v, float) else str(v) for v in setting)
 
 
-def settle(values: dict[tuple, np.ndarray], fts: dict[tuple, np.ndarray], folds: np.ndarray) -> Choice:
+def settle(values: dict[tuple, np.ndarray], fts: dict[tuple, np.ndarray], folds: np.ndarray,
+           copies: tuple[dict[tuple, np.ndarray], np.ndarray] | None = None) -> Choice:
     """The candidate of the highest pooled estimate among ``values`` (setting -> its held-out per-query objective
-    (t,)), the first in ``values``' order among equals (list the simplest first); ``fts``: the same per-query FT."""
-    estimates = {c: pooled_mean(v) for c, v in values.items()}
+    (t,)), the first in ``values``' order among equals (list the simplest first); ``fts``: the same per-query FT.
+    ``copies``: the perturbed copies' per-query objective for each setting (a,) and each copy's fold (a,); the
+    estimate is then :func:`with_copies` of both (the FT reported stays the training queries')."""
+    cvalues, copy_folds = copies if copies is not None else ({}, None)
+    estimates = {c: with_copies(v, cvalues.get(c)) for c, v in values.items()}
     chosen = max(values, key=lambda c: np.nan_to_num(estimates[c], nan=-1.0))
     return Choice(chosen, {setting_name(c): e for c, e in estimates.items()},
                   {setting_name(c): pooled_mean(fts[c]) for c in values},
-                  fold_means(values[chosen], np.asarray(folds, int)), fts[chosen])
+                  fold_means_with_copies(values[chosen], np.asarray(folds, int), cvalues.get(chosen), copy_folds),
+                  fts[chosen])
 
 
 def choose_metric(X: np.ndarray, labels, folds: np.ndarray, metrics, objective: str = "ft+dcg",
-                  block: int | None = None) -> Choice:
+                  block: int | None = None, copies: tuple[np.ndarray, np.ndarray] | None = None) -> Choice:
     """Choose the dissimilarity of one descriptor, the :class:`Choice` of setting ``(metric,)``, on the training
     rows ``X`` (t, b): each training query ranks every other training shape (nothing is fitted); the first of
-    ``metrics`` among equal estimates. ``block``: the values per histogram, for ``emd``."""
+    ``metrics`` among equal estimates. ``block``: the values per histogram, for ``emd``. ``copies``: the rows of
+    perturbed copies of training shapes (a, b) and the position of each copy's source in ``X`` (a,)
+    (``robustness.augment``): each copy ranks every training shape, and the estimate weighs the copies as much as
+    the training queries (:func:`with_copies`), so that a metric that survives the perturbation is preferred."""
+    labels, folds = np.asarray(labels), np.asarray(folds, int)
     queries = Queries(labels)
-    values, fts = {}, {}
+    rows, source = copies if copies is not None and len(copies[1]) else (None, None)
+    outside = ExternalQueries(labels[source], labels) if rows is not None else None
+    values, fts, cvalues = {}, {}, {}
     for metric in metrics:
-        D = pairwise_distances(X, metric, block=block if metric == "emd" else None)
-        values[(metric,)], fts[(metric,)] = query_scores(D, queries, objective)
-    return settle(values, fts, folds)
+        b = block if metric == "emd" else None
+        values[(metric,)], fts[(metric,)] = query_scores(pairwise_distances(X, metric, block=b), queries, objective)
+        if outside is not None:
+            cvalues[(metric,)] = query_scores(cross_distances(rows, X, metric, block=b), outside, objective)[0]
+    return settle(values, fts, folds, (cvalues, folds[source]) if outside is not None else None)
