@@ -91,6 +91,7 @@ def described(art: Artefact, eig: dict) -> Described:
     basis = timed("wks", lambda: Spectrum.from_eigen(evals, evecs, eig["mass"], p["n_energies"]))
     data = {
         "wks_multiscale": timed("wks_multiscale", lambda: basis.multiscale(STANDARD_ALPHA).astype(np.float32)),
-        "hks": timed("hks", lambda: hks(evals, evecs, hks_times(evals, p["hks_times"])).astype(np.float32)),
+        "hks": timed("hks", lambda: hks(evals, evecs, hks_times(evals, p["hks_times"]),
+                                        mass=eig["mass"]).astype(np.float32)),
     }
     return Described(art, eig, basis, data, seconds)

@@ -99,3 +99,41 @@ def test_sihks_is_the_fft_of_the_log_derivative(bumpy):
     d = np.diff(np.log(hks(evals, evecs, 2.0**taus, scaled=False)), axis=1) * 16
     want = np.abs(np.fft.fft(d, axis=1)[:, :6]) / 16
     np.testing.assert_allclose(sihks(evals, evecs), want, rtol=1e-9, atol=1e-12)
+
+
+def test_specks_leave_the_body_its_hks_when_scaled_per_component():
+    # a body and three tiny tetrahedra far from it (a scan's specks): the heat trace counts each speck's constant
+    # mode, so at large t the body's HKS scaled by it is a quarter of its own; scaled by its component's heat it is
+    # the body's alone
+    V, F = icosphere(2)
+    tetra = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) * 0.01
+    tetra_faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    Vs, Fs = [V], [F]
+    for j in range(3):
+        Fs.append(tetra_faces + sum(len(v) for v in Vs))
+        Vs.append(tetra + [10.0 * (j + 1), 0, 0])
+    Vc, Fc = np.vstack(Vs), np.vstack(Fs)
+    # the unit sphere's first 36 eigenvalues are its whole multiplets l <= 5; at t >= 0.5 the next (l = 6, 42)
+    # carries less than exp(-21) of the heat, so the body's truncated spectrum is the same in both meshes
+    t = np.geomspace(0.5, 10.0, 7)
+    body = hks(*spectrum(V, F, 36)[:2], t)
+    evals, evecs, mass = spectrum(Vc, Fc, 39)
+    assert np.sum(evals < 1e-8) == 4
+    np.testing.assert_allclose(hks(evals, evecs, t, mass=mass)[:len(V)], body, rtol=1e-6)
+    by_trace = hks(evals, evecs, t)[:len(V)]
+    assert np.median(by_trace[:, -1] / body[:, -1]) == pytest.approx(0.25, rel=1e-3)
+    # on a connected mesh both scalings are the heat trace's
+    evals, evecs, mass = spectrum(V, F, 36)
+    np.testing.assert_allclose(hks(evals, evecs, t, mass=mass), body, rtol=1e-9)
+
+
+def test_component_heat_refuses_what_it_cannot_scale():
+    from owks_cli.core.signatures.hks import component_heat
+
+    V, F = icosphere(1)
+    evals, evecs, mass = spectrum(V, F, 10)
+    H = hks(evals, evecs, np.array([1.0]), scaled=False)
+    with pytest.raises(ParameterError, match="mass"):
+        component_heat(evals, evecs, -mass, H)
+    with pytest.raises(NumericalError, match="no component"):
+        component_heat(evals, np.c_[np.zeros((len(V), 1)), evecs[:, 1:]], mass, H)
