@@ -73,6 +73,10 @@ def test_augmented_copies_are_of_training_shapes_only_seeded_and_reused(tmp_path
     # the same copies are the fusion's extra queries, scored held out
     fused = art.attrs["info"]["fusion"]["copies"]
     assert fused["copies"] == 2 * len(train) and 0.0 <= fused["cv_ft"] <= 1.0
+    # and of ShapeDNA's and the descriptors' metric choices
+    chosen = art.attrs["info"]["selection"]
+    assert chosen["spectrum"]["copies"] == 2 * len(train)
+    assert {r["copies"] for r in chosen["metrics"].values()} == {2 * len(train)}
     before = {p.name: p.read_bytes() for p in made}
     key = art.attrs["key"]
     (w / "retrieval" / "distances.h5").unlink()  # rebuilt: the copies come out the same, bit for bit

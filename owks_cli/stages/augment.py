@@ -38,11 +38,29 @@ from owks_cli.stages.spectral import ensure_spectral
 @dataclasses.dataclass
 class Augmented:
     """The copies' rows of the descriptors asked (name -> (a, length)), the position in the training split of each
-    copy's source (a,), and what was made (``copies``, ``failed`` with why, ``seconds``)."""
+    copy's source (a,), what was made (``copies``, ``failed`` with why, ``seconds``) and each copy's eigenvalues
+    (a arrays, as :func:`~owks_cli.core.signatures.shapedna.shape_dna` takes them). ShapeDNA's row is missing from
+    ``rows`` until :func:`with_shapedna` gives it the length the folds chose, with the copies' spectra among their
+    queries."""
 
     rows: dict[str, np.ndarray]
     source: np.ndarray
     record: dict
+    spectra: list[np.ndarray]
+
+
+def with_shapedna(augmented: Augmented, n_dna: int, form: str) -> Augmented:
+    """``augmented`` with ShapeDNA's rows of length ``n_dna`` in ``form``; a copy with fewer nonzero eigenvalues is
+    left out, and named in the record."""
+    keep = [int(nonzero_spectrum(e).sum()) >= n_dna for e in augmented.spectra]
+    failed = [f"copy {k} of training shape {int(augmented.source[k])}: fewer than {n_dna} nonzero eigenvalues"
+              for k, ok in enumerate(keep) if not ok]
+    keep = np.array(keep, dtype=bool)
+    rows = {n: r[keep] for n, r in augmented.rows.items()}
+    spectra = [e for e, ok in zip(augmented.spectra, keep) if ok]
+    rows["shapedna"] = np.array([shape_dna(e, n_dna, form) for e in spectra]).reshape(len(spectra), n_dna)
+    record = dict(augmented.record, copies=len(spectra), failed=augmented.record["failed"] + failed)
+    return Augmented(rows, augmented.source[keep], record, spectra)
 
 
 def _copy_seed(i: int, entry: int, seed: int) -> int:
@@ -50,8 +68,9 @@ def _copy_seed(i: int, entry: int, seed: int) -> int:
 
 
 def _copy_task(path: str, i: int, entry: int, item: str, folder: Path, cfg: Config, shape_args: tuple,
-               ranges: dict, n_dna: int, names: list[str]) -> tuple[int, dict | None, str]:
-    """One copy's rows of ``names`` (None and why when its mesh or spectrum cannot be used)."""
+               ranges: dict, names: list[str]) -> tuple[int, dict | None, str]:
+    """One copy's rows of ``names``, ShapeDNA's its whole spectrum (None and why when its mesh or spectrum cannot be
+    used)."""
     family, _, strength = item.partition(":")
     protocols, aliases, describe_alpha, vocabularies = shape_args
     try:
@@ -70,33 +89,33 @@ def _copy_task(path: str, i: int, entry: int, item: str, folder: Path, cfg: Conf
         rows, _ = descriptor_rows(shape, ranges, local)
     except OwksError as exc:
         return i, None, f"{item} of {path}: {exc}"
-    if int(nonzero_spectrum(rows["shapedna"]).sum()) < n_dna:
-        return i, None, f"{item} of {path}: fewer than {n_dna} nonzero eigenvalues"
-    rows["shapedna"] = shape_dna(rows["shapedna"], n_dna, cfg.spectrum.form)
-    return i, {n: np.asarray(rows[n], float).ravel() for n in names}, ""
+    return i, {n: np.asarray(rows[n], float).ravel() for n in {*names, "shapedna"}}, ""
 
 
 def augmented_rows(ds: Dataset, workdir: Path, cfg: Config, cv: TrainingFolds, protocols: dict, aliases: dict,
-                   describe_alpha: float, vocabularies: dict, ranges: dict, n_dna: int, names: list[str],
+                   describe_alpha: float, vocabularies: dict, ranges: dict, names: list[str],
                    progress: bool = True) -> Augmented:
-    """Every ``robustness.augment`` copy of every training shape, described on the workers; a copy that cannot be
-    described is left out and named in the record."""
+    """Every ``robustness.augment`` copy of every training shape, described on the workers, with the rows of
+    ``names`` but ShapeDNA's (:func:`with_shapedna`); a copy that cannot be described is left out and named in the
+    record."""
     t0 = time.perf_counter()
     folder = Store(workdir).augment()
     # owks-paper's alpha is its class's: a copy is never asked for it (it is no input of the learnt metric)
     shape_args = ({p: a for p, a in protocols.items() if p != "owks-paper"}, aliases, describe_alpha, vocabularies)
-    tasks = [(str(ds.paths[i]), int(i), entry, item, folder, cfg, shape_args, ranges, n_dna, names)
+    tasks = [(str(ds.paths[i]), int(i), entry, item, folder, cfg, shape_args, ranges, names)
              for i in cv.train for entry, item in enumerate(cfg.robustness.augment)]
     position = {int(i): k for k, i in enumerate(cv.train)}
-    rows: dict[str, list] = {n: [] for n in names}
-    source, failed = [], []
+    rows: dict[str, list] = {n: [] for n in names if n != "shapedna"}
+    source, failed, spectra = [], [], []
     for i, found, why in run_tasks(_copy_task, tasks, desc="augment", **cfg.workers, progress=progress):
         if found is None:
             failed.append(why)
             continue
-        for n in names:
+        for n in rows:
             rows[n].append(found[n])
+        spectra.append(found["shapedna"])
         source.append(position[i])
-    return Augmented({n: np.array(r).reshape(len(source), -1) for n, r in rows.items()}, np.array(source, int),
+    return Augmented({n: np.array(r, float).reshape(len(source), -1) if source else np.zeros((0, 0))
+                      for n, r in rows.items()}, np.array(source, int),
                      {"entries": list(cfg.robustness.augment), "copies": len(source), "failed": failed,
-                      "seconds": round(time.perf_counter() - t0, 3)})
+                      "seconds": round(time.perf_counter() - t0, 3)}, spectra)

@@ -37,7 +37,7 @@ from owks_cli.io.readers import read_described
 from owks_cli.io.safe_names import RESERVED
 from owks_cli.io.store import Store
 from owks_cli.parallel import run_tasks
-from owks_cli.stages.augment import augmented_rows
+from owks_cli.stages.augment import augmented_rows, with_shapedna
 from owks_cli.stages.fusion import components, fuse
 from owks_cli.stages.rows import Shape, descriptor_rows, shape_inputs
 from owks_cli.stages.selection import (
@@ -218,15 +218,19 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
             spent[name] = spent.get(name, 0.0) + t
     # Only the training shapes' labels are read from here to the fusion: the choices of docs/method.md §16.
     cv = training_folds(ds, cfg)
-    n_dna, dna_metric, spectrum_choice = choose_shapedna(rows["shapedna"], cv, cfg, configured_metric("shapedna", cfg))
-    rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
-    datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
-    datasets |= {f"X/{name}": np.stack(r) for name, r in rows.items()}
     inputs = [n for n in components(cfg, rows, aliases)[0] if n not in NOT_INPUTS]
     augmented = copies = None
     if cfg.robustness.augment and cv is not None and inputs:
         augmented = augmented_rows(ds, workdir, cfg, cv, protocols, aliases, describe_alpha, vocabularies,
-                                   ranges, n_dna, inputs, progress)
+                                   ranges, inputs, progress)
+    n_dna, dna_metric, spectrum_choice = choose_shapedna(
+        rows["shapedna"], cv, cfg, configured_metric("shapedna", cfg),
+        (augmented.spectra, augmented.source) if augmented is not None else None)
+    rows["shapedna"] = [shape_dna(e, n_dna, cfg.spectrum.form) for e in rows["shapedna"]]
+    if augmented is not None:
+        augmented = with_shapedna(augmented, n_dna, cfg.spectrum.form)
+    datasets = {"ids": np.array(ds.ids), "labels": np.array(ds.labels), "train": ds.train, "test": ds.test}
+    datasets |= {f"X/{name}": np.stack(r) for name, r in rows.items()}
     chosen, metric_choices = choose_metrics({n: datasets[f"X/{n}"] for n in rows}, cv, cfg,
                                             {n: configured_metric(n, cfg) for n in rows},
                                             (augmented.rows, augmented.source) if augmented is not None else None)
@@ -253,7 +257,7 @@ def build_retrieval(ds: Dataset, workdir: Path, cfg: Config, alphas: dict[str, f
                            if cv is None else "none of fusion.components was computed to learn from")
     elif cfg.selection.learned:
         learnt = learn_metric({n: datasets[f"X/{n}"] for n in inputs}, inputs, cv, cfg,
-                              (augmented.rows, augmented.source) if augmented is not None else None)
+                              (augmented.rows, augmented.source) if copies is not None else None)
         if augmented is not None:
             learnt.record["augment"] = augmented.record
         D[LEARNT], metrics[LEARNT] = learnt.D, metric_of(LEARNT, cfg)

@@ -50,23 +50,27 @@ def training_folds(ds: Dataset, cfg: Config) -> TrainingFolds | None:
 
 
 def choose_shapedna(spectra: list[np.ndarray], cv: TrainingFolds | None, cfg: Config,
-                    metric: str | None) -> tuple[int, str, dict | None]:
+                    metric: str | None,
+                    copies: tuple[list[np.ndarray], np.ndarray] | None = None) -> tuple[int, str, dict | None]:
     """ShapeDNA's length and metric for every shape's ``spectra``, and the record of the choice (None when it was
     not made here: ``selection.spectrum`` off, or no usable training split). ``metric``: the one the config names
-    for ShapeDNA in ``retrieval.metrics``, which the folds then keep; None lets them choose l1 or l2."""
+    for ShapeDNA in ``retrieval.metrics``, which the folds then keep; None lets them choose l1 or l2. ``copies``:
+    the ``robustness.augment`` copies' eigenvalues and the position of each one's source in the training split,
+    scored as queries too."""
     longest = min(int(nonzero_spectrum(e).sum()) for e in spectra)
     fixed = metric or cfg.spectrum.metric
     if not cfg.selection.spectrum or cv is None:
         return min(cfg.spectrum.n, longest), fixed, None
     t0 = time.perf_counter()
     choice = choose_spectrum([spectra[i] for i in cv.train], cv.labels, cv.folds, cfg.spectrum.form,
-                             metrics=(metric,) if metric else ("l1", "l2"), objective=cfg.fusion.objective)
+                             metrics=(metric,) if metric else ("l1", "l2"), objective=cfg.fusion.objective,
+                             copies=copies)
     chosen_n, chosen_metric = choice.setting
     n = min(chosen_n, longest)
     record = {"n": n, "metric": chosen_metric, "chosen": setting_name(choice.setting),
               "estimates": choice.estimates, "ft": choice.ft,
               "fold_scores": choice.fold_scores, "cv_ft": pooled_mean(choice.held_out_ft),
-              "seconds": round(time.perf_counter() - t0, 3)}
+              "copies": 0 if copies is None else len(copies[1]), "seconds": round(time.perf_counter() - t0, 3)}
     if n < chosen_n:
         record["note"] = (f"the folds chose {chosen_n} eigenvalues; a shape outside the training split has only "
                           f"{longest} nonzero ones")

@@ -330,3 +330,38 @@ def test_equal_estimates_go_to_the_setting_of_the_wider_margin():
     margins = choice.estimates["blend margin"]
     assert margins[1.0] > margins[0.0] > 0
     assert choice.blend == max(margins, key=margins.get) and choice.blend > 0
+
+
+def test_copies_whose_first_eigenvalues_move_lengthen_the_spectrum():
+    # the classes are in the first 150 eigenvalues; the clean training shapes are told apart by the first 10 already,
+    # the copies' first 10 are shifted (as a cut shifts a spectrum's start): with the copies the folds compare more
+    rng = np.random.default_rng(1)
+    labels = np.repeat(np.arange(6), 8)
+    folds = stratified_folds(labels, 4, seed=0)
+    spectra = _weyl(48)
+    spectra[:, 1:150] *= 1 + 0.05 * labels[:, None] / 6.0
+    spectra = np.sort(spectra, axis=1)
+    clean = choose_spectrum(list(spectra), labels, folds)
+    assert clean.setting == (10, "l1")
+    source = np.arange(48)
+    copies = spectra.copy()
+    copies[:, 1:11] *= 1 + 0.1 * rng.standard_normal((48, 10))
+    copies = np.sort(copies, axis=1)
+    robust = choose_spectrum(list(spectra), labels, folds, copies=(list(copies), source))
+    assert robust.setting[0] > 10 and robust.estimates[setting_name(robust.setting)] > robust.estimates["10/l1"]
+    # a copy's spectrum shorter than the training shapes' bounds the lengths tried
+    short = choose_spectrum(list(spectra), labels, folds, copies=(list(copies[:, :100]), source))
+    assert max(int(k.split("/")[0]) for k in short.estimates) == 99
+
+
+def test_copies_get_shapedna_rows_at_the_chosen_length_or_are_left_out():
+    from owks_cli.stages.augment import Augmented, with_shapedna
+
+    spectra = [_weyl(1, 60)[0], _weyl(1, 30)[0], _weyl(1, 60)[0]]
+    aug = Augmented({"sihks": np.arange(6.0).reshape(3, 2)}, np.array([4, 7, 9]),
+                    {"copies": 3, "failed": ["copy x: unreadable"]}, spectra)
+    done = with_shapedna(aug, 40, "scaled")
+    assert done.source.tolist() == [4, 9] and done.rows["sihks"].tolist() == [[0, 1], [4, 5]]
+    assert done.rows["shapedna"].shape == (2, 40) and done.record["copies"] == 2
+    assert done.record["failed"] == ["copy x: unreadable",
+                                     "copy 1 of training shape 7: fewer than 40 nonzero eigenvalues"]

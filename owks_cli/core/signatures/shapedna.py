@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from owks_cli.core.retrieval.distances import pairwise_distances
+from owks_cli.core.retrieval.distances import cross_distances, pairwise_distances
 from owks_cli.core.retrieval.folds import Choice, query_scores, settle
-from owks_cli.core.retrieval.metrics import Queries
+from owks_cli.core.retrieval.metrics import ExternalQueries, Queries
 from owks_cli.core.signatures.wks import nonzero_spectrum
 from owks_cli.errors import ParameterError, check_int
 
@@ -60,7 +60,8 @@ LENGTHS = (10, 20, 30, 50, 75, 100, 150, 200, 300)
 
 
 def choose_spectrum(spectra: list[np.ndarray], labels, folds: np.ndarray, form: str = "scaled",
-                    metrics=("l1", "l2"), objective: str = "ft+dcg", lengths=LENGTHS) -> Choice:
+                    metrics=("l1", "l2"), objective: str = "ft+dcg", lengths=LENGTHS,
+                    copies: tuple[list[np.ndarray], np.ndarray] | None = None) -> Choice:
     """Choose ShapeDNA's length and metric, the :class:`~owks_cli.core.retrieval.folds.Choice` of setting
     ``(n, metric)``, on the training shapes' queries, each ranking every other training shape (nothing is fitted,
     so every query is held out); the shortest length, then the first metric, among equal estimates.
@@ -70,14 +71,24 @@ def choose_spectrum(spectra: list[np.ndarray], labels, folds: np.ndarray, form: 
     spectra : t (k_i,) float arrays, the training shapes' eigenvalues as :func:`shape_dna` takes them
     labels : (t,) their classes
     folds : (t,) int array, for the fold means reported
+    copies : the eigenvalues of perturbed copies of training shapes (a arrays) and the position of each copy's
+        source in ``spectra`` (a,) (``robustness.augment``), or None. Each copy ranks every training shape, and the
+        estimate weighs the copies as much as the training queries
+        (:func:`~owks_cli.core.retrieval.folds.with_copies`); no length longer than a copy's spectrum is tried.
     """
-    longest = min(int(nonzero_spectrum(e).sum()) for e in spectra)
+    extra, source = copies if copies is not None and len(copies[1]) else ([], None)
+    longest = min(int(nonzero_spectrum(e).sum()) for e in [*spectra, *extra])
     if longest < 1:
-        raise ParameterError("spectra: a training shape has no nonzero eigenvalue")
+        raise ParameterError("spectra: a training shape or a copy has no nonzero eigenvalue")
+    labels, folds = np.asarray(labels), np.asarray(folds, int)
     queries = Queries(labels)
+    outside = ExternalQueries(labels[source], labels) if extra else None
     candidates = [(n, metric) for n in sorted({n for n in lengths if n < longest} | {longest}) for metric in metrics]
-    values, fts = {}, {}
+    values, fts, cvalues = {}, {}, {}
     for n, metric in candidates:
-        D = pairwise_distances(np.stack([shape_dna(e, n, form) for e in spectra]), metric)
-        values[(n, metric)], fts[(n, metric)] = query_scores(D, queries, objective)
-    return settle(values, fts, folds)
+        X = np.stack([shape_dna(e, n, form) for e in spectra])
+        values[(n, metric)], fts[(n, metric)] = query_scores(pairwise_distances(X, metric), queries, objective)
+        if outside is not None:
+            Xc = np.stack([shape_dna(e, n, form) for e in extra])
+            cvalues[(n, metric)] = query_scores(cross_distances(Xc, X, metric), outside, objective)[0]
+    return settle(values, fts, folds, (cvalues, folds[source]) if outside is not None else None)
