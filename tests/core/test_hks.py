@@ -103,8 +103,8 @@ def test_sihks_is_the_fft_of_the_log_derivative(bumpy):
 
 def test_specks_leave_the_body_its_hks_when_scaled_per_component():
     # a body and three tiny tetrahedra far from it (a scan's specks): the heat trace counts each speck's constant
-    # mode, so at large t the body's HKS scaled by it is a quarter of its own; scaled by its component's heat it is
-    # the body's alone
+    # mode, so at large t the body's HKS scaled by it is a quarter of its own; scaled by its component's heat per unit
+    # area it is the body's alone
     V, F = icosphere(2)
     tetra = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) * 0.01
     tetra_faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
@@ -116,15 +116,21 @@ def test_specks_leave_the_body_its_hks_when_scaled_per_component():
     # the unit sphere's first 36 eigenvalues are its whole multiplets l <= 5; at t >= 0.5 the next (l = 6, 42)
     # carries less than exp(-21) of the heat, so the body's truncated spectrum is the same in both meshes
     t = np.geomspace(0.5, 10.0, 7)
-    body = hks(*spectrum(V, F, 36)[:2], t)
+    evals, evecs, mass = spectrum(V, F, 36)
+    body = hks(evals, evecs, t, mass=mass)
+    # alone, the body's heat per unit area is its trace over its area
+    np.testing.assert_allclose(body, hks(evals, evecs, t) * mass.sum(), rtol=1e-9)
     evals, evecs, mass = spectrum(Vc, Fc, 39)
     assert np.sum(evals < 1e-8) == 4
     np.testing.assert_allclose(hks(evals, evecs, t, mass=mass)[:len(V)], body, rtol=1e-6)
-    by_trace = hks(evals, evecs, t)[:len(V)]
+    by_trace = hks(evals, evecs, t)[:len(V)] * mass[:len(V)].sum()
     assert np.median(by_trace[:, -1] / body[:, -1]) == pytest.approx(0.25, rel=1e-3)
-    # on a connected mesh both scalings are the heat trace's
-    evals, evecs, mass = spectrum(V, F, 36)
-    np.testing.assert_allclose(hks(evals, evecs, t, mass=mass), body, rtol=1e-9)
+
+
+def test_on_a_connected_unit_area_mesh_the_component_heat_is_the_trace(bumpy):
+    evals, evecs, mass = spectrum(*bumpy, 60)
+    t = hks_times(evals)
+    np.testing.assert_allclose(hks(evals, evecs, t, mass=mass), hks(evals, evecs, t), rtol=1e-9)
 
 
 def test_component_heat_refuses_what_it_cannot_scale():

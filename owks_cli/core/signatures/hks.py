@@ -54,7 +54,7 @@ def hks_times(evals: np.ndarray, n_times: int = 100) -> np.ndarray:
 def hks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray, scaled: bool = True,
         mass: np.ndarray | None = None) -> np.ndarray:
     """HKS ``h(s, t) = sum_k exp(-lambda_k t) phi_k(s)^2``, divided by the heat trace ``sum_k exp(-lambda_k t)``
-    (with ``mass``: by the heat content of the vertex's own connected component); each value within
+    (with ``mass``: by the heat per unit area of the vertex's own connected component); each value within
     ``HEAT_BOUND`` (1e-10) relative of the full sum (:mod:`~owks_cli.core.signatures.heat_diagonal`).
 
     Parameters
@@ -66,10 +66,11 @@ def hks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray, scaled: bool = 
         True (default): Sun et al.'s scaling by the heat trace, so the area-weighted mean over a
         unit-area surface is 1. False: the raw diagonal h, whose area-weighted sum is the heat trace.
     mass : (n,) float array, > 0, the lumped mass M, or None
-        With ``scaled``, each vertex's h is divided by ``Z_c(t) = sum_{s in c} M_s h(s, t)`` over its component c
-        (:func:`component_heat`), which is the heat trace on a connected surface. On one with a few specks (a
-        scan's), the trace counts every speck's constant mode: three specks divide the body's HKS at large t by
-        4 and move its histograms as far as another class's; per component, the body keeps its own HKS.
+        With ``scaled``, each vertex's h is divided by ``Z_c(t) = sum_{s in c} M_s h(s, t) / area(c)`` over its
+        component c (:func:`component_heat`), so that the area-weighted average over each component is 1; on a
+        connected unit-area surface Z is the heat trace. On one with a few specks (a scan's), the trace counts every
+        speck's constant mode: three specks divide the body's HKS at large t by 4 and move its histograms as far as
+        another class's. Per component, the body keeps its own HKS, whatever area the specks took from it.
 
     Returns
     -------
@@ -88,12 +89,13 @@ def hks(evals: np.ndarray, evecs: np.ndarray, times: np.ndarray, scaled: bool = 
 
 
 def component_heat(evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """``Z(s, t) = sum_{s' in c(s)} M_s' H(s', t)``, the heat content of the component c(s) of each vertex: (n, T).
+    """``Z(s, t) = sum_{s' in c(s)} M_s' H(s', t) / area(c(s))``, the heat per unit area of the component c(s) of each
+    vertex: (n, T).
 
     The components are read from the eigenpairs, not the faces: the eigenvectors of the zero eigenvalues
     (:func:`~owks_cli.core.signatures.wks.nonzero_spectrum`) span the components' indicators, so
     ``P = Phi_0 Phi_0^T`` is ``1 / area(c)`` between two vertices of one component c and 0 otherwise, whatever basis
-    of that space the solver returned; ``Z = (P M H) / diag(P)``. On a connected mesh it is the heat trace.
+    of that space the solver returned, and ``Z = P M H``. On a connected unit-area mesh it is the heat trace.
 
     Parameters
     ----------
@@ -106,11 +108,11 @@ def component_heat(evals: np.ndarray, evecs: np.ndarray, mass: np.ndarray, H: np
     if np.any(mass <= 0):
         raise ParameterError("mass: expected positive vertex areas")
     zero = np.asarray(evecs[:, ~nonzero_spectrum(evals)], dtype=float)
-    share = (zero ** 2).sum(axis=1)  # 1 / area of the vertex's component
+    share = (zero ** 2).sum(axis=1)  # diag P: 1 / area of the vertex's component
     if not np.all(share > 0):
         raise NumericalError(f"evecs: {int(np.sum(~(share > 0)))} vertices lie on no component of the zero "
                              "eigenvalues' eigenvectors (a zero eigenvalue missing from the spectrum)")
-    return (zero @ (zero.T @ (mass[:, None] * H))) / share[:, None]
+    return zero @ (zero.T @ (mass[:, None] * H))
 
 
 def sihks(
