@@ -77,7 +77,8 @@ def test_vocabulary_needs_enough_samples():
 
 def fake_describe(store: Store, mesh_id: str, rng, scale: float = 1.0) -> None:
     """laplacian, eigen and describe artefacts of a random 'shape': the bags' signatures are computed from the
-    eigenpairs (``scale`` multiplies the eigenvectors, so the signatures by scale**2)."""
+    eigenpairs (``scale`` multiplies the eigenvectors, so the WKS by scale**2 and the HKS, divided by its component's
+    heat, by scale**-2). The first eigenvector is constant, as a connected shape's is."""
     n, k = 300, 30
     write_artefact(store.mesh(mesh_id, "laplacian"), "laplacian", make_key("laplacian", {"id": mesh_id}),
                    {"V": rng.random((n, 3)), "F": np.array([[0, 1, 2], [1, 3, 2]], dtype=np.int32),
@@ -85,7 +86,7 @@ def fake_describe(store: Store, mesh_id: str, rng, scale: float = 1.0) -> None:
                    info={"scale": 1.0, "source": f"{mesh_id}.off"})
     evals = np.concatenate([[0.0], np.sort(rng.uniform(1.0, 50.0, k - 1))])
     write_artefact(store.mesh(mesh_id, "eigen"), "eigen", make_key("eigen", {"id": mesh_id, "s": scale}),
-                   {"evals": evals, "evecs": scale * rng.standard_normal((n, k))})
+                   {"evals": evals, "evecs": scale * np.c_[np.ones(n), rng.standard_normal((n, k - 1))]})
     data = {"evals": evals, "area": np.float64(2.0), "owks": rng.random(n), "keypoints": np.arange(3),
             "wks7": rng.random(n), "sihks": rng.random((n, 6)), "gps_distances": rng.random(50)}
     write_artefact(store.mesh(mesh_id, "describe"), "describe", make_key("describe", {"id": mesh_id, "s": scale}),
