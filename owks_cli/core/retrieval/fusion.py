@@ -260,13 +260,16 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
     scaled = Ds / scales[:, None, None]
     scaled_copies = copies.D / scales[:, None, None] if copies is not None else None
 
-    def scores(D: np.ndarray, Dc: np.ndarray | None) -> tuple[np.ndarray, ...]:
-        """Per-query objective, FT and margin (:func:`~owks_cli.core.retrieval.metrics.ft_margins`) of the training
-        queries (t,) and of the copies (a,) (empty without), in that order."""
+    def scores(D: np.ndarray, Dc: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per-query objective and FT of the training queries (t,) and of the copies (a,) (empty without)."""
         value, ft = query_scores(D, queries, objective)
-        if copies is None:
-            return value, ft, np.zeros(0), np.zeros(0), queries.margins(D), np.zeros(0)
-        return (value, ft, *query_scores(Dc, outside, objective), queries.margins(D), outside.margins(Dc))
+        cvalue, cft = query_scores(Dc, outside, objective) if copies is not None else (np.zeros(0), np.zeros(0))
+        return value, ft, cvalue, cft
+
+    def margins(D: np.ndarray, Dc: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Per-query margin (:func:`~owks_cli.core.retrieval.metrics.ft_margins`) of the training queries (t,) and of
+        the copies (a,) (empty without): only the pull and the share need them, to tell equal estimates apart."""
+        return queries.margins(D), outside.margins(Dc) if copies is not None else np.zeros(0)
 
     def estimate_of(per: tuple) -> float:
         return with_copies(per[0], per[2] if copies is not None else None)
@@ -297,10 +300,12 @@ def cross_validated_fusion(Ds: np.ndarray, names: list[str], labels, scales: np.
                                             copies_of(fit, kept))[0] if len(kept) > 1 else u)
 
     def held_out(mix: Callable[[int], tuple[np.ndarray, np.ndarray | None]]) -> tuple[np.ndarray, ...]:
-        """Each fold's queries and copies scored on ``mix(fold)``: (distances (t, t), copies' (a, t) or None)."""
+        """Each fold's queries and copies scored on ``mix(fold)`` (distances (t, t), copies' (a, t) or None): the
+        objective, FT, the copies' objective and FT, the margins and the copies' margins, per query."""
         out = [np.full(n, np.nan) for n in (t, t, source.size, source.size, t, source.size)]
         for f in fold_ids:
-            per = scores(*mix(f))
+            D, Dc = mix(f)
+            per = scores(D, Dc) + margins(D, Dc)
             for k, rows in enumerate((folds == f,) * 2 + (copy_folds == f,) * 2 + (folds == f, copy_folds == f)):
                 out[k][rows] = per[k][rows]
         return tuple(out)
